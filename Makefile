@@ -1,0 +1,30 @@
+# Quick start: `make run` (a simulated mission) and `make test`.
+# Both create .venv if it is missing and install the project into it.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: run test bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/agora run $(ARGS)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(BIN)/python bench/ticks_per_second.py
+	$(BIN)/python bench/bus_ask.py
+	$(BIN)/python bench/rle_ratio.py
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,134 @@
+"""The Map Aggregator actor: the team's communication hub (3.2.1, 3.2.2).
+
+Serves ``map/submit``, ``map/area``, ``map/sync/{rid}``, ``map/targets``,
+``map/summary``, ``team`` and ``team/report``. In lockstep, submissions and
+state reports received during tick k are staged and committed at the barrier in
+canonical order (robot id, then sequence number); every read during tick k sees
+the state committed at the end of tick k−1. Running free, they apply at once.
+Liveliness marks robots gone when their token disappears.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from agents.aggregator.store import MapStore
+from agents.runtime import keys
+from agents.runtime.actor import Actor
+from agents.runtime.bus import Bus
+from schemas.common import Ack, CommitRequest, ErrorReply
+from schemas.mapping import (
+    LocalMapSubmission,
+    MapAreaRequest,
+    MapPatch,
+    MapSummary,
+    SubmissionReceipt,
+    SyncRequest,
+    SyncStatus,
+    TargetStats,
+    TargetStatsRequest,
+    TeamState,
+)
+from schemas.robot import RobotState
+
+log = logging.getLogger(__name__)
+
+
+class MapAggregator(Actor):
+    kind = "map-aggregator"
+
+    def __init__(self, bus: Bus, store: MapStore, *, lockstep: bool, actor_id: str = "map-aggregator") -> None:
+        super().__init__(bus, actor_id)
+        self.store = store
+        self.lockstep = lockstep
+        self.tick = 0
+        self.staged_submissions: list[LocalMapSubmission] = []
+        self.staged_states: dict[str, RobotState] = {}
+        self.team: dict[str, RobotState] = {}
+        self.gone: set[str] = set()
+        self.pending_receipts: dict[str, list[SubmissionReceipt]] = {}
+        self.bad_requests = 0
+
+    async def on_start(self) -> None:
+        b = self.bus
+        b.queryable(keys.MAP_SUBMIT, self._submit, expected=LocalMapSubmission)
+        b.queryable(keys.MAP_AREA, self._area, expected=MapAreaRequest)
+        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest)
+        b.queryable(keys.MAP_TARGETS, self._targets, expected=TargetStatsRequest)
+        b.queryable(keys.MAP_SUMMARY, self._summary)
+        b.queryable(keys.TEAM, self._team)
+        b.queryable(keys.TEAM_REPORT, self._report, expected=RobotState)
+        b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
+        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
+
+    def _refuse(self, code: str, message: str, field: str = "") -> ErrorReply:
+        self.bad_requests += 1
+        return ErrorReply(code=code, message=message, field=field)
+
+    async def _submit(self, _key: str, sub: LocalMapSubmission) -> SubmissionReceipt | ErrorReply:
+        if not self.store.geometry.contains(tuple(sub.index)):
+            return self._refuse("out_of_bounds", f"local map {tuple(sub.index)} is outside the map", "index")
+        if (sub.rid, sub.seq) in self.store.receipts:
+            return self.store.submit(sub, tick=self.tick)  # a resend: the original receipt
+        if not self.lockstep:
+            return self.store.submit(sub, tick=self.tick)
+        if any(s.rid == sub.rid and s.seq == sub.seq for s in self.staged_submissions):
+            return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
+        self.staged_submissions.append(sub)
+        return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
+
+    async def _area(self, _key: str, request: MapAreaRequest) -> MapPatch | ErrorReply:
+        try:
+            cells = self.store.area(request.ix0, request.iy0, request.ix1, request.iy1)
+        except ValueError as exc:
+            return self._refuse("out_of_bounds", str(exc))
+        return MapPatch(ix0=request.ix0, iy0=request.iy0, cells=cells)
+
+    async def _sync(self, key: str, request: SyncRequest) -> SyncStatus | ErrorReply:
+        if keys.last_chunk(key) != request.rid:
+            return self._refuse("wrong_robot", f"{key} is not the sync key of {request.rid!r}", "rid")
+        stale, box = self.store.sync(request.rid, tuple(request.index))
+        receipts = self.pending_receipts.pop(request.rid, [])
+        return SyncStatus(stale=stale, bbox=box if stale else None, receipts=receipts, tick=self.tick)
+
+    async def _targets(self, _key: str, request: TargetStatsRequest) -> TargetStats | ErrorReply:
+        if not self.store.geometry.contains(tuple(request.index)):
+            return self._refuse("out_of_bounds", f"local map {tuple(request.index)} is outside the map", "index")
+        return TargetStats(index=tuple(request.index), mapped_fraction=self.store.target_stats(tuple(request.index)))
+
+    async def _summary(self, _key: str, _request: object) -> MapSummary:
+        c = self.store.counts
+        return MapSummary(submissions=c["submissions"], accepted=c["accepted"], refused=c["refused"],
+                          duplicates=c["duplicates"], bad_requests=self.bad_requests + self.bus.bad_payloads,
+                          revenue=dict(sorted(self.store.revenue.items())), scans=list(self.store.scans),
+                          map_sha256=self.store.map_sha256())
+
+    async def _team(self, _key: str, _request: object) -> TeamState:
+        return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))
+
+    async def _report(self, _key: str, state: RobotState) -> Ack:
+        if self.lockstep:
+            self.staged_states[state.rid] = state
+        else:
+            self.team[state.rid] = state
+        return Ack()
+
+    async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+        for sub in sorted(self.staged_submissions, key=lambda s: (s.rid, s.seq)):
+            receipt = self.store.submit(sub, tick=request.tick)
+            self.pending_receipts.setdefault(sub.rid, []).append(receipt)
+        self.staged_submissions.clear()
+        for rid in sorted(self.staged_states):
+            self.team[rid] = self.staged_states[rid]
+        self.staged_states.clear()
+        self.tick = request.tick
+        return Ack(detail=f"committed {request.tick}")
+
+    async def _robot_liveliness(self, key: str, alive: bool) -> None:
+        rid = keys.last_chunk(key)
+        if alive:
+            self.gone.discard(rid)
+            self.store.register(rid)
+        else:
+            self.gone.add(rid)
+            log.info("robot %s is gone", rid)

@@ -1,0 +1,181 @@
+"""The Map Aggregator's state and rules, without I/O (3.2.2).
+
+- It buys local maps: for the cells of a submission that improve on what it
+  holds (unmapped before, or now with a lower error level) it pays
+  km·n·(1 − e/emax), cell by cell. A submission whose scans were taken with an
+  error above emax, outside the environment, or malformed, is refused with a
+  reason and changes nothing.
+- Submissions are idempotent by (robot id, sequence number): a resent one gets
+  the original receipt and is never paid twice.
+- It keeps the global map as compressed local maps (the thesis's set of
+  floating local maps), with a decompressed working grid for answering areas.
+- For every robot it keeps the bounding box of what others submitted since that
+  robot last synced, so the robot can tell cheaply whether its local map is stale.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robot_core import rle
+from robot_core.cells import UNMAPPED, decode_error, error_level, merge_cells
+from robot_core.economy import cells_revenue
+from robot_core.local_map import MapGeometry
+from schemas.compute import Economy
+from schemas.mapping import LocalMapSubmission, ScanRecord, SubmissionReceipt
+
+
+@dataclass
+class Refusal(Exception):
+    code: str
+    reason: str
+
+
+@dataclass
+class MapStore:
+    geometry: MapGeometry
+    economy: Economy
+    grid: np.ndarray = field(init=False)
+    compressed: dict[tuple[int, int], bytes] = field(default_factory=dict)
+    receipts: dict[tuple[str, int], SubmissionReceipt] = field(default_factory=dict)
+    sync_boxes: dict[str, tuple[int, int, int, int] | None] = field(default_factory=dict)
+    scans: list[ScanRecord] = field(default_factory=list)
+    revenue: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=lambda: {"submissions": 0, "accepted": 0, "refused": 0,
+                                                             "duplicates": 0})
+
+    def __post_init__(self) -> None:
+        side = self.geometry.env_cells
+        self.grid = np.full((side, side), UNMAPPED, dtype=np.uint8)
+
+    @property
+    def error_scale(self) -> float:
+        return self.economy.emax
+
+    # ------------------------------------------------------------ submissions
+
+    def _validate(self, sub: LocalMapSubmission) -> np.ndarray:
+        if not self.geometry.contains(tuple(sub.index)):
+            raise Refusal("out_of_bounds", f"local map {tuple(sub.index)} is outside the "
+                          f"{self.geometry.maps_per_axis}x{self.geometry.maps_per_axis} grid")
+        side = self.geometry.local_cells
+        try:
+            cells = rle.decompress(sub.cells_rle, shape=(side, side))
+        except ValueError as exc:
+            raise Refusal("malformed", f"cells_rle: {exc}") from exc
+        worst = max((s.error_cells2 for s in sub.scans), default=0.0)
+        if worst > self.economy.emax:
+            raise Refusal("too_inaccurate", f"scan error {worst:.2f} cells^2 is above emax "
+                          f"{self.economy.emax:g}; such data earns nothing")
+        return cells
+
+    def submit(self, sub: LocalMapSubmission, *, tick: int = 0) -> SubmissionReceipt:
+        """Apply one submission and return its receipt (the original one for a resend)."""
+        key = (sub.rid, sub.seq)
+        if key in self.receipts:
+            self.counts["duplicates"] += 1
+            return self.receipts[key]
+        self.counts["submissions"] += 1
+        try:
+            incoming = self._validate(sub)
+        except Refusal as refusal:
+            self.counts["refused"] += 1
+            receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="refused", reason=refusal.reason,
+                                        tick=tick)
+            self.receipts[key] = receipt
+            return receipt
+        region = self.geometry.slice_of(tuple(sub.index))
+        current = self.grid[region]
+        merged, improved = merge_cells(current, incoming)
+        errors = decode_error(incoming[improved], error_scale=self.error_scale)
+        revenue = cells_revenue(errors, km=self.economy.km, emax=self.economy.emax)
+        n = int(np.count_nonzero(improved))
+        self.grid[region] = merged
+        if n:
+            self._mark_changed(sub.rid, tuple(sub.index), improved)
+            self._recompress_around(tuple(sub.index))
+        self.scans.extend(sub.scans)
+        self.revenue[sub.rid] = self.revenue.get(sub.rid, 0.0) + revenue
+        self.counts["accepted"] += 1
+        receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="accepted", revenue=revenue,
+                                    cells_accepted=n, tick=tick)
+        self.receipts[key] = receipt
+        return receipt
+
+    def _mark_changed(self, rid: str, index: tuple[int, int], improved: np.ndarray) -> None:
+        iy, ix = np.nonzero(improved)
+        ox, oy = self.geometry.origin_cells(index)
+        box = (int(ix.min()) + ox, int(iy.min()) + oy, int(ix.max()) + ox + 1, int(iy.max()) + oy + 1)
+        for other in self.sync_boxes:
+            if other != rid:
+                self.sync_boxes[other] = union(self.sync_boxes.get(other), box)
+
+    def _recompress_around(self, index: tuple[int, int]) -> None:
+        """Refresh the compressed local maps that overlap the changed one."""
+        i, j = index
+        reach = self.geometry.local_cells // self.geometry.step_cells - 1
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                neighbour = (i + di, j + dj)
+                if self.geometry.contains(neighbour):
+                    self.compressed[neighbour] = rle.compress(self.grid[self.geometry.slice_of(neighbour)])
+
+    # ------------------------------------------------------------ reads
+
+    def register(self, rid: str) -> None:
+        """Start tracking sync for a robot (everything already mapped is news to it)."""
+        if rid not in self.sync_boxes:
+            mapped = np.nonzero(error_level(self.grid) >= 0)
+            if mapped[0].size:
+                self.sync_boxes[rid] = (int(mapped[1].min()), int(mapped[0].min()),
+                                        int(mapped[1].max()) + 1, int(mapped[0].max()) + 1)
+            else:
+                self.sync_boxes[rid] = None
+
+    def sync(self, rid: str, index: tuple[int, int]) -> tuple[bool, tuple[int, int, int, int] | None]:
+        """Is the robot's local map stale? Clears its box when it is (the robot re-fetches now)."""
+        self.register(rid)
+        box = self.sync_boxes.get(rid)
+        if box is None or not self.geometry.contains(tuple(index)):
+            return False, None
+        ox, oy = self.geometry.origin_cells(tuple(index))
+        side = self.geometry.local_cells
+        if intersects(box, (ox, oy, ox + side, oy + side)):
+            self.sync_boxes[rid] = None
+            return True, box
+        return False, box
+
+    def local_map(self, index: tuple[int, int]) -> np.ndarray:
+        """The committed cells of one local map (decompressed from the store)."""
+        data = self.compressed.get(tuple(index))
+        side = self.geometry.local_cells
+        if data is None:
+            return np.full((side, side), UNMAPPED, dtype=np.uint8)
+        return rle.decompress(data, shape=(side, side))
+
+    def area(self, ix0: int, iy0: int, ix1: int, iy1: int) -> np.ndarray:
+        side = self.geometry.env_cells
+        if not (0 <= ix0 < ix1 <= side and 0 <= iy0 < iy1 <= side):
+            raise ValueError(f"area [{ix0},{ix1})x[{iy0},{iy1}) is outside the {side}x{side} map")
+        return self.grid[iy0:iy1, ix0:ix1].copy()
+
+    def target_stats(self, index: tuple[int, int]) -> np.ndarray:
+        n, t = self.geometry.targets_per_axis, self.geometry.target_cells
+        cells = self.local_map(index)
+        return (error_level(cells) >= 0).reshape(n, t, n, t).mean(axis=(1, 3)).astype(np.float32)
+
+    def map_sha256(self) -> str:
+        return hashlib.sha256(self.grid.tobytes()).hexdigest()
+
+
+def union(a: tuple[int, int, int, int] | None, b: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    if a is None:
+        return b
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
+def intersects(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]

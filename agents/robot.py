@@ -1,0 +1,361 @@
+"""The robot actor: the sense → model → plan → act loop of fig. 2.3 over a driver.
+
+One iteration:
+1. sense through the driver (footprint scan, compass, odometry of the last move);
+2. model: dead reckoning; when the robot has moved into another local map it
+   submits the one it leaves and fetches the new one; it asks the aggregator
+   whether its local map is stale (``map/sync``) and re-fetches only then;
+   it draws the scan into its local map and reads the team state;
+3. plan: the behaviour control (fig. 2.2) checks the current behaviour and,
+   when AVAILABLE, evaluates the profit-centric behaviours, on a live worker
+   when there is one (4.2.2) and locally when none answers in time;
+4. act through the driver, then report its state.
+
+In lockstep an iteration runs on each ``clock/tick`` and ends with
+``clock/done/{rid}``; running free it repeats every ``period_s``. A robot that
+cannot reach the aggregator keeps exploring alone: unacknowledged submissions
+are kept and resent until a receipt comes back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.runtime import keys
+from agents.runtime.actor import Actor
+from agents.runtime.bus import Bus, BusError
+from drivers.base import Driver, DriverError, Readings
+from robot_core import rle
+from robot_core.behaviours import default_registry
+from robot_core.behaviours.base import BehaviourRegistry, RobotContext
+from robot_core.cells import encode_cells
+from robot_core.control import BehaviourControl
+from robot_core.estimation import dead_reckon
+from robot_core.geometry import Pose, error_magnitude_cells2
+from robot_core.local_map import LocalMap, MapGeometry, SensorReading
+from robot_core.motion import Move, parse_robot_file
+from schemas.common import Ack, ClockDone, ClockTick, PoseData
+from schemas.compute import Economy, ProfitReply, ProfitRequest
+from schemas.mapping import (
+    LocalMapSubmission,
+    MapAreaRequest,
+    MapPatch,
+    ScanRecord,
+    SubmissionReceipt,
+    SyncRequest,
+    SyncStatus,
+    TeamRequest,
+    TeamState,
+)
+from schemas.robot import RobotState
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    rid: str
+    robot_toml: str
+    economy: Economy = field(default_factory=Economy)
+    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "AVOID_COLLISION")
+    lockstep: bool = True
+    period_s: float = 0.05
+    """Free-running: time between iterations."""
+    ask_timeout_s: float = 2.0
+    compute_timeout_s: float = 2.0
+    use_workers: bool = True
+    resend_after_ticks: int = 5
+    explored_threshold: float = 0.9
+
+
+class RobotActor(Actor):
+    kind = "robot"
+
+    def __init__(self, bus: Bus, driver: Driver, config: RobotConfig, *,
+                 registry: BehaviourRegistry | None = None) -> None:
+        super().__init__(bus, config.rid)
+        self.config = config
+        self.driver = driver
+        self.motion = parse_robot_file(config.robot_toml)
+        self.control = BehaviourControl(registry or default_registry(), list(config.behaviours))
+        self.tick = 0
+        self.moves = 0
+        self.revenue = 0.0
+        self.battery_j = self.motion.battery_capacity_j
+        self.seq = 0
+        self.unacked: dict[int, tuple[int, LocalMapSubmission]] = {}
+        self.workers: set[str] = set()
+        self.worker_turn = 0
+        self.offloaded = 0
+        self.computed_locally = 0
+        self.stopped_reason = ""
+        self.pose = Pose(0.0, 0.0, 0.0)
+        self.cov = np.zeros((2, 2))
+        self.geometry: MapGeometry | None = None
+        self.local_map: LocalMap | None = None
+        self.pending_move: Move | None = None
+        self.step_seconds: list[float] = []
+        self.memory: dict[str, object] = {}
+
+    # ------------------------------------------------------------ lifecycle
+
+    async def on_start(self) -> None:
+        pose, env_cells, cell_m = await self.driver.start()
+        self.pose = pose
+        self.geometry = MapGeometry(env_cells=env_cells, cell_m=cell_m)
+        self.local_map = await self._fetch_local_map(self.geometry.index_for(pose.x_m, pose.y_m))
+        self._mark_body_free()
+        if self.config.use_workers:
+            self.bus.watch_liveliness(keys.alive_all("worker"), self._worker_liveliness)
+        if self.config.lockstep:
+            self.bus.subscribe(keys.CLOCK_TICK, self._on_tick, expected=ClockTick)
+        else:
+            self.every(self.config.period_s, lambda: self.step(self.tick + 1))
+
+    async def _worker_liveliness(self, key: str, alive: bool) -> None:
+        (self.workers.add if alive else self.workers.discard)(keys.last_chunk(key))
+
+    async def _on_tick(self, _key: str, tick: ClockTick) -> None:
+        if tick.tick == self.tick + 1:
+            if tick.final:
+                await self.hand_in(tick.tick)
+            else:
+                await self.step(tick.tick)
+        if tick.tick <= self.tick:  # a repeated tick: the conductor missed our done
+            self.bus.publish(keys.clock_done(self.id), ClockDone(actor=self.id, tick=self.tick))
+
+    # ------------------------------------------------------------ the loop
+
+    @property
+    def error_cells2(self) -> float:
+        assert self.geometry is not None
+        return error_magnitude_cells2(self.cov, cell_m=self.geometry.cell_m)
+
+    @property
+    def battery(self) -> float:
+        return max(self.battery_j, 0.0) / self.motion.battery_capacity_j
+
+    async def step(self, tick: int) -> None:
+        started = time.perf_counter()
+        self.tick = tick
+        if not self.stopped_reason:
+            try:
+                await self._iterate(tick)
+            except DriverError as exc:
+                log.warning("%s: %s", self.id, exc)
+        await self._report()
+        self.step_seconds.append(time.perf_counter() - started)
+        if self.config.lockstep:
+            self.bus.publish(keys.clock_done(self.id), ClockDone(actor=self.id, tick=tick))
+
+    async def _iterate(self, tick: int) -> None:
+        assert self.geometry is not None and self.local_map is not None
+        readings = await self.driver.sense(tick)
+        self._update_estimate(readings)
+        index = self.geometry.index_for(self.pose.x_m, self.pose.y_m)
+        if tuple(index) != tuple(self.local_map.index):
+            self._submit_local_map()
+            self.local_map = await self._fetch_local_map(index)
+        await self._sync()
+        await self._resend_unacked()
+        self._integrate(readings)
+        others = await self._team()
+        ctx = RobotContext(rid=self.id, tick=tick, pose=self.pose, cov_xy_m2=self.cov,
+                           error_cells2=self.error_cells2, battery=self.battery, local_map=self.local_map,
+                           motion=self.motion, robot_toml=self.config.robot_toml, economy=self.config.economy,
+                           others_m=others, contact=readings.odometry.contact,
+                           explored_threshold=self.config.explored_threshold, memory=self.memory)
+        self.control.process(ctx)
+        if self.control.needs_evaluation():
+            replies = [await self._evaluate(request) for request in self.control.profit_requests(ctx)]
+            self.control.choose(ctx, replies)
+        move = self.control.act(ctx)
+        self.pending_move = move
+        self.battery_j -= self.motion.battery_idle_j
+        if move is not None:
+            await self.driver.act(tick, move)
+            self.moves += 1
+            self.battery_j -= (self.motion.battery_rotation_j if move.kind == "rotate"
+                               else self.motion.battery_forward_j)
+        if self.battery_j <= 0.0:
+            self.stopped_reason = "battery empty"
+
+    def _update_estimate(self, readings: Readings) -> None:
+        odometry = readings.odometry
+        move = None
+        if odometry.kind == "rotate":
+            move = Move.rotate(odometry.direction)
+        elif odometry.kind == "forward":
+            move = Move.forward(odometry.burst_us)
+        self.pose, self.cov = dead_reckon(self.pose, self.cov, move, readings.compass.theta_rad, self.motion)
+
+    def _integrate(self, readings: Readings) -> None:
+        assert self.local_map is not None
+        scan = readings.scan
+        reading = SensorReading(scan_id=scan.scan_id, pose=self.pose, error_cells2=self.error_cells2,
+                                points_robot_m=scan.points_robot_m, occupied=scan.occupied)
+        self.local_map.integrate(reading, error_scale=self.config.economy.emax)
+
+    def _mark_body_free(self) -> None:
+        """The robot stands on its start position: that ground is known free."""
+        assert self.local_map is not None and self.geometry is not None
+        g = self.geometry
+        radius = int(np.ceil(self.motion.body_radius_m / g.cell_m)) + 1
+        cx, cy = g.cell_of(self.pose.x_m, self.pose.y_m)
+        ox, oy = g.origin_cells(self.local_map.index)
+        span = range(-radius, radius + 1)
+        free = encode_cells(False, 0.0, error_scale=self.config.economy.emax)
+        for dy in span:
+            for dx in span:
+                lx, ly = cx + dx - ox, cy + dy - oy
+                if dx * dx + dy * dy <= radius * radius and 0 <= lx < g.local_cells and 0 <= ly < g.local_cells:
+                    self.local_map.base[ly, lx] = free
+        self.local_map.rebase(self.local_map.base, error_scale=self.config.economy.emax)
+
+    # ------------------------------------------------------------ map trading
+
+    def _submittable_readings(self) -> list[SensorReading]:
+        """Only data the aggregator will buy: scans within emax (3.2.2)."""
+        assert self.local_map is not None
+        return [r for r in self.local_map.readings if r.error_cells2 <= self.config.economy.emax]
+
+    def _submit_local_map(self) -> None:
+        """Queue the local map being left for sale (sent by _resend_unacked)."""
+        assert self.local_map is not None
+        readings = self._submittable_readings()
+        if not readings:
+            return
+        if len(readings) != len(self.local_map.readings):
+            self.local_map.redraw(error_scale=self.config.economy.emax, readings=readings)
+        submission = LocalMapSubmission(
+            rid=self.id, seq=self.seq, index=tuple(self.local_map.index),
+            cells_rle=rle.compress(self.local_map.grid),
+            scans=[ScanRecord(scan_id=r.scan_id, pose=_pose_data(r.pose), error_cells2=r.error_cells2)
+                   for r in readings])
+        self.unacked[self.seq] = (-1, submission)
+        self.seq += 1
+
+    async def _resend_unacked(self) -> None:
+        for seq in sorted(self.unacked):
+            sent_tick, submission = self.unacked[seq]
+            if sent_tick >= 0 and self.tick - sent_tick < self.config.resend_after_ticks:
+                continue
+            try:
+                receipt = await self.bus.ask(keys.MAP_SUBMIT, submission, expected=SubmissionReceipt,
+                                             timeout_s=self.config.ask_timeout_s)
+            except BusError as exc:
+                log.info("%s: submission %d not delivered (%s); kept for resending", self.id, seq, exc)
+                return
+            self.unacked[seq] = (self.tick, submission)
+            self._take_receipt(receipt)
+
+    def _take_receipt(self, receipt: SubmissionReceipt) -> None:
+        if receipt.status == "staged" or receipt.seq not in self.unacked:
+            return
+        del self.unacked[receipt.seq]
+        self.revenue += receipt.revenue
+        if receipt.status == "refused":
+            log.warning("%s: submission %d refused: %s", self.id, receipt.seq, receipt.reason)
+
+    async def _fetch_local_map(self, index: tuple[int, int]) -> LocalMap:
+        assert self.geometry is not None
+        g = self.geometry
+        ox, oy = g.origin_cells(index)
+        try:
+            patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=ox, iy0=oy, ix1=ox + g.local_cells,
+                                                                     iy1=oy + g.local_cells),
+                                       expected=MapPatch, timeout_s=self.config.ask_timeout_s)
+        except BusError as exc:
+            log.info("%s: no map from the aggregator (%s); starting this local map empty", self.id, exc)
+            return LocalMap.empty(g, index)
+        return LocalMap.from_base(g, index, patch.cells)
+
+    async def _sync(self) -> None:
+        assert self.local_map is not None and self.geometry is not None
+        try:
+            status = await self.bus.ask(keys.map_sync(self.id),
+                                        SyncRequest(rid=self.id, index=tuple(self.local_map.index)),
+                                        expected=SyncStatus, timeout_s=self.config.ask_timeout_s)
+        except BusError as exc:
+            log.debug("%s: sync failed (%s); exploring alone", self.id, exc)
+            return
+        for receipt in status.receipts:
+            self._take_receipt(receipt)
+        if status.stale:
+            fresh = await self._fetch_local_map(tuple(self.local_map.index))
+            self.local_map.rebase(fresh.base, error_scale=self.config.economy.emax)
+
+    async def _team(self) -> list[tuple[str, float, float]]:
+        try:
+            team = await self.bus.ask(keys.TEAM, TeamRequest(rid=self.id), expected=TeamState,
+                                      timeout_s=self.config.ask_timeout_s)
+        except BusError:
+            return []
+        gone = set(team.gone)
+        return [(s.rid, s.pose.x_m, s.pose.y_m) for s in team.robots if s.rid != self.id and s.rid not in gone]
+
+    # ------------------------------------------------------------ offloading
+
+    async def _evaluate(self, request: ProfitRequest) -> ProfitReply:
+        """calculate_profit on a live worker, else locally (identical results, 4.2.2)."""
+        live = sorted(self.workers)
+        if live:
+            wid = live[self.worker_turn % len(live)]
+            self.worker_turn += 1
+            try:
+                reply = await self.bus.ask(keys.compute_profit(wid), request, expected=ProfitReply,
+                                           timeout_s=self.config.compute_timeout_s)
+                self.offloaded += 1
+                return reply
+            except BusError as exc:
+                log.info("%s: worker %s did not answer (%s); computing locally", self.id, wid, exc)
+        self.computed_locally += 1
+        return self.control.evaluate_locally(request)
+
+    # ------------------------------------------------------------ state
+
+    def state(self) -> RobotState:
+        top = self.control.top
+        target = top.navigation.target_point if top.name != "AVAILABLE" else None
+        return RobotState(rid=self.id, tick=self.tick, pose=_pose_data(self.pose),
+                          cov_xy_m2=np.asarray(self.cov, dtype=np.float64), error_cells2=self.error_cells2,
+                          behaviour=top.name, target=target, battery=self.battery, revenue=self.revenue,
+                          moves=self.moves, stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason)
+
+    async def _report(self) -> None:
+        state = self.state()
+        try:
+            await self.bus.ask(keys.TEAM_REPORT, state, expected=Ack, timeout_s=self.config.ask_timeout_s)
+        except BusError as exc:
+            log.debug("%s: state report failed: %s", self.id, exc)
+        self.bus.publish(keys.robot_state(self.id), state)
+
+    async def hand_in(self, tick: int) -> None:
+        """End of mission: offer the current local map and everything unacknowledged."""
+        self.tick = tick
+        if self.local_map is not None:
+            self._submit_local_map()
+            self.local_map = LocalMap.from_base(self.local_map.geometry, self.local_map.index,
+                                                self.local_map.grid)
+        for seq in sorted(self.unacked):
+            self.unacked[seq] = (-1, self.unacked[seq][1])
+        await self._resend_unacked()
+        if self.config.lockstep:
+            self.bus.publish(keys.clock_done(self.id), ClockDone(actor=self.id, tick=tick))
+
+    async def on_stop(self) -> None:
+        # Running free there is no final tick: hand in what is unsold, if the aggregator is there.
+        if not self.config.lockstep and self.local_map is not None and not self.bus.closed:
+            try:
+                await asyncio.wait_for(self.hand_in(self.tick), timeout=self.config.ask_timeout_s * 2)
+            except TimeoutError:
+                log.warning("%s: final submissions timed out", self.id)
+
+
+def _pose_data(pose: Pose) -> PoseData:
+    return PoseData(x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad)

@@ -1,0 +1,83 @@
+"""The key space, in one place (DESIGN.md, 'Key space').
+
+Every key lives under ``agora/{mission}/``; these functions return the suffix
+after that prefix. Keys that belong to one robot carry its id so that access
+control can let each robot write only its own keys.
+"""
+
+from __future__ import annotations
+
+ROOT = "agora"
+
+
+def prefix(mission: str) -> str:
+    """The mission's key prefix."""
+    if not mission or "/" in mission or "*" in mission:
+        raise ValueError(f"mission name {mission!r} must be a non-empty single key chunk")
+    return f"{ROOT}/{mission}"
+
+
+def robot_state(rid: str) -> str:
+    return f"robots/{rid}/state"
+
+
+def robot_truth(rid: str) -> str:
+    return f"robots/{rid}/truth"
+
+
+def robot_sensor(rid: str, sensor: str) -> str:
+    return f"robots/{rid}/sensors/{sensor}"
+
+
+ALL_ROBOT_STATES = "robots/*/state"
+ALL_ROBOT_TRUTHS = "robots/*/truth"
+ALL_FOOTPRINTS = "robots/*/sensors/footprint"
+
+MAP_SUBMIT = "map/submit"
+MAP_AREA = "map/area"
+MAP_TARGETS = "map/targets"
+MAP_SUMMARY = "map/summary"
+TEAM = "team"
+TEAM_REPORT = "team/report"
+METRICS = "metrics"
+
+
+def map_sync(rid: str) -> str:
+    return f"map/sync/{rid}"
+
+
+def compute_profit(wid: str) -> str:
+    return f"compute/{wid}/profit"
+
+
+def alive(kind: str, actor_id: str) -> str:
+    return f"alive/{kind}/{actor_id}"
+
+
+def alive_all(kind: str = "*") -> str:
+    return f"alive/{kind}/*"
+
+
+CLOCK_TICK = "clock/tick"
+
+
+def clock_done(actor: str) -> str:
+    return f"clock/done/{actor}"
+
+
+CLOCK_DONE_ALL = "clock/done/*"
+
+
+def clock_commit(actor: str) -> str:
+    return f"clock/commit/{actor}"
+
+
+WORLD_SPAWN = "world/spawn"
+WORLD_MOVE = "world/move"
+WORLD_CAPTURE = "world/capture"
+WORLD_TRUTH = "world/truth"
+
+
+def last_chunk(key: str) -> str:
+    """The final chunk of a key (an actor id in ``alive/kind/id``)."""
+    return key.rsplit("/", 1)[-1]

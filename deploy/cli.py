@@ -1,0 +1,95 @@
+"""The ``agora`` command line.
+
+- ``agora run``: a whole simulated mission in one process (the embedded default).
+- ``agora agent KIND``: one actor as a daemon with a Zenoh configuration.
+- ``agora router``: a router-mode Zenoh session for a site.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+from pathlib import Path
+
+from agents.runtime.zenoh_config import add_zenoh_args
+
+
+def _run_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run a simulated mission in one process")
+    p.add_argument("--robots", type=int, help="number of robots (default 4)")
+    p.add_argument("--mode", choices=["independent", "collaboration"], help="exploration mode")
+    p.add_argument("--floor", help="generated floor name (office, open) or a PNG/PGM path")
+    p.add_argument("--seed", type=int, help="seed of every random choice")
+    p.add_argument("--steps", type=int, help="lockstep iterations")
+    p.add_argument("--workers", type=int, help="compute workers (0: robots compute alone)")
+    p.add_argument("--emax", type=float, help="maximum error the aggregator pays for [cells^2]")
+    p.add_argument("--out", type=Path, help="output folder for metrics.json and recording.rrd")
+    p.add_argument("--live", action="store_true", default=None, help="serve the Rerun web viewer on localhost")
+    p.add_argument("--no-record", dest="record", action="store_false", default=None,
+                   help="do not write recording.rrd")
+    p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _agent_parser(sub: argparse._SubParsersAction) -> None:
+    from deploy.daemon import AGENT_KINDS
+
+    p = sub.add_parser("agent", help="run one actor as a daemon")
+    p.add_argument("kind", choices=sorted(AGENT_KINDS))
+    p.add_argument("--id", help="actor id (robots: r1, r2, ...; workers: w1, ...)")
+    p.add_argument("--mission", default="sim", help="mission name (key prefix agora/{mission})")
+    p.add_argument("--robots", type=int, default=1, help="world: robots r1..rN it hosts")
+    p.add_argument("--floor", default="office", help="world: floor name or image path")
+    p.add_argument("--seed", type=int, default=0, help="world: seed")
+    p.add_argument("--emax", type=float, default=40.0, help="aggregator and robots: emax [cells^2]")
+    p.add_argument("--env-cells", type=int, default=504, help="aggregator: environment side [cells]")
+    p.add_argument("--period", type=float, default=0.05, help="robot: seconds between iterations (running free)")
+    p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
+    add_zenoh_args(p)
+
+
+def _router_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("router", help="run a Zenoh router for a site")
+    add_zenoh_args(p)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="agora", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _run_parser(sub)
+    _agent_parser(sub)
+    _router_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    level = logging.WARNING - 10 * args.verbose
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        if args.command == "run":
+            from deploy.run_command import run_command
+
+            return run_command(args)
+        if args.command == "agent":
+            from deploy.daemon import run_agent
+
+            return asyncio.run(run_agent(args))
+        if args.command == "router":
+            from deploy.daemon import run_router
+
+            return run_router(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except ValueError as exc:
+        print(f"agora: {exc}", file=sys.stderr)
+        return 2
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

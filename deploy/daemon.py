@@ -1,0 +1,122 @@
+"""``agora agent KIND`` and ``agora router``: actors as daemons across machines.
+
+Each daemon opens one Zenoh session from the shared flags (``--config``,
+``--mode``, ``--connect``, ``--listen``, ``--cfg``), runs its actor free (no
+lockstep clock: real robots run free, as in the thesis) and stops cleanly on
+SIGINT or SIGTERM, closing its session on every exit path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+import threading
+
+import numpy as np
+import zenoh
+
+from agents.runtime.actor import Actor
+from agents.runtime.bus import Bus
+from agents.runtime.zenoh_config import config_from_args
+
+log = logging.getLogger(__name__)
+
+
+def _world(bus: Bus, args: argparse.Namespace) -> Actor:
+    from robot_core.motion import default_robot_file, load_robot_file
+    from sim.floors import floor_from_spec
+    from sim.world import WorldActor, WorldState
+
+    floor = floor_from_spec(args.floor, np.random.default_rng(args.seed))
+    robots = [f"r{i + 1}" for i in range(args.robots)]
+    state = WorldState.create(floor, load_robot_file(default_robot_file()), robots, seed=args.seed)
+    return WorldActor(bus, state, lockstep=False)
+
+
+def _aggregator(bus: Bus, args: argparse.Namespace) -> Actor:
+    from agents.aggregator.actor import MapAggregator
+    from agents.aggregator.store import MapStore
+    from robot_core.local_map import MapGeometry
+    from schemas.compute import Economy
+
+    store = MapStore(MapGeometry(env_cells=args.env_cells), Economy(emax=args.emax))
+    return MapAggregator(bus, store, lockstep=False)
+
+
+def _worker(bus: Bus, args: argparse.Namespace) -> Actor:
+    from agents.worker import Worker
+
+    return Worker(bus, args.id or "w1")
+
+
+def _robot(bus: Bus, args: argparse.Namespace) -> Actor:
+    from agents.robot import RobotActor, RobotConfig
+    from drivers.sim_driver import SimDriver
+    from robot_core.motion import default_robot_file
+    from schemas.compute import Economy
+
+    rid = args.id or "r1"
+    config = RobotConfig(rid=rid, robot_toml=default_robot_file().read_text(encoding="utf-8"),
+                         economy=Economy(emax=args.emax), lockstep=False, period_s=args.period)
+    return RobotActor(bus, SimDriver(bus, rid), config)
+
+
+def _recorder(bus: Bus, args: argparse.Namespace) -> Actor:
+    from agents.recorder import Recorder
+    from agents.recording import RecordingTarget, open_recording
+
+    recording = open_recording(RecordingTarget(save_path=args.save, live=args.save is None, web_port=0,
+                                               grpc_port=0), recording_id=f"{args.mission}-live")
+    if recording.live_url:
+        print(f"live viewer: {recording.live_url}", file=sys.stderr, flush=True)
+    recorder = Recorder(bus, recording, env_cells=args.env_cells, cell_m=0.02, map_every=0)
+    recorder.every(2.0, lambda: recorder.log_map(recorder.last_tick))
+    return recorder
+
+
+AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "worker": _worker, "robot": _robot,
+               "recorder": _recorder}
+
+
+def _install_stop(stop: callable) -> None:
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop)
+
+
+async def run_agent(args: argparse.Namespace) -> int:
+    """Run one actor until a signal or a failure; 0 on a clean stop."""
+    bus = Bus.open(config_from_args(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
+    try:
+        actor = AGENT_KINDS[args.kind](bus, args)
+    except BaseException:
+        bus.close()
+        raise
+    _install_stop(actor.stop)
+    print(f"agora agent {args.kind} {actor.id}: running (mission {args.mission})", file=sys.stderr, flush=True)
+    try:
+        await actor.run()
+    finally:
+        recording = getattr(actor, "recording", None)
+        if recording is not None:
+            recording.close()
+    if actor.failure is not None:
+        print(f"agora agent {args.kind}: failed: {actor.failure!r}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def run_router(args: argparse.Namespace) -> int:
+    """A router-mode session (there is no separate router package); stops on SIGINT/SIGTERM."""
+    conf = config_from_args(args)
+    conf.insert_json5("mode", '"router"')
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with zenoh.open(conf) as session:
+        print(f"agora router {session.zid()}: running", file=sys.stderr, flush=True)
+        stop.wait()
+    return 0

@@ -1,0 +1,249 @@
+"""A whole simulated mission in one process, on the embedded default.
+
+A router-mode Zenoh session listens on a free loopback port inside this
+process (multicast off, nothing leaves the machine); every actor (world,
+aggregator, workers, robots, recorder, conductor) opens its own client session
+to it, exactly as it would across machines. The conductor runs the lockstep
+clock; the outcome is written to ``metrics.json`` and ``recording.rrd``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import logging
+import socket
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from agents.aggregator.actor import MapAggregator
+from agents.aggregator.store import MapStore
+from agents.recorder import Recorder
+from agents.recording import RecordingTarget, open_recording
+from agents.robot import RobotActor, RobotConfig
+from agents.runtime.actor import Actor
+from agents.runtime.bus import Bus
+from agents.runtime.zenoh_config import client_config, router_config
+from agents.worker import Worker
+from drivers.sim_driver import SimDriver
+from robot_core.local_map import MapGeometry
+from robot_core.motion import default_robot_file, parse_robot_file
+from schemas.compute import Economy
+from sim.conductor import Conductor, MissionOutcome
+from sim.floors import floor_from_spec
+from sim.world import WorldActor, WorldState
+
+log = logging.getLogger(__name__)
+MODES = ("independent",)
+
+
+@dataclass
+class MissionConfig:
+    """Everything that defines a simulated mission (also the ``[mission]`` table of a TOML file)."""
+
+    robots: int = 4
+    mode: str = "independent"
+    floor: str = "office"
+    seed: int = 0
+    steps: int = 300
+    workers: int = 1
+    emax: float = 40.0
+    km: float = 1.0
+    ke: float = 2.0
+    kb: float = 50.0
+    kt: float = 1.0
+    out: Path = Path("runs/latest")
+    live: bool = False
+    record: bool = True
+    robot_file: Path = field(default_factory=default_robot_file)
+    mission: str = "sim"
+    metrics_every: int = 25
+    map_every: int = 10
+    log_scans: bool = True
+
+    def __post_init__(self) -> None:
+        self.out = Path(self.out)
+        self.robot_file = Path(self.robot_file)
+        if self.robots < 1:
+            raise ValueError(f"robots must be at least 1, got {self.robots}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be at least 1, got {self.steps}")
+        if self.workers < 0:
+            raise ValueError(f"workers must be 0 or more, got {self.workers}")
+        if self.emax <= 0:
+            raise ValueError(f"emax must be positive, got {self.emax}")
+        if self.mode not in MODES:
+            raise ValueError(f"mode {self.mode!r} is not built yet; available: {', '.join(MODES)} "
+                             "(collaboration comes with the Coalition Arbiter)")
+        if not self.robot_file.exists():
+            raise ValueError(f"robot file {self.robot_file} does not exist")
+
+    @property
+    def economy(self) -> Economy:
+        return Economy(km=self.km, emax=self.emax, ke=self.ke, kb=self.kb, kt=self.kt)
+
+    @classmethod
+    def from_toml(cls, path: Path, **overrides: Any) -> MissionConfig:
+        """Read the ``[mission]`` table of a TOML file; ``overrides`` (not None) win."""
+        with Path(path).open("rb") as f:
+            table = tomllib.load(f).get("mission", {})
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(table) - known
+        if unknown:
+            raise ValueError(f"{path}: unknown [mission] keys {sorted(unknown)}; known: {sorted(known)}")
+        table.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**table)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclass
+class MissionResult:
+    config: MissionConfig
+    outcome: MissionOutcome
+    report: dict[str, Any]
+    live_url: str | None = None
+
+
+def free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[RobotActor]) -> dict[str, Any]:
+    """The contents of metrics.json."""
+    m = outcome.metrics
+    moves = dict(sorted(outcome.truth.moves.items()))
+    steps = [s for r in robots for s in r.step_seconds]
+    return {
+        "area_mapped": m["area_mapped"],
+        "avg_map_error": m["avg_map_error"],
+        "avg_position_error_cells": m["avg_position_error_cells"],
+        "occupancy_agreement": m["occupancy_agreement"],
+        "mapped_cells": int(m["mapped_cells"]),
+        "moves": sum(moves.values()),
+        "moves_per_robot": moves,
+        "iterations": outcome.ticks,
+        "local_maps_submitted": outcome.summary.submissions,
+        "local_maps_accepted": outcome.summary.accepted,
+        "local_maps_refused": outcome.summary.refused,
+        "revenue": dict(sorted(outcome.summary.revenue.items())),
+        "map_sha256": outcome.summary.map_sha256,
+        "wall_s": outcome.wall_s,
+        "ticks_per_s": outcome.ticks / max(sum(outcome.tick_seconds), 1e-9),
+        "robot_step_ms_mean": 1000.0 * float(np.mean(steps)) if steps else 0.0,
+        "profit_offloaded": sum(r.offloaded for r in robots),
+        "profit_local": sum(r.computed_locally for r in robots),
+        "stop_reason": outcome.stop_reason,
+        "config": cfg.as_dict(),
+    }
+
+
+async def _run_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> None:
+    """Start actors and wait until each has declared its keys (or raise if one failed)."""
+    loop = asyncio.get_running_loop()
+    for actor in actors:
+        task = loop.create_task(actor.run(), name=f"{actor.kind}/{actor.id}")
+        tasks.append(task)
+        started = loop.create_task(actor.started.wait())
+        done, _ = await asyncio.wait({started, task}, return_when=asyncio.FIRST_COMPLETED)
+        if started not in done:
+            started.cancel()
+            error = task.exception() if not task.cancelled() else None
+            raise RuntimeError(f"actor {task.get_name()} failed to start: {error}") from error
+
+
+async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, float]], None] | None = None,
+                      on_live: Callable[[str], None] | None = None) -> MissionResult:
+    """Run one simulated mission on the embedded default and write its outputs."""
+    started = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    floor = floor_from_spec(cfg.floor, rng)
+    robot_toml = cfg.robot_file.read_text(encoding="utf-8")
+    motion = parse_robot_file(robot_toml, source=str(cfg.robot_file))
+    robot_ids = [f"r{i + 1}" for i in range(cfg.robots)]
+    world_state = WorldState.create(floor, motion, robot_ids, seed=cfg.seed)
+    geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    router = zenoh.open(router_config(endpoint))
+    buses: list[Bus] = []
+    actors: list[Actor] = []
+    tasks: list[asyncio.Task[None]] = []
+    recording = None
+    try:
+        def bus(name: str) -> Bus:
+            b = Bus.open(client_config(endpoint), mission=cfg.mission, name=name)
+            buses.append(b)
+            return b
+
+        services: list[Actor] = [
+            WorldActor(bus("world"), world_state, lockstep=True),
+            MapAggregator(bus("map-aggregator"), MapStore(geometry, cfg.economy), lockstep=True),
+        ]
+        services += [Worker(bus(f"worker/w{i + 1}"), f"w{i + 1}") for i in range(cfg.workers)]
+        if cfg.record or cfg.live:
+            target = RecordingTarget(save_path=cfg.out / "recording.rrd" if cfg.record else None, live=cfg.live,
+                                     web_port=0, grpc_port=0)
+            recording = open_recording(target, recording_id=f"{cfg.mission}-seed{cfg.seed}")
+            if recording.live_url and on_live:
+                on_live(recording.live_url)
+            services.append(Recorder(bus("recorder"), recording, env_cells=floor.size_cells, cell_m=floor.cell_m,
+                                     map_every=cfg.map_every, log_scans=cfg.log_scans))
+        actors += services
+        await _run_actors(services, tasks)
+        robots = []
+        for rid in robot_ids:
+            robot_bus = bus(rid)
+            robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
+                                     RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
+                                                 lockstep=True, use_workers=cfg.workers > 0)))
+        actors += robots
+        await _run_actors(robots, tasks)
+        conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
+                              committers=["world", "map-aggregator"], error_scale=cfg.emax,
+                              env_cells=floor.size_cells, metrics_every=cfg.metrics_every, progress=progress)
+        actors.append(conductor)
+        await _run_actors([conductor], tasks)
+        outcome = await _await_outcome(conductor, tasks)
+        report = build_report(cfg, outcome, robots)
+        report["wall_s"] = time.perf_counter() - started
+        (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        return MissionResult(config=cfg, outcome=outcome, report=report,
+                             live_url=recording.live_url if recording else None)
+    finally:
+        for actor in reversed(actors):
+            actor.stop()
+        if tasks:
+            results = await asyncio.gather(*tasks, return_exceptions=True)
+            for task, result in zip(tasks, results):
+                if isinstance(result, BaseException) and not isinstance(result, asyncio.CancelledError):
+                    log.error("actor %s ended with %r", task.get_name(), result)
+        for b in buses:
+            b.close()  # idempotent; covers actors that never ran
+        if recording is not None:
+            recording.close()
+        router.close()
+
+
+async def _await_outcome(conductor: Conductor, tasks: list[asyncio.Task[None]]) -> MissionOutcome:
+    """The conductor's outcome, or the failure of any actor that ended early."""
+    while True:
+        done, _ = await asyncio.wait([conductor.outcome, *[t for t in tasks if not t.done()]],
+                                     return_when=asyncio.FIRST_COMPLETED)
+        if conductor.outcome.done():
+            return conductor.outcome.result()
+        for task in done:
+            if isinstance(task, asyncio.Task):
+                error = task.exception() if not task.cancelled() else None
+                raise RuntimeError(f"actor {task.get_name()} stopped during the mission") from error

@@ -1,0 +1,36 @@
+"""The robot's hardware interface (4.2.1): the same robot code runs over a
+simulated or a real driver. A driver reports what the sensors saw and carries
+out moves; it publishes its readings on the robot's sensor keys."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+from robot_core.geometry import Pose
+from robot_core.motion import Move
+from schemas.robot import CompassReading, FootprintScan, OdometryReading
+
+
+@dataclass(frozen=True)
+class Readings:
+    """Everything the sensors report in one iteration."""
+
+    scan: FootprintScan
+    compass: CompassReading
+    odometry: OdometryReading
+
+
+class Driver(Protocol):
+    async def start(self) -> tuple[Pose, int, float]:
+        """Connect; return the known start pose, the environment side [cells] and the cell size [m]."""
+
+    async def sense(self, tick: int) -> Readings:
+        """Capture at the current pose."""
+
+    async def act(self, tick: int, move: Move) -> None:
+        """Carry out one move (in lockstep it takes effect at the barrier)."""
+
+
+class DriverError(Exception):
+    """The driver could not sense or act."""

@@ -1,0 +1,51 @@
+"""The simulated driver: asks the world actor over the bus (4.2.1).
+
+It reads exactly what a real driver would (a footprint scan, a compass heading,
+the odometry of the last move with a bumper flag), never the true pose, and
+publishes the readings on ``robots/{rid}/sensors/*`` for the recorder.
+"""
+
+from __future__ import annotations
+
+from agents.runtime import keys
+from agents.runtime.bus import Bus, BusError
+from drivers.base import DriverError, Readings
+from robot_core.geometry import Pose
+from robot_core.motion import Move
+from schemas.common import Ack
+from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest
+
+
+class SimDriver:
+    def __init__(self, bus: Bus, rid: str, *, timeout_s: float = 5.0) -> None:
+        self.bus = bus
+        self.rid = rid
+        self.timeout_s = timeout_s
+
+    async def start(self) -> tuple[Pose, int, float]:
+        try:
+            reply = await self.bus.ask(keys.WORLD_SPAWN, SpawnRequest(rid=self.rid), expected=SpawnReply,
+                                       timeout_s=self.timeout_s)
+        except BusError as exc:
+            raise DriverError(f"{self.rid}: the world did not spawn the robot: {exc}") from exc
+        p = reply.pose
+        return Pose(p.x_m, p.y_m, p.theta_rad), reply.env_cells, reply.cell_m
+
+    async def sense(self, tick: int) -> Readings:
+        try:
+            reply = await self.bus.ask(keys.WORLD_CAPTURE, CaptureRequest(rid=self.rid, tick=tick),
+                                       expected=CaptureReply, timeout_s=self.timeout_s)
+        except BusError as exc:
+            raise DriverError(f"{self.rid}: capture failed: {exc}") from exc
+        self.bus.publish(keys.robot_sensor(self.rid, "footprint"), reply.scan)
+        self.bus.publish(keys.robot_sensor(self.rid, "compass"), reply.compass)
+        self.bus.publish(keys.robot_sensor(self.rid, "odometry"), reply.odometry)
+        return Readings(scan=reply.scan, compass=reply.compass, odometry=reply.odometry)
+
+    async def act(self, tick: int, move: Move) -> None:
+        request = MoveRequest(rid=self.rid, tick=tick, kind=move.kind, direction=move.direction,
+                              burst_us=move.burst_us)
+        try:
+            await self.bus.ask(keys.WORLD_MOVE, request, expected=Ack, timeout_s=self.timeout_s)
+        except BusError as exc:
+            raise DriverError(f"{self.rid}: move failed: {exc}") from exc

@@ -1,0 +1,181 @@
+"""The behaviour plug-in interface and its registry (2.2.2, fig. 2.1).
+
+A behaviour implements ``calculate_profit`` (pure: one serialisable request in,
+one reply out, so a worker can run it), ``adopt``, ``check_state``,
+``next_move`` (the thesis's implementBehaviour), ``handle_success`` and
+``handle_failure``. High-level behaviours are adopted for profit, one at a
+time; low-level ones are pushed above them out of necessity (``triggered``).
+The registry refuses duplicate names and also discovers behaviours from the
+entry-point group ``agora.behaviours``.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from importlib import metadata
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from robot_core.geometry import Pose
+from robot_core.local_map import LocalMap
+from robot_core.motion import MotionParams, Move
+from schemas.common import PoseData
+from schemas.compute import Economy, NavigationData, ProfitData, ProfitReply, ProfitRequest
+
+ENTRY_POINT_GROUP = "agora.behaviours"
+
+
+class Outcome(enum.Enum):
+    """What check_state found."""
+
+    CONTINUE = "continue"
+    SUCCESS = "success"
+    FAILURE = "failure"
+
+
+class StackOp(enum.Enum):
+    """What to do with the stack after success or failure (fig. 2.2)."""
+
+    POP = "pop"
+    CLEAR = "clear"
+
+
+@dataclass(frozen=True)
+class Check:
+    """Outcome of check_state with a message for the log."""
+
+    outcome: Outcome
+    message: str = ""
+
+
+CONTINUE = Check(Outcome.CONTINUE)
+
+
+@dataclass
+class StackEntry:
+    """One adopted behaviour's state on the behaviour stack."""
+
+    name: str
+    adopted_tick: int
+    profit: ProfitData = field(default_factory=ProfitData)
+    navigation: NavigationData = field(default_factory=NavigationData)
+    target: tuple[int, int] | None = None
+    local_index: tuple[int, int] | None = None
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class RobotContext:
+    """A snapshot of what the robot knows this iteration; behaviours read only this."""
+
+    rid: str
+    tick: int
+    pose: Pose
+    cov_xy_m2: np.ndarray
+    error_cells2: float
+    battery: float
+    local_map: LocalMap
+    motion: MotionParams
+    robot_toml: str
+    economy: Economy
+    others_m: list[tuple[str, float, float]] = field(default_factory=list)
+    contact: bool = False
+    explored_threshold: float = 0.9
+    memory: dict[str, Any] = field(default_factory=dict)
+    """Behaviours' notes that outlive a stack entry; owned by the robot, kept across iterations."""
+
+    def profit_request(self, behaviour: str) -> ProfitRequest:
+        """The serialisable input of calculate_profit (4.2.2)."""
+        g = self.local_map.geometry
+        return ProfitRequest(
+            behaviour=behaviour, rid=self.rid,
+            pose=_pose_data(self.pose), cov_xy_m2=np.asarray(self.cov_xy_m2, dtype=np.float64),
+            battery=float(min(max(self.battery, 0.0), 1.0)), local_index=tuple(self.local_map.index),
+            local_cells=self.local_map.grid, robot_toml=self.robot_toml,
+            others_m=[(x, y) for _, x, y in self.others_m], economy=self.economy,
+            geometry=(g.env_cells, g.local_cells, g.step_cells, g.target_cells, g.cell_m),
+            explored_threshold=self.explored_threshold,
+        )
+
+
+def _pose_data(pose: Pose) -> PoseData:
+    return PoseData(x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad)
+
+
+class Behaviour:
+    """Base class: a behaviour that does nothing and never ends."""
+
+    name: ClassVar[str] = ""
+    level: ClassVar[Literal["high", "low"]] = "high"
+    profit_centric: ClassVar[bool] = False
+    """True if adopted for profit (it answers calculate_profit)."""
+
+    def profit_request(self, ctx: RobotContext) -> ProfitRequest:
+        """The serialisable input of this behaviour's calculate_profit."""
+        return ctx.profit_request(self.name)
+
+    def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
+        """Pure: the best option and its utility. Non-profit-centric behaviours earn nothing."""
+        return ProfitReply(behaviour=self.name, utility=0.0)
+
+    def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
+        """The state to push when this behaviour is adopted."""
+        entry = StackEntry(name=self.name, adopted_tick=ctx.tick, local_index=tuple(ctx.local_map.index))
+        if reply is not None:
+            entry.profit, entry.navigation, entry.target = reply.profit, reply.navigation, reply.target
+        return entry
+
+    def triggered(self, ctx: RobotContext) -> bool:
+        """Low-level behaviours: must this behaviour take over now?"""
+        return False
+
+    def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        return CONTINUE
+
+    def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
+        """The move to make this iteration (implementBehaviour), or None to stay."""
+        return None
+
+    def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        return StackOp.POP
+
+    def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        return StackOp.POP
+
+
+class BehaviourRegistry:
+    """Behaviour classes by name; duplicate names are refused."""
+
+    def __init__(self) -> None:
+        self._classes: dict[str, type[Behaviour]] = {}
+
+    def register(self, cls: type[Behaviour]) -> type[Behaviour]:
+        if not cls.name:
+            raise ValueError(f"{cls.__name__} has no behaviour name")
+        existing = self._classes.get(cls.name)
+        if existing is not None and existing is not cls:
+            raise ValueError(f"behaviour {cls.name!r} is already registered by {existing.__module__}")
+        self._classes[cls.name] = cls
+        return cls
+
+    def discover(self, group: str = ENTRY_POINT_GROUP) -> list[str]:
+        """Register the behaviours that installed packages advertise; returns their names."""
+        found = []
+        for entry_point in metadata.entry_points(group=group):
+            cls = entry_point.load()
+            if not (isinstance(cls, type) and issubclass(cls, Behaviour)):
+                raise ValueError(f"entry point {entry_point.name!r} is not a Behaviour subclass")
+            self.register(cls)
+            found.append(cls.name)
+        return found
+
+    def names(self) -> list[str]:
+        return sorted(self._classes)
+
+    def create(self, name: str) -> Behaviour:
+        try:
+            return self._classes[name]()
+        except KeyError:
+            raise ValueError(f"unknown behaviour {name!r}; known: {self.names()}") from None

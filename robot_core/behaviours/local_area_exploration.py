@@ -1,0 +1,215 @@
+"""LOCAL_AREA_EXPLORATION (4.2.4): explore the 14×14-cell targets of the local map.
+
+calculate_profit looks at every target of the robot's local map that is not yet
+explored (mapped fraction below the threshold, 0.9), plans the moves that bring
+the camera's view centre onto it, and rates it:
+
+- gross: the Map Aggregator's revenue km·m·(1 − e′/emax) for the m cells
+  still unmapped in the camera footprint from the pose the plan ends at, at the
+  error e′ expected on arrival;
+- probability of success: 1 if this robot is the nearest to the target,
+  otherwise the ratio of the nearest other robot's distance to its own (each
+  robot assumes the nearest robot will take the target);
+- resources: ke·(e′ − e) + kb·(battery used) + kt·(iterations).
+
+The target with the best utility wins. The function is pure over its
+ProfitRequest, so a worker computes exactly what the robot would.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from robot_core.cells import is_mapped, is_occupied
+from robot_core.estimation import move_covariance
+from robot_core.economy import map_revenue, profit_data, utility
+from robot_core.geometry import Pose, error_magnitude_cells2, propagate_covariance
+from robot_core.local_map import LocalMap, MapGeometry
+from robot_core.motion import MotionParams, Move, parse_robot_file
+from robot_core.planning.clearance import move_is_clear
+from robot_core.planning.simple import plan_view, view_centre
+from robot_core.view import footprint_rays, unmapped_in_view
+from schemas.common import PoseData
+from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+
+LEEWAY_M = 0.15
+"""How close the view centre must come to a target's centre."""
+MIN_NEW_CELLS = 10
+"""Targets where one view would map fewer new cells are not worth a move."""
+MAX_ITERATIONS = 12
+"""Give up a target after this many iterations."""
+FAILED_MEMORY_TICKS = 60
+"""A target the robot failed to explore is not offered again for this many iterations."""
+MEMORY_KEY = "local_area_exploration.failed"
+
+
+@lru_cache(maxsize=8)
+def motion_from_text(robot_toml: str) -> MotionParams:
+    """Parse a robot file once per distinct text (pure, so caching is safe)."""
+    return parse_robot_file(robot_toml)
+
+
+def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], poses: tuple[Pose, ...],
+                         motion: MotionParams) -> np.ndarray:
+    """Covariance after a sequence of planned moves (eq. 2.5), heading from the compass."""
+    headings = [pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
+    for move, heading in zip(moves, headings):
+        cov = propagate_covariance(cov, distance_m=abs(motion.calibration(move).delta_fwd_m),
+                                   heading_rad=heading, move_cov=move_covariance(motion, move))
+    return cov
+
+
+def battery_fraction(moves: tuple[Move, ...], motion: MotionParams, *, idle_steps: int) -> float:
+    """Fraction of a full battery the moves and idle iterations use."""
+    energy = sum(motion.battery_rotation_j if m.kind == "rotate" else motion.battery_forward_j for m in moves)
+    energy += idle_steps * motion.battery_idle_j
+    return energy / motion.battery_capacity_j
+
+
+def success_probability(target_m: tuple[float, float], pose: Pose, others_m: list[tuple[float, float]]) -> float:
+    own = math.hypot(target_m[0] - pose.x_m, target_m[1] - pose.y_m)
+    if not others_m:
+        return 1.0
+    nearest = min(math.hypot(target_m[0] - x, target_m[1] - y) for x, y in others_m)
+    if nearest >= own:
+        return 1.0
+    return nearest / max(own, 1e-9)
+
+
+class LocalAreaExploration(Behaviour):
+    name = "LOCAL_AREA_EXPLORATION"
+    level = "high"
+    profit_centric = True
+
+    def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
+        geometry = MapGeometry(*request.geometry)
+        motion = motion_from_text(request.robot_toml)
+        economy = request.economy
+        pose = Pose(request.pose.x_m, request.pose.y_m, request.pose.theta_rad)
+        local = LocalMap.from_base(geometry, tuple(request.local_index), request.local_cells)
+        e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
+        view_rays = footprint_rays(motion.camera_near_m, motion.camera_far_m, motion.camera_fov_rad,
+                                   geometry.cell_m)
+        stats = local.target_stats()
+        n, t = geometry.targets_per_axis, geometry.target_cells
+        unmapped = (~is_mapped(local.grid)).reshape(n, t, n, t).sum(axis=(1, 3))
+
+        def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
+            return move_is_clear(local, start, end, radius_m=motion.body_radius_m)
+
+        excluded = {tuple(t) for t in request.excluded_targets}
+        best: tuple[float, ProfitReply] | None = None
+        evaluated = 0
+        for tj in range(n):
+            for ti in range(n):
+                if stats[tj, ti] >= request.explored_threshold:
+                    continue
+                if unmapped[tj, ti] < MIN_NEW_CELLS or (*local.index, ti, tj) in excluded:
+                    continue
+                evaluated += 1
+                target_m = geometry.target_centre_m(local.index, (ti, tj))
+                plan = plan_view(pose, target_m, motion, leeway_m=LEEWAY_M, is_clear=is_clear)
+                if plan is None or not plan.moves:
+                    # No plan, or the view from here: that was captured at the start of this iteration.
+                    continue
+                new_cells = float(unmapped_in_view(local, plan.final_pose or pose, view_rays))
+                if new_cells < MIN_NEW_CELLS:
+                    continue
+                cov = predicted_covariance(request.cov_xy_m2, pose, plan.moves, plan.poses, motion)
+                e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
+                if e1 > economy.emax:
+                    continue
+                ticks = len(plan.moves) + 1
+                profit = profit_data(
+                    gross=map_revenue(new_cells, e1, km=economy.km, emax=economy.emax),
+                    probability=success_probability(target_m, pose, list(request.others_m)),
+                    delta_error_cells2=e1 - e0,
+                    delta_battery=battery_fraction(plan.moves, motion, idle_steps=ticks),
+                    ticks=ticks, economy=economy)
+                value = utility(profit)
+                if best is not None and value <= best[0]:
+                    continue
+                final = plan.final_pose or pose
+                navigation = NavigationData(
+                    destination=PoseData(x_m=final.x_m, y_m=final.y_m, theta_rad=final.theta_rad),
+                    target_point=target_m, navigation_type="simple", leeway_m=LEEWAY_M)
+                best = (value, ProfitReply(behaviour=self.name, utility=value, profit=profit,
+                                           navigation=navigation, target=(ti, tj),
+                                           extra={"planned_moves": float(len(plan.moves)),
+                                                  "expected_error_cells2": e1}))
+        if best is None or best[0] <= 0.0:
+            return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
+        reply = best[1]
+        return ProfitReply(behaviour=reply.behaviour, utility=reply.utility, profit=reply.profit,
+                           navigation=reply.navigation, target=reply.target, evaluated=evaluated,
+                           extra=reply.extra)
+
+    # ------------------------------------------------------------ execution
+
+    def _target_fraction(self, ctx: RobotContext, entry: StackEntry) -> tuple[float, bool]:
+        """Mapped fraction of the target and whether an obstacle was seen in it."""
+        geometry = ctx.local_map.geometry
+        assert entry.target is not None and entry.local_index is not None
+        ix0, iy0 = geometry.target_origin_cells(entry.local_index, entry.target)
+        mx0, my0 = geometry.origin_cells(ctx.local_map.index)
+        t = geometry.target_cells
+        lx, ly = ix0 - mx0, iy0 - my0
+        side = geometry.local_cells
+        if lx < 0 or ly < 0 or lx + t > side or ly + t > side:
+            return 0.0, False  # the target left the local map: judged by the view test below
+        block = ctx.local_map.grid[ly:ly + t, lx:lx + t]
+        return float(is_mapped(block).mean()), bool(is_occupied(block).any())
+
+    def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
+        entry = super().adopt(ctx, reply)
+        if entry.target is not None:
+            entry.data["fraction_at_adoption"] = self._target_fraction(ctx, entry)[0]
+        return entry
+
+    def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        if entry.target is None or entry.navigation.target_point is None:
+            return Check(Outcome.FAILURE, "no target")
+        fraction, blocked = self._target_fraction(ctx, entry)
+        if fraction >= ctx.explored_threshold:
+            return Check(Outcome.SUCCESS, f"target mapped {fraction:.2f}")
+        if entry.data.get("viewed"):
+            # One view from the planned pose is what was paid for: done, or blocked.
+            if blocked or fraction > entry.data.get("fraction_at_adoption", 0.0):
+                return Check(Outcome.SUCCESS, f"viewed, target mapped {fraction:.2f}")
+            return Check(Outcome.FAILURE, "viewed but nothing new was mapped")
+        if ctx.tick - entry.adopted_tick > MAX_ITERATIONS:
+            return Check(Outcome.FAILURE, "too many iterations")
+        return CONTINUE
+
+    def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
+        target_m = entry.navigation.target_point
+        assert target_m is not None
+
+        def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
+            return move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m)
+
+        plan = plan_view(ctx.pose, target_m, ctx.motion, leeway_m=LEEWAY_M, is_clear=is_clear)
+        if plan is None:
+            entry.data["viewed"] = True  # cannot do better from here; judge what was seen
+            return None
+        if not plan.moves:
+            cx, cy = view_centre(ctx.pose, ctx.motion)
+            entry.data["viewed"] = math.hypot(cx - target_m[0], cy - target_m[1]) <= LEEWAY_M
+            return None
+        return plan.moves[0]
+
+    def profit_request(self, ctx: RobotContext) -> ProfitRequest:
+        failed: dict[tuple[int, int, int, int], int] = ctx.memory.setdefault(MEMORY_KEY, {})
+        for key in [k for k, tick in failed.items() if ctx.tick - tick > FAILED_MEMORY_TICKS]:
+            del failed[key]
+        return dataclasses.replace(ctx.profit_request(self.name), excluded_targets=sorted(failed))
+
+    def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        if entry.target is not None and entry.local_index is not None:
+            ctx.memory.setdefault(MEMORY_KEY, {})[(*entry.local_index, *entry.target)] = ctx.tick
+        return StackOp.POP

@@ -1,0 +1,127 @@
+"""Behaviour control: the behaviour stack and its management (2.2.2, fig. 2.2).
+
+One high-level behaviour at a time (AVAILABLE at the bottom); low-level
+behaviours are pushed above it when they are triggered and popped when they
+finish, resuming what was below. On success or failure the top behaviour
+decides whether to pop or to clear the stack back to AVAILABLE. When the robot
+is AVAILABLE it evaluates every profit-centric behaviour and adopts the one
+with the best utility, if any is positive.
+
+The control layer holds no behaviour-specific logic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from robot_core.behaviours.base import Behaviour, BehaviourRegistry, Outcome, RobotContext, StackEntry, StackOp
+from robot_core.motion import Move
+from schemas.compute import ProfitReply, ProfitRequest
+
+AVAILABLE = "AVAILABLE"
+
+
+@dataclass
+class Event:
+    """Something the control did, for the log and the recorder."""
+
+    tick: int
+    kind: str  # adopt | push | success | failure | clear
+    behaviour: str
+    message: str = ""
+
+
+@dataclass
+class BehaviourControl:
+    """The behaviour stack of one robot."""
+
+    registry: BehaviourRegistry
+    enabled: list[str]
+    stack: list[StackEntry] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+    _instances: dict[str, Behaviour] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if AVAILABLE not in self.enabled:
+            self.enabled = [AVAILABLE, *self.enabled]
+        for name in self.enabled:
+            self._instances[name] = self.registry.create(name)
+        self.stack = [StackEntry(name=AVAILABLE, adopted_tick=0)]
+
+    def behaviour(self, name: str) -> Behaviour:
+        return self._instances[name]
+
+    @property
+    def top(self) -> StackEntry:
+        return self.stack[-1]
+
+    @property
+    def current_high_level(self) -> StackEntry:
+        for entry in reversed(self.stack):
+            if self._instances[entry.name].level == "high":
+                return entry
+        return self.stack[0]
+
+    def _log(self, ctx: RobotContext, kind: str, name: str, message: str = "") -> None:
+        self.events.append(Event(tick=ctx.tick, kind=kind, behaviour=name, message=message))
+        del self.events[:-200]  # a bounded log
+
+    def _finish(self, ctx: RobotContext, op: StackOp, kind: str, message: str) -> None:
+        entry = self.stack[-1]
+        self._log(ctx, kind, entry.name, message)
+        if op is StackOp.CLEAR:
+            self.stack = [self.stack[0]]
+            self._log(ctx, "clear", AVAILABLE)
+        elif len(self.stack) > 1:
+            self.stack.pop()
+
+    def process(self, ctx: RobotContext) -> None:
+        """checkState of the top behaviour, then success / failure / necessary behaviours."""
+        if ctx.contact and len(self.stack) > 1:
+            behaviour = self._instances[self.top.name]
+            self._finish(ctx, behaviour.handle_failure(ctx, self.top), "failure", "contact")
+        while len(self.stack) > 1:
+            entry = self.top
+            behaviour = self._instances[entry.name]
+            check = behaviour.check_state(ctx, entry)
+            if check.outcome is Outcome.SUCCESS:
+                self._finish(ctx, behaviour.handle_success(ctx, entry), "success", check.message)
+            elif check.outcome is Outcome.FAILURE:
+                self._finish(ctx, behaviour.handle_failure(ctx, entry), "failure", check.message)
+            else:
+                break
+        on_stack = {entry.name for entry in self.stack}
+        for name in self.enabled:
+            behaviour = self._instances[name]
+            if behaviour.level == "low" and name not in on_stack and behaviour.triggered(ctx):
+                self.stack.append(behaviour.adopt(ctx, None))
+                self._log(ctx, "push", name)
+                break
+
+    def needs_evaluation(self) -> bool:
+        """True when the robot is AVAILABLE and should look for something profitable."""
+        return len(self.stack) == 1
+
+    def profit_requests(self, ctx: RobotContext) -> list[ProfitRequest]:
+        """One request per enabled profit-centric behaviour (evaluateBehaviours)."""
+        return [self._instances[name].profit_request(ctx) for name in self.enabled
+                if self._instances[name].profit_centric]
+
+    def evaluate_locally(self, request: ProfitRequest) -> ProfitReply:
+        return self._instances[request.behaviour].calculate_profit(request)
+
+    def choose(self, ctx: RobotContext, replies: list[ProfitReply]) -> ProfitReply | None:
+        """Adopt the reply with the best positive utility (ties: the first enabled behaviour)."""
+        best = None
+        for reply in replies:
+            if reply.utility > 0.0 and (best is None or reply.utility > best.utility):
+                best = reply
+        if best is not None:
+            self.stack.append(self._instances[best.behaviour].adopt(ctx, best))
+            self._log(ctx, "adopt", best.behaviour, f"utility {best.utility:.3f}")
+        return best
+
+    def act(self, ctx: RobotContext) -> Move | None:
+        """The top behaviour's move for this iteration (implementBehaviour)."""
+        entry = self.top
+        return self._instances[entry.name].next_move(ctx, entry)

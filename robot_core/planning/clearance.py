@@ -1,0 +1,37 @@
+"""Is a straight move safe on what the robot knows? (2.2.4: Bresenham checks).
+
+A robot only drives over terrain it knows: no cell within its body radius of
+the path may be known occupied or undetermined, the cells must lie in its local
+map, and the destination cell itself must be known free.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robot_core.bresenham import line_cells
+from robot_core.cells import UNDETERMINED, is_free, is_occupied
+from robot_core.local_map import LocalMap
+
+
+def move_is_clear(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[float, float], *,
+                  radius_m: float) -> bool:
+    """True if a body of ``radius_m`` can drive from start to end on known terrain."""
+    geometry = local_map.geometry
+    ix0, iy0 = local_map.geometry.origin_cells(local_map.index)
+    sx, sy = geometry.cell_of(*start_m)
+    ex, ey = geometry.cell_of(*end_m)
+    line = line_cells(sx - ix0, sy - iy0, ex - ix0, ey - iy0)
+    radius = int(np.ceil(radius_m / geometry.cell_m))
+    span = np.arange(-radius, radius + 1)
+    dx, dy = np.meshgrid(span, span, indexing="xy")
+    disc = np.column_stack([dx.ravel(), dy.ravel()])[(dx.ravel() ** 2 + dy.ravel() ** 2) <= radius * radius]
+    band = (line[:, None, :] + disc[None, :, :]).reshape(-1, 2)
+    side = geometry.local_cells
+    if np.any((band < 0) | (band >= side)):
+        return False
+    values = local_map.grid[band[:, 1], band[:, 0]]
+    if np.any(is_occupied(values)) or np.any(values == UNDETERMINED):
+        return False
+    lx, ly = ex - ix0, ey - iy0
+    return bool(is_free(local_map.grid[ly, lx]))

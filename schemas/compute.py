@@ -1,0 +1,86 @@
+"""Offloadable computation (4.2.2): a profit request is one serialisable value,
+its reply another, so a worker's answer is bit-identical to the local one."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.codec import message, spec
+from schemas.common import PoseData
+
+
+@message
+@dataclass(frozen=True)
+class Economy:
+    """Market parameters of a mission (2.2.1, 3.2.2, 4.2.4)."""
+
+    km: float = spec("map revenue per cell", lo=0.0, default=1.0)
+    emax: float = spec("maximum error magnitude the aggregator pays for [cells^2]", lo=1e-6, default=40.0)
+    ke: float = spec("cost per cells^2 of added error", lo=0.0, default=2.0)
+    kb: float = spec("cost per unit of battery fraction", lo=0.0, default=50.0)
+    kt: float = spec("cost per tick of time", lo=0.0, default=1.0)
+
+
+@message
+@dataclass(frozen=True)
+class ProfitData:
+    """Fig. 2.1 ProfitData: what a behaviour expects to earn and spend."""
+
+    gross_profit: float = spec("expected revenue", default=0.0)
+    profit_to_attribute: float = spec("share owed to others (expenditure s)", default=0.0)
+    resource_cost: float = spec("total resources r = error + battery + time costs", default=0.0)
+    time_cost: float = spec("cost of time", default=0.0)
+    localisation_error_cost: float = spec("cost of added localisation error", default=0.0)
+    battery_cost: float = spec("cost of battery", default=0.0)
+    probability_of_success: float = spec("chance to reach the goal", lo=0.0, hi=1.0, default=1.0)
+
+
+@message
+@dataclass(frozen=True)
+class NavigationData:
+    """Fig. 2.1 NavigationData: where to go and how."""
+
+    destination: PoseData | None = spec("pose to reach, if any", default=None)
+    target_point: tuple[float, float] | None = spec("point to observe [m]", default=None)
+    navigation_type: str = spec("planner to use: 'simple', 'accurate' or 'hill_climbing'", default="simple")
+    leeway_m: float = spec("how close the view centre must get to the target [m]", lo=0.0, default=0.07)
+
+
+@message
+@dataclass(frozen=True)
+class ProfitRequest:
+    """Everything a behaviour's calculate_profit needs, and nothing else."""
+
+    behaviour: str = spec("behaviour name, e.g. LOCAL_AREA_EXPLORATION")
+    rid: str = spec("asking robot")
+    pose: PoseData = spec("estimated pose")
+    cov_xy_m2: np.ndarray = spec("2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2))
+    battery: float = spec("remaining battery fraction", lo=0.0, hi=1.0)
+    local_index: tuple[int, int] = spec("index of the robot's local map")
+    local_cells: np.ndarray = spec("the robot's local map", dtype="|u1", shape=(None, None))
+    robot_toml: str = spec("the robot file (motion calibration, camera, battery) as TOML text")
+    others_m: list[tuple[float, float]] = spec("other robots' estimated positions [m]", default_factory=list)
+    economy: Economy = spec("market parameters", default_factory=Economy)
+    geometry: tuple[int, int, int, int, float] = spec(
+        "(env_cells, local_cells, step_cells, target_cells, cell_m)", default=(504, 84, 28, 14, 0.02))
+    excluded_targets: list[tuple[int, int, int, int]] = spec(
+        "targets (i, j, ti, tj) the robot recently failed to explore; not offered again", default_factory=list)
+    explored_threshold: float = spec("fraction mapped at which a target counts as explored", lo=0.0, hi=1.0,
+                                     default=0.9)
+
+
+@message
+@dataclass(frozen=True)
+class ProfitReply:
+    """The best option a behaviour found, with its utility (profit / resources)."""
+
+    behaviour: str = spec("behaviour name")
+    utility: float = spec("net profit / resources; 0 if nothing is worth doing")
+    profit: ProfitData = spec("profit data of the best option", default_factory=ProfitData)
+    navigation: NavigationData = spec("navigation data of the best option", default_factory=NavigationData)
+    target: tuple[int, int] | None = spec("chosen target (ti, tj) in the local map", default=None)
+    evaluated: int = spec("options evaluated", lo=0, default=0)
+    worker: str = spec("who computed it ('' = the robot itself)", default="")
+    extra: dict[str, float] = field(default_factory=dict, metadata={"doc": "behaviour-specific figures"})

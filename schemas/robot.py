@@ -1,0 +1,76 @@
+"""What robots publish about themselves: state and driver readings."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.codec import message, spec
+from schemas.common import PoseData
+
+
+@message
+@dataclass(frozen=True)
+class RobotState:
+    """A robot's own view of itself, published every iteration (2.2.3)."""
+
+    rid: str = spec("robot id")
+    tick: int = spec("iteration number", lo=0)
+    pose: PoseData = spec("estimated pose (dead reckoning)")
+    cov_xy_m2: np.ndarray = spec("2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2))
+    error_cells2: float = spec("error magnitude: 1-sigma ellipse area / pi [cells^2]", lo=0.0)
+    behaviour: str = spec("current behaviour at the top of the stack")
+    target: tuple[float, float] | None = spec("current target point [m], if any", default=None)
+    is_at_destination: bool = spec("standing at its destination", default=False)
+    coalition: str | None = spec("coalition id, if in one", default=None)
+    battery: float = spec("remaining battery fraction", lo=0.0, hi=1.0, default=1.0)
+    revenue: float = spec("revenue earned so far", default=0.0)
+    moves: int = spec("moves made so far", lo=0, default=0)
+    stopped: bool = spec("the robot has stopped for good", default=False)
+    stop_reason: str = spec("why it stopped", default="")
+
+
+@message
+@dataclass(frozen=True)
+class TruePose:
+    """Ground truth for metrics and viewing only; robots never read it."""
+
+    rid: str = spec("robot id")
+    tick: int = spec("tick", lo=0)
+    pose: PoseData = spec("true pose")
+
+
+@message
+@dataclass(frozen=True)
+class FootprintScan:
+    """One reading of the ideal footprint sensor, in the robot frame."""
+
+    rid: str = spec("robot id")
+    tick: int = spec("tick", lo=0)
+    scan_id: int = spec("unique scan id", lo=0)
+    points_robot_m: np.ndarray = spec("(N,2) sample points, x forward, y left [m]", dtype="<f4", shape=(None, 2))
+    occupied: np.ndarray = spec("(N,) occupancy of each point", dtype="|b1", shape=(None,))
+
+
+@message
+@dataclass(frozen=True)
+class CompassReading:
+    """A heading from the compass."""
+
+    rid: str = spec("robot id")
+    tick: int = spec("tick", lo=0)
+    theta_rad: float = spec("measured heading [rad]", lo=-7.0, hi=7.0)
+
+
+@message
+@dataclass(frozen=True)
+class OdometryReading:
+    """What the motors were told to do in the last move."""
+
+    rid: str = spec("robot id")
+    tick: int = spec("tick", lo=0)
+    kind: str = spec("'rotate', 'forward' or 'none'")
+    direction: int = spec("+1 left, -1 right, 0 forward", lo=-1, hi=1)
+    burst_us: int = spec("forward motor burst [us]", lo=0)
+    contact: bool = spec("the bumper touched something", default=False)

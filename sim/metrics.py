@@ -1,0 +1,42 @@
+"""Ground-truth metrics of a simulated mission (the figures of tables 4.2–5.6).
+
+- ``area_mapped``: fraction of the environment's cells that are mapped, as the
+  thesis reports it (1 robot ≈ 0.09 of its 504² floor in table 4.5);
+- ``avg_map_error``: mean error magnitude encoded in the mapped cells [cells²];
+- ``avg_position_error_cells``: mean distance between the true and the
+  estimated pose of the scans the aggregator accepted [cells];
+- ``occupancy_agreement``: fraction of mapped cells whose occupied/free state
+  matches the ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robot_core.cells import decode_error, is_mapped, is_occupied
+from schemas.common import PoseData
+from schemas.mapping import ScanRecord
+
+
+def map_metrics(global_map: np.ndarray, truth_occupied: np.ndarray, *, error_scale: float) -> dict[str, float]:
+    mapped = is_mapped(global_map)
+    n_mapped = int(np.count_nonzero(mapped))
+    if n_mapped == 0:
+        return {"area_mapped": 0.0, "avg_map_error": 0.0, "occupancy_agreement": 0.0, "mapped_cells": 0.0}
+    errors = decode_error(global_map[mapped], error_scale=error_scale)
+    agree = is_occupied(global_map[mapped]) == truth_occupied[mapped]
+    return {
+        "area_mapped": n_mapped / global_map.size,
+        "avg_map_error": float(np.mean(errors)),
+        "occupancy_agreement": float(np.mean(agree)),
+        "mapped_cells": float(n_mapped),
+    }
+
+
+def position_error_cells(scans: list[ScanRecord], true_poses: dict[int, PoseData], *, cell_m: float) -> float:
+    """Mean true offset of the poses the accepted scans were drawn from [cells]."""
+    offsets = [math.hypot(s.pose.x_m - true_poses[s.scan_id].x_m, s.pose.y_m - true_poses[s.scan_id].y_m)
+               for s in scans if s.scan_id in true_poses]
+    return float(np.mean(offsets)) / cell_m if offsets else 0.0
