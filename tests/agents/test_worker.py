@@ -1,0 +1,77 @@
+"""Offloading calculate_profit (4.2.2): a worker's answer equals the robot's own."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+
+import numpy as np
+import pytest
+import zenoh
+
+from agents.runtime import keys
+from agents.runtime.bus import Bus, RemoteError
+from agents.runtime.zenoh_config import client_config, router_config
+from agents.worker import Worker
+from deploy.mission import free_loopback_port
+from robot_core.behaviours.local_area_exploration import LocalAreaExploration
+from robot_core.cells import UNMAPPED, encode_cells
+from robot_core.geometry import Pose
+from robot_core.motion import default_robot_file
+from schemas.common import PoseData
+from schemas.compute import Economy, ProfitReply, ProfitRequest
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def _request(seed: int) -> ProfitRequest:
+    rng = np.random.default_rng(seed)
+    grid = np.full((84, 84), UNMAPPED, dtype=np.uint8)
+    yy, xx = np.mgrid[0:84, 0:84]
+    grid[(xx - 42) ** 2 + (yy - 42) ** 2 <= rng.integers(15, 30) ** 2] = int(encode_cells(False, 3.0, error_scale=40))
+    grid[rng.integers(0, 84, 40), rng.integers(0, 84, 40)] = int(encode_cells(True, 3.0, error_scale=40))
+    pose = Pose((28 + 42) * 0.02, (28 + 42) * 0.02, float(rng.uniform(-3, 3)))
+    return ProfitRequest(behaviour="LOCAL_AREA_EXPLORATION", rid="r1",
+                         pose=PoseData(x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad),
+                         cov_xy_m2=np.diag([1e-5, 2e-5]), battery=0.8, local_index=(1, 1), local_cells=grid,
+                         robot_toml=default_robot_file().read_text(), others_m=[(1.2, 1.5)],
+                         economy=Economy(), geometry=(504, 84, 28, 14, 0.02))
+
+
+@pytest.fixture
+async def mesh():
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    router = zenoh.open(router_config(endpoint))
+    worker = Worker(Bus.open(client_config(endpoint), mission="t"), "w1")
+    task = asyncio.get_running_loop().create_task(worker.run())
+    await asyncio.wait_for(worker.started.wait(), 10)
+    robot_bus = Bus.open(client_config(endpoint), mission="t")
+    try:
+        yield robot_bus, worker
+    finally:
+        robot_bus.close()
+        worker.stop()
+        await asyncio.wait_for(task, 10)
+        router.close()
+
+
+async def test_worker_answers_exactly_what_the_robot_computes(mesh):
+    bus, worker = mesh
+    utilities = []
+    for seed in range(5):
+        request = _request(seed)
+        remote = await bus.ask(keys.compute_profit("w1"), request, expected=ProfitReply, timeout_s=5)
+        local = LocalAreaExploration().calculate_profit(request)
+        assert remote.worker == "w1" and local.worker == ""
+        assert dataclasses.replace(remote, worker="") == local
+        utilities.append(local.utility)
+    assert sum(u > 0 for u in utilities) >= 3  # the cases are real choices, not empty answers
+    assert worker.served == 5
+
+
+async def test_unknown_behaviour_is_a_typed_error(mesh):
+    bus, _ = mesh
+    request = dataclasses.replace(_request(0), behaviour="TELEPORT")
+    with pytest.raises(RemoteError) as info:
+        await bus.ask(keys.compute_profit("w1"), request, expected=ProfitReply, timeout_s=5)
+    assert info.value.error.code == "unknown_behaviour"

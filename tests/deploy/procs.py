@@ -1,0 +1,175 @@
+"""Real ``agora`` daemons as subprocesses, for multi-process tests on loopback.
+
+Each daemon is ``python -m deploy.cli ...`` with its stdout and stderr drained
+by reader threads into line lists, so a test can wait for a line the process
+prints ("agora agent KIND ID: running") instead of sleeping, and can show the
+captured stderr when something goes wrong. :class:`Mesh` owns a router and the
+daemons of one mission and kills whatever is still running when it exits, so a
+failed test leaks no process.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from types import TracebackType
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (bound to port 0, then released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class DaemonExited(Exception):
+    """The process ended before printing the line a test waited for."""
+
+
+class Daemon:
+    """One ``agora`` subprocess with its output captured line by line."""
+
+    def __init__(self, name: str, argv: list[str]) -> None:
+        self.name = name
+        self.argv = [sys.executable, "-m", "deploy.cli", *argv]
+        self._cond = threading.Condition()
+        self._lines: dict[str, list[str]] = {"stdout": [], "stderr": []}
+        self._eof: dict[str, bool] = {"stdout": False, "stderr": False}
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # Own session: a Ctrl-C on pytest does not reach the daemons, the test decides who gets a signal.
+        self.proc = subprocess.Popen(self.argv, cwd=REPO, env=env, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     bufsize=1, start_new_session=True)
+        self._readers = [threading.Thread(target=self._drain, args=(stream, which), daemon=True,
+                                          name=f"{name}-{which}")
+                         for which, stream in (("stdout", self.proc.stdout), ("stderr", self.proc.stderr))]
+        for reader in self._readers:
+            reader.start()
+
+    def _drain(self, stream, which: str) -> None:  # noqa: ANN001 - a text pipe
+        for line in stream:
+            with self._cond:
+                self._lines[which].append(line.rstrip("\n"))
+                self._cond.notify_all()
+        with self._cond:
+            self._eof[which] = True
+            self._cond.notify_all()
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.proc.poll()
+
+    def lines(self, which: str = "stderr") -> list[str]:
+        with self._cond:
+            return list(self._lines[which])
+
+    def wait_line(self, needle: str, *, timeout_s: float, which: str = "stderr") -> str:
+        """Block until a line containing ``needle`` is printed; the line.
+
+        Raises :class:`DaemonExited` if the stream ends first and TimeoutError after ``timeout_s``.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            seen = 0
+            while True:
+                for line in self._lines[which][seen:]:
+                    if needle in line:
+                        return line
+                seen = len(self._lines[which])
+                if self._eof[which]:
+                    raise DaemonExited(f"{self.name} closed its {which} before printing {needle!r}\n"
+                                       f"{self.report()}")
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise TimeoutError(f"{self.name} printed no {needle!r} within {timeout_s} s\n{self.report()}")
+                self._cond.wait(remaining)
+
+    def interrupt(self) -> None:
+        """SIGINT, as Ctrl-C would send it."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+
+    def kill(self) -> None:
+        """SIGKILL (no clean-up in the process) and reap it."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+
+    def wait_exit(self, *, timeout_s: float) -> int | None:
+        """The exit code, or None if the process is still running after ``timeout_s``."""
+        try:
+            return self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def close(self) -> None:
+        """Kill if still running, then let the readers reach end of file."""
+        self.kill()
+        for reader in self._readers:
+            reader.join(timeout=5.0)
+
+    def report(self, *, tail: int = 80) -> str:
+        """Who this is, how it ended and the last lines of its stderr (for assertion messages)."""
+        with self._cond:
+            err = self._lines["stderr"][-tail:]
+            out = self._lines["stdout"][-tail:]
+        text = [f"--- {self.name} (pid {self.proc.pid}, exit code {self.proc.poll()}): {' '.join(self.argv)}",
+                "--- stderr:", *err]
+        if out:
+            text += ["--- stdout:", *out]
+        return "\n".join(text)
+
+
+class Mesh:
+    """A router on a free loopback port plus client daemons of one mission.
+
+    Use as a context manager: on exit every daemon still running is killed.
+    """
+
+    def __init__(self, mission: str) -> None:
+        self.mission = mission
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.daemons: dict[str, Daemon] = {}
+
+    def __enter__(self) -> Mesh:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for daemon in reversed(list(self.daemons.values())):
+            daemon.close()
+
+    def start_router(self) -> Daemon:
+        return self._start("router", ["router", "--listen", self.endpoint])
+
+    def start_agent(self, kind: str, *extra: str, actor_id: str | None = None) -> Daemon:
+        argv = ["agent", kind, "--mission", self.mission, "--connect", self.endpoint, "--mode", "client"]
+        if actor_id is not None:
+            argv += ["--id", actor_id]
+        return self._start(actor_id or kind, argv + list(extra))
+
+    def _start(self, name: str, argv: list[str]) -> Daemon:
+        if name in self.daemons:
+            raise ValueError(f"a daemon named {name!r} is already running in this mesh")
+        daemon = Daemon(name, argv)
+        self.daemons[name] = daemon
+        return daemon
+
+    def report(self) -> str:
+        return "\n".join(d.report() for d in self.daemons.values())

@@ -1,0 +1,50 @@
+"""`agora run` as a user runs it: a real process, its summary, metrics.json and a
+recording that Rerun's own reader can read back."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from agents.recording import read_entity_paths, read_scalar_series
+
+pytestmark = pytest.mark.timeout(120)
+
+REPORT_KEYS = {"area_mapped", "avg_map_error", "avg_position_error_cells", "occupancy_agreement", "moves",
+               "iterations", "local_maps_submitted", "revenue", "map_sha256", "wall_s"}
+
+
+def _agora(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=110)
+
+
+def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
+    out = tmp_path / "run"
+    proc = _agora("run", "--robots", "2", "--steps", "30", "--seed", "2", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "mission summary" in proc.stdout and "area mapped" in proc.stdout
+    assert "tick" in proc.stderr  # progress was shown
+    report = json.loads((out / "metrics.json").read_text())
+    assert REPORT_KEYS <= set(report)
+    assert report["iterations"] == 30 and set(report["revenue"]) == {"r1", "r2"}
+    assert 0 < report["area_mapped"] < 1 and report["moves"] > 0
+
+    entities = read_entity_paths(out / "recording.rrd")
+    for rid in ("r1", "r2"):
+        assert {f"robots/{rid}/pose/estimated", f"robots/{rid}/pose/true",
+                f"robots/{rid}/pose/estimated/covariance", f"robots/{rid}/revenue"} <= entities
+    assert {"world/map", "world/truth_floor", "metrics/area_mapped", "metrics/avg_map_error"} <= entities
+    area = read_scalar_series(out / "recording.rrd", "metrics/area_mapped")
+    assert area and area[-1][1] == pytest.approx(report["area_mapped"])
+
+
+def test_bad_flags_get_a_clear_error(tmp_path):
+    proc = _agora("run", "--robots", "0", "--out", str(tmp_path))
+    assert proc.returncode == 2 and "robots must be at least 1" in proc.stderr
+    proc = _agora("run", "--mode", "collaboration", "--out", str(tmp_path))
+    assert proc.returncode == 2 and "not built yet" in proc.stderr
+    proc = _agora("run", "--floor", str(tmp_path / "missing.png"), "--out", str(tmp_path))
+    assert proc.returncode != 0 and "missing.png" in proc.stderr

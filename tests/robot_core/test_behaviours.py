@@ -1,0 +1,230 @@
+"""The behaviour interface, registry, stack (fig. 2.2) and LOCAL_AREA_EXPLORATION (4.2.4)."""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from robot_core.behaviours import default_registry
+from robot_core.behaviours.base import (
+    Behaviour,
+    BehaviourRegistry,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+    StackOp,
+)
+from robot_core.behaviours.local_area_exploration import LocalAreaExploration
+from robot_core.cells import UNMAPPED, encode_cells
+from robot_core.control import BehaviourControl
+from robot_core.geometry import Pose
+from robot_core.local_map import LocalMap, MapGeometry
+from robot_core.motion import Move, default_robot_file, parse_robot_file
+from schemas.compute import Economy
+
+ROBOT_TOML = default_robot_file().read_text()
+MOTION = parse_robot_file(ROBOT_TOML)
+GEOMETRY = MapGeometry(env_cells=168)
+FREE = int(encode_cells(False, 0.0, error_scale=40.0))
+OCC = int(encode_cells(True, 0.0, error_scale=40.0))
+
+
+def ctx_for(grid: np.ndarray, pose: Pose, *, tick: int = 1, others=(), contact=False, memory=None) -> RobotContext:
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid)
+    return RobotContext(rid="r1", tick=tick, pose=pose, cov_xy_m2=np.zeros((2, 2)), error_cells2=0.0, battery=1.0,
+                        local_map=local, motion=MOTION, robot_toml=ROBOT_TOML, economy=Economy(),
+                        others_m=list(others), contact=contact, memory={} if memory is None else memory)
+
+
+def known_disc(radius_cells: int = 24) -> np.ndarray:
+    """A local map (1, 1) mapped free around its centre, unmapped elsewhere."""
+    grid = np.full((84, 84), UNMAPPED, dtype=np.uint8)
+    yy, xx = np.mgrid[0:84, 0:84]
+    grid[(xx - 42) ** 2 + (yy - 42) ** 2 <= radius_cells ** 2] = FREE
+    return grid
+
+
+CENTRE = Pose((28 + 42) * 0.02, (28 + 42) * 0.02, 0.0)
+
+
+class Probe(Behaviour):
+    name = "PROBE"
+    level = "low"
+
+    def triggered(self, ctx):
+        return ctx.memory.get("trigger", False)
+
+    def check_state(self, ctx, entry):
+        return Check(Outcome.SUCCESS) if ctx.memory.get("probe_done") else Check(Outcome.CONTINUE)
+
+    def next_move(self, ctx, entry):
+        return Move.rotate(1)
+
+
+class Quitter(Behaviour):
+    name = "QUITTER"
+    profit_centric = True
+
+    def calculate_profit(self, request):
+        from schemas.compute import ProfitReply
+
+        return ProfitReply(behaviour=self.name, utility=1e9)
+
+    def check_state(self, ctx, entry):
+        return Check(Outcome.FAILURE, "gave up") if ctx.memory.get("quit") else Check(Outcome.CONTINUE)
+
+    def handle_failure(self, ctx, entry):
+        return StackOp.CLEAR
+
+
+def test_registry_refuses_duplicates_and_unknown_names():
+    registry = BehaviourRegistry()
+    registry.register(Probe)
+    registry.register(Probe)  # the same class again is harmless
+
+    class OtherProbe(Behaviour):
+        name = "PROBE"
+
+    with pytest.raises(ValueError, match="already registered"):
+        registry.register(OtherProbe)
+    with pytest.raises(ValueError, match="unknown behaviour 'NOPE'"):
+        registry.create("NOPE")
+
+
+def test_registry_discovers_entry_point_behaviours(tmp_path, monkeypatch):
+    package = tmp_path / "agora_extra"
+    package.mkdir()
+    (package / "__init__.py").write_text(textwrap.dedent("""
+        from robot_core.behaviours.base import Behaviour
+
+        class Wander(Behaviour):
+            name = "WANDER"
+    """))
+    dist = tmp_path / "agora_extra-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: agora-extra\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[agora.behaviours]\nwander = agora_extra:Wander\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry = default_registry()
+    assert "WANDER" in registry.names() and "LOCAL_AREA_EXPLORATION" in registry.names()
+    sys.modules.pop("agora_extra", None)
+
+
+def _control(*names: str) -> BehaviourControl:
+    registry = default_registry(discover=False)
+    registry.register(Probe)
+    registry.register(Quitter)
+    return BehaviourControl(registry, list(names))
+
+
+def test_low_level_behaviour_is_pushed_above_and_pop_resumes_the_high_level_one():
+    control = _control("QUITTER", "PROBE")
+    memory: dict = {}
+    ctx = ctx_for(known_disc(), CENTRE, memory=memory)
+    control.process(ctx)
+    assert control.needs_evaluation()
+    control.choose(ctx, [r for r in (control.evaluate_locally(q) for q in control.profit_requests(ctx))])
+    assert [e.name for e in control.stack] == ["AVAILABLE", "QUITTER"]
+    memory["trigger"] = True
+    control.process(ctx)
+    assert [e.name for e in control.stack] == ["AVAILABLE", "QUITTER", "PROBE"]
+    assert control.act(ctx) == Move.rotate(1) and control.current_high_level.name == "QUITTER"
+    memory["trigger"], memory["probe_done"] = False, True
+    control.process(ctx)
+    assert [e.name for e in control.stack] == ["AVAILABLE", "QUITTER"]
+
+
+def test_a_failure_can_clear_the_whole_stack_back_to_available():
+    control = _control("QUITTER", "PROBE")
+    memory: dict = {"trigger": True}
+    ctx = ctx_for(known_disc(), CENTRE, memory=memory)
+    control.choose(ctx, [control.evaluate_locally(q) for q in control.profit_requests(ctx)])
+    control.process(ctx)
+    assert [e.name for e in control.stack][-1] == "PROBE"
+    control.stack.pop()  # PROBE done; now QUITTER fails and clears
+    memory.update(trigger=False, quit=True)
+    control.process(ctx)
+    assert [e.name for e in control.stack] == ["AVAILABLE"]
+    assert any(e.kind == "clear" for e in control.events)
+
+
+def test_nothing_is_adopted_when_no_behaviour_is_profitable():
+    control = _control("LOCAL_AREA_EXPLORATION")
+    grid = np.full((84, 84), FREE, dtype=np.uint8)  # everything already mapped
+    ctx = ctx_for(grid, CENTRE)
+    replies = [control.evaluate_locally(q) for q in control.profit_requests(ctx)]
+    assert replies[0].utility == 0.0
+    assert control.choose(ctx, replies) is None and control.needs_evaluation()
+
+
+def test_exploration_picks_a_reachable_target_with_unmapped_cells():
+    reply = LocalAreaExploration().calculate_profit(ctx_for(known_disc(), CENTRE).profit_request(
+        "LOCAL_AREA_EXPLORATION"))
+    assert reply.utility > 0 and reply.target is not None
+    assert reply.profit.gross_profit > 0 and 0 < reply.profit.probability_of_success <= 1
+    assert reply.profit.resource_cost > 0 and reply.extra["planned_moves"] >= 1
+    assert reply.extra["expected_error_cells2"] < Economy().emax
+
+
+def test_unmapped_cells_hidden_behind_a_wall_are_worth_nothing():
+    """Only cells the camera could see count: a wall hides what is behind it."""
+    grid = known_disc(30)
+    walled = grid.copy()
+    walled[:, 60] = OCC  # a wall east of the robot, unmapped space behind it
+    walled[:, 61:] = UNMAPPED
+    open_reply = LocalAreaExploration().calculate_profit(ctx_for(grid, CENTRE).profit_request(
+        "LOCAL_AREA_EXPLORATION"))
+    walled_reply = LocalAreaExploration().calculate_profit(ctx_for(walled, CENTRE).profit_request(
+        "LOCAL_AREA_EXPLORATION"))
+    assert open_reply.utility > 0
+    if walled_reply.target is not None:
+        target_x = GEOMETRY.target_centre_m((1, 1), walled_reply.target)[0]
+        assert target_x < (28 + 60) * 0.02
+
+
+def test_another_robot_nearer_to_a_target_lowers_its_probability():
+    alone = LocalAreaExploration().calculate_profit(ctx_for(known_disc(), CENTRE).profit_request(
+        "LOCAL_AREA_EXPLORATION"))
+    target = alone.navigation.target_point
+    crowded = LocalAreaExploration().calculate_profit(
+        ctx_for(known_disc(), CENTRE, others=[("r2", target[0], target[1])]).profit_request(
+            "LOCAL_AREA_EXPLORATION"))
+    assert crowded.target != alone.target or crowded.utility < alone.utility
+
+
+def test_a_failed_target_is_not_offered_again_for_a_while():
+    memory: dict = {}
+    behaviour = LocalAreaExploration()
+    ctx = ctx_for(known_disc(), CENTRE, memory=memory)
+    first = behaviour.calculate_profit(behaviour.profit_request(ctx))
+    entry = behaviour.adopt(ctx, first)
+    assert behaviour.handle_failure(ctx, entry) is StackOp.POP
+    second = behaviour.calculate_profit(behaviour.profit_request(ctx))
+    assert second.target != first.target
+    later = ctx_for(known_disc(), CENTRE, tick=1000, memory=memory)
+    assert behaviour.calculate_profit(behaviour.profit_request(later)).target == first.target
+
+
+def test_avoid_collision_turns_away_from_a_robot_ahead_and_then_yields():
+    control = BehaviourControl(default_registry(discover=False), ["LOCAL_AREA_EXPLORATION", "AVOID_COLLISION"])
+    ahead = [("r2", CENTRE.x_m + 0.2, CENTRE.y_m + 0.05)]
+    ctx = ctx_for(known_disc(), CENTRE, others=ahead)
+    control.process(ctx)
+    assert control.top.name == "AVOID_COLLISION"
+    assert control.act(ctx) == Move.rotate(-1)  # the threat is to the left: turn right
+    clear = ctx_for(known_disc(), CENTRE, others=[("r2", CENTRE.x_m - 0.3, CENTRE.y_m)])
+    control.process(clear)
+    assert control.top.name == "AVAILABLE"
+
+
+def test_a_bump_fails_the_current_behaviour():
+    control = _control("QUITTER")
+    ctx = ctx_for(known_disc(), CENTRE)
+    control.choose(ctx, [control.evaluate_locally(q) for q in control.profit_requests(ctx)])
+    control.process(ctx_for(known_disc(), CENTRE, contact=True))
+    assert control.top.name == "AVAILABLE"
+    assert control.events[-2].kind == "failure" and control.events[-2].message == "contact"

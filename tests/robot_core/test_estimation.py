@@ -1,0 +1,31 @@
+"""Dead reckoning with a compass (2.2.3)."""
+
+import numpy as np
+import pytest
+
+from robot_core.estimation import dead_reckon
+from robot_core.geometry import Pose, error_magnitude_cells2
+from robot_core.motion import Move, default_robot_file, load_robot_file
+
+MOTION = load_robot_file(default_robot_file())
+
+
+def test_forward_moves_integrate_the_mean_and_grow_the_error():
+    pose, cov = Pose(1.0, 1.0, 0.0), np.zeros((2, 2))
+    errors = []
+    for _ in range(10):
+        pose, cov = dead_reckon(pose, cov, Move.forward(MOTION.max_burst_us), 0.0, MOTION)
+        errors.append(error_magnitude_cells2(cov))
+    expected_x = 1.0 + 10 * MOTION.forward_calibration(MOTION.max_burst_us).delta_fwd_m
+    assert pose.x_m == pytest.approx(expected_x)
+    assert all(b > a for a, b in zip(errors, errors[1:]))
+    assert np.allclose(cov, cov.T)
+
+
+def test_heading_comes_from_the_compass_and_no_move_keeps_the_covariance():
+    cov = np.diag([1e-4, 2e-4])
+    pose, after = dead_reckon(Pose(0.0, 0.0, 0.3), cov, None, 1.2, MOTION)
+    assert pose.theta_rad == 1.2 and (pose.x_m, pose.y_m) == (0.0, 0.0)
+    assert np.array_equal(after, cov)
+    rotated, _ = dead_reckon(Pose(0.0, 0.0, 0.0), cov, Move.rotate(1), 0.81, MOTION)
+    assert rotated.theta_rad == 0.81

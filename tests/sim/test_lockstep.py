@@ -1,0 +1,44 @@
+"""Lockstep determinism (DESIGN.md): same seed and configuration ⇒ same map and metrics,
+however many workers answer and however messages interleave."""
+
+from __future__ import annotations
+
+import pytest
+
+from deploy.mission import MissionConfig, run_mission
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def _config(tmp_path, *, workers: int, seed: int = 3, robots: int = 3, steps: int = 40) -> MissionConfig:
+    return MissionConfig(robots=robots, steps=steps, workers=workers, seed=seed, out=tmp_path / f"w{workers}s{seed}",
+                         record=False, metrics_every=20)
+
+
+def _fingerprint(report: dict) -> tuple:
+    return (report["map_sha256"], report["area_mapped"], report["avg_map_error"],
+            report["avg_position_error_cells"], report["occupancy_agreement"], report["moves"],
+            report["local_maps_submitted"], tuple(sorted(report["revenue"].items())))
+
+
+async def test_same_seed_same_map_with_0_1_3_workers(tmp_path):
+    reports = {w: (await run_mission(_config(tmp_path, workers=w))).report for w in (0, 1, 3)}
+    assert reports[0]["moves"] > 0 and reports[0]["area_mapped"] > 0
+    assert reports[0]["profit_offloaded"] == 0 and reports[0]["profit_local"] > 0
+    assert reports[3]["profit_offloaded"] > 0
+    assert _fingerprint(reports[0]) == _fingerprint(reports[1]) == _fingerprint(reports[3])
+
+
+async def test_rerunning_a_seed_repeats_it_and_another_seed_differs(tmp_path):
+    first = (await run_mission(_config(tmp_path, workers=1, seed=5))).report
+    again = (await run_mission(_config(tmp_path, workers=1, seed=5))).report
+    other = (await run_mission(_config(tmp_path, workers=1, seed=6))).report
+    assert _fingerprint(first) == _fingerprint(again)
+    assert other["map_sha256"] != first["map_sha256"]
+
+
+async def test_four_robots_map_clearly_more_than_one_in_the_same_steps(tmp_path):
+    one = (await run_mission(_config(tmp_path, workers=1, robots=1, steps=120, seed=1))).report
+    four = (await run_mission(_config(tmp_path, workers=1, robots=4, steps=120, seed=1))).report
+    assert four["area_mapped"] > 2.0 * one["area_mapped"] > 0
+    assert four["avg_map_error"] < four["config"]["emax"]
