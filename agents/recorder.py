@@ -96,6 +96,11 @@ class Recorder(Actor):
         self.recording.log_metrics(tick, {k: v for k, v in m.values.items() if k != "tick"})
         await self.log_map(tick)
 
+    async def finish(self, tick: int, metrics: dict[str, float]) -> None:
+        """Log the final figures and map; everything queued before this call is logged first."""
+        self.recording.log_metrics(tick, {k: v for k, v in metrics.items() if k != "tick"})
+        await self.log_map(tick)
+
     async def _tick(self, _key: str, t: ClockTick) -> None:
         self.last_tick = t.tick
         if self.map_every and t.tick % self.map_every == 0:

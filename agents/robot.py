@@ -32,14 +32,14 @@ from agents.runtime.bus import Bus, BusError
 from drivers.base import Driver, DriverError, Readings
 from robot_core import rle
 from robot_core.behaviours import default_registry
-from robot_core.behaviours.base import BehaviourRegistry, RobotContext
+from robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
 from robot_core.cells import encode_cells
 from robot_core.control import BehaviourControl
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
 from robot_core.motion import Move, parse_robot_file
-from schemas.common import Ack, ClockDone, ClockTick, PoseData
+from schemas.common import Ack, ClockDone, ClockTick
 from schemas.compute import Economy, ProfitReply, ProfitRequest
 from schemas.mapping import (
     LocalMapSubmission,
@@ -51,8 +51,11 @@ from schemas.mapping import (
     SyncStatus,
     TeamRequest,
     TeamState,
+    WideAreaGrid,
+    WideAreaRequest,
 )
 from schemas.robot import RobotState
+from robot_core.wire import pose_data
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +65,8 @@ class RobotConfig:
     rid: str
     robot_toml: str
     economy: Economy = field(default_factory=Economy)
-    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "AVOID_COLLISION")
+    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
+                                   "AVOID_COLLISION")
     lockstep: bool = True
     period_s: float = 0.05
     """Free-running: time between iterations."""
@@ -71,6 +75,9 @@ class RobotConfig:
     use_workers: bool = True
     resend_after_ticks: int = 5
     explored_threshold: float = 0.9
+    planner: str = "simple"
+    idle_limit: int = 30
+    """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
 
 
 class RobotActor(Actor):
@@ -101,6 +108,11 @@ class RobotActor(Actor):
         self.pending_move: Move | None = None
         self.step_seconds: list[float] = []
         self.memory: dict[str, object] = {}
+        self.handlers = Handlers()
+        self.revenue_by_behaviour: dict[str, float] = {}
+        self.idle_ticks = 0
+        self._events_logged = 0
+        self.wide_area: WideAreaGrid | None = None
 
     # ------------------------------------------------------------ lifecycle
 
@@ -159,22 +171,33 @@ class RobotActor(Actor):
         self._update_estimate(readings)
         index = self.geometry.index_for(self.pose.x_m, self.pose.y_m)
         if tuple(index) != tuple(self.local_map.index):
+            old = tuple(self.local_map.index)
             self._submit_local_map()
             self.local_map = await self._fetch_local_map(index)
+            self.handlers.emit("local_map_changed", old, tuple(index))
         await self._sync()
         await self._resend_unacked()
         self._integrate(readings)
         others = await self._team()
+        if "WIDE_AREA_EXPLORATION" in self.config.behaviours:
+            await self._refresh_wide_area()
         ctx = RobotContext(rid=self.id, tick=tick, pose=self.pose, cov_xy_m2=self.cov,
                            error_cells2=self.error_cells2, battery=self.battery, local_map=self.local_map,
                            motion=self.motion, robot_toml=self.config.robot_toml, economy=self.config.economy,
                            others_m=others, contact=readings.odometry.contact,
-                           explored_threshold=self.config.explored_threshold, memory=self.memory)
+                           explored_threshold=self.config.explored_threshold, memory=self.memory,
+                           planner=self.config.planner, moves=self.moves, wide_area=self.wide_area,
+                           handlers=self.handlers)
         self.control.process(ctx)
         if self.control.needs_evaluation():
             replies = [await self._evaluate(request) for request in self.control.profit_requests(ctx)]
             self.control.choose(ctx, replies)
+        self.idle_ticks = self.idle_ticks + 1 if self.control.needs_evaluation() else 0
         move = self.control.act(ctx)
+        for event in self.control.events[self._events_logged:]:
+            log.debug("%s tick %d: %s %s %s", self.id, event.tick, event.kind, event.behaviour, event.message)
+        self._events_logged = len(self.control.events)
+        await self._send_outbox(ctx)
         self.pending_move = move
         self.battery_j -= self.motion.battery_idle_j
         if move is not None:
@@ -184,6 +207,10 @@ class RobotActor(Actor):
                                else self.motion.battery_forward_j)
         if self.battery_j <= 0.0:
             self.stopped_reason = "battery empty"
+        elif self.error_cells2 > self.config.economy.emax:
+            self.stopped_reason = "localisation error above emax: its data would be refused"
+        elif self.config.idle_limit and self.idle_ticks >= self.config.idle_limit:
+            self.stopped_reason = f"nothing profitable for {self.idle_ticks} iterations"
 
     def _update_estimate(self, readings: Readings) -> None:
         odometry = readings.odometry
@@ -235,7 +262,7 @@ class RobotActor(Actor):
         submission = LocalMapSubmission(
             rid=self.id, seq=self.seq, index=tuple(self.local_map.index),
             cells_rle=rle.compress(self.local_map.grid),
-            scans=[ScanRecord(scan_id=r.scan_id, pose=_pose_data(r.pose), error_cells2=r.error_cells2)
+            scans=[ScanRecord(scan_id=r.scan_id, pose=pose_data(r.pose), error_cells2=r.error_cells2)
                    for r in readings])
         self.unacked[self.seq] = (-1, submission)
         self.seq += 1
@@ -257,10 +284,31 @@ class RobotActor(Actor):
     def _take_receipt(self, receipt: SubmissionReceipt) -> None:
         if receipt.status == "staged" or receipt.seq not in self.unacked:
             return
-        del self.unacked[receipt.seq]
+        _, submission = self.unacked.pop(receipt.seq)
         self.revenue += receipt.revenue
+        # Revenue goes to the behaviour that earned it, less what others are owed (4.2.5).
+        allocation = {"LOCAL_AREA_EXPLORATION": receipt.revenue}
+        self.handlers.emit("profit_allocated", allocation, tuple(submission.index))
+        for name, amount in allocation.items():
+            self.revenue_by_behaviour[name] = self.revenue_by_behaviour.get(name, 0.0) + amount
         if receipt.status == "refused":
             log.warning("%s: submission %d refused: %s", self.id, receipt.seq, receipt.reason)
+
+    async def _refresh_wide_area(self) -> None:
+        try:
+            self.wide_area = await self.bus.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid=self.id),
+                                                expected=WideAreaGrid, timeout_s=self.config.ask_timeout_s)
+        except BusError as exc:
+            log.debug("%s: no wide-area grid (%s)", self.id, exc)
+
+    async def _send_outbox(self, ctx: RobotContext) -> None:
+        """What behaviours asked to tell others (they do no I/O themselves)."""
+        for key, message in ctx.outbox:
+            try:
+                await self.bus.ask(key, message, expected=Ack, timeout_s=self.config.ask_timeout_s)
+            except BusError as exc:
+                log.info("%s: could not send %s (%s)", self.id, key, exc)
+        ctx.outbox.clear()
 
     async def _fetch_local_map(self, index: tuple[int, int]) -> LocalMap:
         assert self.geometry is not None
@@ -322,7 +370,7 @@ class RobotActor(Actor):
     def state(self) -> RobotState:
         top = self.control.top
         target = top.navigation.target_point if top.name != "AVAILABLE" else None
-        return RobotState(rid=self.id, tick=self.tick, pose=_pose_data(self.pose),
+        return RobotState(rid=self.id, tick=self.tick, pose=pose_data(self.pose),
                           cov_xy_m2=np.asarray(self.cov, dtype=np.float64), error_cells2=self.error_cells2,
                           behaviour=top.name, target=target, battery=self.battery, revenue=self.revenue,
                           moves=self.moves, stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason)
@@ -355,7 +403,3 @@ class RobotActor(Actor):
                 await asyncio.wait_for(self.hand_in(self.tick), timeout=self.config.ask_timeout_s * 2)
             except TimeoutError:
                 log.warning("%s: final submissions timed out", self.id)
-
-
-def _pose_data(pose: Pose) -> PoseData:
-    return PoseData(x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad)

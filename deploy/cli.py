@@ -30,6 +30,8 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-record", dest="record", action="store_false", default=None,
                    help="do not write recording.rrd")
     p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table)")
+    p.add_argument("--baseline", type=int, metavar="N",
+                   help="also run the same mission with N robots and show both in the summary")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -45,6 +47,7 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="world: seed")
     p.add_argument("--emax", type=float, default=40.0, help="aggregator and robots: emax [cells^2]")
     p.add_argument("--env-cells", type=int, default=504, help="aggregator: environment side [cells]")
+    p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
     p.add_argument("--period", type=float, default=0.05, help="robot: seconds between iterations (running free)")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
     add_zenoh_args(p)

@@ -42,8 +42,11 @@ def _aggregator(bus: Bus, args: argparse.Namespace) -> Actor:
     from robot_core.local_map import MapGeometry
     from schemas.compute import Economy
 
+    from agents.aggregator.journal import Journal
+
     store = MapStore(MapGeometry(env_cells=args.env_cells), Economy(emax=args.emax))
-    return MapAggregator(bus, store, lockstep=False)
+    journal = Journal(args.journal) if args.journal else None
+    return MapAggregator(bus, store, lockstep=False, journal=journal)
 
 
 def _worker(bus: Bus, args: argparse.Namespace) -> Actor:
@@ -96,15 +99,24 @@ async def run_agent(args: argparse.Namespace) -> int:
         bus.close()
         raise
     _install_stop(actor.stop)
-    print(f"agora agent {args.kind} {actor.id}: running (mission {args.mission})", file=sys.stderr, flush=True)
+    task = asyncio.get_running_loop().create_task(actor.run())
+    started = asyncio.get_running_loop().create_task(actor.started.wait())
     try:
-        await actor.run()
+        await asyncio.wait({task, started}, return_when=asyncio.FIRST_COMPLETED)
+        if started.done():
+            print(f"agora agent {args.kind} {actor.id}: running (mission {args.mission})", file=sys.stderr,
+                  flush=True)
+        await task
+    except Exception as exc:  # noqa: BLE001 - reported once, as the daemon's exit status
+        print(f"agora agent {args.kind} {actor.id}: failed: {exc}", file=sys.stderr, flush=True)
+        return 1
     finally:
+        started.cancel()
         recording = getattr(actor, "recording", None)
         if recording is not None:
             recording.close()
     if actor.failure is not None:
-        print(f"agora agent {args.kind}: failed: {actor.failure!r}", file=sys.stderr)
+        print(f"agora agent {args.kind} {actor.id}: failed: {actor.failure!r}", file=sys.stderr)
         return 1
     return 0
 

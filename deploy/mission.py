@@ -25,9 +25,10 @@ import numpy as np
 import zenoh
 
 from agents.aggregator.actor import MapAggregator
+from agents.aggregator.journal import Journal
 from agents.aggregator.store import MapStore
 from agents.recorder import Recorder
-from agents.recording import RecordingTarget, open_recording
+from agents.recording import Recording, RecordingTarget, open_recording
 from agents.robot import RobotActor, RobotConfig
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
@@ -65,6 +66,10 @@ class MissionConfig:
     record: bool = True
     robot_file: Path = field(default_factory=default_robot_file)
     mission: str = "sim"
+    planner: str = "simple"
+    """View planner of exploration targets: simple, accurate or hill_climbing (4.2.4)."""
+    idle_limit: int = 30
+    """A robot with nothing profitable to do for this many iterations stops (0: never)."""
     metrics_every: int = 25
     map_every: int = 10
     log_scans: bool = True
@@ -163,9 +168,23 @@ async def _run_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> N
             raise RuntimeError(f"actor {task.get_name()} failed to start: {error}") from error
 
 
+def open_mission_recording(cfg: MissionConfig) -> Recording | None:
+    """The recording a mission logs to: recording.rrd and/or the live viewer, or None."""
+    if not (cfg.record or cfg.live):
+        return None
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    target = RecordingTarget(save_path=cfg.out / "recording.rrd" if cfg.record else None, live=cfg.live,
+                             web_port=0, grpc_port=0)
+    return open_recording(target, recording_id=f"{cfg.mission}-seed{cfg.seed}")
+
+
 async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, float]], None] | None = None,
-                      on_live: Callable[[str], None] | None = None) -> MissionResult:
-    """Run one simulated mission on the embedded default and write its outputs."""
+                      recording: Recording | None = None) -> MissionResult:
+    """Run one simulated mission on the embedded default and write its outputs.
+
+    Without ``recording`` the mission opens (and closes) its own as ``cfg`` says;
+    a recording passed in stays open, so a live viewer can outlive the mission.
+    """
     started = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
     floor = floor_from_spec(cfg.floor, rng)
@@ -180,7 +199,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     buses: list[Bus] = []
     actors: list[Actor] = []
     tasks: list[asyncio.Task[None]] = []
-    recording = None
+    own_recording = recording is None
     try:
         def bus(name: str) -> Bus:
             b = Bus.open(client_config(endpoint), mission=cfg.mission, name=name)
@@ -189,15 +208,13 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
 
         services: list[Actor] = [
             WorldActor(bus("world"), world_state, lockstep=True),
-            MapAggregator(bus("map-aggregator"), MapStore(geometry, cfg.economy), lockstep=True),
+            MapAggregator(bus("map-aggregator"), MapStore(geometry, cfg.economy), lockstep=True,
+                          journal=Journal(cfg.out / "aggregator.journal", fresh=True)),
         ]
         services += [Worker(bus(f"worker/w{i + 1}"), f"w{i + 1}") for i in range(cfg.workers)]
-        if cfg.record or cfg.live:
-            target = RecordingTarget(save_path=cfg.out / "recording.rrd" if cfg.record else None, live=cfg.live,
-                                     web_port=0, grpc_port=0)
-            recording = open_recording(target, recording_id=f"{cfg.mission}-seed{cfg.seed}")
-            if recording.live_url and on_live:
-                on_live(recording.live_url)
+        if own_recording:
+            recording = open_mission_recording(cfg)
+        if recording is not None:
             services.append(Recorder(bus("recorder"), recording, env_cells=floor.size_cells, cell_m=floor.cell_m,
                                      map_every=cfg.map_every, log_scans=cfg.log_scans))
         actors += services
@@ -207,7 +224,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
             robot_bus = bus(rid)
             robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
-                                                 lockstep=True, use_workers=cfg.workers > 0)))
+                                                 lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
+                                                 idle_limit=cfg.idle_limit)))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
@@ -216,6 +234,10 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         actors.append(conductor)
         await _run_actors([conductor], tasks)
         outcome = await _await_outcome(conductor, tasks)
+        for actor in services:
+            if isinstance(actor, Recorder):
+                final_tick = int(outcome.metrics["tick"])
+                await actor.ask(lambda r=actor: r.finish(final_tick, outcome.metrics), timeout_s=30.0)
         report = build_report(cfg, outcome, robots)
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
@@ -231,7 +253,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                     log.error("actor %s ended with %r", task.get_name(), result)
         for b in buses:
             b.close()  # idempotent; covers actors that never ran
-        if recording is not None:
+        if own_recording and recording is not None:
             recording.close()
         router.close()
 

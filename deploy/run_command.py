@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
+import signal
 import sys
+import threading
 import time
 
-from deploy.mission import MissionConfig, MissionResult, run_mission
+from deploy.mission import MissionConfig, MissionResult, open_mission_recording, run_mission
 
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
@@ -37,25 +40,36 @@ class ProgressLine:
               file=sys.stderr, flush=True)
 
 
-def summary_table(result: MissionResult) -> str:
-    r = result.report
-    rows = [
-        ("robots", f"{result.config.robots}"),
-        ("iterations", f"{r['iterations']} ({r['stop_reason']})"),
-        ("area mapped (fraction of floor)", f"{r['area_mapped']:.4f}"),
-        ("avg map error [cells^2]", f"{r['avg_map_error']:.2f}"),
-        ("avg position error [cells]", f"{r['avg_position_error_cells']:.2f}"),
-        ("occupancy agreement", f"{r['occupancy_agreement']:.4f}"),
-        ("moves", f"{r['moves']}"),
-        ("local maps submitted", f"{r['local_maps_submitted']} ({r['local_maps_refused']} refused)"),
-        ("revenue", "  ".join(f"{rid} {v:.0f}" for rid, v in r["revenue"].items()) or "-"),
-        ("profit evaluations (worker/local)", f"{r['profit_offloaded']}/{r['profit_local']}"),
-        ("map sha256", r["map_sha256"][:16]),
-        ("wall time [s]", f"{r['wall_s']:.1f} ({r['ticks_per_s']:.1f} ticks/s)"),
-    ]
-    width = max(len(k) for k, _ in rows)
-    lines = [f"  {k:<{width}}  {v}" for k, v in rows]
-    return "\n".join(["mission summary", *lines])
+SUMMARY_ROWS = [
+    ("robots", lambda res, r: f"{res.config.robots}"),
+    ("iterations", lambda res, r: f"{r['iterations']}"),
+    ("area mapped (fraction of floor)", lambda res, r: f"{r['area_mapped']:.4f}"),
+    ("avg map error [cells^2]", lambda res, r: f"{r['avg_map_error']:.2f}"),
+    ("avg position error [cells]", lambda res, r: f"{r['avg_position_error_cells']:.2f}"),
+    ("occupancy agreement", lambda res, r: f"{r['occupancy_agreement']:.4f}"),
+    ("moves", lambda res, r: f"{r['moves']}"),
+    ("local maps submitted (refused)", lambda res, r: f"{r['local_maps_submitted']} ({r['local_maps_refused']})"),
+    ("revenue (all robots)", lambda res, r: f"{sum(r['revenue'].values()):.0f}"),
+    ("profit evaluations worker/local", lambda res, r: f"{r['profit_offloaded']}/{r['profit_local']}"),
+    ("map sha256", lambda res, r: r["map_sha256"][:16]),
+    ("wall time [s]", lambda res, r: f"{r['wall_s']:.1f}"),
+    ("ticks per second", lambda res, r: f"{r['ticks_per_s']:.1f}"),
+]
+
+
+def summary_table(results: list[MissionResult]) -> str:
+    """The missions side by side; the first is the main one, the others baselines."""
+    headers = ["mission summary"] + [f"{res.config.robots} robot{'s' if res.config.robots > 1 else ''}"
+                                     + ("" if i == 0 else " (baseline)") for i, res in enumerate(results)]
+    rows = [[name] + [fmt(res, res.report) for res in results] for name, fmt in SUMMARY_ROWS]
+    if len(results) > 1:
+        main, base = results[0].report["area_mapped"], results[1].report["area_mapped"]
+        rows.append(["area mapped, main / baseline", f"{main / base:.2f}x" if base > 0 else "-", ""])
+    widths = [max(len(row[i]) for row in [headers, *rows]) for i in range(len(headers))]
+    lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths)))
+             for row in [headers, *rows]]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -64,13 +78,36 @@ def run_command(args: argparse.Namespace) -> int:
     print(f"agora run: {cfg.robots} robots, floor {cfg.floor}, seed {cfg.seed}, {cfg.steps} steps, "
           f"{cfg.workers} workers, emax {cfg.emax:g}", file=sys.stderr)
 
-    def on_live(url: str) -> None:
-        print(f"live viewer: {url}", file=sys.stderr, flush=True)
-
-    result = asyncio.run(run_mission(cfg, progress=progress, on_live=on_live))
-    print(summary_table(result))
-    outputs = [str(cfg.out / "metrics.json")]
-    if cfg.record:
-        outputs.append(str(cfg.out / "recording.rrd"))
-    print(f"wrote {', '.join(outputs)}")
+    recording = open_mission_recording(cfg)
+    try:
+        if recording is not None and recording.live_url:
+            print(f"live viewer: {recording.live_url}", file=sys.stderr, flush=True)
+        results = [asyncio.run(run_mission(cfg, progress=progress, recording=recording))]
+        if args.baseline:
+            base = dataclasses.replace(cfg, robots=args.baseline, record=False, live=False, out=cfg.out / "baseline")
+            print(f"baseline: the same mission with {base.robots} robot(s)", file=sys.stderr, flush=True)
+            results.append(asyncio.run(run_mission(base, progress=ProgressLine(base.steps, enabled=not args.quiet))))
+        print(summary_table(results))
+        print(f"stopped after {results[0].report['iterations']} iterations: {results[0].report['stop_reason']}")
+        outputs = [str(cfg.out / "metrics.json")]
+        if cfg.record:
+            outputs.append(str(cfg.out / "recording.rrd"))
+        print(f"wrote {', '.join(outputs)}", flush=True)
+        if recording is not None and recording.live_url:
+            print(f"the live viewer stays up at {recording.live_url}; Ctrl-C to quit", file=sys.stderr, flush=True)
+            wait_for_signal()
+    finally:
+        if recording is not None:
+            recording.close()
     return 0
+
+
+def wait_for_signal() -> None:
+    """Block until SIGINT or SIGTERM."""
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stop.wait()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

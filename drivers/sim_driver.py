@@ -14,6 +14,7 @@ from robot_core.geometry import Pose
 from robot_core.motion import Move
 from schemas.common import Ack
 from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest
+from robot_core.wire import pose_of
 
 
 class SimDriver:
@@ -28,8 +29,7 @@ class SimDriver:
                                        timeout_s=self.timeout_s)
         except BusError as exc:
             raise DriverError(f"{self.rid}: the world did not spawn the robot: {exc}") from exc
-        p = reply.pose
-        return Pose(p.x_m, p.y_m, p.theta_rad), reply.env_cells, reply.cell_m
+        return pose_of(reply.pose), reply.env_cells, reply.cell_m
 
     async def sense(self, tick: int) -> Readings:
         try:

@@ -64,7 +64,6 @@ class BehaviourControl:
 
     def _log(self, ctx: RobotContext, kind: str, name: str, message: str = "") -> None:
         self.events.append(Event(tick=ctx.tick, kind=kind, behaviour=name, message=message))
-        del self.events[:-200]  # a bounded log
 
     def _finish(self, ctx: RobotContext, op: StackOp, kind: str, message: str) -> None:
         entry = self.stack[-1]
@@ -88,6 +87,16 @@ class BehaviourControl:
                 self._finish(ctx, behaviour.handle_success(ctx, entry), "success", check.message)
             elif check.outcome is Outcome.FAILURE:
                 self._finish(ctx, behaviour.handle_failure(ctx, entry), "failure", check.message)
+            elif check.outcome is Outcome.REQUIRE and check.require not in self._instances:
+                self._finish(ctx, behaviour.handle_failure(ctx, entry), "failure",
+                             f"needs {check.require}, which this robot does not have enabled")
+            elif check.outcome is Outcome.REQUIRE:
+                pushed = self._instances[check.require].adopt(ctx, None)
+                if check.navigation is not None:
+                    pushed.navigation = check.navigation
+                self.stack.append(pushed)
+                self._log(ctx, "push", check.require, check.message)
+                break
             else:
                 break
         on_stack = {entry.name for entry in self.stack}

@@ -100,7 +100,8 @@ def error_magnitude_cells2(cov_xy_m2: np.ndarray, *, cell_m: float = CELL_M) -> 
 
     cell_m: side of one cell [m]. Tiny negative determinants from rounding count as 0.
     """
-    det = float(np.linalg.det(np.asarray(cov_xy_m2, dtype=np.float64)))
+    c = np.asarray(cov_xy_m2, dtype=np.float64)
+    det = float(c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0])  # a 2x2 determinant, without LAPACK's overhead
     return math.sqrt(max(det, 0.0)) / (cell_m * cell_m)
 
 

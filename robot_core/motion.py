@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from functools import lru_cache
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -279,6 +280,12 @@ def load_robot_file(path: str | Path) -> MotionParams:
     Raises ValueError naming the first missing or invalid key.
     """
     return parse_robot_file(Path(path).read_text(encoding="utf-8"), source=str(path))
+
+
+@lru_cache(maxsize=8)
+def params_from_text(robot_toml: str) -> MotionParams:
+    """parse_robot_file, once per distinct text (it is pure, so caching is safe)."""
+    return parse_robot_file(robot_toml)
 
 
 def parse_robot_file(text: str, *, source: str = "<text>") -> MotionParams:

@@ -228,7 +228,9 @@ def _build(path: str, data: Any, cls: type[T]) -> T:
         kwargs[f.name] = _convert(sub, data[f.name], hints[f.name], dict(f.metadata))
     unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
     if unknown:
-        raise SchemaError(path or cls.__name__, f"unknown fields {sorted(unknown)}")
+        # Keys may be of any msgpack type, so sort their text; name the first as the field.
+        names = sorted(map(str, unknown))
+        raise SchemaError(f"{path}.{names[0]}" if path else names[0], f"unknown fields {names}")
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:

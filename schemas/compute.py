@@ -21,6 +21,8 @@ class Economy:
     ke: float = spec("cost per cells^2 of added error", lo=0.0, default=2.0)
     kb: float = spec("cost per unit of battery fraction", lo=0.0, default=50.0)
     kt: float = spec("cost per tick of time", lo=0.0, default=1.0)
+    ks: float = spec("share of local-area revenue owed to the wide-area target that led there (4.2.5)",
+                     lo=0.0, hi=1.0, default=0.3)
 
 
 @message
@@ -65,6 +67,15 @@ class ProfitRequest:
     economy: Economy = spec("market parameters", default_factory=Economy)
     geometry: tuple[int, int, int, int, float] = spec(
         "(env_cells, local_cells, step_cells, target_cells, cell_m)", default=(504, 84, 28, 14, 0.02))
+    wide_mapped: np.ndarray | None = spec("(n,n) [j, i] mapped fraction per local map (4.2.5)", dtype="<f4",
+                                          shape=(None, None), default=None)
+    wide_occupied: np.ndarray | None = spec("(n,n) [j, i] occupied fraction of the mapped cells", dtype="<f4",
+                                            shape=(None, None), default=None)
+    wide_blocked: np.ndarray | None = spec("(n,n) [j, i] areas reported unreachable", dtype="|b1",
+                                           shape=(None, None), default=None)
+    revenue_share: float = spec("share of this local map's revenue owed to a wide-area target (expenditure s)",
+                                lo=0.0, hi=1.0, default=0.0)
+    planner: str = spec("view planner: 'simple', 'accurate' or 'hill_climbing' (4.2.4)", default="simple")
     excluded_targets: list[tuple[int, int, int, int]] = spec(
         "targets (i, j, ti, tj) the robot recently failed to explore; not offered again", default_factory=list)
     explored_threshold: float = spec("fraction mapped at which a target counts as explored", lo=0.0, hi=1.0,

@@ -137,3 +137,32 @@ class MapSummary:
     revenue: dict[str, float] = spec("revenue paid per robot", default_factory=dict)
     scans: list[ScanRecord] = spec("scans of accepted submissions", default_factory=list)
     map_sha256: str = spec("hash of the committed global map", default="")
+
+
+@message
+@dataclass(frozen=True)
+class WideAreaRequest:
+    """Ask for the wide-area grid (4.2.5)."""
+
+    rid: str = spec("asking robot", default="")
+
+
+@message
+@dataclass(frozen=True)
+class WideAreaGrid:
+    """Per local map: how much is mapped, how much of that is occupied, and the unreachable bit (4.2.5)."""
+
+    mapped_fraction: np.ndarray = spec("(n,n) [j, i] fraction of cells mapped", dtype="<f4", shape=(None, None))
+    occupied_fraction: np.ndarray = spec("(n,n) [j, i] fraction of cells mapped occupied", dtype="<f4",
+                                         shape=(None, None))
+    blocked: np.ndarray = spec("(n,n) [j, i] a robot found the area unreachable", dtype="|b1", shape=(None, None))
+    tick: int = spec("tick of the committed state", lo=0, default=0)
+
+
+@message
+@dataclass(frozen=True)
+class BlockedReport:
+    """A robot found a wide-area target unreachable (4.2.5: one bit per target area)."""
+
+    rid: str = spec("reporting robot")
+    index: tuple[int, int] = spec("local map index of the unreachable area")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 from agents.runtime import keys
 from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus, BusError
+from agents.runtime.bus import Bus
 from schemas.common import Ack, ClockDone, ClockTick, CommitRequest, Metrics
 from schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamState
 from schemas.robot import RobotState
@@ -151,7 +151,7 @@ class Conductor(Actor):
             if self.metrics_every and tick % self.metrics_every == 0:
                 metrics, _, _, team, _ = await self.gather(tick)
                 self.bus.publish(keys.METRICS, _metrics_message(metrics))
-                if self.progress:
+                if self.progress and tick < self.steps:
                     self.progress(tick, metrics)
                 if self.stop_when_exhausted and team and all(s.stopped for s in team):
                     stop_reason = "every robot stopped"
@@ -162,7 +162,7 @@ class Conductor(Actor):
         await self._run_tick(tick + 1, final=True)
         metrics, summary, truth, team, grid = await self.gather(tick + 1)
         self.bus.publish(keys.METRICS, _metrics_message(metrics))
-        if self.progress:
+        if self.progress:  # the final figures, with the handed-in maps
             self.progress(tick, metrics)
         outcome = MissionOutcome(ticks=tick, metrics=metrics, summary=summary, truth=truth, team=team,
                                  global_map=grid, wall_s=time.perf_counter() - started, stop_reason=stop_reason,

@@ -24,9 +24,10 @@ from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from robot_core.geometry import Pose
 from robot_core.motion import MotionParams, Move
-from schemas.common import Ack, CommitRequest, ErrorReply, PoseData
+from schemas.common import Ack, CommitRequest, ErrorReply
 from schemas.robot import CompassReading, FootprintScan, OdometryReading, TruePose
 from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest, WorldTruth
+from robot_core.wire import pose_data
 from sim.floors import Floor, start_poses
 from sim.footprint import footprint_reading
 from sim.motion import compass_reading, resolve_contact, sample_move
@@ -102,13 +103,9 @@ class WorldState:
 
     def truth(self) -> WorldTruth:
         return WorldTruth(occupied=np.asarray(self.floor.occupied, dtype=bool), cell_m=self.floor.cell_m,
-                          poses={rid: _pose_data(r.pose) for rid, r in self.robots.items()},
-                          scan_poses={sid: _pose_data(p) for sid, p in self.scan_poses.items()},
+                          poses={rid: pose_data(r.pose) for rid, r in self.robots.items()},
+                          scan_poses={sid: pose_data(p) for sid, p in self.scan_poses.items()},
                           moves={rid: r.moves for rid, r in self.robots.items()})
-
-
-def _pose_data(pose: Pose) -> PoseData:
-    return PoseData(x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad)
 
 
 class WorldActor(Actor):
@@ -136,7 +133,7 @@ class WorldActor(Actor):
         error = self._known(request.rid)
         if error:
             return error
-        return SpawnReply(pose=_pose_data(self.state.robots[request.rid].pose),
+        return SpawnReply(pose=pose_data(self.state.robots[request.rid].pose),
                           env_cells=self.state.floor.size_cells, cell_m=self.state.floor.cell_m)
 
     async def _capture(self, _key: str, request: CaptureRequest) -> CaptureReply | ErrorReply:
@@ -176,4 +173,4 @@ class WorldActor(Actor):
 
     def _publish_truth(self, rid: str, tick: int) -> None:
         self.bus.publish(keys.robot_truth(rid), TruePose(rid=rid, tick=tick,
-                                                         pose=_pose_data(self.state.robots[rid].pose)))
+                                                         pose=pose_data(self.state.robots[rid].pose)))

@@ -12,12 +12,16 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
+
+from agents.aggregator.journal import Journal, JournalEntry
 from agents.aggregator.store import MapStore
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from schemas.common import Ack, CommitRequest, ErrorReply
 from schemas.mapping import (
+    BlockedReport,
     LocalMapSubmission,
     MapAreaRequest,
     MapPatch,
@@ -28,6 +32,7 @@ from schemas.mapping import (
     TargetStats,
     TargetStatsRequest,
     TeamState,
+    WideAreaGrid,
 )
 from schemas.robot import RobotState
 
@@ -37,9 +42,11 @@ log = logging.getLogger(__name__)
 class MapAggregator(Actor):
     kind = "map-aggregator"
 
-    def __init__(self, bus: Bus, store: MapStore, *, lockstep: bool, actor_id: str = "map-aggregator") -> None:
+    def __init__(self, bus: Bus, store: MapStore, *, lockstep: bool, actor_id: str = "map-aggregator",
+                 journal: Journal | None = None) -> None:
         super().__init__(bus, actor_id)
         self.store = store
+        self.journal = journal
         self.lockstep = lockstep
         self.tick = 0
         self.staged_submissions: list[LocalMapSubmission] = []
@@ -48,14 +55,27 @@ class MapAggregator(Actor):
         self.gone: set[str] = set()
         self.pending_receipts: dict[str, list[SubmissionReceipt]] = {}
         self.bad_requests = 0
+        self.blocked: set[tuple[int, int]] = set()
+        self.staged_blocked: set[tuple[int, int]] = set()
+        self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
 
     async def on_start(self) -> None:
+        if self.journal is not None:
+            replayed = 0
+            for entry in self.journal.replay():
+                self.store.submit(entry.submission, tick=entry.tick)
+                self.tick = max(self.tick, entry.tick)
+                replayed += 1
+            if replayed:
+                log.info("replayed %d submissions; map %s", replayed, self.store.map_sha256()[:12])
         b = self.bus
         b.queryable(keys.MAP_SUBMIT, self._submit, expected=LocalMapSubmission)
         b.queryable(keys.MAP_AREA, self._area, expected=MapAreaRequest)
         b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest)
         b.queryable(keys.MAP_TARGETS, self._targets, expected=TargetStatsRequest)
         b.queryable(keys.MAP_SUMMARY, self._summary)
+        b.queryable(keys.MAP_WIDE_AREA, self._wide_area)
+        b.queryable(keys.MAP_BLOCKED, self._blocked, expected=BlockedReport)
         b.queryable(keys.TEAM, self._team)
         b.queryable(keys.TEAM_REPORT, self._report, expected=RobotState)
         b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
@@ -71,7 +91,7 @@ class MapAggregator(Actor):
         if (sub.rid, sub.seq) in self.store.receipts:
             return self.store.submit(sub, tick=self.tick)  # a resend: the original receipt
         if not self.lockstep:
-            return self.store.submit(sub, tick=self.tick)
+            return self._decide(sub, self.tick)
         if any(s.rid == sub.rid and s.seq == sub.seq for s in self.staged_submissions):
             return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
         self.staged_submissions.append(sub)
@@ -96,6 +116,24 @@ class MapAggregator(Actor):
             return self._refuse("out_of_bounds", f"local map {tuple(request.index)} is outside the map", "index")
         return TargetStats(index=tuple(request.index), mapped_fraction=self.store.target_stats(tuple(request.index)))
 
+    async def _wide_area(self, _key: str, _request: object) -> WideAreaGrid:
+        if self._wide_cache is None or self._wide_cache[0] != self.store.counts["accepted"]:
+            self._wide_cache = (self.store.counts["accepted"], *self.store.wide_area())
+        _, mapped, occupied = self._wide_cache
+        blocked = np.zeros(mapped.shape, dtype=bool)
+        for i, j in self.blocked:
+            blocked[j, i] = True
+        return WideAreaGrid(mapped_fraction=mapped, occupied_fraction=occupied, blocked=blocked, tick=self.tick)
+
+    async def _blocked(self, _key: str, report: BlockedReport) -> Ack | ErrorReply:
+        if not self.store.geometry.contains(tuple(report.index)):
+            return self._refuse("out_of_bounds", f"local map {tuple(report.index)} is outside the map", "index")
+        if self.lockstep:
+            self.staged_blocked.add(tuple(report.index))
+        else:
+            self.blocked.add(tuple(report.index))
+        return Ack()
+
     async def _summary(self, _key: str, _request: object) -> MapSummary:
         c = self.store.counts
         return MapSummary(submissions=c["submissions"], accepted=c["accepted"], refused=c["refused"],
@@ -115,14 +153,26 @@ class MapAggregator(Actor):
 
     async def _commit(self, _key: str, request: CommitRequest) -> Ack:
         for sub in sorted(self.staged_submissions, key=lambda s: (s.rid, s.seq)):
-            receipt = self.store.submit(sub, tick=request.tick)
+            receipt = self._decide(sub, request.tick)
             self.pending_receipts.setdefault(sub.rid, []).append(receipt)
         self.staged_submissions.clear()
         for rid in sorted(self.staged_states):
             self.team[rid] = self.staged_states[rid]
         self.staged_states.clear()
+        self.blocked |= self.staged_blocked
+        self.staged_blocked.clear()
         self.tick = request.tick
         return Ack(detail=f"committed {request.tick}")
+
+    def _decide(self, sub: LocalMapSubmission, tick: int) -> SubmissionReceipt:
+        """Log, then apply: what was answered is always in the journal."""
+        if self.journal is not None:
+            self.journal.append(JournalEntry(tick=tick, submission=sub))
+        return self.store.submit(sub, tick=tick)
+
+    async def on_stop(self) -> None:
+        if self.journal is not None:
+            self.journal.close()
 
     async def _robot_liveliness(self, key: str, alive: bool) -> None:
         rid = keys.last_chunk(key)

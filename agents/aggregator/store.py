@@ -93,9 +93,10 @@ class MapStore:
         errors = decode_error(incoming[improved], error_scale=self.error_scale)
         revenue = cells_revenue(errors, km=self.economy.km, emax=self.economy.emax)
         n = int(np.count_nonzero(improved))
+        changed = merged != current  # improvements, and undetermined cells filling unmapped ones
         self.grid[region] = merged
-        if n:
-            self._mark_changed(sub.rid, tuple(sub.index), improved)
+        if changed.any():
+            self._mark_changed(sub.rid, tuple(sub.index), changed)
             self._recompress_around(tuple(sub.index))
         self.scans.extend(sub.scans)
         self.revenue[sub.rid] = self.revenue.get(sub.rid, 0.0) + revenue
@@ -166,6 +167,29 @@ class MapStore:
         n, t = self.geometry.targets_per_axis, self.geometry.target_cells
         cells = self.local_map(index)
         return (error_level(cells) >= 0).reshape(n, t, n, t).mean(axis=(1, 3)).astype(np.float32)
+
+    def wide_area(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mapped and occupied fractions per local map, from the target statistics (4.2.5).
+
+        The environment's 14x14-cell targets are counted first; each local map is
+        the 6x6 block of targets it covers.
+        """
+        g = self.geometry
+        t, n_targets = g.target_cells, g.env_cells // g.target_cells
+        level = error_level(self.grid)
+        mapped = (level >= 0).reshape(n_targets, t, n_targets, t).sum(axis=(1, 3))
+        occupied = ((level >= 0) & (self.grid < UNMAPPED)).reshape(n_targets, t, n_targets, t).sum(axis=(1, 3))
+        per_map, step = g.targets_per_axis, g.step_cells // t
+        n = g.maps_per_axis
+        mapped_maps = np.zeros((n, n), dtype=np.float32)
+        occupied_maps = np.zeros((n, n), dtype=np.float32)
+        for j in range(n):
+            for i in range(n):
+                block = (slice(j * step, j * step + per_map), slice(i * step, i * step + per_map))
+                m = mapped[block].sum()
+                mapped_maps[j, i] = m / (g.local_cells * g.local_cells)
+                occupied_maps[j, i] = occupied[block].sum() / m if m else 0.0
+        return mapped_maps, occupied_maps
 
     def map_sha256(self) -> str:
         return hashlib.sha256(self.grid.tobytes()).hexdigest()

@@ -179,6 +179,11 @@ class Bus:
                         reply = ErrorReply(code="malformed", message=str(exc), field=exc.field)
                     except ValueError as exc:
                         reply = ErrorReply(code="invalid", message=str(exc))
+                    except Exception as exc:  # noqa: BLE001 - a bug in a handler: the asker still gets an answer
+                        log.exception("%s: handler for %s failed", self.name, key)
+                        reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
+                    if reply is None:
+                        reply = ErrorReply(code="internal", message=f"the handler of {key} returned nothing")
                 if self._closed:
                     return
                 if isinstance(reply, ErrorReply):
@@ -206,11 +211,21 @@ class Bus:
 
     async def ask_all(self, suffix: str, msg: Any | None = None, *, timeout_s: float = 2.0,
                       expected: type | None = None) -> list[Any]:
-        """Query every responder of ``suffix``; return the decoded replies (ErrorReply for refusals)."""
+        """Query every responder of ``suffix``; return the decoded replies (ErrorReply for refusals).
+
+        Replies that arrive before the deadline are returned; a late responder is left out.
+        """
+        replies, _ = await self._query(suffix, msg, timeout_s=timeout_s, expected=expected)
+        return replies
+
+    async def _query(self, suffix: str, msg: Any | None, *, timeout_s: float,
+                     expected: type | None) -> tuple[list[Any], bool]:
+        """The decoded replies, and whether the deadline cut the query short."""
         if self._closed:
             raise NoResponder(f"{self.name}: bus is closed")
         future: asyncio.Future[None] = self.loop.create_future()
         replies: list[tuple[bool, bytes]] = []
+        timed_out: list[bool] = []
 
         def collect(ok: bool, payload: bytes) -> None:
             replies.append((ok, payload))
@@ -222,6 +237,8 @@ class Bus:
         def on_reply(reply: zenoh.Reply) -> None:
             if reply.ok is not None:
                 self._hand_over(collect, True, reply.ok.payload.to_bytes())
+            elif _is_timeout_marker(reply):
+                self._hand_over(timed_out.append, True)
             else:
                 self._hand_over(collect, False, reply.err.payload.to_bytes())
 
@@ -243,12 +260,14 @@ class Bus:
             except SchemaError as exc:
                 self.bad_payloads += 1
                 log.warning("%s: bad reply on %s: %s", self.name, suffix, exc)
-        return out
+        return out, bool(timed_out)
 
     async def ask(self, suffix: str, msg: Any | None = None, *, expected: type[T], timeout_s: float = 2.0) -> T:
         """Query one responder and return its reply, or raise a :class:`BusError`."""
-        replies = await self.ask_all(suffix, msg, timeout_s=timeout_s, expected=None)
+        replies, timed_out = await self._query(suffix, msg, timeout_s=timeout_s, expected=None)
         if not replies:
+            if timed_out:
+                raise AskTimeout(f"{suffix}: no reply within {timeout_s} s")
             raise NoResponder(f"{suffix}: no responder")
         reply = replies[0]
         if isinstance(reply, ErrorReply):
@@ -294,7 +313,18 @@ class Bus:
             await asyncio.wait_for(asyncio.shield(future), timeout_s + 1.0)
         except TimeoutError as exc:
             raise AskTimeout(f"liveliness {suffix}: no answer within {timeout_s} s") from exc
-        return sorted(found)
+        # A session asking about its own token hears of it twice (locally and via the router).
+        return sorted(set(found))
+
+
+def _is_timeout_marker(reply: zenoh.Reply) -> bool:
+    """Zenoh ends a query that outlives its timeout with an error reply that no responder sent.
+
+    It carries the bare string ``Timeout``: from the asking session itself (encoding
+    zenoh/string) or relayed from a router that timed the query out too (zenoh/bytes),
+    whichever comes first. A responder's ErrorReply is a msgpack map, never these bytes.
+    """
+    return reply.err is not None and reply.err.payload.to_bytes() == b"Timeout"
 
 
 def _log_task_failure(task: asyncio.Task[Any]) -> None:

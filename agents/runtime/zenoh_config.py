@@ -61,8 +61,11 @@ def client_config(endpoint: str) -> zenoh.Config:
 
 
 def router_config(endpoint: str) -> zenoh.Config:
-    """A router session listening on one endpoint, multicast off."""
-    return build_config(mode="router", listen=[endpoint])
+    """The embedded default's router: the shipped ``embedded`` config listening on ``endpoint``.
+
+    With multicast off there is nobody to scout for, so the router does not wait for peers when it opens.
+    """
+    return build_config(config="embedded", listen=[endpoint])
 
 
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:

@@ -5,9 +5,11 @@ from __future__ import annotations
 from robot_core.behaviours.available import Available
 from robot_core.behaviours.avoid_collision import AvoidCollision
 from robot_core.behaviours.base import BehaviourRegistry
+from robot_core.behaviours.follow_path import FollowPath
 from robot_core.behaviours.local_area_exploration import LocalAreaExploration
+from robot_core.behaviours.wide_area_exploration import WideAreaExploration
 
-BUILT_IN = (Available, LocalAreaExploration, AvoidCollision)
+BUILT_IN = (Available, LocalAreaExploration, WideAreaExploration, FollowPath, AvoidCollision)
 
 
 def default_registry(*, discover: bool = True) -> BehaviourRegistry:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 from importlib import metadata
+from collections.abc import Callable
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -21,8 +22,9 @@ import numpy as np
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap
 from robot_core.motion import MotionParams, Move
-from schemas.common import PoseData
+from schemas.mapping import WideAreaGrid
 from schemas.compute import Economy, NavigationData, ProfitData, ProfitReply, ProfitRequest
+from robot_core.wire import pose_data
 
 ENTRY_POINT_GROUP = "agora.behaviours"
 
@@ -33,6 +35,8 @@ class Outcome(enum.Enum):
     CONTINUE = "continue"
     SUCCESS = "success"
     FAILURE = "failure"
+    REQUIRE = "require"
+    """Another behaviour must run first (pushed above this one, fig. 2.2 requireOtherBehaviour)."""
 
 
 class StackOp(enum.Enum):
@@ -48,6 +52,10 @@ class Check:
 
     outcome: Outcome
     message: str = ""
+    require: str = ""
+    """With REQUIRE: the behaviour to push."""
+    navigation: NavigationData | None = None
+    """With REQUIRE: where the pushed behaviour should take the robot."""
 
 
 CONTINUE = Check(Outcome.CONTINUE)
@@ -64,6 +72,29 @@ class StackEntry:
     target: tuple[int, int] | None = None
     local_index: tuple[int, int] | None = None
     data: dict[str, Any] = field(default_factory=dict)
+
+
+class Handlers:
+    """Event handlers that behaviours register with the behaviour control (4.2.5).
+
+    A handler returns True when it is done and should be removed.
+    """
+
+    def __init__(self) -> None:
+        self._handlers: dict[str, list[Callable[..., bool]]] = {}
+
+    def register(self, event: str, handler: Callable[..., bool]) -> None:
+        self._handlers.setdefault(event, []).append(handler)
+
+    def emit(self, event: str, *args: Any) -> None:
+        keep = []
+        for handler in self._handlers.get(event, []):
+            if not handler(*args):
+                keep.append(handler)
+        self._handlers[event] = keep
+
+    def count(self, event: str) -> int:
+        return len(self._handlers.get(event, []))
 
 
 @dataclass
@@ -83,25 +114,31 @@ class RobotContext:
     others_m: list[tuple[str, float, float]] = field(default_factory=list)
     contact: bool = False
     explored_threshold: float = 0.9
+    planner: str = "simple"
+    """View planner for exploration targets: 'simple', 'accurate' or 'hill_climbing' (4.2.4)."""
     memory: dict[str, Any] = field(default_factory=dict)
     """Behaviours' notes that outlive a stack entry; owned by the robot, kept across iterations."""
+    moves: int = 0
+    """Moves made so far."""
+    wide_area: WideAreaGrid | None = None
+    """The aggregator's wide-area grid, when a behaviour needs it."""
+    handlers: Handlers = field(default_factory=Handlers)
+    """Event handlers (profit_allocated, local_map_changed); owned by the robot."""
+    outbox: list[tuple[str, Any]] = field(default_factory=list)
+    """(key, message) the robot sends for its behaviours after acting (behaviours do no I/O)."""
 
     def profit_request(self, behaviour: str) -> ProfitRequest:
         """The serialisable input of calculate_profit (4.2.2)."""
         g = self.local_map.geometry
         return ProfitRequest(
             behaviour=behaviour, rid=self.rid,
-            pose=_pose_data(self.pose), cov_xy_m2=np.asarray(self.cov_xy_m2, dtype=np.float64),
+            pose=pose_data(self.pose), cov_xy_m2=np.asarray(self.cov_xy_m2, dtype=np.float64),
             battery=float(min(max(self.battery, 0.0), 1.0)), local_index=tuple(self.local_map.index),
             local_cells=self.local_map.grid, robot_toml=self.robot_toml,
             others_m=[(x, y) for _, x, y in self.others_m], economy=self.economy,
             geometry=(g.env_cells, g.local_cells, g.step_cells, g.target_cells, g.cell_m),
-            explored_threshold=self.explored_threshold,
+            explored_threshold=self.explored_threshold, planner=self.planner,
         )
-
-
-def _pose_data(pose: Pose) -> PoseData:
-    return PoseData(x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad)
 
 
 class Behaviour:

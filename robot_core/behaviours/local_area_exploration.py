@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from functools import lru_cache
 
 import numpy as np
 
@@ -30,12 +29,13 @@ from robot_core.estimation import move_covariance
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2, propagate_covariance
 from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.motion import MotionParams, Move, parse_robot_file
+from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
-from robot_core.planning.simple import plan_view, view_centre
+from robot_core.planning.select import plan_for
+from robot_core.planning.simple import view_centre
 from robot_core.view import footprint_rays, unmapped_in_view
-from schemas.common import PoseData
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from robot_core.wire import pose_data, pose_of
 
 LEEWAY_M = 0.15
 """How close the view centre must come to a target's centre."""
@@ -46,12 +46,9 @@ MAX_ITERATIONS = 12
 FAILED_MEMORY_TICKS = 60
 """A target the robot failed to explore is not offered again for this many iterations."""
 MEMORY_KEY = "local_area_exploration.failed"
-
-
-@lru_cache(maxsize=8)
-def motion_from_text(robot_toml: str) -> MotionParams:
-    """Parse a robot file once per distinct text (pure, so caching is safe)."""
-    return parse_robot_file(robot_toml)
+TARGET_LOG_KEY = "local_area_exploration.targets"
+SESSION_KEY = "wide_area_exploration.session"
+"""Where WIDE_AREA_EXPLORATION keeps its open session: {index, ks, tick}."""
 
 
 def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], poses: tuple[Pose, ...],
@@ -88,9 +85,9 @@ class LocalAreaExploration(Behaviour):
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         geometry = MapGeometry(*request.geometry)
-        motion = motion_from_text(request.robot_toml)
+        motion = params_from_text(request.robot_toml)
         economy = request.economy
-        pose = Pose(request.pose.x_m, request.pose.y_m, request.pose.theta_rad)
+        pose = pose_of(request.pose)
         local = LocalMap.from_base(geometry, tuple(request.local_index), request.local_cells)
         e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
         view_rays = footprint_rays(motion.camera_near_m, motion.camera_far_m, motion.camera_fov_rad,
@@ -113,7 +110,7 @@ class LocalAreaExploration(Behaviour):
                     continue
                 evaluated += 1
                 target_m = geometry.target_centre_m(local.index, (ti, tj))
-                plan = plan_view(pose, target_m, motion, leeway_m=LEEWAY_M, is_clear=is_clear)
+                plan = plan_for(request.planner, pose, target_m, motion, leeway_m=LEEWAY_M, is_clear=is_clear)
                 if plan is None or not plan.moves:
                     # No plan, or the view from here: that was captured at the start of this iteration.
                     continue
@@ -125,8 +122,9 @@ class LocalAreaExploration(Behaviour):
                 if e1 > economy.emax:
                     continue
                 ticks = len(plan.moves) + 1
+                gross = map_revenue(new_cells, e1, km=economy.km, emax=economy.emax)
                 profit = profit_data(
-                    gross=map_revenue(new_cells, e1, km=economy.km, emax=economy.emax),
+                    gross=gross, expenditure=request.revenue_share * gross,
                     probability=success_probability(target_m, pose, list(request.others_m)),
                     delta_error_cells2=e1 - e0,
                     delta_battery=battery_fraction(plan.moves, motion, idle_steps=ticks),
@@ -136,12 +134,12 @@ class LocalAreaExploration(Behaviour):
                     continue
                 final = plan.final_pose or pose
                 navigation = NavigationData(
-                    destination=PoseData(x_m=final.x_m, y_m=final.y_m, theta_rad=final.theta_rad),
-                    target_point=target_m, navigation_type="simple", leeway_m=LEEWAY_M)
+                    destination=pose_data(final),
+                    target_point=target_m, navigation_type=request.planner, leeway_m=LEEWAY_M)
                 best = (value, ProfitReply(behaviour=self.name, utility=value, profit=profit,
                                            navigation=navigation, target=(ti, tj),
                                            extra={"planned_moves": float(len(plan.moves)),
-                                                  "expected_error_cells2": e1}))
+                                                  "expected_error_cells2": e1, "expected_cells": new_cells}))
         if best is None or best[0] <= 0.0:
             return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
         reply = best[1]
@@ -169,7 +167,26 @@ class LocalAreaExploration(Behaviour):
         entry = super().adopt(ctx, reply)
         if entry.target is not None:
             entry.data["fraction_at_adoption"] = self._target_fraction(ctx, entry)[0]
+        entry.data["local_map_mapped"] = float(is_mapped(ctx.local_map.grid).mean())
+        entry.data["cells_at_adoption"] = int(np.count_nonzero(is_mapped(ctx.local_map.grid)))
+        entry.data["estimated_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
+        entry.data["expected_cells"] = float(reply.extra.get("expected_cells", 0.0)) if reply else 0.0
         return entry
+
+    def _log_target(self, ctx: RobotContext, entry: StackEntry, outcome: str) -> None:
+        """One record per target for the planner report and the wide-area statistics (4.2.4, 4.2.5)."""
+        same_map = tuple(ctx.local_map.index) == tuple(entry.local_index or ())
+        gained = (int(np.count_nonzero(is_mapped(ctx.local_map.grid))) - entry.data.get("cells_at_adoption", 0)
+                  if same_map else None)
+        ctx.memory.setdefault(TARGET_LOG_KEY, []).append({
+            "tick": ctx.tick, "outcome": outcome, "planner": entry.navigation.navigation_type,
+            "estimated_moves": entry.data.get("estimated_moves", 0), "actual_moves": entry.data.get("moves", 0),
+            "local_map_mapped": entry.data.get("local_map_mapped", 0.0), "cells_gained": gained,
+            "expected_cells": entry.data.get("expected_cells", 0.0)})
+
+    def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        self._log_target(ctx, entry, "success")
+        return StackOp.POP
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         if entry.target is None or entry.navigation.target_point is None:
@@ -193,7 +210,8 @@ class LocalAreaExploration(Behaviour):
         def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
             return move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m)
 
-        plan = plan_view(ctx.pose, target_m, ctx.motion, leeway_m=LEEWAY_M, is_clear=is_clear)
+        plan = plan_for(entry.navigation.navigation_type, ctx.pose, target_m, ctx.motion, leeway_m=LEEWAY_M,
+                        is_clear=is_clear)
         if plan is None:
             entry.data["viewed"] = True  # cannot do better from here; judge what was seen
             return None
@@ -201,15 +219,20 @@ class LocalAreaExploration(Behaviour):
             cx, cy = view_centre(ctx.pose, ctx.motion)
             entry.data["viewed"] = math.hypot(cx - target_m[0], cy - target_m[1]) <= LEEWAY_M
             return None
+        entry.data["moves"] = entry.data.get("moves", 0) + 1
         return plan.moves[0]
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
         failed: dict[tuple[int, int, int, int], int] = ctx.memory.setdefault(MEMORY_KEY, {})
         for key in [k for k, tick in failed.items() if ctx.tick - tick > FAILED_MEMORY_TICKS]:
             del failed[key]
-        return dataclasses.replace(ctx.profit_request(self.name), excluded_targets=sorted(failed))
+        session = ctx.memory.get(SESSION_KEY)
+        share = session["ks"] if session and tuple(session["index"]) == tuple(ctx.local_map.index) else 0.0
+        return dataclasses.replace(ctx.profit_request(self.name), excluded_targets=sorted(failed),
+                                   revenue_share=share)
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        self._log_target(ctx, entry, "failure")
         if entry.target is not None and entry.local_index is not None:
             ctx.memory.setdefault(MEMORY_KEY, {})[(*entry.local_index, *entry.target)] = ctx.tick
         return StackOp.POP

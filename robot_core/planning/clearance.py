@@ -7,11 +7,24 @@ map, and the destination cell itself must be known free.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from robot_core.bresenham import line_cells
 from robot_core.cells import UNDETERMINED, is_free, is_occupied
 from robot_core.local_map import LocalMap
+
+
+@lru_cache(maxsize=8)
+def disc_offsets(radius_cells: int) -> np.ndarray:
+    """(N, 2) cell offsets (dx, dy) of a disc of the given radius."""
+    span = np.arange(-radius_cells, radius_cells + 1)
+    dx, dy = np.meshgrid(span, span, indexing="xy")
+    inside = (dx.ravel() ** 2 + dy.ravel() ** 2) <= radius_cells * radius_cells
+    offsets = np.column_stack([dx.ravel(), dy.ravel()])[inside]
+    offsets.setflags(write=False)
+    return offsets
 
 
 def move_is_clear(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[float, float], *,
@@ -22,10 +35,7 @@ def move_is_clear(local_map: LocalMap, start_m: tuple[float, float], end_m: tupl
     sx, sy = geometry.cell_of(*start_m)
     ex, ey = geometry.cell_of(*end_m)
     line = line_cells(sx - ix0, sy - iy0, ex - ix0, ey - iy0)
-    radius = int(np.ceil(radius_m / geometry.cell_m))
-    span = np.arange(-radius, radius + 1)
-    dx, dy = np.meshgrid(span, span, indexing="xy")
-    disc = np.column_stack([dx.ravel(), dy.ravel()])[(dx.ravel() ** 2 + dy.ravel() ** 2) <= radius * radius]
+    disc = disc_offsets(int(np.ceil(radius_m / geometry.cell_m)))
     band = (line[:, None, :] + disc[None, :, :]).reshape(-1, 2)
     side = geometry.local_cells
     if np.any((band < 0) | (band >= side)):

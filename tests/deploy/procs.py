@@ -17,8 +17,10 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
+from typing import IO, Self
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -37,8 +39,10 @@ class DaemonExited(Exception):
 class Daemon:
     """One ``agora`` subprocess with its output captured line by line."""
 
-    def __init__(self, name: str, argv: list[str]) -> None:
+    def __init__(self, name: str, argv: list[str], *,
+                 on_exit: Callable[[Daemon], None] | None = None) -> None:
         self.name = name
+        self._on_exit = on_exit
         self.argv = [sys.executable, "-m", "deploy.cli", *argv]
         self._cond = threading.Condition()
         self._lines: dict[str, list[str]] = {"stdout": [], "stderr": []}
@@ -54,7 +58,7 @@ class Daemon:
         for reader in self._readers:
             reader.start()
 
-    def _drain(self, stream, which: str) -> None:  # noqa: ANN001 - a text pipe
+    def _drain(self, stream: IO[str], which: str) -> None:
         for line in stream:
             with self._cond:
                 self._lines[which].append(line.rstrip("\n"))
@@ -62,6 +66,8 @@ class Daemon:
         with self._cond:
             self._eof[which] = True
             self._cond.notify_all()
+        if which == "stderr" and self._on_exit is not None:
+            self._on_exit(self)  # stderr closes when the process ends (or closes it itself)
 
     @property
     def pid(self) -> int:
@@ -123,6 +129,10 @@ class Daemon:
     def report(self, *, tail: int = 80) -> str:
         """Who this is, how it ended and the last lines of its stderr (for assertion messages)."""
         with self._cond:
+            ended = self._eof["stderr"]
+        if ended:  # stderr closes a moment before the process is reaped: show its exit code
+            self.wait_exit(timeout_s=1.0)
+        with self._cond:
             err = self._lines["stderr"][-tail:]
             out = self._lines["stdout"][-tail:]
         text = [f"--- {self.name} (pid {self.proc.pid}, exit code {self.proc.poll()}): {' '.join(self.argv)}",
@@ -136,15 +146,17 @@ class Mesh:
     """A router on a free loopback port plus client daemons of one mission.
 
     Use as a context manager: on exit every daemon still running is killed.
+    ``on_exit(daemon)`` is called on a reader thread when a daemon's stderr closes.
     """
 
-    def __init__(self, mission: str) -> None:
+    def __init__(self, mission: str, *, on_exit: Callable[[Daemon], None] | None = None) -> None:
         self.mission = mission
+        self.on_exit = on_exit
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.daemons: dict[str, Daemon] = {}
 
-    def __enter__(self) -> Mesh:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -167,7 +179,7 @@ class Mesh:
     def _start(self, name: str, argv: list[str]) -> Daemon:
         if name in self.daemons:
             raise ValueError(f"a daemon named {name!r} is already running in this mesh")
-        daemon = Daemon(name, argv)
+        daemon = Daemon(name, argv, on_exit=self.on_exit)
         self.daemons[name] = daemon
         return daemon
 

@@ -4,6 +4,7 @@ recording that Rerun's own reader can read back."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 
@@ -48,3 +49,22 @@ def test_bad_flags_get_a_clear_error(tmp_path):
     assert proc.returncode == 2 and "not built yet" in proc.stderr
     proc = _agora("run", "--floor", str(tmp_path / "missing.png"), "--out", str(tmp_path))
     assert proc.returncode != 0 and "missing.png" in proc.stderr
+
+
+def test_a_mission_file_sets_the_mission_and_flags_win(tmp_path):
+    mission = tmp_path / "m.toml"
+    mission.write_text(f'[mission]\nrobots = 1\nsteps = 15\nseed = 4\nout = "{tmp_path / "out"}"\n')
+    proc = _agora("run", "--config", str(mission), "--steps", "12", "--no-record", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert report["iterations"] == 12 and report["config"]["robots"] == 1 and report["config"]["seed"] == 4
+    mission.write_text("[mission]\nrobotz = 2\n")
+    proc = _agora("run", "--config", str(mission))
+    assert proc.returncode == 2 and "unknown [mission] keys ['robotz']" in proc.stderr
+
+
+def test_the_shipped_mission_file_is_valid():
+    from deploy.mission import MissionConfig
+
+    shipped = MissionConfig.from_toml(Path(__file__).parents[2] / "deploy" / "missions" / "default.toml")
+    assert shipped == MissionConfig()

@@ -1,0 +1,173 @@
+"""FOLLOW_PATH (4.2.4–4.3, figs. 4.8 and 4.26): drive to a point around what the robot has seen.
+
+A low-level behaviour that other behaviours push above themselves with
+``Check(Outcome.REQUIRE, require="FOLLOW_PATH", navigation=NavigationData(target_point=goal,
+leeway_m=...))`` when a straight plan will not do. Every iteration it replans
+with ``planning.route.local_path`` on the current local map, so an obstacle
+seen on the way (the map grows as the robot senses) makes it plan around
+(fig. 4.26, "updates its path dynamically upon observing an obstacle"). It then
+makes one move toward the first waypoint: a rotation step while the waypoint's
+bearing is more than half a step off the heading, else the longest forward
+burst (up to the waypoint) that ``move_is_clear`` allows.
+
+It succeeds within the leeway of the goal, or, for a goal outside the local
+map, on reaching the local map's known-free place closest to it (the calling
+behaviour decides what next, e.g. move on to the next local map). It fails when
+a goal inside the local map cannot be reached on known free terrain, after
+MAX_ITERATIONS, or when the bumper fires twice.
+"""
+
+from __future__ import annotations
+
+import math
+
+from robot_core.behaviours.base import (
+    CONTINUE,
+    Behaviour,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+    StackOp,
+)
+from robot_core.geometry import wrap_angle
+from robot_core.motion import Move
+from robot_core.planning.clearance import move_is_clear
+from robot_core.planning.route import LocalPlan, plan_local
+from robot_core.planning.simple import max_forward_m
+
+MAX_ITERATIONS = 60
+"""Give up after this many iterations."""
+MAX_CONTACTS = 2
+"""Give up when the bumper has fired this many times."""
+FORWARD_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
+"""Shares of the wanted distance tried, longest first, when a forward move is not clear
+(0 is the shortest burst the motors make)."""
+
+FAILED_TICK_KEY = "follow_path.failed_tick"
+
+
+def goal_of(entry: StackEntry) -> tuple[float, float] | None:
+    """The point to reach: the navigation's target point, else its destination's position."""
+    navigation = entry.navigation
+    if navigation.target_point is not None:
+        return (float(navigation.target_point[0]), float(navigation.target_point[1]))
+    if navigation.destination is not None:
+        return (navigation.destination.x_m, navigation.destination.y_m)
+    return None
+
+
+def inside_local_map(ctx: RobotContext, point_m: tuple[float, float]) -> bool:
+    geometry = ctx.local_map.geometry
+    ix0, iy0 = geometry.origin_cells(ctx.local_map.index)
+    gx, gy = geometry.cell_of(*point_m)
+    side = geometry.local_cells
+    return 0 <= gx - ix0 < side and 0 <= gy - iy0 < side
+
+
+class FollowPath(Behaviour):
+    name = "FOLLOW_PATH"
+    level = "low"
+    profit_centric = False
+
+    def triggered(self, ctx: RobotContext) -> bool:
+        return False  # only ever pushed by another behaviour's REQUIRE
+
+    def _plan(self, ctx: RobotContext, goal: tuple[float, float]) -> LocalPlan:
+        return plan_local(ctx.local_map, (ctx.pose.x_m, ctx.pose.y_m), goal, radius_m=ctx.motion.body_radius_m)
+
+    def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        goal = goal_of(entry)
+        if goal is None:
+            return Check(Outcome.FAILURE, "no goal")
+        if ctx.contact:
+            entry.data["contacts"] = entry.data.get("contacts", 0) + 1
+        if entry.data.get("contacts", 0) >= MAX_CONTACTS:
+            return Check(Outcome.FAILURE, "bumper contact twice")
+        distance = math.hypot(goal[0] - ctx.pose.x_m, goal[1] - ctx.pose.y_m)
+        if distance <= entry.navigation.leeway_m:
+            return Check(Outcome.SUCCESS, f"at the goal ({distance:.3f} m)")
+        if ctx.tick - entry.adopted_tick >= MAX_ITERATIONS:
+            return Check(Outcome.FAILURE, f"too many iterations, {distance:.3f} m from the goal")
+        plan = self._plan(ctx, goal)
+        # The shortest burst overshoots anything nearer, so that near counts as there.
+        near_m = ctx.motion.base_move.delta_fwd_m
+        at_best = math.hypot(plan.best_m[0] - ctx.pose.x_m, plan.best_m[1] - ctx.pose.y_m) <= near_m
+        if plan.waypoints_m is None or at_best:
+            entry.data["path"] = []
+            if not inside_local_map(ctx, goal):
+                return Check(Outcome.SUCCESS, f"closest known-free place to a goal outside the local map "
+                                              f"({distance:.3f} m away)")
+            if plan.best_distance_m <= entry.navigation.leeway_m:
+                return Check(Outcome.FAILURE, f"the goal is nearer than the shortest burst but outside "
+                                              f"the leeway ({distance:.3f} m away)")
+            return Check(Outcome.FAILURE, f"goal unreachable on known free terrain ({distance:.3f} m away)")
+        entry.data["path"] = [(ctx.pose.x_m, ctx.pose.y_m), *plan.waypoints_m]
+        return CONTINUE
+
+    def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        # The behaviour that asked for the path learns of it here (see WIDE_AREA_EXPLORATION.check_state).
+        ctx.memory[FAILED_TICK_KEY] = ctx.tick
+        return StackOp.POP
+
+    def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
+        goal = goal_of(entry)
+        if goal is None:
+            return None
+        plan = self._plan(ctx, goal)
+        if not plan.waypoints_m:
+            entry.data["path"] = []
+            return None
+        start = (ctx.pose.x_m, ctx.pose.y_m)
+        entry.data["path"] = [start, *plan.waypoints_m]
+        wx, wy = aim_point(start, plan.waypoints_m, ctx.motion.base_move.delta_fwd_m)
+        distance = math.hypot(wx - start[0], wy - start[1])
+        error = wrap_angle(math.atan2(wy - start[1], wx - start[0]) - ctx.pose.theta_rad)
+        direction = 1 if error >= 0.0 else -1
+        half_step = 0.5 * abs(ctx.motion.nominal_rotation(direction).delta_orient_rad)
+        escape = entry.data.get("escape_turn")
+        if abs(error) <= half_step:
+            # Driving off-axis by `error`, the waypoint is nearest after d·cos(error).
+            move = self._clear_forward(ctx, distance * math.cos(error))
+            if move is not None:
+                entry.data.pop("escape_turn", None)
+                return move
+            # Blocked on the heading that faces the waypoint: turn away, and keep turning
+            # the same way (turning back would face the same blocked heading again).
+            escape = entry.data.setdefault("escape_turn", direction)
+            return Move.rotate(escape)
+        if escape is not None:
+            # Escaping a blocked heading: take any clear move on this one that still gets nearer.
+            along = distance * math.cos(error)
+            if along >= ctx.motion.base_move.delta_fwd_m:
+                move = self._clear_forward(ctx, along)
+                if move is not None:
+                    entry.data.pop("escape_turn", None)
+                    return move
+            return Move.rotate(escape)
+        return Move.rotate(direction)
+
+    def _clear_forward(self, ctx: RobotContext, distance_m: float) -> Move | None:
+        """The longest forward burst up to distance_m whose expected path is clear, or None."""
+        wanted = min(distance_m, max_forward_m(ctx.motion))
+        start = (ctx.pose.x_m, ctx.pose.y_m)
+        tried: set[int] = set()
+        for fraction in FORWARD_FRACTIONS:
+            burst = ctx.motion.burst_for_distance(fraction * wanted)
+            if burst in tried:
+                continue
+            tried.add(burst)
+            move = Move.forward(burst)
+            end = ctx.motion.expected_pose(ctx.pose, move)
+            if move_is_clear(ctx.local_map, start, (end.x_m, end.y_m), radius_m=ctx.motion.body_radius_m):
+                return move
+        return None
+
+
+def aim_point(start: tuple[float, float], waypoints: list[tuple[float, float]],
+              near_m: float) -> tuple[float, float]:
+    """The first waypoint at least near_m away (the shortest burst would overshoot nearer ones), else the last."""
+    for point in waypoints:
+        if math.hypot(point[0] - start[0], point[1] - start[1]) >= near_m:
+            return point
+    return waypoints[-1]

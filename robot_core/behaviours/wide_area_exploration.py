@@ -1,0 +1,268 @@
+"""WIDE_AREA_EXPLORATION (4.2.5): go to another local map worth exploring.
+
+Targets are local maps. calculate_profit estimates, for each nearby local map
+that is not explored yet and not reported unreachable, the route over the
+wide-area grid (local maps with known free terrain), the moves and the error on
+arrival, and then, with the iterative estimate of fig. 4.16 over the
+platform's exploration statistics, the revenue the local-area targets there
+will earn. The wide-area target's gross profit is the share ks of that
+revenue, which those local-area targets will owe it (revenue sharing).
+
+Once adopted, the behaviour pushes FOLLOW_PATH towards the target area and
+re-checks en route (explored by another robot meanwhile; a path much longer
+than planned). On arrival it opens an exploration session: local-area targets
+in that local map attribute ks of their revenue to it, through the behaviour
+control's profit-allocated and local-map-changed handlers. A target that
+cannot be reached is reported to the aggregator, which keeps one bit per area.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot_core.behaviours.base import Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from robot_core.behaviours.follow_path import FAILED_TICK_KEY
+from robot_core.behaviours.local_area_exploration import SESSION_KEY, success_probability
+from robot_core.economy import map_revenue, profit_data, utility
+from robot_core.estimation import move_covariance
+from robot_core.exploration_stats import parse_exploration_stats
+from robot_core.geometry import error_magnitude_cells2, propagate_covariance
+from robot_core.local_map import MapGeometry
+from robot_core.motion import MotionParams, Move, params_from_text
+from robot_core.planning.route import coarse_route
+from robot_core.wire import pose_of
+from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from schemas.mapping import BlockedReport
+
+MIN_DISTANCE_MAPS = 2
+"""Nearer local maps overlap the robot's own by two thirds or more: local-area exploration covers them."""
+SEARCH_RADIUS_MAPS = 4
+"""Only local maps within this many grid steps are considered (computation stays bounded)."""
+MAX_ESTIMATE_STEPS = 60
+ROTATIONS_PER_FORWARD = 0.5
+"""Rough rotations needed per forward move along a route."""
+OVERRUN = 3.0
+"""Give up when the trip takes this many times the planned moves."""
+FAILED_KEY = "wide_area_exploration.failed"
+FAILED_MEMORY_TICKS = 200
+
+
+def _traversable(request: ProfitRequest) -> np.ndarray:
+    """Local maps the robot may route through: some terrain known, mostly free, not blocked."""
+    mapped = request.wide_mapped
+    occupied = request.wide_occupied
+    blocked = request.wide_blocked
+    assert mapped is not None and occupied is not None and blocked is not None
+    return (mapped > 0.05) & (occupied < 0.5) & ~blocked
+
+
+@dataclass(frozen=True)
+class AreaEstimate:
+    """What exploring an area is expected to bring (fig. 4.16)."""
+
+    revenue: float
+    targets: int
+    moves: float
+    error_cells2: float
+
+
+def straight_move_increment(motion: MotionParams, heading_rad: float) -> np.ndarray:
+    """Covariance one longest forward move along ``heading_rad`` adds (eq. 2.5)."""
+    distance = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
+    return propagate_covariance(np.zeros((2, 2)), distance_m=distance, heading_rad=heading_rad,
+                                move_cov=move_covariance(motion, Move.forward(motion.max_burst_us)))
+
+
+def estimate_area(*, mapped_fraction: float, cov: np.ndarray, heading_rad: float,
+                  request: ProfitRequest) -> AreaEstimate:
+    """Fig. 4.16: iterate local-area targets until the area counts as explored, or the error passes emax."""
+    stats = parse_exploration_stats(request.robot_toml)
+    motion = params_from_text(request.robot_toml)
+    geometry = MapGeometry(*request.geometry)
+    economy = request.economy
+    # Straight moves of one kind add the same J C Jᵀ each (eq. 2.5), so k moves add k times it.
+    step = straight_move_increment(motion, heading_rad)
+    total, targets, moves_total, p = 0.0, 0, 0.0, mapped_fraction
+    e = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
+    cells_per_map = geometry.local_cells * geometry.local_cells
+    while p < stats.explored_threshold and targets < MAX_ESTIMATE_STEPS:
+        cells, moves = stats.per_target(p)
+        cov = cov + round(moves) * step
+        e = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
+        if e > economy.emax or cells <= 0.0:
+            break
+        total += map_revenue(cells, e, km=economy.km, emax=economy.emax)
+        moves_total += moves
+        p += cells / cells_per_map
+        targets += 1
+    return AreaEstimate(revenue=total, targets=targets, moves=moves_total, error_cells2=e)
+
+
+class WideAreaExploration(Behaviour):
+    name = "WIDE_AREA_EXPLORATION"
+    level = "high"
+    profit_centric = True
+
+    def profit_request(self, ctx: RobotContext) -> ProfitRequest:
+        request = ctx.profit_request(self.name)
+        if ctx.wide_area is None:
+            return request
+        failed: dict[tuple[int, int], int] = ctx.memory.setdefault(FAILED_KEY, {})
+        blocked = np.array(ctx.wide_area.blocked, dtype=bool)
+        for (i, j), tick in list(failed.items()):
+            if ctx.tick - tick > FAILED_MEMORY_TICKS:
+                del failed[(i, j)]
+            else:
+                blocked[j, i] = True
+        return dataclasses.replace(request, wide_mapped=ctx.wide_area.mapped_fraction,
+                                   wide_occupied=ctx.wide_area.occupied_fraction, wide_blocked=blocked)
+
+    def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
+        if request.wide_mapped is None:
+            return ProfitReply(behaviour=self.name, utility=0.0)
+        geometry = MapGeometry(*request.geometry)
+        motion = params_from_text(request.robot_toml)
+        stats = parse_exploration_stats(request.robot_toml)
+        economy = request.economy
+        pose = pose_of(request.pose)
+        e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
+        traversable = _traversable(request)
+        here = tuple(request.local_index)
+        n = geometry.maps_per_axis
+        step_m = geometry.step_cells * geometry.cell_m
+        max_forward = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
+        best: tuple[float, ProfitReply] | None = None
+        evaluated = 0
+        for j in range(max(0, here[1] - SEARCH_RADIUS_MAPS), min(n, here[1] + SEARCH_RADIUS_MAPS + 1)):
+            for i in range(max(0, here[0] - SEARCH_RADIUS_MAPS), min(n, here[0] + SEARCH_RADIUS_MAPS + 1)):
+                mapped = float(request.wide_mapped[j, i])
+                far_enough = max(abs(i - here[0]), abs(j - here[1])) >= MIN_DISTANCE_MAPS
+                if not far_enough or request.wide_blocked[j, i] or mapped >= stats.explored_threshold:
+                    continue
+                evaluated += 1
+                passable = traversable.copy()
+                passable[j, i] = True
+                route = coarse_route(passable, here, (i, j))
+                if route is None:
+                    continue
+                goal = centre_of(geometry, (i, j))
+                straight = math.hypot(goal[0] - pose.x_m, goal[1] - pose.y_m)
+                route_m = max(straight, (len(route) - 1) * step_m)
+                forwards = int(math.ceil(route_m / max_forward))
+                moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
+                heading = math.atan2(goal[1] - pose.y_m, goal[0] - pose.x_m)
+                cov = np.array(request.cov_xy_m2, dtype=np.float64) + forwards * straight_move_increment(motion,
+                                                                                                         heading)
+                e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
+                if e1 > economy.emax:
+                    continue
+                area = estimate_area(mapped_fraction=mapped, cov=cov, heading_rad=heading, request=request)
+                if area.targets == 0:
+                    continue
+                # Resources: the trip and the area's own exploration. (The thesis divides by the trip's
+                # cost alone; counting the area too keeps the ratio comparable with local-area targets,
+                # so the share ks decides when moving on pays better than staying.)
+                all_moves = moves + area.moves
+                energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j
+                          + area.moves * 0.5 * (motion.battery_forward_j + motion.battery_rotation_j)
+                          + all_moves * motion.battery_idle_j)
+                profit = profit_data(gross=economy.ks * area.revenue,
+                                     probability=success_probability(goal, pose, list(request.others_m)),
+                                     delta_error_cells2=area.error_cells2 - e0,
+                                     delta_battery=energy / motion.battery_capacity_j,
+                                     ticks=all_moves, economy=economy)
+                value = utility(profit)
+                if best is not None and value <= best[0]:
+                    continue
+                best = (value, ProfitReply(
+                    behaviour=self.name, utility=value, profit=profit,
+                    navigation=NavigationData(target_point=goal, navigation_type="follow_path",
+                                              leeway_m=0.5 * step_m),
+                    target=(i, j), extra={"planned_moves": float(moves), "expected_error_cells2": e1,
+                                          "area_revenue": area.revenue, "area_targets": float(area.targets)}))
+        if best is None or best[0] <= 0.0:
+            return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
+        return dataclasses.replace(best[1], evaluated=evaluated)
+
+    # ------------------------------------------------------------ execution
+
+    def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
+        entry = super().adopt(ctx, reply)
+        entry.data["planned_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
+        entry.data["moves_at_adoption"] = ctx.moves
+        if entry.target is not None:
+            ctx.memory.setdefault(STATS_KEY, []).append(tuple(entry.target))
+        return entry
+
+    def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        assert entry.target is not None
+        target = tuple(entry.target)
+        if tuple(ctx.local_map.index) == target:
+            return Check(Outcome.SUCCESS, f"arrived in local map {target}")
+        moved = ctx.moves > entry.data.get("moves_at_adoption", ctx.moves)
+        if ctx.memory.get(FAILED_TICK_KEY, -1) >= entry.data.get("leg_tick", entry.adopted_tick):
+            if not moved:
+                entry.data["unreachable"] = True
+                return Check(Outcome.FAILURE, "no path to the target area")
+            return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
+        if ctx.wide_area is not None:
+            i, j = target
+            stats = parse_exploration_stats(ctx.robot_toml)
+            if ctx.wide_area.mapped_fraction[j, i] >= stats.explored_threshold:
+                return Check(Outcome.FAILURE, "explored by another robot meanwhile")
+        used = ctx.moves - entry.data.get("moves_at_adoption", ctx.moves)
+        if used > OVERRUN * max(entry.data.get("planned_moves", 1), 4):
+            return Check(Outcome.FAILURE, f"the trip took {used} moves, planned {entry.data.get('planned_moves')}")
+        if entry.data.get("legs", 0) and ctx.moves == entry.data.get("moves_at_last_leg"):
+            # FOLLOW_PATH ended at the edge of known terrain without moving: explore from here.
+            return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
+        entry.data["legs"] = entry.data.get("legs", 0) + 1
+        entry.data["moves_at_last_leg"] = ctx.moves
+        entry.data["leg_tick"] = ctx.tick
+        return Check(Outcome.REQUIRE, "travel to the target area", require="FOLLOW_PATH",
+                     navigation=entry.navigation)
+
+    def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        """Open the exploration session: local-area targets here owe ks of their revenue (4.2.5)."""
+        index, ks = tuple(entry.target or ()), ctx.economy.ks
+        ctx.memory[SESSION_KEY] = {"index": index, "ks": ks, "tick": ctx.tick}
+
+        def on_profit_allocated(allocation: dict[str, float], local_index: tuple[int, int]) -> bool:
+            if tuple(local_index) != index:
+                return False
+            share = ks * allocation.get("LOCAL_AREA_EXPLORATION", 0.0)
+            allocation["LOCAL_AREA_EXPLORATION"] = allocation.get("LOCAL_AREA_EXPLORATION", 0.0) - share
+            allocation[self.name] = allocation.get(self.name, 0.0) + share
+            return True  # paid once: the handler is done
+
+        def on_local_map_changed(old: tuple[int, int], new: tuple[int, int]) -> bool:
+            if tuple(old) != index:
+                return False
+            if ctx.memory.get(SESSION_KEY, {}).get("index") == index:
+                del ctx.memory[SESSION_KEY]  # new local-area targets owe nothing; the last payment is pending
+            return True
+
+        ctx.handlers.register("profit_allocated", on_profit_allocated)
+        ctx.handlers.register("local_map_changed", on_local_map_changed)
+        return StackOp.POP
+
+    def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        if entry.target is not None:
+            ctx.memory.setdefault(FAILED_KEY, {})[tuple(entry.target)] = ctx.tick
+            if entry.data.get("unreachable"):
+                ctx.outbox.append(("map/blocked", BlockedReport(rid=ctx.rid, index=tuple(entry.target))))
+        return StackOp.POP
+
+
+STATS_KEY = "wide_area_exploration.targets"
+
+
+def centre_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float]:
+    """Centre of a local map [m] (the middle of its central block)."""
+    ix0, iy0 = geometry.origin_cells(index)
+    half = geometry.local_cells / 2
+    return ((ix0 + half) * geometry.cell_m, (iy0 + half) * geometry.cell_m)

@@ -1,0 +1,47 @@
+"""Choosing a view planner by ``NavigationData.navigation_type`` (4.2.4).
+
+A behaviour flags in its NavigationData which planner its target needs: the
+simple planner (rotate, then drive straight), the accurate inverse-kinematics
+planner (fig. 4.10) or greedy hill climbing (fig. 4.13). All three take the
+same arguments and return a ViewPlan, or None when the target cannot be viewed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Protocol
+
+from robot_core.geometry import Pose
+from robot_core.motion import MotionParams
+from robot_core.planning.accurate import plan_view_accurate
+from robot_core.planning.hill_climbing import plan_view_hill_climbing
+from robot_core.planning.simple import ClearFn, ViewPlan, plan_view
+
+
+class Planner(Protocol):
+    def __call__(self, pose: Pose, target_m: tuple[float, float], motion: MotionParams, *,
+                 leeway_m: float, is_clear: ClearFn) -> ViewPlan | None: ...
+
+
+PLANNERS: Mapping[str, Planner] = MappingProxyType({
+    "simple": plan_view,
+    "accurate": plan_view_accurate,
+    "hill_climbing": plan_view_hill_climbing,
+})
+"""navigation_type → planner."""
+
+
+def planner_for(navigation_type: str) -> Planner:
+    """The planner named by ``navigation_type``; ValueError naming the known types otherwise."""
+    try:
+        return PLANNERS[navigation_type]
+    except KeyError:
+        known = ", ".join(repr(name) for name in PLANNERS)
+        raise ValueError(f"unknown navigation_type {navigation_type!r}; known: {known}") from None
+
+
+def plan_for(navigation_type: str, pose: Pose, target_m: tuple[float, float], motion: MotionParams, *,
+             leeway_m: float, is_clear: ClearFn) -> ViewPlan | None:
+    """Plan with the planner named by ``navigation_type`` (see ``planner_for``)."""
+    return planner_for(navigation_type)(pose, target_m, motion, leeway_m=leeway_m, is_clear=is_clear)

@@ -1,0 +1,106 @@
+"""The aggregator's durable log: a restarted aggregator rebuilds exactly the map it had,
+and a resent submission is answered with its original receipt, never paid twice."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+import zenoh
+
+from agents.aggregator.actor import MapAggregator
+from agents.aggregator.journal import Journal, JournalEntry
+from agents.aggregator.store import MapStore
+from agents.runtime import keys
+from agents.runtime.bus import Bus
+from agents.runtime.zenoh_config import client_config, router_config
+from deploy.mission import free_loopback_port
+from robot_core import rle
+from robot_core.cells import UNMAPPED, encode_cells
+from robot_core.local_map import MapGeometry
+from schemas.common import Ack, PoseData
+from schemas.compute import Economy
+from schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord, SubmissionReceipt
+
+pytestmark = pytest.mark.timeout(40)
+GEOMETRY = MapGeometry(env_cells=168)
+
+
+def _submission(rid: str, seq: int, index: tuple[int, int], *, error: float, rows: slice) -> LocalMapSubmission:
+    grid = np.full((84, 84), UNMAPPED, dtype=np.uint8)
+    grid[rows, 10:70] = encode_cells(False, error, error_scale=40.0)
+    return LocalMapSubmission(rid=rid, seq=seq, index=index, cells_rle=rle.compress(grid),
+                              scans=[ScanRecord(scan_id=seq, pose=PoseData(x_m=1, y_m=1, theta_rad=0),
+                                                error_cells2=error)])
+
+
+SUBMISSIONS = [_submission("r1", 0, (0, 0), error=8.0, rows=slice(0, 30)),
+               _submission("r2", 0, (1, 1), error=4.0, rows=slice(20, 60)),
+               _submission("r1", 1, (0, 1), error=50.0, rows=slice(0, 10)),  # refused: above emax
+               _submission("r1", 2, (1, 0), error=2.0, rows=slice(40, 84))]
+
+
+async def _aggregator(endpoint: str, journal_path) -> tuple[MapAggregator, asyncio.Task[None]]:
+    actor = MapAggregator(Bus.open(client_config(endpoint), mission="j"), MapStore(GEOMETRY, Economy(emax=40.0)),
+                          lockstep=False, journal=Journal(journal_path))
+    task = asyncio.get_running_loop().create_task(actor.run())
+    await asyncio.wait_for(actor.started.wait(), 10)
+    return actor, task
+
+
+async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    router = zenoh.open(router_config(endpoint))
+    robot = Bus.open(client_config(endpoint), mission="j")
+    journal_path = tmp_path / "aggregator.journal"
+    try:
+        actor, task = await _aggregator(endpoint, journal_path)
+        receipts = [await robot.ask(keys.MAP_SUBMIT, s, expected=SubmissionReceipt, timeout_s=5) for s in SUBMISSIONS]
+        assert [r.status for r in receipts] == ["accepted", "accepted", "refused", "accepted"]
+        before = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
+        actor.stop()
+        await asyncio.wait_for(task, 10)
+
+        actor, task = await _aggregator(endpoint, journal_path)
+        after = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
+        assert after.map_sha256 == before.map_sha256 != ""
+        assert after.revenue == before.revenue and after.accepted == before.accepted == 3
+        resent = await robot.ask(keys.MAP_SUBMIT, SUBMISSIONS[0], expected=SubmissionReceipt, timeout_s=5)
+        assert resent == receipts[0]
+        again = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
+        assert again.revenue == before.revenue and again.duplicates == 1
+        actor.stop()
+        await asyncio.wait_for(task, 10)
+    finally:
+        robot.close()
+        router.close()
+
+
+def test_a_torn_last_record_is_dropped_and_the_rest_replays(tmp_path):
+    path = tmp_path / "j.log"
+    journal = Journal(path)
+    for i, sub in enumerate(SUBMISSIONS[:2]):
+        journal.append(JournalEntry(tick=i, submission=sub))
+    journal.close()
+    whole = path.stat().st_size
+    with path.open("ab") as f:
+        f.write(b"\x00\x00\x10\x00partial")  # a crash in the middle of the third append
+    entries = list(Journal(path).replay())
+    assert [e.submission.rid for e in entries] == ["r1", "r2"]
+    assert path.stat().st_size == whole
+    store = MapStore(GEOMETRY, Economy(emax=40.0))
+    for e in entries:
+        store.submit(e.submission, tick=e.tick)
+    direct = MapStore(GEOMETRY, Economy(emax=40.0))
+    for sub in SUBMISSIONS[:2]:
+        direct.submit(sub)
+    assert store.map_sha256() == direct.map_sha256()
+
+
+def test_fresh_journal_starts_a_new_mission(tmp_path):
+    path = tmp_path / "j.log"
+    journal = Journal(path)
+    journal.append(JournalEntry(tick=0, submission=SUBMISSIONS[0]))
+    journal.close()
+    assert list(Journal(path, fresh=True).replay()) == []

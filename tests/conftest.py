@@ -1,0 +1,118 @@
+"""Shared fixtures: a real Zenoh router on loopback, Bus objects connected to it.
+
+Nothing here is mocked: ``zenoh_router`` opens a router-mode session in the
+test process on a free 127.0.0.1 TCP port (multicast scouting off, as every
+config helper sets it), ``open_bus`` opens client Buses to it, and both close
+what they opened when the test ends. ``wait_routed`` waits, on a Zenoh
+matching listener, until the router can route to a subscriber or queryable
+just declared elsewhere, so tests never sleep for declarations to propagate.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import socket
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
+from typing import Literal
+
+import pytest
+import zenoh
+
+from agents.runtime.bus import Bus
+from agents.runtime.zenoh_config import client_config, router_config
+
+_missions = itertools.count(1)
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (bound to port 0, then released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def zenoh_router() -> Iterator[str]:
+    """A router session listening on loopback; yields its endpoint, closes it afterwards."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    conf = router_config(endpoint)
+    # A router waits scouting/delay (500 ms) at open for peers to show up; with
+    # multicast off there are none to wait for, and 0.5 s per test adds up.
+    conf.insert_json5("scouting/delay", "0")
+    router = zenoh.open(conf)
+    try:
+        yield endpoint
+    finally:
+        router.close()
+
+
+@pytest.fixture
+def mission() -> str:
+    """A mission name of this test's own, so keys never meet another test's."""
+    return f"t{next(_missions)}"
+
+
+@pytest.fixture
+async def open_bus(zenoh_router: str, mission: str) -> AsyncIterator[Callable[..., Bus]]:
+    """``open_bus(name)`` opens a client Bus to the router; every one is closed at teardown."""
+    buses: list[Bus] = []
+
+    def factory(name: str = "") -> Bus:
+        bus = Bus.open(client_config(zenoh_router), mission=mission, name=name)
+        buses.append(bus)
+        return bus
+
+    try:
+        yield factory
+    finally:
+        for bus in buses:
+            bus.close()
+
+
+@pytest.fixture
+async def asyncio_debug() -> AsyncIterator[None]:
+    """Asyncio debug mode for the test's loop (STYLE.md: debug mode is on in tests).
+
+    In debug mode a loop method called from a Zenoh thread instead of through
+    ``call_soon_threadsafe`` raises, so a bridge that skipped it fails loudly.
+    """
+    loop = asyncio.get_running_loop()
+    previous = loop.get_debug()
+    loop.set_debug(True)
+    try:
+        yield
+    finally:
+        loop.set_debug(previous)
+
+
+RouteKind = Literal["subscriber", "queryable"]
+
+
+@pytest.fixture
+def wait_routed() -> Callable[..., Awaitable[None]]:
+    """``await wait_routed(bus, suffix, kind)``: the router knows a matching subscriber/queryable.
+
+    ``bus`` may also be a plain ``zenoh.Session`` (then ``suffix`` is the full
+    key). A client learns of remote entities from its router, so once this
+    session sees a match, anything it sends through the router reaches them.
+    """
+
+    async def wait(bus: Bus | zenoh.Session, suffix: str, kind: RouteKind, *, timeout_s: float = 5.0) -> None:
+        loop = asyncio.get_running_loop()
+        matched = asyncio.Event()
+        session, key = (bus.session, bus.key(suffix)) if isinstance(bus, Bus) else (bus, suffix)
+        entity = session.declare_publisher(key) if kind == "subscriber" else session.declare_querier(key)
+        try:
+            listener = entity.declare_matching_listener(
+                lambda status: status.matching and loop.call_soon_threadsafe(matched.set))
+            try:
+                if entity.matching_status.matching:
+                    matched.set()
+                await asyncio.wait_for(matched.wait(), timeout_s)
+            finally:
+                listener.undeclare()
+        finally:
+            entity.undeclare()
+
+    return wait

@@ -1,0 +1,271 @@
+"""FOLLOW_PATH (4.2.4–4.3, fig. 4.26), run kinematically: each move is applied to the pose
+with the calibration means (``MotionParams.expected_pose``), no simulator.
+
+Local maps are drawn 14×14 characters for the 84×84 cells of local map (1, 1), each
+character BLOCK × BLOCK cells: '.' free, '#' occupied, '?' unmapped. Rows are iy,
+the first row being iy = 0 (south).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import textwrap
+
+import numpy as np
+
+from robot_core.behaviours import default_registry
+from robot_core.behaviours.base import (
+    Behaviour,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+)
+from robot_core.behaviours.follow_path import MAX_ITERATIONS, FollowPath
+from robot_core.bresenham import line_cells
+from robot_core.cells import UNMAPPED, encode_cells, is_free, is_occupied
+from robot_core.control import BehaviourControl
+from robot_core.geometry import Pose
+from robot_core.local_map import LocalMap, MapGeometry
+from robot_core.motion import default_robot_file, parse_robot_file
+from robot_core.planning.astar import inflate
+from robot_core.planning.route import radius_cells
+from schemas.compute import Economy, NavigationData
+
+ROBOT_TOML = default_robot_file().read_text()
+MOTION = parse_robot_file(ROBOT_TOML)
+GEOMETRY = MapGeometry(env_cells=168)
+FREE = int(encode_cells(False, 0.0, error_scale=40.0))
+OCC = int(encode_cells(True, 0.0, error_scale=40.0))
+BLOCK = 6
+ORIGIN_M = 28 * GEOMETRY.cell_m
+"""World position of local map (1, 1)'s corner."""
+
+
+def grid_from_art(art: str) -> np.ndarray:
+    rows = textwrap.dedent(art).strip("\n").splitlines()
+    values = {".": FREE, "#": OCC, "?": UNMAPPED}
+    chars = np.array([[values[ch] for ch in row] for row in rows], dtype=np.uint8)
+    assert chars.shape == (84 // BLOCK, 84 // BLOCK)
+    return np.kron(chars, np.ones((BLOCK, BLOCK), dtype=np.uint8))
+
+
+def at(col: float, row: float) -> tuple[float, float]:
+    """World position of the centre of drawing character (col, row)."""
+    side = BLOCK * GEOMETRY.cell_m
+    return (ORIGIN_M + (col + 0.5) * side, ORIGIN_M + (row + 0.5) * side)
+
+
+def ctx_for(local: LocalMap, pose: Pose, *, tick: int, contact: bool = False) -> RobotContext:
+    return RobotContext(rid="r1", tick=tick, pose=pose, cov_xy_m2=np.zeros((2, 2)), error_cells2=0.0, battery=1.0,
+                        local_map=local, motion=MOTION, robot_toml=ROBOT_TOML, economy=Economy(), contact=contact)
+
+
+def entry_for(goal: tuple[float, float], *, leeway_m: float = 0.08, tick: int = 0) -> StackEntry:
+    entry = FollowPath().adopt(ctx_for(LocalMap.empty(GEOMETRY, (1, 1)), Pose(1.0, 1.0, 0.0), tick=tick), None)
+    entry.navigation = NavigationData(target_point=goal, leeway_m=leeway_m)
+    return entry
+
+
+def local_cell(x_m: float, y_m: float) -> tuple[int, int]:
+    gx, gy = GEOMETRY.cell_of(x_m, y_m)
+    return gx - 28, gy - 28
+
+
+def run(local: LocalMap, pose: Pose, entry: StackEntry, *, on_tick=None):
+    """Drive FOLLOW_PATH until it ends; returns (check, poses, paths seen, moves made)."""
+    behaviour = FollowPath()
+    poses, paths = [pose], []
+    for moves, tick in enumerate(range(entry.adopted_tick + 1, entry.adopted_tick + MAX_ITERATIONS + 2)):
+        if on_tick is not None:
+            on_tick(tick, pose, entry, local)
+        ctx = ctx_for(local, pose, tick=tick)
+        check = behaviour.check_state(ctx, entry)
+        if check.outcome is not Outcome.CONTINUE:
+            return check, poses, paths, moves
+        move = behaviour.next_move(ctx, entry)
+        paths.append(list(entry.data["path"]))
+        assert move is not None
+        pose = MOTION.expected_pose(pose, move)
+        poses.append(pose)
+    raise AssertionError("FOLLOW_PATH did not end within its iteration bound")
+
+
+def assert_drove_on_free_cells(local: LocalMap, poses: list[Pose]) -> None:
+    """Every straight stretch between poses crosses known free cells only, clear of obstacles."""
+    r = radius_cells(MOTION.body_radius_m, GEOMETRY.cell_m)
+    near = inflate(is_occupied(local.grid), r)
+    for a, b in itertools.pairwise(poses):
+        line = line_cells(*local_cell(a.x_m, a.y_m), *local_cell(b.x_m, b.y_m))
+        assert is_free(local.grid[line[:, 1], line[:, 0]]).all()
+        assert not near[line[:, 1], line[:, 0]].any()
+
+
+WALL = """
+    ..............
+    ..............
+    ..............
+    ..............
+    ......#.......
+    ......#.......
+    ......#.......
+    ......#.......
+    ......#.......
+    ......#.......
+    ......#.......
+    ......#.......
+    ..............
+    ..............
+"""
+
+
+def test_reaches_a_goal_behind_a_wall_within_the_iteration_bound():
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art(WALL))
+    start, goal = at(3, 8), at(10, 8)
+    entry = entry_for(goal)
+    check, poses, paths, moves = run(local, Pose(*start, 0.0), entry)
+    assert check.outcome is Outcome.SUCCESS, check.message
+    end = poses[-1]
+    assert math.hypot(end.x_m - goal[0], end.y_m - goal[1]) <= entry.navigation.leeway_m
+    assert moves < MAX_ITERATIONS
+    assert_drove_on_free_cells(local, poses)
+    again = run(local, Pose(*start, 0.0), entry_for(goal))
+    assert again[1] == poses  # deterministic
+    # The first plan already goes around the wall's end, not through it.
+    first = paths[0]
+    assert any(y >= at(0, 12)[1] - 0.1 or y <= at(0, 4)[1] - 0.1 for _, y in first)
+
+
+OPEN = "\n".join(["." * 14] * 14)
+
+
+def test_replans_around_an_obstacle_seen_across_its_path():
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art(OPEN))
+    start, goal = at(2, 7), at(11, 7)
+    entry = entry_for(goal)
+    seen: dict[str, object] = {}
+
+    def sense(tick, pose, entry, local):
+        # After two moves the robot "sees" a wall across the straight line it is following.
+        if tick == entry.adopted_tick + 3:
+            seen["path_before"] = list(entry.data["path"])
+            wall = np.zeros_like(local.grid, dtype=bool)
+            wall[20:66, 48:54] = True
+            local.grid[wall] = OCC
+            seen["wall"] = wall
+        elif tick == entry.adopted_tick + 4:
+            seen["path_after"] = list(entry.data["path"])
+
+    check, poses, _paths, _ = run(local, Pose(*start, 0.0), entry, on_tick=sense)
+    assert check.outcome is Outcome.SUCCESS, check.message
+    wall = seen["wall"]
+    before, after = seen["path_before"], seen["path_after"]
+
+    def crosses(path) -> bool:
+        for a, b in itertools.pairwise(path):
+            line = line_cells(*local_cell(*a), *local_cell(*b))
+            if wall[line[:, 1], line[:, 0]].any():
+                return True
+        return False
+
+    assert crosses(before) and not crosses(after)
+    r = radius_cells(MOTION.body_radius_m, GEOMETRY.cell_m)
+    near = inflate(wall, r)
+    for a, b in itertools.pairwise(after):
+        line = line_cells(*local_cell(*a), *local_cell(*b))
+        assert not near[line[:, 1], line[:, 0]].any()
+    assert_drove_on_free_cells(local, poses)
+    end = poses[-1]
+    assert math.hypot(end.x_m - goal[0], end.y_m - goal[1]) <= entry.navigation.leeway_m
+
+
+def test_fails_cleanly_when_the_goal_is_enclosed():
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art("""
+        ..............
+        ..............
+        ..............
+        ..............
+        ........####..
+        ........#..#..
+        ........#..#..
+        ........####..
+        ..............
+        ..............
+        ..............
+        ..............
+        ..............
+        ..............
+    """))
+    start, goal = at(2, 6), at(9.5, 5.5)
+    check, poses, _, moves = run(local, Pose(*start, 0.0), entry_for(goal))
+    assert check.outcome is Outcome.FAILURE and "unreachable" in check.message
+    assert moves < MAX_ITERATIONS
+    assert_drove_on_free_cells(local, poses)
+    # It went as near as the box allows before giving up.
+    end = poses[-1]
+    assert math.hypot(end.x_m - goal[0], end.y_m - goal[1]) < math.dist(start, goal) - 0.4
+
+
+def test_a_goal_outside_the_local_map_succeeds_at_the_closest_known_free_place():
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art("""
+        ??????????????
+        ??????????????
+        ??????????????
+        ??????????????
+        ??????????????
+        ???........???
+        ???........???
+        ???........???
+        ???........???
+        ??????????????
+        ??????????????
+        ??????????????
+        ??????????????
+        ??????????????
+    """))
+    start = at(4, 7)
+    goal = (ORIGIN_M + 84 * GEOMETRY.cell_m + 0.8, start[1])  # east of the local map
+    check, poses, _, _ = run(local, Pose(*start, math.pi / 2), entry_for(goal))
+    assert check.outcome is Outcome.SUCCESS and "outside" in check.message
+    end = poses[-1]
+    east_edge_m = at(10, 7)[0] + 0.5 * BLOCK * GEOMETRY.cell_m
+    assert east_edge_m - MOTION.base_move.delta_fwd_m - 0.02 < end.x_m < east_edge_m
+    assert_drove_on_free_cells(local, poses)
+
+
+def test_fails_on_a_second_bumper_contact_and_without_a_goal():
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art(OPEN))
+    behaviour = FollowPath()
+    entry = entry_for(at(11, 7))
+    pose = Pose(*at(2, 7), 0.0)
+    assert behaviour.check_state(ctx_for(local, pose, tick=1, contact=True), entry).outcome is Outcome.CONTINUE
+    assert behaviour.check_state(ctx_for(local, pose, tick=2, contact=True), entry).outcome is Outcome.FAILURE
+    no_goal = FollowPath().adopt(ctx_for(local, pose, tick=0), None)
+    assert behaviour.check_state(ctx_for(local, pose, tick=1), no_goal).outcome is Outcome.FAILURE
+    assert not behaviour.triggered(ctx_for(local, pose, tick=1))
+
+
+class GoFar(Behaviour):
+    """A high-level behaviour that needs FOLLOW_PATH to take it to a point."""
+
+    name = "GO_FAR"
+
+    def check_state(self, ctx, entry):
+        return Check(Outcome.REQUIRE, "path blocked", require="FOLLOW_PATH",
+                     navigation=NavigationData(target_point=at(11, 7), leeway_m=0.1))
+
+
+def test_a_require_pushes_follow_path_with_the_navigation_and_it_drives():
+    registry = default_registry(discover=False)
+    registry.register(FollowPath)
+    registry.register(GoFar)
+    control = BehaviourControl(registry, ["GO_FAR", "FOLLOW_PATH"])
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art(WALL))
+    ctx = ctx_for(local, Pose(*at(3, 8), 0.0), tick=1)
+    control.stack.append(control.behaviour("GO_FAR").adopt(ctx, None))
+    control.process(ctx)
+    assert [e.name for e in control.stack] == ["AVAILABLE", "GO_FAR", "FOLLOW_PATH"]
+    assert control.top.navigation.target_point == at(11, 7)
+    move = control.act(ctx)
+    assert move is not None and control.top.data["path"]
