@@ -58,6 +58,7 @@ from schemas.robot import RobotState
 from robot_core.wire import pose_data
 
 log = logging.getLogger(__name__)
+MAX_DECISIONS_PER_ITERATION = 3
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ class RobotConfig:
     use_workers: bool = True
     resend_after_ticks: int = 5
     explored_threshold: float = 0.9
-    planner: str = "simple"
+    planner: str = "accurate"
     idle_limit: int = 30
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
 
@@ -188,12 +189,18 @@ class RobotActor(Actor):
                            explored_threshold=self.config.explored_threshold, memory=self.memory,
                            planner=self.config.planner, moves=self.moves, wide_area=self.wide_area,
                            handlers=self.handlers)
-        self.control.process(ctx)
-        if self.control.needs_evaluation():
-            replies = [await self._evaluate(request) for request in self.control.profit_requests(ctx)]
-            self.control.choose(ctx, replies)
+        move = None
+        for _ in range(MAX_DECISIONS_PER_ITERATION):
+            self.control.process(ctx)
+            if self.control.needs_evaluation():
+                replies = [await self._evaluate(request) for request in self.control.profit_requests(ctx)]
+                self.control.choose(ctx, replies)
+            move = self.control.act(ctx)
+            # A behaviour that has nothing to do this iteration may have finished: look again
+            # rather than waste the iteration standing still.
+            if move is not None or self.control.needs_evaluation():
+                break
         self.idle_ticks = self.idle_ticks + 1 if self.control.needs_evaluation() else 0
-        move = self.control.act(ctx)
         for event in self.control.events[self._events_logged:]:
             log.debug("%s tick %d: %s %s %s", self.id, event.tick, event.kind, event.behaviour, event.message)
         self._events_logged = len(self.control.events)

@@ -66,7 +66,7 @@ class MissionConfig:
     record: bool = True
     robot_file: Path = field(default_factory=default_robot_file)
     mission: str = "sim"
-    planner: str = "simple"
+    planner: str = "accurate"
     """View planner of exploration targets: simple, accurate or hill_climbing (4.2.4)."""
     idle_limit: int = 30
     """A robot with nothing profitable to do for this many iterations stops (0: never)."""

@@ -32,9 +32,9 @@ from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
 from robot_core.planning.select import plan_for
-from robot_core.planning.simple import view_centre
+from robot_core.planning.simple import view_centre, view_distance_m
 from robot_core.view import footprint_rays, unmapped_in_view
-from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
 from robot_core.wire import pose_data, pose_of
 
 LEEWAY_M = 0.15
@@ -78,6 +78,26 @@ def success_probability(target_m: tuple[float, float], pose: Pose, others_m: lis
     return nearest / max(own, 1e-9)
 
 
+def utility_bound(pose: Pose, target_m: tuple[float, float], motion: MotionParams, economy: Economy, *,
+                  e0: float, share: float, view_cells: float) -> float:
+    """An upper bound of a target's utility, from its distance alone (for branch and bound).
+
+    No view maps more than the whole footprint, error only grows, and reaching a
+    view of a target at distance d takes at least one move and at least
+    (d − view distance − leeway) / longest burst forward moves.
+    """
+    distance = math.hypot(target_m[0] - pose.x_m, target_m[1] - pose.y_m)
+    reach = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
+    forwards = max(0, math.ceil((distance - view_distance_m(motion) - LEEWAY_M) / reach))
+    moves = max(1, forwards)
+    gross = map_revenue(view_cells, e0, km=economy.km, emax=economy.emax) * (1.0 - share)
+    energy = forwards * motion.battery_forward_j + (moves + 1) * motion.battery_idle_j
+    if forwards == 0:
+        energy += min(motion.battery_forward_j, motion.battery_rotation_j)
+    resources = economy.kt * (moves + 1) + economy.kb * energy / motion.battery_capacity_j
+    return gross / max(resources, 1e-6)
+
+
 class LocalAreaExploration(Behaviour):
     name = "LOCAL_AREA_EXPLORATION"
     level = "high"
@@ -100,46 +120,56 @@ class LocalAreaExploration(Behaviour):
             return move_is_clear(local, start, end, radius_m=motion.body_radius_m)
 
         excluded = {tuple(t) for t in request.excluded_targets}
-        best: tuple[float, ProfitReply] | None = None
-        evaluated = 0
+        view_cells_max = float(view_rays[1].sum())
+        candidates = []
         for tj in range(n):
             for ti in range(n):
                 if stats[tj, ti] >= request.explored_threshold:
                     continue
                 if unmapped[tj, ti] < MIN_NEW_CELLS or (*local.index, ti, tj) in excluded:
                     continue
-                evaluated += 1
                 target_m = geometry.target_centre_m(local.index, (ti, tj))
-                plan = plan_for(request.planner, pose, target_m, motion, leeway_m=LEEWAY_M, is_clear=is_clear)
-                if plan is None or not plan.moves:
-                    # No plan, or the view from here: that was captured at the start of this iteration.
-                    continue
-                new_cells = float(unmapped_in_view(local, plan.final_pose or pose, view_rays))
-                if new_cells < MIN_NEW_CELLS:
-                    continue
-                cov = predicted_covariance(request.cov_xy_m2, pose, plan.moves, plan.poses, motion)
-                e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
-                if e1 > economy.emax:
-                    continue
-                ticks = len(plan.moves) + 1
-                gross = map_revenue(new_cells, e1, km=economy.km, emax=economy.emax)
-                profit = profit_data(
-                    gross=gross, expenditure=request.revenue_share * gross,
-                    probability=success_probability(target_m, pose, list(request.others_m)),
-                    delta_error_cells2=e1 - e0,
-                    delta_battery=battery_fraction(plan.moves, motion, idle_steps=ticks),
-                    ticks=ticks, economy=economy)
-                value = utility(profit)
-                if best is not None and value <= best[0]:
-                    continue
-                final = plan.final_pose or pose
-                navigation = NavigationData(
-                    destination=pose_data(final),
-                    target_point=target_m, navigation_type=request.planner, leeway_m=LEEWAY_M)
-                best = (value, ProfitReply(behaviour=self.name, utility=value, profit=profit,
-                                           navigation=navigation, target=(ti, tj),
-                                           extra={"planned_moves": float(len(plan.moves)),
-                                                  "expected_error_cells2": e1, "expected_cells": new_cells}))
+                bound = utility_bound(pose, target_m, motion, economy, e0=e0, share=request.revenue_share,
+                                      view_cells=view_cells_max)
+                candidates.append((-bound, tj, ti, target_m))
+        # Branch and bound: best bound first; stop once no remaining target could beat the best.
+        candidates.sort()
+        best: tuple[float, ProfitReply] | None = None
+        evaluated = 0
+        for negative_bound, tj, ti, target_m in candidates:
+            if best is not None and -negative_bound <= best[0]:
+                break
+            evaluated += 1
+            plan = plan_for(request.planner, pose, target_m, motion, leeway_m=LEEWAY_M, is_clear=is_clear)
+            if plan is None or not plan.moves:
+                # No plan, or the view from here: that was captured at the start of this iteration.
+                continue
+            new_cells = float(unmapped_in_view(local, plan.final_pose or pose, view_rays))
+            if new_cells < MIN_NEW_CELLS:
+                continue
+            cov = predicted_covariance(request.cov_xy_m2, pose, plan.moves, plan.poses, motion)
+            e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
+            if e1 > economy.emax:
+                continue
+            ticks = len(plan.moves) + 1
+            gross = map_revenue(new_cells, e1, km=economy.km, emax=economy.emax)
+            profit = profit_data(
+                gross=gross, expenditure=request.revenue_share * gross,
+                probability=success_probability(target_m, pose, list(request.others_m)),
+                delta_error_cells2=e1 - e0,
+                delta_battery=battery_fraction(plan.moves, motion, idle_steps=ticks),
+                ticks=ticks, economy=economy)
+            value = utility(profit)
+            if best is not None and value <= best[0]:
+                continue
+            final = plan.final_pose or pose
+            navigation = NavigationData(
+                destination=pose_data(final),
+                target_point=target_m, navigation_type=request.planner, leeway_m=LEEWAY_M)
+            best = (value, ProfitReply(behaviour=self.name, utility=value, profit=profit,
+                                       navigation=navigation, target=(ti, tj),
+                                       extra={"planned_moves": float(len(plan.moves)),
+                                              "expected_error_cells2": e1, "expected_cells": new_cells}))
         if best is None or best[0] <= 0.0:
             return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
         reply = best[1]

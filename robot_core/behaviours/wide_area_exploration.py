@@ -218,8 +218,10 @@ class WideAreaExploration(Behaviour):
         if used > OVERRUN * max(entry.data.get("planned_moves", 1), 4):
             return Check(Outcome.FAILURE, f"the trip took {used} moves, planned {entry.data.get('planned_moves')}")
         if entry.data.get("legs", 0) and ctx.moves == entry.data.get("moves_at_last_leg"):
-            # FOLLOW_PATH ended at the edge of known terrain without moving: explore from here.
-            return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
+            # FOLLOW_PATH ended at the edge of known terrain without moving.
+            if moved:
+                return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
+            return Check(Outcome.FAILURE, "already at the edge of known terrain towards the target")
         entry.data["legs"] = entry.data.get("legs", 0) + 1
         entry.data["moves_at_last_leg"] = ctx.moves
         entry.data["leg_tick"] = ctx.tick

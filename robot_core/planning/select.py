@@ -8,6 +8,7 @@ same arguments and return a ViewPlan, or None when the target cannot be viewed.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Protocol
@@ -24,9 +25,14 @@ class Planner(Protocol):
                  leeway_m: float, is_clear: ClearFn) -> ViewPlan | None: ...
 
 
+# Local-area targets lie within a metre: up to two rotation/forward pairs reach them
+# all (the thesis's robots estimated 1.46 moves per target), at a third of the time
+# that searching three pairs takes.
+LOCAL_ACCURATE = functools.partial(plan_view_accurate, max_pairs=2, max_rotation_steps=3, max_moves=6)
+
 PLANNERS: Mapping[str, Planner] = MappingProxyType({
     "simple": plan_view,
-    "accurate": plan_view_accurate,
+    "accurate": LOCAL_ACCURATE,
     "hill_climbing": plan_view_hill_climbing,
 })
 """navigation_type → planner."""

@@ -49,8 +49,18 @@ def replayed_error(pose: Pose, plan: ViewPlan, target: tuple[float, float]) -> f
 
 @pytest.fixture(scope="module")
 def grid_plans() -> dict[str, list[ViewPlan | None]]:
+    # The full three-pair search here; PLANNERS["accurate"] is tuned for local-area targets (below).
+    planners = {**PLANNERS, "accurate": plan_view_accurate}
     return {name: [planner(POSE, target, MOTION, leeway_m=LEEWAY_M, is_clear=open_ground) for target in GRID]
-            for name, planner in PLANNERS.items()}
+            for name, planner in planners.items()}
+
+
+def test_the_local_area_accurate_planner_reaches_every_grid_target_at_the_exploration_leeway():
+    from robot_core.behaviours.local_area_exploration import LEEWAY_M as EXPLORATION_LEEWAY_M
+
+    for target in GRID:
+        plan = PLANNERS["accurate"](POSE, target, MOTION, leeway_m=EXPLORATION_LEEWAY_M, is_clear=open_ground)
+        assert plan is not None and plan.view_error_m <= EXPLORATION_LEEWAY_M, target
 
 
 def test_accurate_plans_view_every_target_within_the_leeway_in_dead_reckoning(grid_plans):
