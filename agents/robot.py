@@ -33,7 +33,7 @@ from drivers.base import Driver, DriverError, Readings
 from robot_core import rle
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
-from robot_core.cells import encode_cells
+from robot_core.cells import encode_cells, is_mapped
 from robot_core.control import BehaviourControl
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import Pose, error_magnitude_cells2
@@ -112,6 +112,8 @@ class RobotActor(Actor):
         self.handlers = Handlers()
         self.revenue_by_behaviour: dict[str, float] = {}
         self.idle_ticks = 0
+        self.submitted_fractions: list[float] = []
+        """Mapped fraction of each local map when it was handed in (table 4.4)."""
         self._events_logged = 0
         self.wide_area: WideAreaGrid | None = None
 
@@ -266,6 +268,7 @@ class RobotActor(Actor):
             return
         if len(readings) != len(self.local_map.readings):
             self.local_map.redraw(error_scale=self.config.economy.emax, readings=readings)
+        self.submitted_fractions.append(float(is_mapped(self.local_map.grid).mean()))
         submission = LocalMapSubmission(
             rid=self.id, seq=self.seq, index=tuple(self.local_map.index),
             cells_rle=rle.compress(self.local_map.grid),

@@ -58,6 +58,26 @@ def _router_parser(sub: argparse._SubParsersAction) -> None:
     add_zenoh_args(p)
 
 
+def _calibrate_main():  # noqa: ANN202 - imported late: it pulls in the simulator
+    from deploy.calibrate import main
+
+    return main
+
+
+def _sweep_main():  # noqa: ANN202
+    from deploy.sweep import main
+
+    return main
+
+
+PASSTHROUGH = {"calibrate": _calibrate_main, "sweep": _sweep_main}
+
+
+def _passthrough_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
+    p = sub.add_parser(name, help=help_text, add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="agora", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
@@ -65,10 +85,20 @@ def build_parser() -> argparse.ArgumentParser:
     _run_parser(sub)
     _agent_parser(sub)
     _router_parser(sub)
+    _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
+    _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in PASSTHROUGH:  # commands with parsers of their own
+        logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+        try:
+            return PASSTHROUGH[argv[0]]()(argv[1:])
+        except ValueError as exc:
+            print(f"agora {argv[0]}: {exc}", file=sys.stderr)
+            return 2
     args = build_parser().parse_args(argv)
     level = logging.WARNING - 10 * args.verbose
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

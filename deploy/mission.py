@@ -16,7 +16,7 @@ import logging
 import socket
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,10 @@ from robot_core.local_map import MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
 from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
+from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
+from robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
 from sim.floors import floor_from_spec
+from sim.metrics import path_overlap
 from sim.world import WorldActor, WorldState
 
 log = logging.getLogger(__name__)
@@ -61,6 +64,8 @@ class MissionConfig:
     ke: float = 2.0
     kb: float = 50.0
     kt: float = 1.0
+    ks: float = 0.3
+    """Share of local-area revenue owed to the wide-area target that led there (4.2.5)."""
     out: Path = Path("runs/latest")
     live: bool = False
     record: bool = True
@@ -68,6 +73,9 @@ class MissionConfig:
     mission: str = "sim"
     planner: str = "accurate"
     """View planner of exploration targets: simple, accurate or hill_climbing (4.2.4)."""
+    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
+                                   "AVOID_COLLISION")
+    """Behaviours every robot has enabled (AVAILABLE always is)."""
     idle_limit: int = 30
     """A robot with nothing profitable to do for this many iterations stops (0: never)."""
     metrics_every: int = 25
@@ -76,6 +84,7 @@ class MissionConfig:
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
+        self.behaviours = tuple(self.behaviours)
         self.robot_file = Path(self.robot_file)
         if self.robots < 1:
             raise ValueError(f"robots must be at least 1, got {self.robots}")
@@ -93,7 +102,7 @@ class MissionConfig:
 
     @property
     def economy(self) -> Economy:
-        return Economy(km=self.km, emax=self.emax, ke=self.ke, kb=self.kb, kt=self.kt)
+        return Economy(km=self.km, emax=self.emax, ke=self.ke, kb=self.kb, kt=self.kt, ks=self.ks)
 
     @classmethod
     def from_toml(cls, path: Path, **overrides: Any) -> MissionConfig:
@@ -117,6 +126,8 @@ class MissionResult:
     outcome: MissionOutcome
     report: dict[str, Any]
     live_url: str | None = None
+    robot_logs: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    """Per robot: the local-area target records (for calibration and the planner report)."""
 
 
 def free_loopback_port() -> int:
@@ -130,6 +141,10 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
     m = outcome.metrics
     moves = dict(sorted(outcome.truth.moves.items()))
     steps = [s for r in robots for s in r.step_seconds]
+    targets = [t for r in robots for t in r.memory.get(TARGET_LOG_KEY, [])]
+    reached = [t for t in targets if t["outcome"] == "success"]
+    wide = [t for r in robots for t in r.memory.get(WIDE_LOG_KEY, [])]
+    fractions = [f for r in robots for f in r.submitted_fractions]
     return {
         "area_mapped": m["area_mapped"],
         "avg_map_error": m["avg_map_error"],
@@ -150,8 +165,26 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
         "profit_offloaded": sum(r.offloaded for r in robots),
         "profit_local": sum(r.computed_locally for r in robots),
         "stop_reason": outcome.stop_reason,
+        "local_area_targets": len(targets),
+        "local_area_targets_reached": len(reached),
+        "planner_estimated_moves": float(np.mean([t["estimated_moves"] for t in reached])) if reached else 0.0,
+        "planner_actual_moves": float(np.mean([t["actual_moves"] for t in reached])) if reached else 0.0,
+        "wide_area_targets": len(wide),
+        "local_maps": len(fractions),
+        "avg_local_map_explored": float(np.mean(fractions)) if fractions else 0.0,
+        "path_overlap": path_overlap(outcome.truth.visited),
+        "revenue_by_behaviour": _sum_dicts(r.revenue_by_behaviour for r in robots),
+        "robots_stopped": {r.id: r.stopped_reason for r in robots if r.stopped_reason},
         "config": cfg.as_dict(),
     }
+
+
+def _sum_dicts(dicts: Iterable[dict[str, float]]) -> dict[str, float]:
+    total: dict[str, float] = {}
+    for d in dicts:
+        for key, value in d.items():
+            total[key] = total.get(key, 0.0) + value
+    return dict(sorted(total.items()))
 
 
 async def _run_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> None:
@@ -225,7 +258,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
             robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
                                                  lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
-                                                 idle_limit=cfg.idle_limit)))
+                                                 idle_limit=cfg.idle_limit, behaviours=cfg.behaviours)))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
@@ -242,7 +275,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         return MissionResult(config=cfg, outcome=outcome, report=report,
-                             live_url=recording.live_url if recording else None)
+                             live_url=recording.live_url if recording else None,
+                             robot_logs={r.id: list(r.memory.get(TARGET_LOG_KEY, [])) for r in robots})
     finally:
         for actor in reversed(actors):
             actor.stop()

@@ -70,3 +70,4 @@ class WorldTruth:
     poses: dict[str, PoseData] = spec("true pose of each robot")
     scan_poses: dict[int, PoseData] = spec("true pose at each scan id")
     moves: dict[str, int] = spec("moves executed per robot")
+    visited: dict[str, list[int]] = spec("coarse 0.1 m cells each robot's true path passed", default_factory=dict)

@@ -40,3 +40,14 @@ def position_error_cells(scans: list[ScanRecord], true_poses: dict[int, PoseData
     offsets = [math.hypot(s.pose.x_m - true_poses[s.scan_id].x_m, s.pose.y_m - true_poses[s.scan_id].y_m)
                for s in scans if s.scan_id in true_poses]
     return float(np.mean(offsets)) / cell_m if offsets else 0.0
+
+
+def path_overlap(visited: dict[str, list[int]]) -> float:
+    """Fraction of the places robots drove through that more than one robot drove through (fig. 4.24)."""
+    counts: dict[int, int] = {}
+    for cells in visited.values():
+        for cell in set(cells):
+            counts[cell] = counts.get(cell, 0) + 1
+    if not counts:
+        return 0.0
+    return sum(1 for c in counts.values() if c > 1) / len(counts)

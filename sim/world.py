@@ -35,6 +35,9 @@ from sim.motion import compass_reading, resolve_contact, sample_move
 log = logging.getLogger(__name__)
 
 
+VISIT_CELL_M = 0.1
+
+
 def robot_seed(seed: int, rid: str) -> list[int]:
     """A seed for one robot's generator that does not depend on spawn order."""
     return [seed, zlib.crc32(rid.encode())]
@@ -49,6 +52,8 @@ class TrueRobot:
     moves: int = 0
     last_move: Move | None = None
     contact: bool = False
+    visited: set[int] = field(default_factory=set)
+    """Coarse cells (VISIT_CELL_M) the true path has passed through, for the dispersion metric."""
 
 
 @dataclass
@@ -100,12 +105,18 @@ class WorldState:
                                                     radius_m=self.motion.body_radius_m, others=others,
                                                     other_radius_m=self.motion.body_radius_m)
         robot.moves += 1
+        robot.visited.add(self.visit_cell(robot.pose))
+
+    def visit_cell(self, pose: Pose) -> int:
+        side = int(np.ceil(self.floor.size_cells * self.floor.cell_m / VISIT_CELL_M))
+        return int(pose.y_m // VISIT_CELL_M) * side + int(pose.x_m // VISIT_CELL_M)
 
     def truth(self) -> WorldTruth:
         return WorldTruth(occupied=np.asarray(self.floor.occupied, dtype=bool), cell_m=self.floor.cell_m,
                           poses={rid: pose_data(r.pose) for rid, r in self.robots.items()},
                           scan_poses={sid: pose_data(p) for sid, p in self.scan_poses.items()},
-                          moves={rid: r.moves for rid, r in self.robots.items()})
+                          moves={rid: r.moves for rid, r in self.robots.items()},
+                          visited={rid: sorted(r.visited) for rid, r in self.robots.items()})
 
 
 class WorldActor(Actor):

@@ -29,7 +29,12 @@ def disc_offsets(radius_cells: int) -> np.ndarray:
 
 def move_is_clear(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[float, float], *,
                   radius_m: float) -> bool:
-    """True if a body of ``radius_m`` can drive from start to end on known terrain."""
+    """True if a body of ``radius_m`` can drive from start to end on known terrain.
+
+    What lies under the body where it stands cannot stop it (it is already
+    there, and its estimate may put it a little into a wall it touches): only
+    the ground it sweeps beyond its start disc is checked.
+    """
     geometry = local_map.geometry
     ix0, iy0 = local_map.geometry.origin_cells(local_map.index)
     sx, sy = geometry.cell_of(*start_m)
@@ -37,6 +42,9 @@ def move_is_clear(local_map: LocalMap, start_m: tuple[float, float], end_m: tupl
     line = line_cells(sx - ix0, sy - iy0, ex - ix0, ey - iy0)
     disc = disc_offsets(int(np.ceil(radius_m / geometry.cell_m)))
     band = (line[:, None, :] + disc[None, :, :]).reshape(-1, 2)
+    radius = int(np.ceil(radius_m / geometry.cell_m))
+    start = np.array([sx - ix0, sy - iy0])
+    band = band[((band - start) ** 2).sum(axis=1) > radius * radius]
     side = geometry.local_cells
     if np.any((band < 0) | (band >= side)):
         return False

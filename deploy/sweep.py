@@ -1,0 +1,139 @@
+"""``agora sweep FILE.toml``: every combination of a campaign's parameters, over seeds.
+
+A campaign file has a ``[campaign]`` table (name, processes), ``[defaults]``
+(MissionConfig fields for every run) and one ``[[sweep]]`` table per experiment
+with ``seeds``, a ``base`` (fields for this sweep) and a ``grid`` (field → list of
+values; every combination runs, once per seed). It writes ``results.csv`` (one
+row per run) and ``results.md`` (per sweep, the thesis's columns as mean ± spread
+over seeds) and prints the markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import itertools
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deploy.experiments import Progress, run_missions
+from deploy.mission import MissionConfig
+
+COLUMNS = [  # (report key, column title, format)
+    ("avg_map_error", "avg map error", "{:.2f}"),
+    ("moves", "moves", "{:.0f}"),
+    ("area_mapped", "area mapped", "{:.3f}"),
+    ("area_per_robot", "area per robot", "{:.3f}"),
+    ("wide_area_targets", "wide-area targets", "{:.1f}"),
+    ("local_maps", "local maps", "{:.1f}"),
+    ("avg_local_map_explored", "avg local-map area explored", "{:.3f}"),
+    ("path_overlap", "path overlap", "{:.3f}"),
+    ("iterations", "iterations", "{:.0f}"),
+]
+
+
+@dataclass
+class Sweep:
+    name: str
+    seeds: list[int]
+    base: dict[str, Any]
+    grid: dict[str, list[Any]]
+    runs: list[tuple[dict[str, Any], int]] = field(default_factory=list)
+
+    def combinations(self) -> list[dict[str, Any]]:
+        keys = list(self.grid)
+        return [dict(zip(keys, values)) for values in itertools.product(*(self.grid[k] for k in keys))]
+
+
+def load_campaign(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[Sweep]]:
+    with Path(path).open("rb") as f:
+        table = tomllib.load(f)
+    known = {f.name for f in dataclasses.fields(MissionConfig)}
+    campaign = table.get("campaign", {})
+    defaults = table.get("defaults", {})
+    sweeps = []
+    for i, raw in enumerate(table.get("sweep", [])):
+        sweep = Sweep(name=raw.get("name", f"sweep {i + 1}"), seeds=list(raw.get("seeds", [0])),
+                      base=dict(raw.get("base", {})), grid={k: list(v) for k, v in raw.get("grid", {}).items()})
+        for key in [*defaults, *sweep.base, *sweep.grid]:
+            if key not in known:
+                raise ValueError(f"{path}: sweep {sweep.name!r}: unknown mission field {key!r}")
+        sweeps.append(sweep)
+    if not sweeps:
+        raise ValueError(f"{path}: no [[sweep]] tables")
+    return campaign, defaults, sweeps
+
+
+def _spread(values: list[float]) -> tuple[float, float]:
+    arr = np.asarray(values, dtype=float)
+    return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+
+
+def markdown(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
+    keys = list(sweep.grid)
+    lines = [f"### {sweep.name}", "", f"{len(sweep.seeds)} seeds per row; mean ± standard deviation.", "",
+             "| " + " | ".join(keys + [title for _, title, _ in COLUMNS]) + " |",
+             "|" + "---|" * (len(keys) + len(COLUMNS))]
+    for combo in sweep.combinations():
+        mine = [r for r in rows if all(r[k] == combo[k] for k in keys)]
+        cells = [str(combo[k]) for k in keys]
+        for key, _, fmt in COLUMNS:
+            mean, sd = _spread([float(r[key]) for r in mine])
+            cells.append(f"{fmt.format(mean)} ± {fmt.format(sd)}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
+    parser.add_argument("campaign", type=Path, help="campaign TOML file")
+    parser.add_argument("--out", type=Path, help="output folder (default runs/<campaign name>)")
+    parser.add_argument("--processes", type=int, help="missions at once (default from the file, else 2)")
+    parser.add_argument("--seeds", type=int, help="use only the first N seeds of each sweep")
+    parser.add_argument("--only", help="run only sweeps whose name contains this text")
+    args = parser.parse_args(argv)
+    campaign, defaults, sweeps = load_campaign(args.campaign)
+    if args.only:
+        sweeps = [s for s in sweeps if args.only in s.name]
+    out = args.out or Path("runs") / campaign.get("name", args.campaign.stem)
+    out.mkdir(parents=True, exist_ok=True)
+    configs, owners = [], []
+    for s_index, sweep in enumerate(sweeps):
+        for combo in sweep.combinations():
+            for seed in sweep.seeds[:args.seeds] if args.seeds else sweep.seeds:
+                settings = {"record": False, **defaults, **sweep.base, **combo, "seed": seed,
+                            "out": out / "missions" / f"{s_index}-{len(configs)}"}
+                configs.append(MissionConfig(**settings))
+                owners.append((s_index, combo, seed))
+    processes = args.processes or int(campaign.get("processes", 2))
+    print(f"agora sweep: {len(configs)} missions in {len(sweeps)} sweeps, {processes} at a time", file=sys.stderr)
+    rows: list[dict[str, Any]] = [{} for _ in configs]
+    label = {id(c): f"{sweeps[owners[i][0]].name}: {owners[i][1]} seed={owners[i][2]}" for i, c in enumerate(configs)}
+    for i, report in run_missions(configs, processes=processes, progress=Progress(lambda c: label[id(c)])):
+        s_index, combo, seed = owners[i]
+        robots = configs[i].robots
+        rows[i] = {"sweep": sweeps[s_index].name, **combo, "seed": seed, "robots": robots,
+                   **{k: report[k] for k, _, _ in COLUMNS if k in report},
+                   "area_per_robot": report["area_mapped"] / robots, "map_sha256": report["map_sha256"],
+                   "stop_reason": report["stop_reason"], "wall_s": report["wall_s"]}
+    fieldnames = list(dict.fromkeys(k for row in rows for k in row))
+    with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=fieldnames)
+        writer.writeheader()
+        writer.writerows(rows)
+    text = f"# {campaign.get('name', args.campaign.stem)}\n\n" + "\n".join(
+        markdown(sweep, [r for r in rows if r["sweep"] == sweep.name]) for sweep in sweeps)
+    (out / "results.md").write_text(text, encoding="utf-8")
+    print(text)
+    print(f"wrote {out / 'results.csv'} and {out / 'results.md'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
