@@ -33,7 +33,7 @@ from drivers.base import Driver, DriverError, Readings
 from robot_core import rle
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
-from robot_core.cells import encode_cells, is_mapped
+from robot_core.cells import encode_cells, is_mapped, merge_cells
 from robot_core.control import BehaviourControl
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import Pose, error_magnitude_cells2
@@ -59,6 +59,8 @@ from robot_core.wire import pose_data
 
 log = logging.getLogger(__name__)
 MAX_DECISIONS_PER_ITERATION = 3
+NAV_MAPS = 9
+"""Side of the navigation map FOLLOW_PATH plans over, in local-map grid steps (9 × 28 cells ≈ 5 m)."""
 
 
 @dataclass(frozen=True)
@@ -112,8 +114,9 @@ class RobotActor(Actor):
         self.handlers = Handlers()
         self.revenue_by_behaviour: dict[str, float] = {}
         self.idle_ticks = 0
-        self.submitted_fractions: list[float] = []
-        """Mapped fraction of each local map when it was handed in (table 4.4)."""
+        self.submitted_fraction: dict[int, float] = {}
+        self.explored_maps: dict[tuple[int, int], float] = {}
+        """Local maps this robot sold new data of, with their mapped fraction when last handed in (table 4.4)."""
         self._events_logged = 0
         self.wide_area: WideAreaGrid | None = None
 
@@ -175,22 +178,28 @@ class RobotActor(Actor):
         index = self.geometry.index_for(self.pose.x_m, self.pose.y_m)
         if tuple(index) != tuple(self.local_map.index):
             old = tuple(self.local_map.index)
+            previous = self.local_map
             self._submit_local_map()
             self.local_map = await self._fetch_local_map(index)
+            self._carry_over(previous)
             self.handlers.emit("local_map_changed", old, tuple(index))
         await self._sync()
         await self._resend_unacked()
         self._integrate(readings)
         others = await self._team()
+        nav_map = None
         if "WIDE_AREA_EXPLORATION" in self.config.behaviours:
             await self._refresh_wide_area()
+            if {e.name for e in self.control.stack} & {"WIDE_AREA_EXPLORATION", "FOLLOW_PATH"} \
+                    or self.control.needs_evaluation():
+                nav_map = await self._navigation_map()
         ctx = RobotContext(rid=self.id, tick=tick, pose=self.pose, cov_xy_m2=self.cov,
                            error_cells2=self.error_cells2, battery=self.battery, local_map=self.local_map,
                            motion=self.motion, robot_toml=self.config.robot_toml, economy=self.config.economy,
                            others_m=others, contact=readings.odometry.contact,
                            explored_threshold=self.config.explored_threshold, memory=self.memory,
                            planner=self.config.planner, moves=self.moves, wide_area=self.wide_area,
-                           handlers=self.handlers)
+                           handlers=self.handlers, nav_map=nav_map)
         move = None
         for _ in range(MAX_DECISIONS_PER_ITERATION):
             self.control.process(ctx)
@@ -206,6 +215,8 @@ class RobotActor(Actor):
         for event in self.control.events[self._events_logged:]:
             log.debug("%s tick %d: %s %s %s", self.id, event.tick, event.kind, event.behaviour, event.message)
         self._events_logged = len(self.control.events)
+        log.debug("%s tick %d: %s pose (%.3f, %.3f, %.2f) move %s", self.id, tick, self.control.top.name,
+                  self.pose.x_m, self.pose.y_m, self.pose.theta_rad, move)
         await self._send_outbox(ctx)
         self.pending_move = move
         self.battery_j -= self.motion.battery_idle_j
@@ -236,6 +247,24 @@ class RobotActor(Actor):
         reading = SensorReading(scan_id=scan.scan_id, pose=self.pose, error_cells2=self.error_cells2,
                                 points_robot_m=scan.points_robot_m, occupied=scan.occupied)
         self.local_map.integrate(reading, error_scale=self.config.economy.emax)
+
+    def _carry_over(self, previous: LocalMap) -> None:
+        """Keep what the robot knows of the overlap with the local map it left.
+
+        The aggregator may not have committed that map yet (lockstep commits at the
+        barrier), so the fetched base can lack the robot's own latest data.
+        """
+        assert self.local_map is not None
+        g = self.local_map.geometry
+        (px, py), (nx, ny) = g.origin_cells(previous.index), g.origin_cells(self.local_map.index)
+        x0, y0 = max(px, nx), max(py, ny)
+        x1, y1 = min(px, nx) + g.local_cells, min(py, ny) + g.local_cells
+        if x0 >= x1 or y0 >= y1:
+            return
+        base = self.local_map.base.copy()
+        mine = previous.grid[y0 - py:y1 - py, x0 - px:x1 - px]
+        base[y0 - ny:y1 - ny, x0 - nx:x1 - nx], _ = merge_cells(base[y0 - ny:y1 - ny, x0 - nx:x1 - nx], mine)
+        self.local_map.rebase(base, error_scale=self.config.economy.emax)
 
     def _mark_body_free(self) -> None:
         """The robot stands on its start position: that ground is known free."""
@@ -268,7 +297,7 @@ class RobotActor(Actor):
             return
         if len(readings) != len(self.local_map.readings):
             self.local_map.redraw(error_scale=self.config.economy.emax, readings=readings)
-        self.submitted_fractions.append(float(is_mapped(self.local_map.grid).mean()))
+        self.submitted_fraction[self.seq] = float(is_mapped(self.local_map.grid).mean())
         submission = LocalMapSubmission(
             rid=self.id, seq=self.seq, index=tuple(self.local_map.index),
             cells_rle=rle.compress(self.local_map.grid),
@@ -296,6 +325,8 @@ class RobotActor(Actor):
             return
         _, submission = self.unacked.pop(receipt.seq)
         self.revenue += receipt.revenue
+        if receipt.cells_accepted > 0:
+            self.explored_maps[tuple(submission.index)] = self.submitted_fraction.get(receipt.seq, 0.0)
         # Revenue goes to the behaviour that earned it, less what others are owed (4.2.5).
         allocation = {"LOCAL_AREA_EXPLORATION": receipt.revenue}
         self.handlers.emit("profit_allocated", allocation, tuple(submission.index))
@@ -310,6 +341,29 @@ class RobotActor(Actor):
                                                 expected=WideAreaGrid, timeout_s=self.config.ask_timeout_s)
         except BusError as exc:
             log.debug("%s: no wide-area grid (%s)", self.id, exc)
+
+    async def _navigation_map(self) -> LocalMap | None:
+        """The neighbourhood of the local map (NAV_MAPS local maps a side) from the aggregator,
+        with this robot's own unsold data on top: what FOLLOW_PATH plans over."""
+        assert self.geometry is not None and self.local_map is not None
+        g = self.geometry
+        side = min(NAV_MAPS * g.step_cells, g.env_cells)
+        nav = MapGeometry(env_cells=g.env_cells, local_cells=side, step_cells=g.step_cells,
+                          target_cells=g.target_cells, cell_m=g.cell_m)
+        top = nav.maps_per_axis - 1
+        reach = (side - g.local_cells) // (2 * g.step_cells)
+        index = (min(max(self.local_map.index[0] - reach, 0), top), min(max(self.local_map.index[1] - reach, 0), top))
+        ox, oy = nav.origin_cells(index)
+        try:
+            patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=ox, iy0=oy, ix1=ox + side, iy1=oy + side),
+                                       expected=MapPatch, timeout_s=self.config.ask_timeout_s)
+        except BusError:
+            return None
+        cells = patch.cells.copy()
+        lx, ly = g.origin_cells(self.local_map.index)
+        own = (slice(ly - oy, ly - oy + g.local_cells), slice(lx - ox, lx - ox + g.local_cells))
+        cells[own], _ = merge_cells(cells[own], self.local_map.grid)
+        return LocalMap.from_base(nav, index, cells)
 
     async def _send_outbox(self, ctx: RobotContext) -> None:
         """What behaviours asked to tell others (they do no I/O themselves)."""

@@ -64,7 +64,7 @@ class MissionConfig:
     ke: float = 2.0
     kb: float = 50.0
     kt: float = 1.0
-    ks: float = 0.3
+    ks: float = 0.1
     """Share of local-area revenue owed to the wide-area target that led there (4.2.5)."""
     out: Path = Path("runs/latest")
     live: bool = False
@@ -144,7 +144,7 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
     targets = [t for r in robots for t in r.memory.get(TARGET_LOG_KEY, [])]
     reached = [t for t in targets if t["outcome"] == "success"]
     wide = [t for r in robots for t in r.memory.get(WIDE_LOG_KEY, [])]
-    fractions = [f for r in robots for f in r.submitted_fractions]
+    fractions = [f for r in robots for f in r.explored_maps.values()]
     return {
         "area_mapped": m["area_mapped"],
         "avg_map_error": m["avg_map_error"],

@@ -31,7 +31,7 @@ COLUMNS = [  # (report key, column title, format)
     ("area_mapped", "area mapped", "{:.3f}"),
     ("area_per_robot", "area per robot", "{:.3f}"),
     ("wide_area_targets", "wide-area targets", "{:.1f}"),
-    ("local_maps", "local maps", "{:.1f}"),
+    ("local_maps", "local maps explored", "{:.1f}"),
     ("avg_local_map_explored", "avg local-map area explored", "{:.3f}"),
     ("path_overlap", "path overlap", "{:.3f}"),
     ("iterations", "iterations", "{:.0f}"),

@@ -22,7 +22,7 @@ class Economy:
     kb: float = spec("cost per unit of battery fraction", lo=0.0, default=50.0)
     kt: float = spec("cost per tick of time", lo=0.0, default=1.0)
     ks: float = spec("share of local-area revenue owed to the wide-area target that led there (4.2.5)",
-                     lo=0.0, hi=1.0, default=0.3)
+                     lo=0.0, hi=1.0, default=0.1)
 
 
 @message

@@ -124,6 +124,9 @@ class RobotContext:
     """The aggregator's wide-area grid, when a behaviour needs it."""
     handlers: Handlers = field(default_factory=Handlers)
     """Event handlers (profit_allocated, local_map_changed); owned by the robot."""
+    nav_map: LocalMap | None = None
+    """A wider map around the robot (its neighbourhood from the aggregator, with its own data on top)
+    for planning paths beyond the local map (FOLLOW_PATH); None when the robot has none."""
     outbox: list[tuple[str, Any]] = field(default_factory=list)
     """(key, message) the robot sends for its behaviours after acting (behaviours do no I/O)."""
 

@@ -30,7 +30,9 @@ from robot_core.behaviours.base import (
     StackEntry,
     StackOp,
 )
+from robot_core.cells import is_mapped
 from robot_core.geometry import wrap_angle
+from robot_core.local_map import LocalMap
 from robot_core.motion import Move
 from robot_core.planning.clearance import move_is_clear
 from robot_core.planning.route import LocalPlan, plan_local
@@ -44,7 +46,10 @@ FORWARD_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
 """Shares of the wanted distance tried, longest first, when a forward move is not clear
 (0 is the shortest burst the motors make)."""
 
-FAILED_TICK_KEY = "follow_path.failed_tick"
+MAX_ESCAPE_TURNS = 8
+"""Rotation steps in a full turn, about; after that the way is blocked."""
+FAILURES_KEY = "follow_path.failures"
+"""How many times FOLLOW_PATH has failed so far: the behaviour that pushed it compares counts."""
 
 
 def goal_of(entry: StackEntry) -> tuple[float, float] | None:
@@ -57,9 +62,15 @@ def goal_of(entry: StackEntry) -> tuple[float, float] | None:
     return None
 
 
+def planning_map(ctx: RobotContext) -> LocalMap:
+    """The map to plan paths on: the wider navigation map when the robot has one, else its local map."""
+    return ctx.nav_map if ctx.nav_map is not None else ctx.local_map
+
+
 def inside_local_map(ctx: RobotContext, point_m: tuple[float, float]) -> bool:
-    geometry = ctx.local_map.geometry
-    ix0, iy0 = geometry.origin_cells(ctx.local_map.index)
+    area = planning_map(ctx)
+    geometry = area.geometry
+    ix0, iy0 = geometry.origin_cells(area.index)
     gx, gy = geometry.cell_of(*point_m)
     side = geometry.local_cells
     return 0 <= gx - ix0 < side and 0 <= gy - iy0 < side
@@ -74,7 +85,7 @@ class FollowPath(Behaviour):
         return False  # only ever pushed by another behaviour's REQUIRE
 
     def _plan(self, ctx: RobotContext, goal: tuple[float, float]) -> LocalPlan:
-        return plan_local(ctx.local_map, (ctx.pose.x_m, ctx.pose.y_m), goal, radius_m=ctx.motion.body_radius_m)
+        return plan_local(planning_map(ctx), (ctx.pose.x_m, ctx.pose.y_m), goal, radius_m=ctx.motion.body_radius_m)
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         goal = goal_of(entry)
@@ -87,6 +98,8 @@ class FollowPath(Behaviour):
         distance = math.hypot(goal[0] - ctx.pose.x_m, goal[1] - ctx.pose.y_m)
         if distance <= entry.navigation.leeway_m:
             return Check(Outcome.SUCCESS, f"at the goal ({distance:.3f} m)")
+        if entry.data.get("stuck"):
+            return Check(Outcome.FAILURE, "turned full circle without a clear heading towards the path")
         if ctx.tick - entry.adopted_tick >= MAX_ITERATIONS:
             return Check(Outcome.FAILURE, f"too many iterations, {distance:.3f} m from the goal")
         plan = self._plan(ctx, goal)
@@ -98,6 +111,9 @@ class FollowPath(Behaviour):
             if not inside_local_map(ctx, goal):
                 return Check(Outcome.SUCCESS, f"closest known-free place to a goal outside the local map "
                                               f"({distance:.3f} m away)")
+            if not is_mapped(planning_map(ctx).cell_value_at(*goal)):
+                return Check(Outcome.SUCCESS, f"closest known-free place to an unexplored goal "
+                                              f"({distance:.3f} m away)")
             if plan.best_distance_m <= entry.navigation.leeway_m:
                 return Check(Outcome.FAILURE, f"the goal is nearer than the shortest burst but outside "
                                               f"the leeway ({distance:.3f} m away)")
@@ -107,7 +123,7 @@ class FollowPath(Behaviour):
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         # The behaviour that asked for the path learns of it here (see WIDE_AREA_EXPLORATION.check_state).
-        ctx.memory[FAILED_TICK_KEY] = ctx.tick
+        ctx.memory[FAILURES_KEY] = ctx.memory.get(FAILURES_KEY, 0) + 1
         return StackOp.POP
 
     def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
@@ -131,11 +147,12 @@ class FollowPath(Behaviour):
             move = self._clear_forward(ctx, distance * math.cos(error))
             if move is not None:
                 entry.data.pop("escape_turn", None)
+                entry.data.pop("escape_turns", None)
                 return move
             # Blocked on the heading that faces the waypoint: turn away, and keep turning
             # the same way (turning back would face the same blocked heading again).
             escape = entry.data.setdefault("escape_turn", direction)
-            return Move.rotate(escape)
+            return self._escape(entry, escape)
         if escape is not None:
             # Escaping a blocked heading: take any clear move on this one that still gets nearer.
             along = distance * math.cos(error)
@@ -143,8 +160,18 @@ class FollowPath(Behaviour):
                 move = self._clear_forward(ctx, along)
                 if move is not None:
                     entry.data.pop("escape_turn", None)
+                    entry.data.pop("escape_turns", None)
                     return move
-            return Move.rotate(escape)
+            return self._escape(entry, escape)
+        return Move.rotate(direction)
+
+    def _escape(self, entry: StackEntry, direction: int) -> Move | None:
+        """Turn on looking for a clear heading, but never more than a full turn."""
+        turns = entry.data.get("escape_turns", 0) + 1
+        entry.data["escape_turns"] = turns
+        if turns > MAX_ESCAPE_TURNS:
+            entry.data["stuck"] = True
+            return None
         return Move.rotate(direction)
 
     def _clear_forward(self, ctx: RobotContext, distance_m: float) -> Move | None:

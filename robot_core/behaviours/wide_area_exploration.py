@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot_core.behaviours.base import Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
-from robot_core.behaviours.follow_path import FAILED_TICK_KEY
+from robot_core.behaviours.follow_path import FAILURES_KEY
 from robot_core.behaviours.local_area_exploration import SESSION_KEY, success_probability
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.estimation import move_covariance
@@ -163,18 +163,13 @@ class WideAreaExploration(Behaviour):
                 area = estimate_area(mapped_fraction=mapped, cov=cov, heading_rad=heading, request=request)
                 if area.targets == 0:
                     continue
-                # Resources: the trip and the area's own exploration. (The thesis divides by the trip's
-                # cost alone; counting the area too keeps the ratio comparable with local-area targets,
-                # so the share ks decides when moving on pays better than staying.)
-                all_moves = moves + area.moves
+                # Fig. 4.16: the ratio is the area's expected share over the cost of the trip there.
                 energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j
-                          + area.moves * 0.5 * (motion.battery_forward_j + motion.battery_rotation_j)
-                          + all_moves * motion.battery_idle_j)
+                          + moves * motion.battery_idle_j)
                 profit = profit_data(gross=economy.ks * area.revenue,
                                      probability=success_probability(goal, pose, list(request.others_m)),
-                                     delta_error_cells2=area.error_cells2 - e0,
-                                     delta_battery=energy / motion.battery_capacity_j,
-                                     ticks=all_moves, economy=economy)
+                                     delta_error_cells2=e1 - e0, delta_battery=energy / motion.battery_capacity_j,
+                                     ticks=moves, economy=economy)
                 value = utility(profit)
                 if best is not None and value <= best[0]:
                     continue
@@ -204,7 +199,7 @@ class WideAreaExploration(Behaviour):
         if tuple(ctx.local_map.index) == target:
             return Check(Outcome.SUCCESS, f"arrived in local map {target}")
         moved = ctx.moves > entry.data.get("moves_at_adoption", ctx.moves)
-        if ctx.memory.get(FAILED_TICK_KEY, -1) >= entry.data.get("leg_tick", entry.adopted_tick):
+        if entry.data.get("legs", 0) and ctx.memory.get(FAILURES_KEY, 0) > entry.data["failures_at_leg"]:
             if not moved:
                 entry.data["unreachable"] = True
                 return Check(Outcome.FAILURE, "no path to the target area")
@@ -224,7 +219,7 @@ class WideAreaExploration(Behaviour):
             return Check(Outcome.FAILURE, "already at the edge of known terrain towards the target")
         entry.data["legs"] = entry.data.get("legs", 0) + 1
         entry.data["moves_at_last_leg"] = ctx.moves
-        entry.data["leg_tick"] = ctx.tick
+        entry.data["failures_at_leg"] = ctx.memory.get(FAILURES_KEY, 0)
         return Check(Outcome.REQUIRE, "travel to the target area", require="FOLLOW_PATH",
                      navigation=entry.navigation)
 

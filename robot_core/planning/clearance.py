@@ -2,7 +2,7 @@
 
 A robot only drives over terrain it knows: no cell within its body radius of
 the path may be known occupied or undetermined, the cells must lie in its local
-map, and the destination cell itself must be known free.
+map, and most of the ground under the body at the destination must be known free.
 """
 
 from __future__ import annotations
@@ -14,6 +14,10 @@ import numpy as np
 from robot_core.bresenham import line_cells
 from robot_core.cells import UNDETERMINED, is_free, is_occupied
 from robot_core.local_map import LocalMap
+
+
+KNOWN_FREE_AT_DESTINATION = 0.6
+"""Share of the body's disc at the end of a move that must be known free."""
 
 
 @lru_cache(maxsize=8)
@@ -51,5 +55,10 @@ def move_is_clear(local_map: LocalMap, start_m: tuple[float, float], end_m: tupl
     values = local_map.grid[band[:, 1], band[:, 0]]
     if np.any(is_occupied(values)) or np.any(values == UNDETERMINED):
         return False
+    # The destination must be ground the robot has seen: most of the body's disc there known free
+    # (scans leave pin-holes between their samples, so not every single cell need be).
     lx, ly = ex - ix0, ey - iy0
-    return bool(is_free(local_map.grid[ly, lx]))
+    end_disc = disc + np.array([lx, ly])
+    if np.any((end_disc < 0) | (end_disc >= side)):
+        return False
+    return bool(np.mean(is_free(local_map.grid[end_disc[:, 1], end_disc[:, 0]])) >= KNOWN_FREE_AT_DESTINATION)
