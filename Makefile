@@ -25,6 +25,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/ticks_per_second.py
 	$(BIN)/python bench/bus_ask.py
 	$(BIN)/python bench/rle_ratio.py
+	$(BIN)/python bench/planner_report.py
+	$(BIN)/python bench/profit_offload.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

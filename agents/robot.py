@@ -30,14 +30,14 @@ from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus, BusError
 from drivers.base import Driver, DriverError, Readings
-from robot_core import rle
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
-from robot_core.cells import encode_cells, is_mapped, merge_cells
+from robot_core.cells import is_mapped
 from robot_core.control import BehaviourControl
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
+from robot_core.map_keeping import mark_disc_free, neighbourhood, overlay, submission_of
 from robot_core.motion import Move, parse_robot_file
 from schemas.common import Ack, ClockDone, ClockTick
 from schemas.compute import Economy, ProfitReply, ProfitRequest
@@ -45,7 +45,6 @@ from schemas.mapping import (
     LocalMapSubmission,
     MapAreaRequest,
     MapPatch,
-    ScanRecord,
     SubmissionReceipt,
     SyncRequest,
     SyncStatus,
@@ -127,7 +126,9 @@ class RobotActor(Actor):
         self.pose = pose
         self.geometry = MapGeometry(env_cells=env_cells, cell_m=cell_m)
         self.local_map = await self._fetch_local_map(self.geometry.index_for(pose.x_m, pose.y_m))
-        self._mark_body_free()
+        # The robot stands on its start position: that ground is known free.
+        mark_disc_free(self.local_map, (pose.x_m, pose.y_m), radius_m=self.motion.body_radius_m + 2 * cell_m,
+                       error_scale=self.config.economy.emax)
         if self.config.use_workers:
             self.bus.watch_liveliness(keys.alive_all("worker"), self._worker_liveliness)
         if self.config.lockstep:
@@ -256,53 +257,19 @@ class RobotActor(Actor):
         """
         assert self.local_map is not None
         g = self.local_map.geometry
-        (px, py), (nx, ny) = g.origin_cells(previous.index), g.origin_cells(self.local_map.index)
-        x0, y0 = max(px, nx), max(py, ny)
-        x1, y1 = min(px, nx) + g.local_cells, min(py, ny) + g.local_cells
-        if x0 >= x1 or y0 >= y1:
-            return
         base = self.local_map.base.copy()
-        mine = previous.grid[y0 - py:y1 - py, x0 - px:x1 - px]
-        base[y0 - ny:y1 - ny, x0 - nx:x1 - nx], _ = merge_cells(base[y0 - ny:y1 - ny, x0 - nx:x1 - nx], mine)
+        overlay(base, g.origin_cells(self.local_map.index), previous.grid, g.origin_cells(previous.index))
         self.local_map.rebase(base, error_scale=self.config.economy.emax)
 
-    def _mark_body_free(self) -> None:
-        """The robot stands on its start position: that ground is known free."""
-        assert self.local_map is not None and self.geometry is not None
-        g = self.geometry
-        radius = int(np.ceil(self.motion.body_radius_m / g.cell_m)) + 1
-        cx, cy = g.cell_of(self.pose.x_m, self.pose.y_m)
-        ox, oy = g.origin_cells(self.local_map.index)
-        span = range(-radius, radius + 1)
-        free = encode_cells(False, 0.0, error_scale=self.config.economy.emax)
-        for dy in span:
-            for dx in span:
-                lx, ly = cx + dx - ox, cy + dy - oy
-                if dx * dx + dy * dy <= radius * radius and 0 <= lx < g.local_cells and 0 <= ly < g.local_cells:
-                    self.local_map.base[ly, lx] = free
-        self.local_map.rebase(self.local_map.base, error_scale=self.config.economy.emax)
-
     # ------------------------------------------------------------ map trading
-
-    def _submittable_readings(self) -> list[SensorReading]:
-        """Only data the aggregator will buy: scans within emax (3.2.2)."""
-        assert self.local_map is not None
-        return [r for r in self.local_map.readings if r.error_cells2 <= self.config.economy.emax]
 
     def _submit_local_map(self) -> None:
         """Queue the local map being left for sale (sent by _resend_unacked)."""
         assert self.local_map is not None
-        readings = self._submittable_readings()
-        if not readings:
+        submission = submission_of(self.local_map, rid=self.id, seq=self.seq, emax=self.config.economy.emax)
+        if submission is None:
             return
-        if len(readings) != len(self.local_map.readings):
-            self.local_map.redraw(error_scale=self.config.economy.emax, readings=readings)
         self.submitted_fraction[self.seq] = float(is_mapped(self.local_map.grid).mean())
-        submission = LocalMapSubmission(
-            rid=self.id, seq=self.seq, index=tuple(self.local_map.index),
-            cells_rle=rle.compress(self.local_map.grid),
-            scans=[ScanRecord(scan_id=r.scan_id, pose=pose_data(r.pose), error_cells2=r.error_cells2)
-                   for r in readings])
         self.unacked[self.seq] = (-1, submission)
         self.seq += 1
 
@@ -346,24 +313,17 @@ class RobotActor(Actor):
         """The neighbourhood of the local map (NAV_MAPS local maps a side) from the aggregator,
         with this robot's own unsold data on top: what FOLLOW_PATH plans over."""
         assert self.geometry is not None and self.local_map is not None
-        g = self.geometry
-        side = min(NAV_MAPS * g.step_cells, g.env_cells)
-        nav = MapGeometry(env_cells=g.env_cells, local_cells=side, step_cells=g.step_cells,
-                          target_cells=g.target_cells, cell_m=g.cell_m)
-        top = nav.maps_per_axis - 1
-        reach = (side - g.local_cells) // (2 * g.step_cells)
-        index = (min(max(self.local_map.index[0] - reach, 0), top), min(max(self.local_map.index[1] - reach, 0), top))
-        ox, oy = nav.origin_cells(index)
+        wide, index = neighbourhood(self.geometry, tuple(self.local_map.index), maps=NAV_MAPS)
+        ox, oy = wide.origin_cells(index)
+        side = wide.local_cells
         try:
             patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=ox, iy0=oy, ix1=ox + side, iy1=oy + side),
                                        expected=MapPatch, timeout_s=self.config.ask_timeout_s)
         except BusError:
             return None
         cells = patch.cells.copy()
-        lx, ly = g.origin_cells(self.local_map.index)
-        own = (slice(ly - oy, ly - oy + g.local_cells), slice(lx - ox, lx - ox + g.local_cells))
-        cells[own], _ = merge_cells(cells[own], self.local_map.grid)
-        return LocalMap.from_base(nav, index, cells)
+        overlay(cells, (ox, oy), self.local_map.grid, self.geometry.origin_cells(self.local_map.index))
+        return LocalMap.from_base(wide, index, cells)
 
     async def _send_outbox(self, ctx: RobotContext) -> None:
         """What behaviours asked to tell others (they do no I/O themselves)."""

@@ -101,12 +101,15 @@ def main(argv: list[str] | None = None) -> int:
     campaign, defaults, sweeps = load_campaign(args.campaign)
     if args.only:
         sweeps = [s for s in sweeps if args.only in s.name]
+    if args.seeds:
+        for sweep in sweeps:
+            sweep.seeds = sweep.seeds[:args.seeds]
     out = args.out or Path("runs") / campaign.get("name", args.campaign.stem)
     out.mkdir(parents=True, exist_ok=True)
     configs, owners = [], []
     for s_index, sweep in enumerate(sweeps):
         for combo in sweep.combinations():
-            for seed in sweep.seeds[:args.seeds] if args.seeds else sweep.seeds:
+            for seed in sweep.seeds:
                 settings = {"record": False, **defaults, **sweep.base, **combo, "seed": seed,
                             "out": out / "missions" / f"{s_index}-{len(configs)}"}
                 configs.append(MissionConfig(**settings))

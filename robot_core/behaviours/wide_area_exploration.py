@@ -227,6 +227,10 @@ class WideAreaExploration(Behaviour):
         """Open the exploration session: local-area targets here owe ks of their revenue (4.2.5)."""
         index, ks = tuple(entry.target or ()), ctx.economy.ks
         ctx.memory[SESSION_KEY] = {"index": index, "ks": ks, "tick": ctx.tick}
+        paying: set[tuple[int, int]] = ctx.memory.setdefault(PAYING_KEY, set())
+        if index in paying:
+            return StackOp.POP  # this area's revenue is already being shared: once is the agreement
+        paying.add(index)
 
         def on_profit_allocated(allocation: dict[str, float], local_index: tuple[int, int]) -> bool:
             if tuple(local_index) != index:
@@ -234,6 +238,7 @@ class WideAreaExploration(Behaviour):
             share = ks * allocation.get("LOCAL_AREA_EXPLORATION", 0.0)
             allocation["LOCAL_AREA_EXPLORATION"] = allocation.get("LOCAL_AREA_EXPLORATION", 0.0) - share
             allocation[self.name] = allocation.get(self.name, 0.0) + share
+            paying.discard(index)
             return True  # paid once: the handler is done
 
         def on_local_map_changed(old: tuple[int, int], new: tuple[int, int]) -> bool:
@@ -256,6 +261,8 @@ class WideAreaExploration(Behaviour):
 
 
 STATS_KEY = "wide_area_exploration.targets"
+PAYING_KEY = "wide_area_exploration.paying"
+"""Local maps whose next payment already owes this behaviour its share."""
 
 
 def centre_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float]:

@@ -15,7 +15,6 @@ from robot_core.behaviours.base import (
     Check,
     Outcome,
     RobotContext,
-    StackEntry,
     StackOp,
 )
 from robot_core.behaviours.local_area_exploration import LocalAreaExploration

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from robot_core.geometry import Pose
 from sim.floors import Floor, generate_open_floor

@@ -1,0 +1,223 @@
+"""Campaign files for ``agora sweep`` and the robot-file statistics of ``agora calibrate``.
+
+No mission runs here: the sweep's driver is given reports made up in the test.
+"""
+
+from __future__ import annotations
+
+import csv
+import statistics
+import textwrap
+from pathlib import Path
+
+import pytest
+
+import deploy
+from deploy import calibrate, sweep
+from deploy.sweep import COLUMNS, Sweep, load_campaign, markdown
+from robot_core.exploration_stats import parse_exploration_stats
+from robot_core.motion import default_robot_file, parse_robot_file
+
+SHIPPED_CAMPAIGN = Path(deploy.__file__).parent / "campaigns" / "thesis-ch4.toml"
+
+CAMPAIGN = """
+[campaign]
+name = "small"
+processes = 1
+
+[defaults]
+steps = 50
+floor = "office"
+
+[[sweep]]
+name = "error against robots"
+seeds = [0, 1, 2]
+base = { kb = 0.0 }
+grid = { emax = [10.0, 40.0], robots = [1, 2, 4] }
+
+[[sweep]]
+name = "share"
+seeds = [7]
+grid = { ks = [0.1, 0.5] }
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "campaign.toml"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+# ---------------------------------------------------------------- campaign files
+
+
+def test_load_campaign_gives_the_full_product_of_the_grid(tmp_path):
+    campaign, defaults, sweeps = load_campaign(write(tmp_path, CAMPAIGN))
+    assert campaign["name"] == "small" and defaults == {"steps": 50, "floor": "office"}
+    errors, share = sweeps
+    assert errors.seeds == [0, 1, 2] and errors.base == {"kb": 0.0}
+    assert sorted((c["emax"], c["robots"]) for c in errors.combinations()) == [
+        (10.0, 1), (10.0, 2), (10.0, 4), (40.0, 1), (40.0, 2), (40.0, 4)]
+    assert share.combinations() == [{"ks": 0.1}, {"ks": 0.5}]
+
+
+@pytest.mark.parametrize("where", ["defaults", "base", "grid"])
+def test_an_unknown_mission_field_is_refused_by_name(tmp_path, where):
+    text = {
+        "defaults": '[defaults]\nrobtos = 2\n[[sweep]]\ngrid = { emax = [10.0] }\n',
+        "base": '[[sweep]]\nname = "x"\nbase = { robtos = 2 }\ngrid = { emax = [10.0] }\n',
+        "grid": '[[sweep]]\nname = "x"\ngrid = { robtos = [1, 2] }\n',
+    }[where]
+    with pytest.raises(ValueError, match="robtos"):
+        load_campaign(write(tmp_path, text))
+
+
+def test_a_campaign_without_sweeps_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"\[\[sweep\]\]"):
+        load_campaign(write(tmp_path, '[campaign]\nname = "empty"\n[defaults]\nsteps = 10\n'))
+
+
+def test_the_shipped_thesis_campaign_loads_with_at_least_five_seeds_per_sweep():
+    _, _, sweeps = load_campaign(SHIPPED_CAMPAIGN)
+    assert len(sweeps) >= 5
+    for s in sweeps:
+        assert len(set(s.seeds)) >= 5, s.name
+        assert s.combinations(), s.name
+
+
+# ---------------------------------------------------------------- the results table
+
+
+def fake_report(i: int, **overrides: float) -> dict[str, float]:
+    report = {key: float(10 * i + k) for k, (key, _, _) in enumerate(COLUMNS)}
+    report.update(overrides)
+    return report
+
+
+def table_rows(text: str) -> list[list[str]]:
+    """The body rows of the markdown tables in text, split into cells (headers left out)."""
+    lines = text.splitlines()
+    body = [line for line, after in zip(lines, lines[1:] + [""]) if line.startswith("| ") and
+            not after.startswith("|---")]
+    return [[cell.strip() for cell in line.strip("|").split("|")] for line in body]
+
+
+def test_markdown_has_one_line_per_combination_with_mean_and_standard_deviation():
+    s = Sweep(name="error against robots", seeds=[0, 1, 2], base={}, grid={"emax": [10.0, 40.0], "robots": [1, 2]})
+    moves = {0: 100.0, 1: 110.0, 2: 120.0}
+    errors = {0: 1.0, 1: 2.0, 2: 4.0}
+    rows = [{"emax": c["emax"], "robots": c["robots"], "seed": seed,
+             **fake_report(seed, moves=moves[seed] * c["robots"], avg_map_error=errors[seed])}
+            for c in s.combinations() for seed in s.seeds]
+    text = markdown(s, rows)
+    assert "3 seeds per row" in text
+    body = table_rows(text)
+    assert [row[:2] for row in body] == [["10.0", "1"], ["10.0", "2"], ["40.0", "1"], ["40.0", "2"]]
+    titles = [title for _, title, _ in COLUMNS]
+    two_robots = dict(zip(titles, body[1][2:]))
+    assert two_robots["moves"] == "220 ± 20"  # 200, 220, 240
+    mean, sd = statistics.mean(errors.values()), statistics.stdev(errors.values())
+    assert two_robots["avg map error"] == f"{mean:.2f} ± {sd:.2f}" == "2.33 ± 1.53"
+
+
+def _fake_runs(monkeypatch) -> list:
+    """Run sweep.main with missions replaced by made-up reports; returns the configs it asked for."""
+    asked: list = []
+
+    def run_missions(configs, *, processes, progress):
+        asked.extend(configs)
+        for i, cfg in enumerate(configs):
+            yield i, {**fake_report(cfg.seed), "map_sha256": "0" * 64, "stop_reason": "steps", "wall_s": 0.1}
+
+    monkeypatch.setattr(sweep, "run_missions", run_missions)
+    return asked
+
+
+def test_the_sweep_writes_one_csv_row_per_mission(tmp_path, monkeypatch, capsys):
+    asked = _fake_runs(monkeypatch)
+    out = tmp_path / "out"
+    assert sweep.main([str(write(tmp_path, CAMPAIGN)), "--out", str(out)]) == 0
+    assert len(asked) == 6 * 3 + 2 * 1
+    assert {(c.steps, c.floor, c.kb) for c in asked[:18]} == {(50, "office", 0.0)}
+    with (out / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 20
+    assert {(r["emax"], r["robots"], r["seed"]) for r in rows[:18]} == {
+        (str(e), str(n), str(seed)) for e in (10.0, 40.0) for n in (1, 2, 4) for seed in (0, 1, 2)}
+    text = (out / "results.md").read_text()
+    assert len(table_rows(text)) == 6 + 2
+    assert text in capsys.readouterr().out
+
+
+def test_the_results_table_states_the_number_of_seeds_that_ran(tmp_path, monkeypatch):
+    asked = _fake_runs(monkeypatch)
+    out = tmp_path / "out"
+    sweep.main([str(write(tmp_path, CAMPAIGN)), "--out", str(out), "--seeds", "2", "--only", "robots"])
+    assert sorted({c.seed for c in asked}) == [0, 1]
+    assert "2 seeds per row" in (out / "results.md").read_text()
+
+
+# ---------------------------------------------------------------- agora calibrate
+
+
+def record(mapped: float, cells: float, moves: int) -> dict[str, float]:
+    return {"local_map_mapped": mapped, "cells_gained": cells, "actual_moves": moves}
+
+
+def test_bin_targets_averages_each_bin_and_interpolates_the_empty_ones():
+    records = ([record(0.12, 100.0, 2)] * 3 + [record(0.18, 120.0, 4)] * 2  # bin 0.1: mean 108, moves 2.8
+               + [record(0.5, 60.0, 0)] * 5  # bin 0.5: a move of 0 counts as 1
+               + [record(0.95, 10.0, 3)] * 5  # bin 0.9 reaches to 1.0
+               + [record(0.31, 999.0, 9)] * 4)  # too few in bin 0.3: ignored, interpolated
+    cells, moves, counts = calibrate.bin_targets(records)
+    assert counts == [0, 5, 0, 4, 0, 5, 0, 0, 0, 5]
+    assert cells[1] == 108.0 and moves[1] == 2.8
+    assert cells[5] == 60.0 and moves[5] == 1.0
+    assert cells[9] == 10.0 and moves[9] == 3.0
+    assert cells[0] == 108.0  # before the first measured bin: its value
+    assert cells[3] == 84.0 and moves[3] == 1.9  # half-way between bins 1 and 5
+    assert cells[7] == 35.0 and moves[7] == 2.0  # half-way between bins 5 and 9
+
+
+def test_bin_targets_without_enough_records_is_refused():
+    with pytest.raises(ValueError, match="no local-area targets"):
+        calibrate.bin_targets([])
+    with pytest.raises(ValueError, match="no local-area targets"):
+        calibrate.bin_targets([record(0.2, 50.0, 1)] * 4)
+
+
+def test_new_statistics_replace_the_robot_files_table_and_leave_its_calibration_alone():
+    original = default_robot_file().read_text()
+    cells = [200.0, 180.0, 160.0, 140.0, 120.0, 100.0, 80.0, 60.0, 40.0, 20.0]
+    moves = [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5]
+    table = calibrate.statistics_table(cells, moves, [5] * 10, threshold=0.7, source="a test")
+    updated = calibrate.with_statistics(original, table)
+    assert updated.count("[exploration_statistics]") == 1
+    stats = parse_exploration_stats(updated)
+    assert stats.cells_per_target == tuple(cells) and stats.moves_per_target == tuple(moves)
+    assert stats.mapped_fraction_bins == tuple(calibrate.BINS) and stats.explored_threshold == 0.7
+    assert parse_robot_file(updated) == parse_robot_file(original)
+    before, _, _ = original.partition("[exploration_statistics]")
+    assert updated.startswith(before)
+
+
+def test_statistics_in_the_middle_of_a_robot_file_are_replaced_in_place():
+    original = default_robot_file().read_text()
+    head, _, rest = original.partition("[battery]")
+    battery, _, old_table = rest.partition("[exploration_statistics]")
+    moved = head + "[exploration_statistics]" + old_table.rstrip() + "\n\n[battery]" + battery
+    table = calibrate.statistics_table([50.0] * 10, [2.0] * 10, [5] * 10, threshold=0.6, source="a test")
+    updated = calibrate.with_statistics(moved, table)
+    assert parse_robot_file(updated) == parse_robot_file(original)  # the battery table survived
+    assert parse_exploration_stats(updated).cells_per_target == (50.0,) * 10
+
+
+def test_a_robot_file_without_statistics_gets_them_appended():
+    original = default_robot_file().read_text()
+    bare = original.partition("[exploration_statistics]")[0]
+    with pytest.raises(ValueError):
+        parse_exploration_stats(bare)
+    table = calibrate.statistics_table([50.0] * 10, [2.0] * 10, [5] * 10, threshold=0.6, source="a test")
+    updated = calibrate.with_statistics(bare, table)
+    assert parse_exploration_stats(updated).explored_threshold == 0.6
+    assert parse_robot_file(updated) == parse_robot_file(original)
