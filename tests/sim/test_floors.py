@@ -19,7 +19,16 @@ from sim.floors import (
     start_poses,
 )
 
-SHARED_FLOORS = Path("/work/shared/floors")
+# The project's shared/ folder lies beside the checkout (as it does for CI's clone).
+SHARED_FLOORS = Path(__file__).resolve().parents[2].parent / "shared" / "floors"
+
+
+@pytest.fixture
+def tb3_sandbox() -> Path:
+    path = SHARED_FLOORS / "tb3_sandbox.pgm"
+    if not path.exists():
+        pytest.skip(f"the shared floor plans are not beside this checkout ({SHARED_FLOORS})")
+    return path
 ROBOT_RADIUS_M = 0.06
 
 
@@ -74,8 +83,8 @@ def test_is_free_disc_against_a_wall() -> None:
     assert not floor.is_free_disc(-1.0, 0.3, 0.05)  # outside the floor
 
 
-def test_tb3_sandbox_loads_at_its_true_size_with_unknown_as_occupied() -> None:
-    path = SHARED_FLOORS / "tb3_sandbox.pgm"
+def test_tb3_sandbox_loads_at_its_true_size_with_unknown_as_occupied(tb3_sandbox: Path) -> None:
+    path = tb3_sandbox
     floor = load_floor(path)
     assert floor.name == "tb3_sandbox"
     assert floor.cell_m == 0.02
@@ -107,13 +116,13 @@ def test_image_without_yaml_needs_a_resolution(tmp_path: Path) -> None:
     assert fine.occupied[9, :15].all() and not fine.occupied[8, :5].any()
 
 
-def test_registry_selects_generators_by_name_and_refuses_duplicates() -> None:
+def test_registry_selects_generators_by_name_and_refuses_duplicates(tb3_sandbox: Path) -> None:
     rng = np.random.default_rng(0)
     open_floor = floor_from_spec("open", rng)
     assert open_floor.name == "open"
     assert free_space_mask(open_floor, ROBOT_RADIUS_M).mean() > 0.9
     assert floor_from_spec("", np.random.default_rng(3)).name == "office"
-    assert floor_from_spec(str(SHARED_FLOORS / "tb3_sandbox.pgm"), rng).name == "tb3_sandbox"
+    assert floor_from_spec(str(tb3_sandbox), rng).name == "tb3_sandbox"
     with pytest.raises(ValueError, match="already registered"):
         register_floor_generator("office", generate_floor)
     with pytest.raises(ValueError, match="office"):
