@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import zenoh
 
@@ -28,19 +29,26 @@ from agents.aggregator.actor import MapAggregator
 from agents.aggregator.journal import Journal
 from agents.aggregator.store import MapStore
 from agents.recorder import Recorder
-from agents.recording import Recording, RecordingTarget, open_recording
+from agents.recording import (
+    Recording,
+    RecordingTarget,
+    open_recording,
+    render_map,
+    robot_colour,
+)
 from agents.robot import RobotActor, RobotConfig
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
 from drivers.sim_driver import SimDriver
+from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
+from robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
+from robot_core.cells import UNMAPPED
 from robot_core.local_map import MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
 from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
-from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
-from robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
 from sim.floors import floor_from_spec
 from sim.metrics import path_overlap
 from sim.world import WorldActor, WorldState
@@ -128,6 +136,21 @@ class MissionResult:
     live_url: str | None = None
     robot_logs: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     """Per robot: the local-area target records (for calibration and the planner report)."""
+
+
+def write_map_png(path: Path, outcome: MissionOutcome) -> None:
+    """The final map as a picture: the global map over the faint true floor, robots where they really are."""
+    grid = np.asarray(outcome.global_map)
+    truth = np.asarray(outcome.truth.occupied)[::-1]
+    image = render_map(grid).copy()
+    image[truth & (grid[::-1] == UNMAPPED)] = (96, 96, 150)  # walls nobody has mapped yet
+    cell_m = outcome.truth.cell_m
+    for rid, pose in sorted(outcome.truth.poses.items()):
+        centre = (int(pose.x_m / cell_m), image.shape[0] - 1 - int(pose.y_m / cell_m))
+        cv2.circle(image, centre, 6, robot_colour(rid), -1)
+    scale = max(1, 800 // max(image.shape[:2]))
+    image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
 
 
 def free_loopback_port() -> int:
@@ -274,6 +297,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         report = build_report(cfg, outcome, robots)
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        write_map_png(cfg.out / "map.png", outcome)
         return MissionResult(config=cfg, outcome=outcome, report=report,
                              live_url=recording.live_url if recording else None,
                              robot_logs={r.id: list(r.memory.get(TARGET_LOG_KEY, [])) for r in robots})

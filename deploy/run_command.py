@@ -89,7 +89,7 @@ def run_command(args: argparse.Namespace) -> int:
             results.append(asyncio.run(run_mission(base, progress=ProgressLine(base.steps, enabled=not args.quiet))))
         print(summary_table(results))
         print(f"stopped after {results[0].report['iterations']} iterations: {results[0].report['stop_reason']}")
-        outputs = [str(cfg.out / "metrics.json")]
+        outputs = [str(cfg.out / "metrics.json"), str(cfg.out / "map.png")]
         if cfg.record:
             outputs.append(str(cfg.out / "recording.rrd"))
         print(f"wrote {', '.join(outputs)}", flush=True)

@@ -4,10 +4,12 @@ recording that Rerun's own reader can read back."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 import subprocess
 import sys
+from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 from agents.recording import read_entity_paths, read_scalar_series
@@ -30,6 +32,9 @@ def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
     assert "tick" in proc.stderr  # progress was shown
     report = json.loads((out / "metrics.json").read_text())
     assert REPORT_KEYS <= set(report)
+    picture = cv2.imread(str(out / "map.png"))
+    assert picture is not None and min(picture.shape[:2]) >= 504
+    assert len(np.unique(picture.reshape(-1, 3), axis=0)) > 3  # a map, not a blank image
     assert report["iterations"] == 30 and set(report["revenue"]) == {"r1", "r2"}
     assert 0 < report["area_mapped"] < 1 and report["moves"] > 0
 
