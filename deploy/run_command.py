@@ -94,18 +94,18 @@ def run_command(args: argparse.Namespace) -> int:
             outputs.append(str(cfg.out / "recording.rrd"))
         print(f"wrote {', '.join(outputs)}", flush=True)
         if recording is not None and recording.live_url:
-            print(f"the live viewer stays up at {recording.live_url}; Ctrl-C to quit", file=sys.stderr, flush=True)
-            wait_for_signal()
+            wait_for_signal(f"the live viewer stays up at {recording.live_url}; Ctrl-C to quit")
     finally:
         if recording is not None:
             recording.close()
     return 0
 
 
-def wait_for_signal() -> None:
-    """Block until SIGINT or SIGTERM."""
+def wait_for_signal(announcement: str) -> None:
+    """Print ``announcement`` and block until SIGINT or SIGTERM (handlers first, so none is missed)."""
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    print(announcement, file=sys.stderr, flush=True)
     try:
         stop.wait()
     finally:
