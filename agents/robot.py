@@ -78,6 +78,7 @@ class RobotConfig:
     resend_after_ticks: int = 5
     explored_threshold: float = 0.9
     planner: str = "accurate"
+    estimate_planner: str = "accurate"
     idle_limit: int = 30
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
 
@@ -199,7 +200,8 @@ class RobotActor(Actor):
                            motion=self.motion, robot_toml=self.config.robot_toml, economy=self.config.economy,
                            others_m=others, contact=readings.odometry.contact,
                            explored_threshold=self.config.explored_threshold, memory=self.memory,
-                           planner=self.config.planner, moves=self.moves, wide_area=self.wide_area,
+                           planner=self.config.planner, estimate_planner=self.config.estimate_planner,
+                           moves=self.moves, wide_area=self.wide_area,
                            handlers=self.handlers, nav_map=nav_map)
         move = None
         for _ in range(MAX_DECISIONS_PER_ITERATION):

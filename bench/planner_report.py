@@ -1,9 +1,10 @@
 """Planner report (4.2.4, figs. 4.12-4.13): estimated vs actual moves per local-area target.
 
 For each planner, simulated one-robot missions on the same floors and seeds;
-every LOCAL_AREA_EXPLORATION target the robot reached contributes the moves its
-plan estimated and the moves it actually took (re-planning from its dead
-reckoning after every move). The thesis: the accurate planner estimated 1.46
+targets are valued with the accurate planner's estimate (the thesis's kinematics
+module) and the planner under test drives the robot there, re-planning from its
+dead reckoning after every move. Every LOCAL_AREA_EXPLORATION target the robot
+reached contributes the estimated and the actual moves. The thesis: the accurate planner estimated 1.46
 moves per target on average; hill climbing needed 5.13.
 
     .venv/bin/python bench/planner_report.py [--seeds 3] [--steps 300]
@@ -25,7 +26,10 @@ PLANNERS = ("accurate", "hill_climbing", "simple")
 
 def main(seeds: int, steps: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        configs = [MissionConfig(robots=1, steps=steps, seed=seed, planner=planner, record=False, idle_limit=0,
+        # As in the thesis, every target is valued with the accurate planner's estimate;
+        # the planner under test then drives the robot to it.
+        configs = [MissionConfig(robots=1, steps=steps, seed=seed, planner=planner, estimate_planner="accurate",
+                                 record=False, idle_limit=0,
                                  out=Path(tmp) / f"{planner}-{seed}") for planner in PLANNERS for seed in range(seeds)]
         records: dict[str, list[dict]] = {p: [] for p in PLANNERS}
         area: dict[str, list[float]] = {p: [] for p in PLANNERS}

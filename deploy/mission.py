@@ -80,7 +80,9 @@ class MissionConfig:
     robot_file: Path = field(default_factory=default_robot_file)
     mission: str = "sim"
     planner: str = "accurate"
-    """View planner of exploration targets: simple, accurate or hill_climbing (4.2.4)."""
+    """Planner that drives to exploration targets: accurate, hill_climbing or simple (4.2.4)."""
+    estimate_planner: str = ""
+    """Planner whose plans value the targets; empty: the same as ``planner``."""
     behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
                                    "AVOID_COLLISION")
     """Behaviours every robot has enabled (AVAILABLE always is)."""
@@ -281,6 +283,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
             robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
                                                  lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
+                                                 estimate_planner=cfg.estimate_planner or cfg.planner,
                                                  idle_limit=cfg.idle_limit, behaviours=cfg.behaviours)))
         actors += robots
         await _run_actors(robots, tasks)

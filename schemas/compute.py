@@ -75,7 +75,10 @@ class ProfitRequest:
                                            shape=(None, None), default=None)
     revenue_share: float = spec("share of this local map's revenue owed to a wide-area target (expenditure s)",
                                 lo=0.0, hi=1.0, default=0.0)
-    planner: str = spec("view planner: 'simple', 'accurate' or 'hill_climbing' (4.2.4)", default="simple")
+    planner: str = spec("planner that drives to the chosen target (NavigationData.navigation_type): 'simple', "
+                        "'accurate' or 'hill_climbing' (4.2.4)", default="simple")
+    estimate_planner: str = spec("planner whose plan values each target in calculate_profit (the thesis's "
+                                 "kinematics module: 'accurate')", default="simple")
     excluded_targets: list[tuple[int, int, int, int]] = spec(
         "targets (i, j, ti, tj) the robot recently failed to explore; not offered again", default_factory=list)
     explored_threshold: float = spec("fraction mapped at which a target counts as explored", lo=0.0, hi=1.0,

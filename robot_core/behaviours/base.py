@@ -115,7 +115,9 @@ class RobotContext:
     contact: bool = False
     explored_threshold: float = 0.9
     planner: str = "simple"
-    """View planner for exploration targets: 'simple', 'accurate' or 'hill_climbing' (4.2.4)."""
+    """Planner that drives to exploration targets: 'simple', 'accurate' or 'hill_climbing' (4.2.4)."""
+    estimate_planner: str = "simple"
+    """Planner whose plans value the targets when choosing one (the thesis: the accurate one)."""
     memory: dict[str, Any] = field(default_factory=dict)
     """Behaviours' notes that outlive a stack entry; owned by the robot, kept across iterations."""
     moves: int = 0
@@ -141,6 +143,7 @@ class RobotContext:
             others_m=[(x, y) for _, x, y in self.others_m], economy=self.economy,
             geometry=(g.env_cells, g.local_cells, g.step_cells, g.target_cells, g.cell_m),
             explored_threshold=self.explored_threshold, planner=self.planner,
+            estimate_planner=self.estimate_planner,
         )
 
 

@@ -140,7 +140,8 @@ class LocalAreaExploration(Behaviour):
             if best is not None and -negative_bound <= best[0]:
                 break
             evaluated += 1
-            plan = plan_for(request.planner, pose, target_m, motion, leeway_m=LEEWAY_M, is_clear=is_clear)
+            plan = plan_for(request.estimate_planner, pose, target_m, motion, leeway_m=LEEWAY_M,
+                            is_clear=is_clear)
             if plan is None or not plan.moves:
                 # No plan, or the view from here: that was captured at the start of this iteration.
                 continue

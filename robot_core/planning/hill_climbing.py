@@ -1,7 +1,7 @@
 """Hill-climbing view planning: the alternative the thesis compares against (4.2.4, fig. 4.13).
 
 At each step the robot takes whichever single move (a rotation step either
-way, or a forward burst of one of a few lengths) brings the centre of its view
+way, or the full forward burst the long-range behaviours drive) brings the centre of its view
 closest to the target, and stops when the view centre is within the leeway.
 The thesis took this approach from its long-range behaviours (FOLLOW_PATH,
 WIDE_AREA_EXPLORATION); with coarse rotation steps and a shortest forward move
@@ -19,8 +19,9 @@ from robot_core.geometry import Pose
 from robot_core.motion import MotionParams, Move
 from robot_core.planning.simple import ClearFn, ViewPlan, view_centre
 
-FORWARD_FRACTIONS = (0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
-"""Forward bursts tried at each step, as fractions of the longest burst."""
+FORWARD_FRACTIONS = (1.0,)
+"""Forward bursts tried at each step, as fractions of the longest burst: the long-range
+behaviours it comes from drive full bursts."""
 MIN_GAIN_M = 1e-6
 """A move must bring the view centre at least this much closer [m]."""
 
