@@ -38,11 +38,10 @@ def _world(bus: Bus, args: argparse.Namespace) -> Actor:
 
 def _aggregator(bus: Bus, args: argparse.Namespace) -> Actor:
     from agents.aggregator.actor import MapAggregator
+    from agents.aggregator.journal import Journal
     from agents.aggregator.store import MapStore
     from robot_core.local_map import MapGeometry
     from schemas.compute import Economy
-
-    from agents.aggregator.journal import Journal
 
     store = MapStore(MapGeometry(env_cells=args.env_cells), Economy(emax=args.emax))
     journal = Journal(args.journal) if args.journal else None

@@ -42,11 +42,13 @@ from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
 from drivers.sim_driver import SimDriver
+from robot_core.behaviours import default_registry
 from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
 from robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
 from robot_core.cells import UNMAPPED
 from robot_core.local_map import MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
+from robot_core.planning.select import planner_for
 from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
 from sim.floors import floor_from_spec
@@ -107,6 +109,11 @@ class MissionConfig:
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r} is not built yet; available: {', '.join(MODES)} "
                              "(collaboration comes with the Coalition Arbiter)")
+        for name in (self.planner, self.estimate_planner or self.planner):
+            planner_for(name)  # a clear error now rather than a failing robot later
+        unknown = set(self.behaviours) - set(default_registry().names())
+        if unknown:
+            raise ValueError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}")
         if not self.robot_file.exists():
             raise ValueError(f"robot file {self.robot_file} does not exist")
 

@@ -10,7 +10,12 @@ import sys
 import threading
 import time
 
-from deploy.mission import MissionConfig, MissionResult, open_mission_recording, run_mission
+from deploy.mission import (
+    MissionConfig,
+    MissionResult,
+    open_mission_recording,
+    run_mission,
+)
 
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:

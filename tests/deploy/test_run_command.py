@@ -63,6 +63,9 @@ def test_a_mission_file_sets_the_mission_and_flags_win(tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert report["iterations"] == 12 and report["config"]["robots"] == 1 and report["config"]["seed"] == 4
+    mission.write_text('[mission]\nplanner = "teleport"\n')
+    proc = _agora("run", "--config", str(mission))
+    assert proc.returncode == 2 and "unknown navigation_type 'teleport'" in proc.stderr
     mission.write_text("[mission]\nrobotz = 2\n")
     proc = _agora("run", "--config", str(mission))
     assert proc.returncode == 2 and "unknown [mission] keys ['robotz']" in proc.stderr
