@@ -167,7 +167,8 @@ class RobotActor(Actor):
             try:
                 await self._iterate(tick)
             except DriverError as exc:
-                log.warning("%s: %s", self.id, exc)
+                if not self.stopping:  # while the mission shuts down, the world going first is expected
+                    log.warning("%s: %s", self.id, exc)
         await self._report()
         self.step_seconds.append(time.perf_counter() - started)
         if self.config.lockstep:

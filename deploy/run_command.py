@@ -9,6 +9,8 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Coroutine
+from typing import Any
 
 from deploy.mission import (
     MissionConfig,
@@ -87,11 +89,12 @@ def run_command(args: argparse.Namespace) -> int:
     try:
         if recording is not None and recording.live_url:
             print(f"live viewer: {recording.live_url}", file=sys.stderr, flush=True)
-        results = [asyncio.run(run_mission(cfg, progress=progress, recording=recording))]
+        results = [asyncio.run(interruptible(run_mission(cfg, progress=progress, recording=recording)))]
         if args.baseline:
             base = dataclasses.replace(cfg, robots=args.baseline, record=False, live=False, out=cfg.out / "baseline")
             print(f"baseline: the same mission with {base.robots} robot(s)", file=sys.stderr, flush=True)
-            results.append(asyncio.run(run_mission(base, progress=ProgressLine(base.steps, enabled=not args.quiet))))
+            results.append(asyncio.run(interruptible(
+                run_mission(base, progress=ProgressLine(base.steps, enabled=not args.quiet)))))
         print(summary_table(results))
         print(f"stopped after {results[0].report['iterations']} iterations: {results[0].report['stop_reason']}")
         outputs = [str(cfg.out / "metrics.json"), str(cfg.out / "map.png")]
@@ -104,6 +107,21 @@ def run_command(args: argparse.Namespace) -> int:
         if recording is not None:
             recording.close()
     return 0
+
+
+async def interruptible(mission: Coroutine[Any, Any, MissionResult]) -> MissionResult:
+    """Run a mission; SIGINT or SIGTERM cancels it, and its actors and sessions are closed on the way out."""
+    loop = asyncio.get_running_loop()
+    task = loop.create_task(mission)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, task.cancel)
+    try:
+        return await task
+    except asyncio.CancelledError:
+        raise KeyboardInterrupt from None
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
 
 
 def wait_for_signal(announcement: str) -> None:

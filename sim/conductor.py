@@ -74,7 +74,7 @@ class Conductor(Actor):
 
     def _conduct_finished(self, task: asyncio.Task[None]) -> None:
         if not self.outcome.done():
-            if task.cancelled():
+            if task.cancelled() or self.stopping:  # stopped from outside: no outcome, no error
                 self.outcome.cancel()
             elif task.exception() is not None:
                 self.outcome.set_exception(task.exception())
@@ -82,6 +82,7 @@ class Conductor(Actor):
     async def on_stop(self) -> None:
         if self._task is not None and not self._task.done():
             self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)  # before the bus closes under it
 
     async def _on_done(self, _key: str, msg: ClockDone) -> None:
         self.done.setdefault(msg.tick, set()).add(msg.actor)

@@ -1,5 +1,5 @@
 """`agora run --live`: the Rerun web viewer is served on localhost while the mission
-runs, stays up afterwards, and Ctrl-C ends everything cleanly."""
+runs, stays up afterwards, and Ctrl-C ends everything cleanly; so does Ctrl-C during a mission."""
 
 from __future__ import annotations
 
@@ -46,6 +46,27 @@ def test_live_viewer_is_served_and_ctrl_c_stops_it(tmp_path):
         _wait_for(lines, "stays up", timeout_s=60, seen=seen)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=15) == 0, "".join(seen)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_ctrl_c_ends_a_running_mission_cleanly(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", "--no-record", "--robots", "2",
+                             "--steps", "5000", "--out", str(tmp_path)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=_lines, args=(proc.stderr, lines), daemon=True).start()
+    seen: list[str] = []
+    try:
+        _wait_for(lines, "tick   25/5000", timeout_s=60, seen=seen)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=15) == 130, "".join(seen)
+        while (line := lines.get(timeout=5)) is not None:
+            seen.append(line)
+        output = "".join(seen)
+        assert "interrupted" in output and "Traceback" not in output, output
     finally:
         if proc.poll() is None:
             proc.kill()
