@@ -108,7 +108,6 @@ class RobotActor(Actor):
         self.cov = np.zeros((2, 2))
         self.geometry: MapGeometry | None = None
         self.local_map: LocalMap | None = None
-        self.pending_move: Move | None = None
         self.step_seconds: list[float] = []
         self.memory: dict[str, object] = {}
         self.handlers = Handlers()
@@ -222,7 +221,6 @@ class RobotActor(Actor):
         log.debug("%s tick %d: %s pose (%.3f, %.3f, %.2f) move %s", self.id, tick, self.control.top.name,
                   self.pose.x_m, self.pose.y_m, self.pose.theta_rad, move)
         await self._send_outbox(ctx)
-        self.pending_move = move
         self.battery_j -= self.motion.battery_idle_j
         if move is not None:
             await self.driver.act(tick, move)
