@@ -41,6 +41,7 @@ class Recorder(Actor):
         self.paths: dict[str, list[tuple[float, float]]] = {}
         self.had_target: set[str] = set()
         self.true_poses: dict[str, PoseData] = {}
+        self.had_plan: set[str] = set()
         self.last_tick = 0
         self.logged_maps = 0
 
@@ -65,6 +66,9 @@ class Recorder(Actor):
                    cov_xy_m2=s.cov_xy_m2)
         r.log_robot_status(s.tick, s.rid, behaviour=s.behaviour, revenue=s.revenue, battery=s.battery,
                            error_cells2=s.error_cells2)
+        if s.plan_m or s.rid in self.had_plan:
+            r.log_plan(s.tick, s.rid, [tuple(p) for p in s.plan_m])
+            (self.had_plan.add if s.plan_m else self.had_plan.discard)(s.rid)
         if s.target is not None:
             r.log_target(s.tick, s.rid, x_m=s.target[0], y_m=s.target[1], size_m=TARGET_SIZE_M)
             self.had_target.add(s.rid)

@@ -235,6 +235,11 @@ class Recording:
         strip = rr.LineStrips2D([self._points(points_m)], colors=[robot_colour(rid)])
         self._log(tick, f"robots/{rid}/path", strip if points_m else rr.Clear(recursive=False))
 
+    def log_plan(self, tick: int, rid: str, points_m: list[tuple[float, float]]) -> None:
+        """The path the robot means to follow (FOLLOW_PATH) under ``robots/{rid}/plan``; empty clears it."""
+        strip = rr.LineStrips2D([self._points(points_m)], colors=[robot_colour(rid)], radii=[0.5])
+        self._log(tick, f"robots/{rid}/plan", strip if len(points_m) > 1 else rr.Clear(recursive=False))
+
     def log_robot_status(self, tick: int, rid: str, *, behaviour: str, revenue: float,
                          battery: float, error_cells2: float) -> None:
         """Behaviour (text, when it changes) and revenue / battery / error [cells²] as scalars."""

@@ -398,7 +398,8 @@ class RobotActor(Actor):
         return RobotState(rid=self.id, tick=self.tick, pose=pose_data(self.pose),
                           cov_xy_m2=np.asarray(self.cov, dtype=np.float64), error_cells2=self.error_cells2,
                           behaviour=top.name, target=target, battery=self.battery, revenue=self.revenue,
-                          moves=self.moves, stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason)
+                          moves=self.moves, plan_m=list(top.data.get("path", [])),
+                          stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason)
 
     async def _report(self) -> None:
         state = self.state()

@@ -27,6 +27,7 @@ class RobotState:
     battery: float = spec("remaining battery fraction", lo=0.0, hi=1.0, default=1.0)
     revenue: float = spec("revenue earned so far", default=0.0)
     moves: int = spec("moves made so far", lo=0, default=0)
+    plan_m: list[tuple[float, float]] = spec("the path it is following [m], if any", default_factory=list)
     stopped: bool = spec("the robot has stopped for good", default=False)
     stop_reason: str = spec("why it stopped", default="")
 

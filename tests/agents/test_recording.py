@@ -205,3 +205,12 @@ def test_live_viewer_serves_on_localhost_and_stops_on_close() -> None:
     for port in (web_port, grpc_port):
         with pytest.raises(ConnectionRefusedError):
             socket.create_connection(("127.0.0.1", port), timeout=2).close()
+
+
+def test_a_followed_path_is_drawn_and_cleared(tmp_path: Path) -> None:
+    path = tmp_path / "plan.rrd"
+    with open_recording(RecordingTarget(save_path=path), recording_id="plan") as rec:
+        rec.log_floor(_floor(), cell_m=0.02)
+        rec.log_plan(1, "r1", [(0.5, 0.5), (0.8, 0.6), (1.0, 1.0)])
+        rec.log_plan(2, "r1", [])
+    assert "robots/r1/plan" in read_entity_paths(path)
