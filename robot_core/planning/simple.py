@@ -6,7 +6,7 @@ the centre of its camera's view near the target. This planner turns by whole
 rotation steps towards the target, then drives straight until the view centre
 is as close to the target as the straight line allows, in bursts no longer than
 the near range so that every burst ends on ground already seen. The thesis's
-accurate Jacobian-inverse planner (figs. 4.9–4.13) replaces it in a later issue.
+accurate Jacobian-inverse planner (figs. 4.9–4.13) is `planning/accurate.py`, the default.
 
 Everything is planned with the calibration means (dead reckoning), so the plan
 is what the robot believes will happen.
