@@ -18,18 +18,13 @@ from robot_core.behaviours.base import (
     StackOp,
 )
 from robot_core.behaviours.local_area_exploration import LocalAreaExploration
-from robot_core.cells import UNMAPPED, encode_cells
+from robot_core.cells import UNMAPPED
 from robot_core.control import BehaviourControl
 from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.motion import Move, default_robot_file, parse_robot_file
+from robot_core.local_map import LocalMap
+from robot_core.motion import Move
 from schemas.compute import Economy
-
-ROBOT_TOML = default_robot_file().read_text()
-MOTION = parse_robot_file(ROBOT_TOML)
-GEOMETRY = MapGeometry(env_cells=168)
-FREE = int(encode_cells(False, 0.0, error_scale=40.0))
-OCC = int(encode_cells(True, 0.0, error_scale=40.0))
+from tests.robot_core.common import FREE, GEOMETRY, MOTION, OCC, ROBOT_TOML
 
 
 def ctx_for(grid: np.ndarray, pose: Pose, *, tick: int = 1, others=(), contact=False, memory=None) -> RobotContext:

@@ -24,20 +24,15 @@ from robot_core.behaviours.base import (
 )
 from robot_core.behaviours.follow_path import MAX_ITERATIONS, FollowPath
 from robot_core.bresenham import line_cells
-from robot_core.cells import UNMAPPED, encode_cells, is_free, is_occupied
+from robot_core.cells import UNMAPPED, is_free, is_occupied
 from robot_core.control import BehaviourControl
 from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.motion import default_robot_file, parse_robot_file
+from robot_core.local_map import LocalMap
 from robot_core.planning.astar import inflate
 from robot_core.planning.route import radius_cells
 from schemas.compute import Economy, NavigationData
+from tests.robot_core.common import FREE, GEOMETRY, MOTION, OCC, ROBOT_TOML
 
-ROBOT_TOML = default_robot_file().read_text()
-MOTION = parse_robot_file(ROBOT_TOML)
-GEOMETRY = MapGeometry(env_cells=168)
-FREE = int(encode_cells(False, 0.0, error_scale=40.0))
-OCC = int(encode_cells(True, 0.0, error_scale=40.0))
 BLOCK = 6
 ORIGIN_M = 28 * GEOMETRY.cell_m
 """World position of local map (1, 1)'s corner."""
