@@ -80,6 +80,8 @@ class RobotConfig:
     planner: str = "accurate"
     estimate_planner: str = "accurate"
     idle_limit: int = 30
+    view_leeway_m: float = 0.15
+    """How close the view centre must come to a local-area target's centre [m]."""
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
 
 
@@ -201,6 +203,7 @@ class RobotActor(Actor):
                            others_m=others, contact=readings.odometry.contact,
                            explored_threshold=self.config.explored_threshold, memory=self.memory,
                            planner=self.config.planner, estimate_planner=self.config.estimate_planner,
+                           view_leeway_m=self.config.view_leeway_m,
                            moves=self.moves, wide_area=self.wide_area,
                            handlers=self.handlers, nav_map=nav_map)
         move = None

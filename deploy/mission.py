@@ -88,6 +88,8 @@ class MissionConfig:
     behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
                                    "AVOID_COLLISION")
     """Behaviours every robot has enabled (AVAILABLE always is)."""
+    view_leeway_m: float = 0.15
+    """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
     idle_limit: int = 30
     """A robot with nothing profitable to do for this many iterations stops (0: never)."""
     metrics_every: int = 25
@@ -104,6 +106,8 @@ class MissionConfig:
             raise ValueError(f"steps must be at least 1, got {self.steps}")
         if self.workers < 0:
             raise ValueError(f"workers must be 0 or more, got {self.workers}")
+        if not 0.0 < self.view_leeway_m <= 1.0:
+            raise ValueError(f"view_leeway_m must be in (0, 1] m, got {self.view_leeway_m}")
         if self.emax <= 0:
             raise ValueError(f"emax must be positive, got {self.emax}")
         if self.mode not in MODES:
@@ -291,7 +295,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
                                                  lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
                                                  estimate_planner=cfg.estimate_planner or cfg.planner,
-                                                 idle_limit=cfg.idle_limit, behaviours=cfg.behaviours)))
+                                                 idle_limit=cfg.idle_limit, behaviours=cfg.behaviours,
+                                                 view_leeway_m=cfg.view_leeway_m)))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,

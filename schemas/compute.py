@@ -83,6 +83,8 @@ class ProfitRequest:
         "targets (i, j, ti, tj) the robot recently failed to explore; not offered again", default_factory=list)
     explored_threshold: float = spec("fraction mapped at which a target counts as explored", lo=0.0, hi=1.0,
                                      default=0.9)
+    view_leeway_m: float = spec("how close the view centre must come to a local-area target's centre [m]",
+                                lo=1e-3, hi=1.0, default=0.15)
 
 
 @message

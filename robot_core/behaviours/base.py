@@ -118,6 +118,8 @@ class RobotContext:
     """Planner that drives to exploration targets: 'simple', 'accurate' or 'hill_climbing' (4.2.4)."""
     estimate_planner: str = "simple"
     """Planner whose plans value the targets when choosing one (the thesis: the accurate one)."""
+    view_leeway_m: float = 0.15
+    """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
     memory: dict[str, Any] = field(default_factory=dict)
     """Behaviours' notes that outlive a stack entry; owned by the robot, kept across iterations."""
     moves: int = 0
@@ -143,7 +145,7 @@ class RobotContext:
             others_m=[(x, y) for _, x, y in self.others_m], economy=self.economy,
             geometry=(g.env_cells, g.local_cells, g.step_cells, g.target_cells, g.cell_m),
             explored_threshold=self.explored_threshold, planner=self.planner,
-            estimate_planner=self.estimate_planner,
+            estimate_planner=self.estimate_planner, view_leeway_m=self.view_leeway_m,
         )
 
 

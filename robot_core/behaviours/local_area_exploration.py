@@ -31,6 +31,7 @@ from robot_core.geometry import Pose, error_magnitude_cells2, propagate_covarian
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
+from robot_core.planning.hill_climbing import escape_move
 from robot_core.planning.select import plan_for
 from robot_core.planning.simple import view_centre, view_distance_m
 from robot_core.view import footprint_rays, unmapped_in_view
@@ -38,7 +39,8 @@ from schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
 from robot_core.wire import pose_data, pose_of
 
 LEEWAY_M = 0.15
-"""How close the view centre must come to a target's centre."""
+"""How close the view centre must come to a target's centre, by default
+(``ProfitRequest.view_leeway_m`` sets it per mission)."""
 MIN_NEW_CELLS = 10
 """Targets where one view would map fewer new cells are not worth a move."""
 MAX_ITERATIONS = 12
@@ -79,7 +81,7 @@ def success_probability(target_m: tuple[float, float], pose: Pose, others_m: lis
 
 
 def utility_bound(pose: Pose, target_m: tuple[float, float], motion: MotionParams, economy: Economy, *,
-                  e0: float, share: float, view_cells: float) -> float:
+                  e0: float, share: float, view_cells: float, leeway_m: float) -> float:
     """An upper bound of a target's utility, from its distance alone (for branch and bound).
 
     No view maps more than the whole footprint, error only grows, and reaching a
@@ -88,7 +90,7 @@ def utility_bound(pose: Pose, target_m: tuple[float, float], motion: MotionParam
     """
     distance = math.hypot(target_m[0] - pose.x_m, target_m[1] - pose.y_m)
     reach = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
-    forwards = max(0, math.ceil((distance - view_distance_m(motion) - LEEWAY_M) / reach))
+    forwards = max(0, math.ceil((distance - view_distance_m(motion) - leeway_m) / reach))
     moves = max(1, forwards)
     gross = map_revenue(view_cells, e0, km=economy.km, emax=economy.emax) * (1.0 - share)
     energy = forwards * motion.battery_forward_j + (moves + 1) * motion.battery_idle_j
@@ -130,6 +132,7 @@ class LocalAreaExploration(Behaviour):
                     continue
                 target_m = geometry.target_centre_m(local.index, (ti, tj))
                 bound = utility_bound(pose, target_m, motion, economy, e0=e0, share=request.revenue_share,
+                                      leeway_m=request.view_leeway_m,
                                       view_cells=view_cells_max)
                 candidates.append((-bound, tj, ti, target_m))
         # Branch and bound: best bound first; stop once no remaining target could beat the best.
@@ -140,7 +143,7 @@ class LocalAreaExploration(Behaviour):
             if best is not None and -negative_bound <= best[0]:
                 break
             evaluated += 1
-            plan = plan_for(request.estimate_planner, pose, target_m, motion, leeway_m=LEEWAY_M,
+            plan = plan_for(request.estimate_planner, pose, target_m, motion, leeway_m=request.view_leeway_m,
                             is_clear=is_clear)
             if plan is None or not plan.moves:
                 # No plan, or the view from here: that was captured at the start of this iteration.
@@ -166,7 +169,7 @@ class LocalAreaExploration(Behaviour):
             final = plan.final_pose or pose
             navigation = NavigationData(
                 destination=pose_data(final),
-                target_point=target_m, navigation_type=request.planner, leeway_m=LEEWAY_M)
+                target_point=target_m, navigation_type=request.planner, leeway_m=request.view_leeway_m)
             best = (value, ProfitReply(behaviour=self.name, utility=value, profit=profit,
                                        navigation=navigation, target=(ti, tj),
                                        extra={"planned_moves": float(len(plan.moves)),
@@ -241,14 +244,19 @@ class LocalAreaExploration(Behaviour):
         def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
             return move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m)
 
-        plan = plan_for(entry.navigation.navigation_type, ctx.pose, target_m, ctx.motion, leeway_m=LEEWAY_M,
+        leeway_m = entry.navigation.leeway_m
+        plan = plan_for(entry.navigation.navigation_type, ctx.pose, target_m, ctx.motion, leeway_m=leeway_m,
                         is_clear=is_clear)
         if plan is None:
+            if entry.navigation.navigation_type == "hill_climbing":
+                # A greedy climber that is stuck backs away and comes round again.
+                entry.data["moves"] = entry.data.get("moves", 0) + 1
+                return escape_move(ctx.pose, ctx.motion, is_clear=is_clear)
             entry.data["viewed"] = True  # cannot do better from here; judge what was seen
             return None
         if not plan.moves:
             cx, cy = view_centre(ctx.pose, ctx.motion)
-            entry.data["viewed"] = math.hypot(cx - target_m[0], cy - target_m[1]) <= LEEWAY_M
+            entry.data["viewed"] = math.hypot(cx - target_m[0], cy - target_m[1]) <= leeway_m
             return None
         entry.data["moves"] = entry.data.get("moves", 0) + 1
         return plan.moves[0]

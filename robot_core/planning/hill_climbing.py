@@ -69,3 +69,18 @@ def plan_view_hill_climbing(pose: Pose, target_m: tuple[float, float], motion: M
         moves.append(move)
         poses.append(current)
     return ViewPlan(moves=tuple(moves), poses=tuple(poses), view_error_m=error)
+
+
+def escape_move(pose: Pose, motion: MotionParams, *, is_clear: ClearFn) -> Move:
+    """The move a stuck hill climber makes: away, to observe the target again (4.2.4).
+
+    When no single move brings the view centre closer, a greedy robot
+    "frequently [has] to navigate away from the target in order to try to
+    observe it again": it drives a full burst on if that is clear, and
+    otherwise turns a step, and then climbs again from wherever it got to.
+    """
+    forward = Move.forward(motion.max_burst_us)
+    after = motion.expected_pose(pose, forward)
+    if is_clear((pose.x_m, pose.y_m), (after.x_m, after.y_m)):
+        return forward
+    return Move.rotate(1)

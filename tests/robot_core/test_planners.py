@@ -7,7 +7,7 @@ import pytest
 from robot_core.geometry import Pose
 from robot_core.motion import Move, default_robot_file, load_robot_file
 from robot_core.planning.accurate import plan_view_accurate
-from robot_core.planning.hill_climbing import plan_view_hill_climbing
+from robot_core.planning.hill_climbing import escape_move, plan_view_hill_climbing
 from robot_core.planning.select import PLANNERS, plan_for
 from robot_core.planning.simple import ViewPlan, view_centre
 
@@ -157,6 +157,16 @@ def test_hill_climbing_gives_up_when_nothing_is_clear():
     # Targets beyond the view distance can only be viewed after driving.
     for target in targets_around(POSE, (0.55, 0.8)):
         assert plan_view_hill_climbing(POSE, target, MOTION, leeway_m=LEEWAY_M, is_clear=nowhere) is None
+
+
+def test_a_stuck_hill_climber_drives_away_when_it_can_and_turns_when_it_cannot():
+    # Within reach but off to the side by less than a rotation step: no single
+    # greedy move improves, so the climber is stuck (the case of 4.2.4).
+    stuck = [t for t in GRID if plan_view_hill_climbing(POSE, t, MOTION, leeway_m=0.04, is_clear=open_ground) is None]
+    assert stuck, "the grid has targets a greedy climber cannot view at a tight leeway"
+    away = escape_move(POSE, MOTION, is_clear=open_ground)
+    assert away.kind == "forward" and away.burst_us == MOTION.max_burst_us
+    assert escape_move(POSE, MOTION, is_clear=nowhere) == Move.rotate(1)
 
 
 def test_plan_for_selects_the_named_planner():
