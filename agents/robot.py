@@ -116,8 +116,9 @@ class RobotActor(Actor):
         self.revenue_by_behaviour: dict[str, float] = {}
         self.idle_ticks = 0
         self.submitted_fraction: dict[int, float] = {}
-        self.explored_maps: dict[tuple[int, int], float] = {}
-        """Local maps this robot sold new data of, with their mapped fraction when last handed in (table 4.4)."""
+        self.sold_maps: list[tuple[tuple[int, int], float]] = []
+        """Every local-map submission that sold new data: its index and the fraction of it mapped when
+        handed in (table 4.4, fig. 4.22 count local maps submitted to the aggregator)."""
         self._events_logged = 0
         self.wide_area: WideAreaGrid | None = None
 
@@ -297,7 +298,7 @@ class RobotActor(Actor):
         _, submission = self.unacked.pop(receipt.seq)
         self.revenue += receipt.revenue
         if receipt.cells_accepted > 0:
-            self.explored_maps[tuple(submission.index)] = self.submitted_fraction.get(receipt.seq, 0.0)
+            self.sold_maps.append((tuple(submission.index), self.submitted_fraction.get(receipt.seq, 0.0)))
         # Revenue goes to the behaviour that earned it, less what others are owed (4.2.5).
         allocation = {"LOCAL_AREA_EXPLORATION": receipt.revenue}
         self.handlers.emit("profit_allocated", allocation, tuple(submission.index))

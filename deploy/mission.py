@@ -180,7 +180,8 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
     targets = [t for r in robots for t in r.memory.get(TARGET_LOG_KEY, [])]
     reached = [t for t in targets if t["outcome"] == "success"]
     wide = [t for r in robots for t in r.memory.get(WIDE_LOG_KEY, [])]
-    fractions = [f for r in robots for f in r.explored_maps.values()]
+    sold = [(r.id, index, fraction) for r in robots for index, fraction in r.sold_maps]
+    fractions = [fraction for _, _, fraction in sold]
     return {
         "area_mapped": m["area_mapped"],
         "avg_map_error": m["avg_map_error"],
@@ -207,6 +208,7 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
         "planner_actual_moves": float(np.mean([t["actual_moves"] for t in reached])) if reached else 0.0,
         "wide_area_targets": len(wide),
         "local_maps": len(fractions),
+        "distinct_local_maps": len({(rid, index) for rid, index, _ in sold}),
         "avg_local_map_explored": float(np.mean(fractions)) if fractions else 0.0,
         "path_overlap": path_overlap(outcome.truth.visited),
         "revenue_by_behaviour": _sum_dicts(r.revenue_by_behaviour for r in robots),
