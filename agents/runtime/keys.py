@@ -44,6 +44,14 @@ TEAM_REPORT = "team/report"
 METRICS = "metrics"
 
 
+COALITION_PROPOSE = "coalitions/propose"
+COALITION_BID = "coalitions/bid"
+COALITION_LEAVE = "coalitions/leave"
+COALITION_VIEW = "coalitions/view"
+COALITION_SUMMARY = "coalitions/summary"
+COALITION_EVENTS = "coalitions/events"
+
+
 def map_sync(rid: str) -> str:
     return f"map/sync/{rid}"
 
