@@ -45,10 +45,11 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robots", type=int, default=1, help="world: robots r1..rN it hosts")
     p.add_argument("--floor", default="office", help="world: floor name or image path")
     p.add_argument("--seed", type=int, default=0, help="world: seed")
-    p.add_argument("--emax", type=float, default=40.0, help="aggregator and robots: emax [cells^2]")
+    p.add_argument("--emax", type=float, default=40.0, help="aggregator, arbiter and robots: emax [cells^2]")
     p.add_argument("--env-cells", type=int, default=504, help="aggregator: environment side [cells]")
     p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
-    p.add_argument("--period", type=float, default=0.05, help="robot: seconds between iterations (running free)")
+    p.add_argument("--period", type=float, default=0.05,
+                   help="robot: seconds between iterations; coalition-arbiter: seconds per arbiter tick (running free)")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
     add_zenoh_args(p)
 

@@ -48,6 +48,14 @@ def _aggregator(bus: Bus, args: argparse.Namespace) -> Actor:
     return MapAggregator(bus, store, lockstep=False, journal=journal)
 
 
+def _arbiter(bus: Bus, args: argparse.Namespace) -> Actor:
+    from agents.arbiter.actor import CoalitionArbiter
+    from schemas.compute import Economy
+
+    return CoalitionArbiter(bus, economy=Economy(emax=args.emax), lockstep=False,
+                            actor_id=args.id or "coalition-arbiter", tick_period_s=args.period)
+
+
 def _worker(bus: Bus, args: argparse.Namespace) -> Actor:
     from agents.worker import Worker
 
@@ -79,8 +87,8 @@ def _recorder(bus: Bus, args: argparse.Namespace) -> Actor:
     return recorder
 
 
-AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "worker": _worker, "robot": _robot,
-               "recorder": _recorder}
+AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "coalition-arbiter": _arbiter, "worker": _worker,
+               "robot": _robot, "recorder": _recorder}
 
 
 def _install_stop(stop: callable) -> None:

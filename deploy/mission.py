@@ -28,6 +28,7 @@ import zenoh
 from agents.aggregator.actor import MapAggregator
 from agents.aggregator.journal import Journal
 from agents.aggregator.store import MapStore
+from agents.arbiter.actor import CoalitionArbiter
 from agents.recorder import Recorder
 from agents.recording import (
     Recording,
@@ -56,7 +57,8 @@ from sim.metrics import path_overlap
 from sim.world import WorldActor, WorldState
 
 log = logging.getLogger(__name__)
-MODES = ("independent",)
+MODES = ("independent", "collaboration")
+"""INDEPENDENT: no explicit cooperation; COLLABORATION: a Coalition Arbiter clears coalition auctions (5.2.2)."""
 
 
 @dataclass
@@ -107,8 +109,7 @@ class MissionConfig:
         if self.emax <= 0:
             raise ValueError(f"emax must be positive, got {self.emax}")
         if self.mode not in MODES:
-            raise ValueError(f"mode {self.mode!r} is not built yet; available: {', '.join(MODES)} "
-                             "(collaboration comes with the Coalition Arbiter)")
+            raise ValueError(f"unknown mode {self.mode!r}; available: {', '.join(MODES)}")
         for name in (self.planner, self.estimate_planner or self.planner):
             planner_for(name)  # a clear error now rather than a failing robot later
         unknown = set(self.behaviours) - set(default_registry().names())
@@ -277,6 +278,12 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                           journal=Journal(cfg.out / "aggregator.journal", fresh=True)),
         ]
         services += [Worker(bus(f"worker/w{i + 1}"), f"w{i + 1}") for i in range(cfg.workers)]
+        committers = ["world", "map-aggregator"]
+        arbiter: CoalitionArbiter | None = None
+        if cfg.mode == "collaboration":
+            arbiter = CoalitionArbiter(bus("coalition-arbiter"), economy=cfg.economy, lockstep=True)
+            services.append(arbiter)
+            committers.append(arbiter.id)
         if own_recording:
             recording = open_mission_recording(cfg)
         if recording is not None:
@@ -295,7 +302,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
-                              committers=["world", "map-aggregator"], error_scale=cfg.emax,
+                              committers=committers, error_scale=cfg.emax,
                               env_cells=floor.size_cells, metrics_every=cfg.metrics_every, progress=progress)
         actors.append(conductor)
         await _run_actors([conductor], tasks)
@@ -305,6 +312,9 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                 final_tick = int(outcome.metrics["tick"])
                 await actor.ask(lambda r=actor: r.finish(final_tick, outcome.metrics), timeout_s=30.0)
         report = build_report(cfg, outcome, robots)
+        if arbiter is not None:
+            summary = await arbiter.ask(arbiter.summary, timeout_s=10.0)
+            report["coalitions"] = dataclasses.asdict(summary)
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         write_map_png(cfg.out / "map.png", outcome)

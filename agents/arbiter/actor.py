@@ -12,7 +12,9 @@ then the robot's request counter), after which the auctions due are closed and
 allocated; views during tick k read the committed state. Robots that went
 away during tick k are removed at that barrier too. So the outcome does not
 depend on the order in which requests arrive. Running free, requests apply at
-once and the arbiter's own clock (``tick_period_s``) ends its ticks.
+once and the arbiter's own clock (``tick_period_s``) ends its ticks; an auction
+that every robot has viewed closes ``view_grace_s`` after the last view, so the
+viewer's bid still gets in.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
+import math
 from collections.abc import Iterable
 
 from agents.arbiter.book import CoalitionBook, Request, canonical_order, reference, request_key, requester
@@ -46,15 +49,18 @@ class CoalitionArbiter(Actor):
     kind = "coalition-arbiter"
 
     def __init__(self, bus: Bus, *, economy: Economy, lockstep: bool, actor_id: str = "coalition-arbiter",
-                 tick_period_s: float = 0.5) -> None:
+                 tick_period_s: float = 0.5, view_grace_s: float = 0.5) -> None:
         super().__init__(bus, actor_id)
-        if tick_period_s <= 0:
-            raise ValueError(f"tick_period_s must be positive, got {tick_period_s}")
+        if tick_period_s <= 0 or view_grace_s < 0:
+            raise ValueError(f"tick_period_s must be positive and view_grace_s not negative, got {tick_period_s} "
+                             f"and {view_grace_s}")
         self.lockstep = lockstep
         self.tick_period_s = tick_period_s
-        # Lockstep: the conductor's first tick is 1. Running free: one grace tick after the last view.
+        # Lockstep: the conductor's first tick is 1, and a tick's views and bids all reach its barrier.
+        # Running free: an auction everyone has viewed stays open view_grace_s longer for the last bids.
+        grace_ticks = 0 if lockstep else max(1, math.ceil(view_grace_s / tick_period_s - 1e-9))
         self.book = CoalitionBook(km=economy.km, ks=economy.ks, emax=economy.emax, tick=1 if lockstep else 0,
-                                  view_grace_ticks=0 if lockstep else 1)
+                                  view_grace_ticks=grace_ticks)
         self.staged: list[Request] = []
         self.staged_gone: set[str] = set()
         self.late_refusals = 0
@@ -64,6 +70,10 @@ class CoalitionArbiter(Actor):
 
     async def on_start(self) -> None:
         b = self.bus
+        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
+        # The robots alive now are known before the first request is served (and before our token shows).
+        for key in await b.alive(keys.alive_all("robot")):
+            self.book.robot_alive(keys.last_chunk(key))
         b.queryable(keys.COALITION_PROPOSE, self._request, expected=Proposal)
         b.queryable(keys.COALITION_BID, self._request, expected=Bid)
         b.queryable(keys.COALITION_LEAVE, self._request, expected=LeaveRequest)
@@ -73,7 +83,6 @@ class CoalitionArbiter(Actor):
             b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
         else:
             self.every(self.tick_period_s, self._end_free_tick)
-        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
 
     # ------------------------------------------------------------ requests
 

@@ -252,7 +252,9 @@ class CoalitionBook:
         if isinstance(request, Proposal):
             self.auctions[request.proposal_id] = _Auction(request, opened_tick=self.tick)
         elif isinstance(request, Bid):
-            self.auctions[request.proposal_id].bids[request.bidder] = request
+            auction = self.auctions[request.proposal_id]
+            auction.bids[request.bidder] = request
+            auction.viewed.setdefault(request.bidder, self.tick)  # a bidder has seen what it bids on
         else:
             c = self.coalitions[request.coalition_id]
             reason = "supervisor_left" if request.rid == c.supervisor else "explorer_left"

@@ -66,8 +66,7 @@ def test_the_fittest_potential_coalition_wins_and_the_weights_decide(ks, winner)
     ok(book.apply(proposal("r1", expiry=1)))
     ok(book.apply(bid("r2", "r1:0", m=1.0, es=18.0, value=0.9)))
     ok(book.apply(bid("r3", "r1:0", m=0.9, es=0.0, value=0.1)))
-    book.end_tick(0)
-    events = book.end_tick(1)
+    events = book.end_tick(0)  # both bidders have seen it: every other robot has viewed
     assert formed(events) == {"r1:0": [winner]}
     assert book.coalition_of(winner).supervisor == "r1"
     loser = {"r2", "r3"} - {winner}
@@ -79,8 +78,7 @@ def test_first_price_equal_fitness_goes_to_the_higher_bid_at_its_own_price():
     ok(book.apply(proposal("r1", expiry=1)))
     ok(book.apply(bid("r2", "r1:0", value=0.4)))
     ok(book.apply(bid("r3", "r1:0", value=0.7)))
-    book.end_tick(0)
-    (event,) = book.end_tick(1)
+    (event,) = book.end_tick(0)
     assert (event.kind, event.members, event.shares) == ("formed", ["r3"], {"r3": 0.7})
     assert event.affected == ["r1", "r3"] and event.reason == "allocated"
 
@@ -101,8 +99,7 @@ def test_a_supervisor_takes_up_to_max_explorers_best_first():
     ok(book.apply(proposal("r1", expiry=1, max_explorers=2)))
     for rid, m in (("r2", 1.0), ("r3", 3.0), ("r4", 2.0)):
         ok(book.apply(bid(rid, "r1:0", m=m)))
-    book.end_tick(0)
-    events = book.end_tick(1)
+    events = book.end_tick(0)
     assert [(e.kind, e.members) for e in events] == [("formed", ["r3"]), ("joined", ["r3", "r4"])]
     assert book.coalition_of("r2") is None and book.coalitions["r1:0"].members == ["r3", "r4"]
 

@@ -50,8 +50,10 @@ def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
 def test_bad_flags_get_a_clear_error(tmp_path):
     proc = _agora("run", "--robots", "0", "--out", str(tmp_path))
     assert proc.returncode == 2 and "robots must be at least 1" in proc.stderr
-    proc = _agora("run", "--mode", "collaboration", "--out", str(tmp_path))
-    assert proc.returncode == 2 and "not built yet" in proc.stderr
+    bad_mode = tmp_path / "bad_mode.toml"
+    bad_mode.write_text('[mission]\nmode = "swarm"\n')
+    proc = _agora("run", "--config", str(bad_mode), "--out", str(tmp_path))
+    assert proc.returncode == 2 and "unknown mode 'swarm'" in proc.stderr
     proc = _agora("run", "--floor", str(tmp_path / "missing.png"), "--out", str(tmp_path))
     assert proc.returncode != 0 and "missing.png" in proc.stderr
 

@@ -1,0 +1,293 @@
+"""The Coalition Arbiter actor over real Zenoh on loopback (3.2.1, 5.2.2).
+
+Robots here are client Buses holding ``alive/robot/{rid}`` tokens and
+subscribing to ``coalitions/events``; the arbiter is the real actor. A robot's
+subscriber is declared before that robot's first query on the same session, and
+one session's messages reach the router in order, so once its query has been
+answered the router routes events to it. The lockstep clock is driven by the
+test asking ``clock/commit/coalition-arbiter`` as the conductor does.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator, Callable
+
+import numpy as np
+import pytest
+
+from agents.arbiter.actor import CoalitionArbiter
+from agents.runtime import keys
+from agents.runtime.bus import Bus, RemoteError
+from schemas.coalition import (
+    ArbiterSummary,
+    Bid,
+    CoalitionEvent,
+    CoalitionReceipt,
+    CoalitionRegion,
+    LeaveRequest,
+    OpenProposals,
+    Proposal,
+    ViewRequest,
+)
+from schemas.common import Ack, CommitRequest, PoseData
+from schemas.compute import Economy
+
+pytestmark = [pytest.mark.timeout(30), pytest.mark.usefixtures("asyncio_debug")]
+WAIT_S = 10.0
+
+
+def proposal(sup: str, seq: int, *, expiry: int, rule: str = "first_price_sealed_bid") -> Proposal:
+    return Proposal(supervisor=sup, seq=seq, pose=PoseData(x_m=2.0, y_m=3.0, theta_rad=0.25),
+                    cov_xy_m2=np.diag([1e-4, 2e-4]), error_cells2=2.5,
+                    region=CoalitionRegion(centre_x_m=2.52, centre_y_m=2.52), expiry_tick=expiry,
+                    supervisor_cost=3.0, allocation_rule=rule)
+
+
+def bid(bidder: str, pid: str, seq: int, *, m: float = 1.0, value: float = 0.5, es: float = 2.0) -> Bid:
+    return Bid(bidder=bidder, seq=seq, proposal_id=pid, value=value, expected_revenue=m, error_cells2=es)
+
+
+class Robot:
+    """A robot's side of the arbiter: its bus, its token and the events it hears."""
+
+    def __init__(self, bus: Bus, rid: str) -> None:
+        self.bus = bus
+        self.rid = rid
+        self.events: asyncio.Queue[CoalitionEvent] = asyncio.Queue()
+        bus.subscribe(keys.COALITION_EVENTS, self._on_event, expected=CoalitionEvent)
+        bus.declare_token(keys.alive("robot", rid))
+
+    def _on_event(self, _key: str, event: CoalitionEvent) -> None:
+        if self.rid in event.affected:
+            self.events.put_nowait(event)
+
+    async def next_event(self) -> CoalitionEvent:
+        return await asyncio.wait_for(self.events.get(), WAIT_S)
+
+    async def ask(self, suffix: str, msg: object, expected: type = CoalitionReceipt) -> object:
+        return await self.bus.ask(suffix, msg, expected=expected, timeout_s=WAIT_S)
+
+    async def view(self) -> OpenProposals:
+        return await self.ask(keys.COALITION_VIEW, ViewRequest(rid=self.rid), OpenProposals)
+
+
+@pytest.fixture
+async def arbiters(open_bus: Callable[..., Bus], wait_routed) -> AsyncIterator[Callable]:
+    """``await start(lockstep=..., robots=[...])`` → (arbiter, {rid: Robot}); robots are kept across starts."""
+    running: list[tuple[CoalitionArbiter, asyncio.Task[None]]] = []
+    robots: dict[str, Robot] = {}
+
+    async def start(*, lockstep: bool, rids: tuple[str, ...] = ("r1", "r2"),
+                    tick_period_s: float = 0.05) -> tuple[CoalitionArbiter, dict[str, Robot]]:
+        arbiter = CoalitionArbiter(open_bus("arbiter"), economy=Economy(km=1.0, ks=0.5, emax=20.0),
+                                   lockstep=lockstep, tick_period_s=tick_period_s)
+        task = asyncio.get_running_loop().create_task(arbiter.run())
+        running.append((arbiter, task))
+        await asyncio.wait_for(arbiter.started.wait(), WAIT_S)
+        for rid in rids:
+            if rid not in robots:
+                robots[rid] = Robot(open_bus(rid), rid)
+        await arbiter.wait_for_robots(rids, timeout_s=WAIT_S)
+        await wait_routed(arbiter.bus, keys.COALITION_EVENTS, "subscriber")
+        for rid in rids:
+            await wait_routed(robots[rid].bus, keys.COALITION_VIEW, "queryable")
+        return arbiter, {rid: robots[rid] for rid in rids}
+
+    try:
+        yield start
+    finally:
+        for arbiter, task in running:
+            arbiter.stop()
+            await asyncio.wait_for(task, WAIT_S)
+
+
+async def commit(robot: Robot, tick: int) -> None:
+    reply = await robot.bus.ask(keys.clock_commit("coalition-arbiter"), CommitRequest(tick=tick), expected=Ack,
+                                timeout_s=WAIT_S)
+    assert reply.detail == f"committed {tick}"
+
+
+async def test_propose_view_bid_forms_a_coalition_both_robots_hear_of(arbiters):
+    arbiter, robots = await arbiters(lockstep=False)
+    r1, r2 = robots["r1"], robots["r2"]
+    tick = (await r1.view()).tick
+    receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 1000))
+    assert (receipt.status, receipt.ref) == ("accepted", "r1:1")
+    seen = await r2.view()
+    (offer,) = seen.proposals
+    assert (offer.proposal_id, offer.pose.x_m, offer.supervisor_cost) == ("r1:1", 2.0, 3.0)
+    assert (await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1, value=0.6))).status == "accepted"
+    # r2 was the only robot left to view: the auction closes on the arbiter's clock, long before expiry.
+    for robot in (r1, r2):
+        event = await robot.next_event()
+        assert (event.kind, event.coalition_id, event.supervisor, event.members) == ("formed", "r1:1", "r1", ["r2"])
+        assert event.shares == {"r2": 0.6} and event.region.side_cells == 252
+    (coalition,) = (await r1.view()).coalitions
+    assert (coalition.supervisor, coalition.members) == ("r1", ["r2"])
+    summary = await r1.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
+    assert (summary.proposals, summary.bids, summary.formed, summary.open_proposals) == (1, 1, 1, 0)
+
+
+async def test_a_robot_whose_token_goes_dissolves_its_coalition_and_the_partner_hears(arbiters, open_bus):
+    arbiter, robots = await arbiters(lockstep=False, rids=("r1", "r2", "r3"))
+    r1, r2, r3 = robots["r1"], robots["r2"], robots["r3"]
+    tick = (await r1.view()).tick
+    await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 1000))
+    await r3.view()
+    await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))  # bidding counts as viewing
+    assert (await r1.next_event()).kind == "formed"
+    assert (await r2.next_event()).kind == "formed"
+    r2.bus.close()  # its liveliness token goes with its session
+    event = await r1.next_event()
+    assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r1:1", "robot_gone", "r2")
+    assert (await r3.view()).coalitions == []
+    assert (await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 2, expiry=tick + 1000))).status == "accepted"
+    assert "r2" not in arbiter.book.alive  # r1 is free to propose again
+
+
+async def test_lockstep_stages_requests_until_the_barrier(arbiters):
+    arbiter, robots = await arbiters(lockstep=True)
+    r1, r2 = robots["r1"], robots["r2"]
+    receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=5))
+    assert (receipt.status, receipt.tick) == ("staged", 1)
+    assert (await r2.view()).proposals == []  # reads during tick 1 see the end of tick 0
+    with pytest.raises(RemoteError) as info:
+        await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
+    assert info.value.error.code == "unknown_proposal"
+    await commit(r1, 1)
+    seen = await r2.view()
+    assert seen.tick == 2 and [p.proposal_id for p in seen.proposals] == ["r1:1"]
+    assert (await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 2))).status == "staged"
+    assert arbiter.book.coalitions == {}
+    await commit(r1, 2)
+    event = await r2.next_event()
+    assert (event.kind, event.members, event.tick, event.reason) == ("formed", ["r2"], 2, "allocated")
+
+
+async def _auction_in_order(arbiters, order: list[tuple[str, str]]) -> tuple[CoalitionEvent, str]:
+    """Tick 1: r1 proposes; tick 2: r2 and r3 view and bid in ``order``; the formed event and the book digest."""
+    arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3"))
+    await robots["r1"].ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=9))
+    await commit(robots["r1"], 1)
+    fitness_m = {"r2": 1.0, "r3": 2.0}  # r3's coalition is the fitter one
+    for rid, step in order:
+        if step == "view":
+            await robots[rid].view()
+        else:
+            await robots[rid].ask(keys.COALITION_BID, bid(rid, "r1:1", 1, m=fitness_m[rid]))
+    await commit(robots["r1"], 2)
+    event = await robots["r1"].next_event()
+    digest = await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S)
+    arbiter.stop()
+    await arbiter.wait_stopped()
+    return event, digest
+
+
+async def test_lockstep_gives_the_same_coalition_whatever_the_arrival_order(arbiters):
+    # Were the auction closed the moment the last robot viewed it, each of the first two orders
+    # would shut out the robot that bids last; at the barrier every view and bid of the tick is in.
+    orders = [
+        [("r2", "view"), ("r2", "bid"), ("r3", "view"), ("r3", "bid")],
+        [("r3", "view"), ("r3", "bid"), ("r2", "view"), ("r2", "bid")],
+        [("r2", "view"), ("r3", "view"), ("r3", "bid"), ("r2", "bid")],
+    ]
+    outcomes = [await _auction_in_order(arbiters, order) for order in orders]
+    events = [event for event, _ in outcomes]
+    assert events[0].members == ["r3"] and events[0].reason == "allocated"
+    assert events[0] == events[1] == events[2]
+    assert len({digest for _, digest in outcomes}) == 1
+
+
+def forged(msg: object, **fields: object) -> object:
+    """``msg`` with fields its own checks would refuse, as a faulty or hostile robot might send it."""
+    for name, value in fields.items():
+        object.__setattr__(msg, name, value)
+    return msg
+
+
+async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_bus):
+    arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3", "r4"))
+    r1, r2, r3 = robots["r1"], robots["r2"], robots["r3"]
+    await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=3))
+    await commit(r1, 1)
+    await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
+    await commit(r1, 2)
+    await commit(r1, 3)  # r1's auction expires: r1 and r2 form coalition r1:1
+    assert (await r1.next_event()).kind == "formed"
+    await r3.ask(keys.COALITION_PROPOSE, proposal("r3", 1, expiry=9))
+    await commit(r1, 4)
+    before = await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S)
+    stranger = open_bus("stranger")  # holds no liveliness token
+    cases = [
+        (keys.COALITION_BID, ViewRequest(rid="r2"), "malformed", "t"),
+        (keys.COALITION_BID, bid("r2", "r3:1", 2, value=1.5), "malformed", "value"),
+        (keys.COALITION_PROPOSE, forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[1.0, 0.5], [0.0, 1.0]])),
+         "malformed", "Proposal"),
+        (keys.COALITION_VIEW, forged(ViewRequest(rid="r4"), rid="r4/x"), "malformed", "ViewRequest"),
+        (keys.COALITION_BID, bid("r9", "r3:1", 1), "not_alive", "bidder"),
+        (keys.COALITION_BID, bid("r3", "r3:1", 2), "own_proposal", "bidder"),
+        (keys.COALITION_BID, bid("r2", "r7:1", 2), "unknown_proposal", "proposal_id"),
+        (keys.COALITION_BID, bid("r4", "r1:1", 2), "expired", "proposal_id"),
+        (keys.COALITION_PROPOSE, proposal("r2", 2, expiry=20), "in_coalition", "supervisor"),
+        (keys.COALITION_PROPOSE, proposal("r1", 2, expiry=20), "in_coalition", "supervisor"),
+        (keys.COALITION_PROPOSE, proposal("r3", 2, expiry=20), "already_proposed", "supervisor"),
+        (keys.COALITION_PROPOSE, proposal("r4", 2, expiry=5), "expired", "expiry_tick"),
+        (keys.COALITION_PROPOSE, proposal("r4", 2, expiry=20, rule="english"), "unknown_rule", "allocation_rule"),
+        (keys.COALITION_LEAVE, LeaveRequest(rid="r3", seq=2, coalition_id="r1:1"), "not_member", "rid"),
+        (keys.COALITION_LEAVE, LeaveRequest(rid="r3", seq=2, coalition_id="r3:1"), "not_member", "coalition_id"),
+    ]
+    for suffix, msg, code, field in cases:
+        with pytest.raises(RemoteError) as info:
+            await stranger.ask(suffix, msg, expected=CoalitionReceipt, timeout_s=WAIT_S)
+        assert (info.value.error.code, info.value.error.field) == (code, field), info.value.error
+    assert arbiter.staged == [] and await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S) == before
+    await commit(r1, 5)
+    seen = await r1.view()
+    assert [c.coalition_id for c in seen.coalitions] == ["r1:1"] and [p.proposal_id for p in seen.proposals] == [
+        "r3:1"]
+    summary = await r1.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
+    assert summary.refused["malformed"] == 4 and summary.refused["not_alive"] == 1
+    assert summary.refused["not_member"] == 2 and summary.refused["expired"] == 2
+    assert (summary.proposals, summary.bids, summary.formed) == (2, 1, 1) and arbiter.late_refusals == 0
+
+
+async def test_a_collaboration_mission_runs_the_arbiter_on_the_lockstep_clock(tmp_path):
+    from deploy.mission import MissionConfig, run_mission
+
+    cfg = MissionConfig(robots=2, steps=4, workers=0, record=False, metrics_every=0, mode="collaboration",
+                        out=tmp_path / "collab")
+    report = (await run_mission(cfg)).report
+    # Committed at every barrier, the final tick's included: the arbiter is one tick past the last.
+    assert report["coalitions"]["tick"] == report["iterations"] + 2
+    assert report["coalitions"]["refused"] == {}
+    independent = (await run_mission(MissionConfig(robots=2, steps=4, workers=0, record=False, metrics_every=0,
+                                                   out=tmp_path / "alone"))).report
+    assert "coalitions" not in independent
+    with pytest.raises(ValueError, match="unknown mode 'swarm'"):
+        MissionConfig(mode="swarm")
+
+
+@pytest.mark.timeout(60)
+async def test_the_arbiter_daemon_forms_coalitions_and_stops_cleanly_on_sigint(zenoh_router, mission, open_bus):
+    from tests.deploy.procs import Daemon
+
+    robots = {rid: Robot(open_bus(rid), rid) for rid in ("r1", "r2")}
+    seen = asyncio.Event()
+    token = keys.alive("coalition-arbiter", "coalition-arbiter")
+    open_bus("watch").watch_liveliness(keys.alive_all("coalition-arbiter"),
+                                       lambda key, alive: alive and key == token and seen.set())
+    daemon = Daemon("arbiter", ["agent", "coalition-arbiter", "--mission", mission, "--connect", zenoh_router,
+                                "--mode", "client", "--period", "0.05"])
+    try:
+        await asyncio.wait_for(seen.wait(), 40)  # its token goes up once it knows the live robots
+        r1, r2 = robots["r1"], robots["r2"]
+        tick = (await r1.view()).tick
+        await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 1000))
+        await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
+        event = await r1.next_event()
+        assert (event.kind, event.members) == ("formed", ["r2"])
+        daemon.interrupt()
+        assert await asyncio.to_thread(daemon.wait_exit, timeout_s=10) == 0, daemon.report()
+    finally:
+        daemon.close()
