@@ -155,12 +155,17 @@ class CoalitionArbiter(Actor):
         log.info("robot %s is %s", rid, "alive" if alive else "gone")
         self._alive_changed.set()
 
-    async def wait_for_robots(self, rids: Iterable[str], *, timeout_s: float = 10.0) -> None:
-        """Until the arbiter has seen the liveliness tokens of ``rids``."""
+    async def wait_for_robots(self, rids: Iterable[str], *, alive: bool = True, timeout_s: float = 10.0) -> None:
+        """Until the arbiter has seen the liveliness tokens of ``rids`` appear (or, ``alive=False``, go)."""
         wanted = set(rids)
 
+        def seen() -> bool:
+            if alive:
+                return wanted <= self.book.alive
+            return all(rid in self.staged_gone or rid not in self.book.alive for rid in wanted)
+
         async def until() -> None:
-            while not wanted <= self.book.alive:
+            while not seen():
                 self._alive_changed.clear()
                 await self._alive_changed.wait()
 

@@ -291,3 +291,30 @@ async def test_the_arbiter_daemon_forms_coalitions_and_stops_cleanly_on_sigint(z
         assert await asyncio.to_thread(daemon.wait_exit, timeout_s=10) == 0, daemon.report()
     finally:
         daemon.close()
+
+
+async def test_lockstep_applies_a_departure_and_conflicting_leaves_at_the_barrier(arbiters):
+    arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3", "r4"))
+    r1, r2, r3, r4 = (robots[r] for r in ("r1", "r2", "r3", "r4"))
+    await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=2))
+    await r3.ask(keys.COALITION_PROPOSE, proposal("r3", 1, expiry=2))
+    await commit(r1, 1)
+    await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
+    await r4.ask(keys.COALITION_BID, bid("r4", "r3:1", 1))
+    await commit(r1, 2)
+    assert {(await r.next_event()).kind for r in (r1, r2, r3, r4)} == {"formed"}
+    # Tick 3: both members of r1:1 leave it, and r4 goes away.
+    assert (await r2.ask(keys.COALITION_LEAVE, LeaveRequest(rid="r2", seq=2, coalition_id="r1:1"))).status == "staged"
+    assert (await r1.ask(keys.COALITION_LEAVE, LeaveRequest(rid="r1", seq=2, coalition_id="r1:1"))).status == "staged"
+    r4.bus.close()
+    await arbiter.wait_for_robots(["r4"], alive=False, timeout_s=WAIT_S)
+    assert [c.coalition_id for c in (await r3.view()).coalitions] == ["r1:1", "r3:1"]  # until the barrier
+    await commit(r1, 3)
+    # Canonical order: r1's leave dissolves the coalition; r2's then finds nothing to leave.
+    event = await r2.next_event()
+    assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r1:1", "supervisor_left",
+                                                                           "r1")
+    event = await r3.next_event()
+    assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r3:1", "robot_gone", "r4")
+    assert (await r3.view()).coalitions == [] and arbiter.late_refusals == 1
+    assert ((await r1.next_event()).coalition_id, arbiter.book.summary().dissolved) == ("r1:1", 2)
