@@ -64,13 +64,19 @@ def _calibrate_main():  # noqa: ANN202 - imported late: it pulls in the simulato
     return main
 
 
+def _calibrate_loop_main():  # noqa: ANN202
+    from deploy.calibrate_loop import main
+
+    return main
+
+
 def _sweep_main():  # noqa: ANN202
     from deploy.sweep import main
 
     return main
 
 
-PASSTHROUGH = {"calibrate": _calibrate_main, "sweep": _sweep_main}
+PASSTHROUGH = {"calibrate": _calibrate_main, "calibrate-loop": _calibrate_loop_main, "sweep": _sweep_main}
 
 
 def _passthrough_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
@@ -86,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     _agent_parser(sub)
     _router_parser(sub)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
+    _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
     return parser
 
