@@ -31,7 +31,8 @@ class LocalMapSubmission:
     index: tuple[int, int] = spec("local map index (i along x, j along y)")
     cells_rle: bytes = spec("run-length-compressed 84x84 uint8 grid")
     scans: list[ScanRecord] = spec("scans drawn into this map", default_factory=list)
-    updated: bool = spec("replaces this robot's earlier data after a correction", default=False)
+    updated: bool = spec("replaces this robot's earlier submissions carrying any of these scan ids, after a "
+                         "loop close (5.2.3)", default=False)
 
 
 @message
@@ -42,10 +43,15 @@ class SubmissionReceipt:
     rid: str = spec("robot")
     seq: int = spec("sequence number", lo=0)
     status: str = spec("'accepted', 'staged' (lockstep: committed at the barrier) or 'refused'")
-    revenue: float = spec("revenue paid", default=0.0)
+    revenue: float = spec("net revenue: paid for this data less what was taken back (updated submissions)",
+                          default=0.0)
     cells_accepted: int = spec("cells that improved the global map", lo=0, default=0)
     reason: str = spec("why refused", default="")
     tick: int = spec("tick at which it was committed", lo=0, default=0)
+    revoked: list[int] = spec("sequence numbers of this robot's earlier submissions an updated one replaced "
+                              "(5.2.3)", default_factory=list)
+    revenue_revoked: float = spec("revenue taken back for the replaced submissions", lo=0.0, default=0.0)
+    cells_revoked: int = spec("cells of the replaced submissions wiped from the global map", lo=0, default=0)
 
 
 @message

@@ -11,6 +11,19 @@
   floating local maps), with a decompressed working grid for answering areas.
 - For every robot it keeps the bounding box of what others submitted since that
   robot last synced, so the robot can tell cheaply whether its local map is stale.
+- Updated submissions (5.2.3): after closing a loop, a robot resubmits the local
+  maps redrawn from its adjusted poses, marked ``updated``. Such a submission
+  replaces every earlier accepted submission of the same robot that carries any
+  of its scan ids: the store wipes the cells those set, takes back what they
+  earned, then buys the adjusted data like any other. To wipe without losing
+  other robots' data in the same cells, the store remembers per accepted
+  submission the cells it offered that differed from the map then (its own
+  observations, not the base it had copied from the aggregator), the cells it
+  set and what it paid; wiped cells are rebuilt from the remaining submissions'
+  offers, in the order they were accepted. An updated submission that names
+  nothing to replace, or leaves out scans of one it replaces (their data would
+  be lost), is refused. Other robots are not paid again for data of
+  theirs that a wipe brings back.
 """
 
 from __future__ import annotations
@@ -35,6 +48,24 @@ class Refusal(Exception):
 
 
 @dataclass
+class Contribution:
+    """What one accepted submission did to the map, so an updated one can undo it (5.2.3)."""
+
+    rid: str
+    seq: int
+    index: tuple[int, int]
+    scan_ids: frozenset[int]
+    scans: list[ScanRecord]
+    offered_rle: bytes
+    """Its cells where they differed from the map when it was accepted, UNMAPPED elsewhere."""
+    set_bits: bytes
+    """np.packbits of the cells it changed."""
+    revenue: float
+    revoked_by: int | None = None
+    """Sequence number of the updated submission that replaced it."""
+
+
+@dataclass
 class MapStore:
     geometry: MapGeometry
     economy: Economy
@@ -44,6 +75,7 @@ class MapStore:
     sync_boxes: dict[str, tuple[int, int, int, int] | None] = field(default_factory=dict)
     scans: list[ScanRecord] = field(default_factory=list)
     revenue: dict[str, float] = field(default_factory=dict)
+    contributions: list[Contribution] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=lambda: {"submissions": 0, "accepted": 0, "refused": 0,
                                                              "duplicates": 0})
 
@@ -70,6 +102,8 @@ class MapStore:
         if worst > self.economy.emax:
             raise Refusal("too_inaccurate", f"scan error {worst:.2f} cells^2 is above emax "
                           f"{self.economy.emax:g}; such data earns nothing")
+        if sub.updated:
+            self._check_update(sub)
         return cells
 
     def submit(self, sub: LocalMapSubmission, *, tick: int = 0) -> SubmissionReceipt:
@@ -87,29 +121,103 @@ class MapStore:
                                         tick=tick)
             self.receipts[key] = receipt
             return receipt
-        region = self.geometry.slice_of(tuple(sub.index))
+        index = tuple(sub.index)
+        region = self.geometry.slice_of(index)
+        replaced = self._replaced_by(sub) if sub.updated else []
+        before = self.grid.copy() if replaced else None
+        wiped = self._wipe(replaced) if replaced else 0
         current = self.grid[region]
         merged, improved = merge_cells(current, incoming)
         errors = decode_error(incoming[improved], error_scale=self.error_scale)
         revenue = cells_revenue(errors, km=self.economy.km, emax=self.economy.emax)
         n = int(np.count_nonzero(improved))
         changed = merged != current  # improvements, and undetermined cells filling unmapped ones
+        offered = (incoming != current) & (incoming != UNMAPPED)
         self.grid[region] = merged
-        if changed.any():
-            self._mark_changed(sub.rid, tuple(sub.index), changed)
-            self._recompress_around(tuple(sub.index))
-        self.scans.extend(sub.scans)
-        self.revenue[sub.rid] = self.revenue.get(sub.rid, 0.0) + revenue
+        taken_back = 0.0
+        for old in replaced:
+            old.revoked_by = sub.seq
+            taken_back += old.revenue
+        self.contributions.append(Contribution(
+            rid=sub.rid, seq=sub.seq, index=index, scan_ids=frozenset(s.scan_id for s in sub.scans),
+            scans=list(sub.scans), offered_rle=rle.compress(np.where(offered, incoming, UNMAPPED).astype(np.uint8)),
+            set_bits=np.packbits(changed).tobytes(), revenue=revenue))
+        if before is not None:
+            moved = self.grid != before
+            if moved.any():
+                self._mark_box(sub.rid, _bbox(np.nonzero(moved), (0, 0)))
+            for refreshed in {index, *(old.index for old in replaced)}:
+                self._recompress_around(refreshed)
+            self.scans = [scan for c in self.contributions if c.revoked_by is None for scan in c.scans]
+        else:
+            if changed.any():
+                self._mark_changed(sub.rid, index, changed)
+                self._recompress_around(index)
+            self.scans.extend(sub.scans)
+        net = revenue - taken_back
+        self.revenue[sub.rid] = self.revenue.get(sub.rid, 0.0) + net
         self.counts["accepted"] += 1
-        receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="accepted", revenue=revenue,
-                                    cells_accepted=n, tick=tick)
+        receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="accepted", revenue=net,
+                                    cells_accepted=n, tick=tick, revoked=[old.seq for old in replaced],
+                                    revenue_revoked=taken_back, cells_revoked=wiped)
         self.receipts[key] = receipt
         return receipt
 
+    # ------------------------------------------------------------ updated submissions (5.2.3)
+
+    def _replaced_by(self, sub: LocalMapSubmission) -> list[Contribution]:
+        """The robot's live accepted submissions that share a scan with an updated one."""
+        scan_ids = {s.scan_id for s in sub.scans}
+        return [c for c in self.contributions
+                if c.rid == sub.rid and c.revoked_by is None and c.scan_ids & scan_ids]
+
+    def _check_update(self, sub: LocalMapSubmission) -> None:
+        if not sub.scans:
+            raise Refusal("nothing_to_replace", "an updated submission must carry the scans it replaces; it has none")
+        replaced = self._replaced_by(sub)
+        if not replaced:
+            raise Refusal("nothing_to_replace", f"updated submission: no earlier accepted submission of "
+                          f"{sub.rid!r} carries any of its scans ({_ids(s.scan_id for s in sub.scans)}); "
+                          f"submit it as new data instead")
+        carried = {s.scan_id for s in sub.scans}
+        for old in replaced:
+            if missing := old.scan_ids - carried:
+                raise Refusal("incomplete_update", f"updated submission replaces submission {old.seq}, whose "
+                              f"scans {_ids(missing)} it does not carry; their data would be lost (submit the "
+                              f"whole redrawn local map)")
+
+    def _wipe(self, replaced: list[Contribution]) -> int:
+        """Remove the cells the replaced submissions set, rebuilding them from every other
+        live submission's offers in acceptance order. Returns how many cells were wiped."""
+        side = self.geometry.local_cells
+        affected = np.zeros(self.grid.shape, dtype=bool)
+        for old in replaced:
+            bits = np.unpackbits(np.frombuffer(old.set_bits, dtype=np.uint8), count=side * side)
+            affected[self.geometry.slice_of(old.index)] |= bits.reshape(side, side).astype(bool)
+        gone = {id(old) for old in replaced}
+        rebuilt = self.grid.copy()
+        rebuilt[affected] = UNMAPPED
+        for c in self.contributions:
+            if c.revoked_by is not None or id(c) in gone:
+                continue
+            region = self.geometry.slice_of(c.index)
+            mask = affected[region]
+            if not mask.any():
+                continue
+            offered = rle.decompress(c.offered_rle, shape=(side, side))
+            merged, _ = merge_cells(rebuilt[region], np.where(mask, offered, UNMAPPED).astype(np.uint8))
+            won = merged != rebuilt[region]
+            if won.any():  # it holds these cells now: a later update of its own must wipe them too
+                bits = np.unpackbits(np.frombuffer(c.set_bits, dtype=np.uint8), count=side * side).astype(bool)
+                c.set_bits = np.packbits(bits | won.ravel()).tobytes()
+            rebuilt[region] = merged
+        self.grid = rebuilt
+        return int(np.count_nonzero(affected))
+
     def _mark_changed(self, rid: str, index: tuple[int, int], improved: np.ndarray) -> None:
-        iy, ix = np.nonzero(improved)
-        ox, oy = self.geometry.origin_cells(index)
-        box = (int(ix.min()) + ox, int(iy.min()) + oy, int(ix.max()) + ox + 1, int(iy.max()) + oy + 1)
+        self._mark_box(rid, _bbox(np.nonzero(improved), self.geometry.origin_cells(index)))
+
+    def _mark_box(self, rid: str, box: tuple[int, int, int, int]) -> None:
         for other in self.sync_boxes:
             if other != rid:
                 self.sync_boxes[other] = union(self.sync_boxes.get(other), box)
@@ -193,6 +301,17 @@ class MapStore:
 
     def map_sha256(self) -> str:
         return hashlib.sha256(self.grid.tobytes()).hexdigest()
+
+
+def _ids(ids) -> str:  # noqa: ANN001 - any iterable of ints
+    ordered = sorted(ids)
+    return ", ".join(map(str, ordered[:5])) + (", ..." if len(ordered) > 5 else "")
+
+
+def _bbox(nonzero: tuple[np.ndarray, np.ndarray], origin: tuple[int, int]) -> tuple[int, int, int, int]:
+    iy, ix = nonzero
+    ox, oy = origin
+    return (int(ix.min()) + ox, int(iy.min()) + oy, int(ix.max()) + ox + 1, int(iy.max()) + oy + 1)
 
 
 def union(a: tuple[int, int, int, int] | None, b: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
