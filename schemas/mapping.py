@@ -143,6 +143,8 @@ class MapSummary:
     revenue: dict[str, float] = spec("revenue paid per robot", default_factory=dict)
     scans: list[ScanRecord] = spec("scans of accepted submissions", default_factory=list)
     map_sha256: str = spec("hash of the committed global map", default="")
+    replaced_scans: list[ScanRecord] = spec("scans replaced by updated submissions, as first submitted (5.2.3)",
+                                            default_factory=list)
 
 
 @message

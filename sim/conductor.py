@@ -25,7 +25,7 @@ from schemas.common import Ack, ClockDone, ClockTick, CommitRequest, Metrics
 from schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamState
 from schemas.robot import RobotState
 from schemas.sim import WorldTruth
-from sim.metrics import map_metrics, position_error_cells
+from sim.metrics import loop_closing_metrics, map_metrics, position_error_cells
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, dict[str, float]], None]
@@ -136,6 +136,7 @@ class Conductor(Actor):
         metrics = map_metrics(patch.cells, truth.occupied, error_scale=self.error_scale)
         metrics["avg_position_error_cells"] = position_error_cells(summary.scans, truth.scan_poses,
                                                                    cell_m=truth.cell_m)
+        metrics.update(loop_closing_metrics(summary, truth))
         metrics["tick"] = float(tick)
         return metrics, summary, truth, list(team.robots), patch.cells
 

@@ -5,6 +5,8 @@
 - ``avg_map_error``: mean error magnitude encoded in the mapped cells [cells²];
 - ``avg_position_error_cells``: mean distance between the true and the
   estimated pose of the scans the aggregator accepted [cells];
+- ``scan_position_error``: the same in metres over any scans, e.g. the scans a
+  loop close adjusted, before and after (5.2.3, table 5.6, fig. 5.18);
 - ``occupancy_agreement``: fraction of mapped cells whose occupied/free state
   matches the ground truth.
 """
@@ -12,12 +14,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Protocol
 
 import numpy as np
 
 from robot_core.cells import decode_error, is_mapped, is_occupied
 from schemas.common import PoseData
-from schemas.mapping import ScanRecord
+from schemas.mapping import MapSummary, ScanRecord
+from schemas.sim import WorldTruth
 
 
 def map_metrics(global_map: np.ndarray, truth_occupied: np.ndarray, *, error_scale: float) -> dict[str, float]:
@@ -40,6 +45,31 @@ def position_error_cells(scans: list[ScanRecord], true_poses: dict[int, PoseData
     offsets = [math.hypot(s.pose.x_m - true_poses[s.scan_id].x_m, s.pose.y_m - true_poses[s.scan_id].y_m)
                for s in scans if s.scan_id in true_poses]
     return float(np.mean(offsets)) / cell_m if offsets else 0.0
+
+
+class _Located(Protocol):
+    x_m: float
+    y_m: float
+
+
+def scan_position_error(scan_poses_true: Mapping[int, _Located], scan_poses_estimated: Mapping[int, _Located]) -> float:
+    """Mean distance between the true and the estimated pose of every scan in both [m].
+
+    Keyed by scan id; poses are anything with ``x_m`` and ``y_m`` (PoseData, Pose).
+    Scans without a true pose are left out; 0.0 when no scan is in both.
+    """
+    offsets = [math.hypot(est.x_m - scan_poses_true[sid].x_m, est.y_m - scan_poses_true[sid].y_m)
+               for sid, est in scan_poses_estimated.items() if sid in scan_poses_true]
+    return float(np.mean(offsets)) if offsets else 0.0
+
+
+def loop_closing_metrics(summary: MapSummary, truth: WorldTruth) -> dict[str, float]:
+    """Scans adjusted by loop closing and their true position error before and after [m] (table 5.6)."""
+    before = {s.scan_id: s.pose for s in summary.replaced_scans}
+    after = {s.scan_id: s.pose for s in summary.scans if s.scan_id in before}
+    return {"scans_adjusted": float(len(after)),
+            "scan_error_before_adjustment_m": scan_position_error(truth.scan_poses, before),
+            "scan_error_adjusted_m": scan_position_error(truth.scan_poses, after)}
 
 
 def path_overlap(visited: dict[str, list[int]]) -> float:

@@ -139,7 +139,7 @@ class MapAggregator(Actor):
         return MapSummary(submissions=c["submissions"], accepted=c["accepted"], refused=c["refused"],
                           duplicates=c["duplicates"], bad_requests=self.bad_requests + self.bus.bad_payloads,
                           revenue=dict(sorted(self.store.revenue.items())), scans=list(self.store.scans),
-                          map_sha256=self.store.map_sha256())
+                          map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans())
 
     async def _team(self, _key: str, _request: object) -> TeamState:
         return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))

@@ -3,7 +3,9 @@
 Every submission the aggregator decides on (accepted or refused) is appended
 before its receipt can reach the robot; a restarted aggregator replays the log
 through the same rules and so rebuilds exactly the map, receipts and revenue it
-had. A record cut short by a crash is detected and dropped on replay.
+had. That includes updated submissions (5.2.3): what one wipes and takes back
+depends only on the submissions before it, which replay in the same order.
+A record cut short by a crash is detected and dropped on replay.
 """
 
 from __future__ import annotations

@@ -234,6 +234,18 @@ class MapStore:
 
     # ------------------------------------------------------------ reads
 
+    def replaced_scans(self) -> list[ScanRecord]:
+        """The scans updated submissions replaced, as first submitted (before any adjustment),
+        for those scans the map still holds; in scan-id order."""
+        live = {scan.scan_id for scan in self.scans}
+        first: dict[int, ScanRecord] = {}
+        for c in self.contributions:
+            if c.revoked_by is not None:
+                for scan in c.scans:
+                    if scan.scan_id in live:
+                        first.setdefault(scan.scan_id, scan)
+        return [first[k] for k in sorted(first)]
+
     def register(self, rid: str) -> None:
         """Start tracking sync for a robot (everything already mapped is news to it)."""
         if rid not in self.sync_boxes:

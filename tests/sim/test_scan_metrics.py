@@ -1,0 +1,45 @@
+"""True position error of scans, and of the scans a loop close adjusted (5.2.3, table 5.6)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.aggregator.store import MapStore
+from robot_core.geometry import Pose
+from robot_core.local_map import MapGeometry
+from robot_core.rle import compress
+from schemas.common import PoseData
+from schemas.compute import Economy
+from schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord
+from schemas.sim import WorldTruth
+from sim.metrics import loop_closing_metrics, scan_position_error
+
+
+def test_scan_position_error_is_the_mean_distance_over_shared_scans():
+    true = {1: PoseData(x_m=0.0, y_m=0.0, theta_rad=0.0), 2: PoseData(x_m=1.0, y_m=1.0, theta_rad=0.0)}
+    estimated = {1: Pose(0.03, 0.04, 1.0), 2: Pose(1.0, 1.1, 0.0), 3: Pose(9.0, 9.0, 0.0)}  # scan 3: no truth
+    assert scan_position_error(true, estimated) == pytest.approx((0.05 + 0.1) / 2)
+    assert scan_position_error(true, {}) == 0.0
+
+
+def test_the_mission_metrics_compare_adjusted_scans_with_their_first_estimates():
+    store = MapStore(MapGeometry(env_cells=168), Economy(emax=40.0))
+    cells = np.full((84, 84), 130, dtype=np.uint8)
+
+    def submit(seq: int, scans: dict[int, float], *, updated: bool) -> None:
+        records = [ScanRecord(scan_id=k, pose=PoseData(x_m=x, y_m=1.0, theta_rad=0.0), error_cells2=2.0)
+                   for k, x in scans.items()]
+        store.submit(LocalMapSubmission(rid="r1", seq=seq, index=(0, 0), cells_rle=compress(cells), scans=records,
+                                        updated=updated))
+
+    submit(0, {1: 1.2, 2: 1.3}, updated=False)   # preliminary, 0.2 and 0.3 m off
+    submit(1, {3: 1.0}, updated=False)          # never adjusted
+    submit(2, {1: 1.02, 2: 0.97}, updated=True)  # after the loop close
+    summary = MapSummary(submissions=3, accepted=3, refused=0, duplicates=0, bad_requests=0, scans=store.scans,
+                         replaced_scans=store.replaced_scans())
+    truth = WorldTruth(occupied=np.zeros((168, 168), bool), cell_m=0.02, poses={}, moves={},
+                       scan_poses={k: PoseData(x_m=1.0, y_m=1.0, theta_rad=0.0) for k in (1, 2, 3)})
+    metrics = loop_closing_metrics(summary, truth)
+    assert metrics == pytest.approx({"scans_adjusted": 2.0, "scan_error_before_adjustment_m": 0.25,
+                                     "scan_error_adjusted_m": 0.025})
