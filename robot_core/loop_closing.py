@@ -32,6 +32,8 @@ import numpy as np
 
 from robot_core.geometry import CELL_M, Pose, error_magnitude_cells2, wrap_angle
 from robot_core.local_map import LocalMap, SensorReading
+from robot_core.map_keeping import submission_of
+from schemas.mapping import LocalMapSubmission
 
 
 def _cov(value: np.ndarray, what: str) -> np.ndarray:
@@ -229,8 +231,12 @@ class Redrawn:
     maps: list[LocalMap]
     """One per input local map, in order (new objects; the inputs are left as they were)."""
     changed: list[tuple[int, int]]
-    """Indices of the local maps holding at least one adjusted reading: the ones to
-    submit again as ``updated``."""
+    """Indices of the local maps holding at least one adjusted reading."""
+    for_sale: list[LocalMap]
+    """The changed maps drawn from their readings alone, on an unmapped base: what to
+    submit again (``updated_submission``). A working map's base holds what the robot
+    copied from the aggregator and carried over from the map before, including its own
+    unadjusted data, which must not go back with the update."""
 
 
 def redraw_local_maps(local_maps: list[LocalMap], adjusted: dict[int, tuple[Pose, float]], *,
@@ -245,6 +251,7 @@ def redraw_local_maps(local_maps: list[LocalMap], adjusted: dict[int, tuple[Pose
     """
     maps: list[LocalMap] = []
     changed: list[tuple[int, int]] = []
+    for_sale: list[LocalMap] = []
     for local in local_maps:
         readings: list[SensorReading] = []
         touched = False
@@ -261,5 +268,15 @@ def redraw_local_maps(local_maps: list[LocalMap], adjusted: dict[int, tuple[Pose
         if touched:
             copy.redraw(error_scale=error_scale, readings=readings)
             changed.append(tuple(local.index))
+            own = LocalMap.empty(local.geometry, tuple(local.index))
+            own.redraw(error_scale=error_scale, readings=readings)
+            for_sale.append(own)
         maps.append(copy)
-    return Redrawn(maps=maps, changed=changed)
+    return Redrawn(maps=maps, changed=changed, for_sale=for_sale)
+
+
+def updated_submission(local_map: LocalMap, *, rid: str, seq: int, emax: float) -> LocalMapSubmission | None:
+    """A redrawn local map offered as ``updated`` (5.2.3): the aggregator wipes the robot's
+    earlier submissions carrying these scans, takes their revenue back and buys this."""
+    submission = submission_of(local_map, rid=rid, seq=seq, emax=emax)
+    return None if submission is None else replace(submission, updated=True)
