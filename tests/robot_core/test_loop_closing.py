@@ -19,6 +19,7 @@ from robot_core.loop_closing import (
     redraw_local_maps,
     relative_pose,
     spread_exact,
+    updated_submission,
 )
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import default_robot_file, parse_robot_file
@@ -208,3 +209,22 @@ def test_redraw_keeps_readings_that_were_not_adjusted_and_lowers_the_error():
     assert result.maps[0].cell_value_at(1.6 + 0.3, 1.45) != local.cell_value_at(1.6 + 0.3, 1.45)
     with pytest.raises(ValueError, match="scan 1: error"):
         redraw_local_maps([local], {1: (Pose(1.5, 1.4, 0.0), float("nan"))}, error_scale=EMAX)
+
+
+def test_what_is_for_sale_after_a_redraw_holds_only_the_robots_readings():
+    index = (2, 2)
+    base = np.full((84, 84), UNMAPPED, np.uint8)
+    base[0:10, 0:10] = 130  # synced from the aggregator / carried over: not the robot's to resell
+    local = LocalMap.from_base(GEO, index, base)
+    local.integrate(SensorReading(scan_id=9, pose=Pose(1.4, 1.4, 0.0), error_cells2=10.0,
+                                  points_robot_m=np.array([[0.3, 0.0]], np.float32), occupied=np.array([True])),
+                    error_scale=EMAX)
+    untouched = LocalMap.empty(GEO, (0, 0))
+    result = redraw_local_maps([local, untouched], {9: (Pose(1.44, 1.4, 0.0), 1.0)}, error_scale=EMAX)
+    assert [tuple(m.index) for m in result.for_sale] == [index]
+    sale = result.for_sale[0]
+    assert np.all(sale.grid[0:10, 0:10] == UNMAPPED) and np.all(result.maps[0].grid[0:10, 0:10] == 130)
+    assert sale.cell_value_at(1.74, 1.4) == result.maps[0].cell_value_at(1.74, 1.4) != UNMAPPED
+    assert np.count_nonzero(sale.grid != UNMAPPED) == 1
+    offer = updated_submission(sale, rid="r1", seq=4, emax=EMAX)
+    assert offer.updated and [s.scan_id for s in offer.scans] == [9] and offer.scans[0].pose.x_m == 1.44
