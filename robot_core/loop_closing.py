@@ -265,6 +265,7 @@ def redraw_local_maps(local_maps: list[LocalMap], adjusted: dict[int, tuple[Pose
             readings.append(reading)
         copy = LocalMap(geometry=local.geometry, index=tuple(local.index), base=local.base.copy(),
                         grid=local.grid.copy(), readings=list(local.readings))
+        copy._error_scale = local._error_scale  # so a later rebase redraws as the original would
         if touched:
             copy.redraw(error_scale=error_scale, readings=readings)
             changed.append(tuple(local.index))
