@@ -22,8 +22,15 @@ from agents.runtime.zenoh_config import client_config, router_config
 from deploy.mission import free_loopback_port
 from robot_core.cells import UNMAPPED
 from robot_core.rle import compress
-from schemas.common import Ack, PoseData
-from schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord, SubmissionReceipt
+from schemas.common import Ack, CommitRequest, PoseData
+from schemas.mapping import (
+    LocalMapSubmission,
+    MapSummary,
+    ScanRecord,
+    SubmissionReceipt,
+    SyncRequest,
+    SyncStatus,
+)
 from tests.agents.test_map_store import ECONOMY, GEOMETRY, ROOM, ROOM_CELLS, local, paid, patch, store
 
 pytestmark = pytest.mark.timeout(30)
@@ -249,6 +256,36 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
         assert sorted(s.scan_id for s in after.scans) == [1, 2, 3, 50]
         resent = await robot.ask(keys.MAP_SUBMIT, SEQUENCE[3], expected=SubmissionReceipt, timeout_s=5)
         assert resent == receipts[3]
+        actor.stop()
+        await asyncio.wait_for(task, 10)
+    finally:
+        robot.close()
+        router.close()
+
+
+async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_replaces_it():
+    """Arrival order within a tick does not matter: the barrier commits by (robot, seq)."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    router = zenoh.open(router_config(endpoint))
+    robot = Bus.open(client_config(endpoint), mission="l")
+    actor = MapAggregator(Bus.open(client_config(endpoint), mission="l"), MapStore(GEOMETRY, ECONOMY), lockstep=True)
+    task = asyncio.get_running_loop().create_task(actor.run())
+    try:
+        await asyncio.wait_for(actor.started.wait(), 10)
+        for s in (SEQUENCE[3], SEQUENCE[2], SEQUENCE[1], SEQUENCE[0]):  # reversed
+            staged = await robot.ask(keys.MAP_SUBMIT, s, expected=SubmissionReceipt, timeout_s=5)
+            assert staged.status == "staged"
+        await robot.ask(keys.clock_commit(actor.id), CommitRequest(tick=1), expected=Ack, timeout_s=5)
+        status = await robot.ask(keys.map_sync("r1"), SyncRequest(rid="r1", index=(1, 1)), expected=SyncStatus,
+                                 timeout_s=5)
+        by_seq = {r.seq: r for r in status.receipts}
+        assert by_seq[2].status == "accepted" and by_seq[2].revoked == [0, 1] and by_seq[2].tick == 1
+        direct = store()
+        for s in SEQUENCE[:4]:
+            direct.submit(s, tick=1)
+        summary = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
+        assert summary.map_sha256 == direct.map_sha256()
+        assert summary.replaced_scans == direct.replaced_scans() and len(summary.replaced_scans) == 3
         actor.stop()
         await asyncio.wait_for(task, 10)
     finally:
