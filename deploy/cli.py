@@ -45,10 +45,11 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robots", type=int, default=1, help="world: robots r1..rN it hosts")
     p.add_argument("--floor", default="office", help="world: floor name or image path")
     p.add_argument("--seed", type=int, default=0, help="world: seed")
-    p.add_argument("--emax", type=float, default=40.0, help="aggregator and robots: emax [cells^2]")
+    p.add_argument("--emax", type=float, default=40.0, help="aggregator, arbiter and robots: emax [cells^2]")
     p.add_argument("--env-cells", type=int, default=504, help="aggregator: environment side [cells]")
     p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
-    p.add_argument("--period", type=float, default=0.05, help="robot: seconds between iterations (running free)")
+    p.add_argument("--period", type=float, default=0.05,
+                   help="robot: seconds between iterations; coalition-arbiter: seconds per arbiter tick (running free)")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
     add_zenoh_args(p)
 
@@ -64,13 +65,19 @@ def _calibrate_main():  # noqa: ANN202 - imported late: it pulls in the simulato
     return main
 
 
+def _calibrate_loop_main():  # noqa: ANN202
+    from deploy.calibrate_loop import main
+
+    return main
+
+
 def _sweep_main():  # noqa: ANN202
     from deploy.sweep import main
 
     return main
 
 
-PASSTHROUGH = {"calibrate": _calibrate_main, "sweep": _sweep_main}
+PASSTHROUGH = {"calibrate": _calibrate_main, "calibrate-loop": _calibrate_loop_main, "sweep": _sweep_main}
 
 
 def _passthrough_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
@@ -86,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     _agent_parser(sub)
     _router_parser(sub)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
+    _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
     return parser
 
