@@ -19,6 +19,7 @@ from agents.aggregator.store import MapStore
 from agents.runtime import keys
 from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
+from deploy.loop_experiment import close_a_loop
 from deploy.mission import free_loopback_port
 from robot_core.cells import UNMAPPED
 from robot_core.rle import compress
@@ -296,86 +297,21 @@ async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_re
 # ---------------------------------------------------------------- a whole loop close
 
 
-def close_a_loop(seed: int) -> dict[str, float]:
+def test_loop_closes_make_the_aggregators_map_and_scans_truer():
     """A robot maps a pillared floor along a dead-reckoned path, selling each local map as it
     leaves it; then it closes the loop on a supervisor, redraws and resubmits (5.2.3)."""
-    from deploy.calibrate_loop import simulate_path
-    from robot_core.geometry import Pose, error_magnitude_cells2
-    from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-    from robot_core.loop_closing import (adjust_path, corrected_pose, noisy_relative_observation,
-                                         redraw_local_maps, relative_pose, updated_submission)
-    from robot_core.loop_params import parse_loop_params
-    from robot_core.map_keeping import submission_of
-    from robot_core.motion import default_robot_file, parse_robot_file
-    from schemas.compute import Economy
-    from schemas.sim import WorldTruth
-    from robot_core.wire import pose_data
-    from sim.floors import Floor
-    from sim.footprint import footprint_reading
-    from sim.metrics import loop_closing_metrics, map_metrics
-
-    text = default_robot_file().read_text(encoding="utf-8")
-    params, loop = parse_robot_file(text), parse_loop_params(text)
-    geometry, emax = MapGeometry(), 40.0
-    occupied = np.zeros((504, 504), dtype=bool)
-    for k in range(0, 504, 16):
-        occupied[k:k + 4, :] |= (np.arange(504) % 16) < 4  # 4-cell pillars every 16 cells
-    floor = Floor(name="pillars", occupied=occupied)
-    rng = np.random.default_rng(seed)
-    path = simulate_path(params, moves=350, rng=rng, start=Pose(5.0, 5.0, 0.0))
-    s = MapStore(geometry, Economy(emax=emax))
-    kept: list[LocalMap] = []
-    local: LocalMap | None = None
-    seq = 0
-    for scan_id, (estimate, true, cov) in enumerate(zip(path.estimated, path.true, path.covs_m2)):
-        index = geometry.index_for(estimate.x_m, estimate.y_m)
-        if local is None or tuple(local.index) != index:
-            if local is not None and (offer := submission_of(local, rid="r1", seq=seq, emax=emax)):
-                assert s.submit(offer).status == "accepted"
-                kept.append(local)
-                seq += 1
-            local = LocalMap.from_base(geometry, index, s.local_map(index))
-        points, occ = footprint_reading(floor, true, near_m=params.camera_near_m, far_m=params.camera_far_m,
-                                        fov_rad=params.camera_fov_rad)
-        local.integrate(SensorReading(scan_id=scan_id, pose=estimate, error_cells2=error_magnitude_cells2(cov),
-                                      points_robot_m=points, occupied=occ), error_scale=emax)
-    assert len(kept) >= 3
-    truth = WorldTruth(occupied=occupied, cell_m=0.02, poses={}, moves={},
-                       scan_poses={k: pose_data(p) for k, p in enumerate(path.true)})
-    before = map_metrics(s.area(0, 0, 504, 504), occupied, error_scale=emax)
-    revenue_before = s.revenue["r1"]
-
-    supervisor = path.true[-1].moved(forward_m=0.3)
-    seen = noisy_relative_observation(relative_pose(path.true[-1], supervisor), loop.relative_cov_m2, rng)
-    pose, cov = corrected_pose(supervisor, np.eye(2) * 1e-6, seen, loop.relative_cov_m2,
-                               heading_rad=path.estimated[-1].theta_rad)
-    adjusted = adjust_path(path.estimated, path.covs_m2, pose, cov, step_cov_m2=loop.step_cov_m2)
-    redrawn = redraw_local_maps(kept, adjusted.by_scan(list(range(len(path.estimated)))), error_scale=emax)
-    assert set(redrawn.changed) == {tuple(m.index) for m in kept}
-    receipts = []
-    for m in redrawn.for_sale:
-        receipts.append(s.submit(updated_submission(m, rid="r1", seq=seq, emax=emax)))
-        seq += 1
-    assert all(r.status == "accepted" for r in receipts), [r.reason for r in receipts]
-    assert sorted(q for r in receipts for q in r.revoked) == list(range(len(kept)))
-
-    after = map_metrics(s.area(0, 0, 504, 504), occupied, error_scale=emax)
-    scans = loop_closing_metrics(MapSummary(submissions=0, accepted=0, refused=0, duplicates=0, bad_requests=0,
-                                            scans=s.scans, replaced_scans=s.replaced_scans()), truth)
-    assert scans["scans_adjusted"] == sum(len(m.readings) for m in kept)
-    return {"agreement_before": before["occupancy_agreement"], "agreement_after": after["occupancy_agreement"],
-            "map_error_before": before["avg_map_error"], "map_error_after": after["avg_map_error"],
-            "revenue_before": revenue_before, "revenue_after": s.revenue["r1"], **scans}
-
-
-def test_loop_closes_make_the_aggregators_map_and_scans_truer():
     runs = [close_a_loop(seed) for seed in range(4)]
-
-    def mean(key: str) -> float:
-        return float(np.mean([r[key] for r in runs]))
-
-    assert mean("scan_error_adjusted_m") < 0.9 * mean("scan_error_before_adjustment_m")
-    assert mean("agreement_after") > mean("agreement_before")  # fig. 5.18: a single loop may do worse
     for r in runs:
-        assert r["map_error_after"] < r["map_error_before"]  # adjusted data carries less error ...
-        assert r["revenue_after"] > r["revenue_before"]  # ... so it earns more, net of what was taken back
+        assert len(r.sold) >= 3 and set(r.changed) == set(r.sold)
+        assert all(x.status == "accepted" for x in r.receipts), [x.reason for x in r.receipts]
+        assert sorted(q for x in r.receipts for q in x.revoked) == list(range(len(r.sold)))
+        assert r.after["avg_map_error"] < r.before["avg_map_error"]  # adjusted data carries less error ...
+        assert r.after["revenue"] > r.before["revenue"]  # ... so it earns more, net of what was taken back
+
+    def mean(values) -> float:
+        return float(np.mean(list(values)))
+
+    assert mean(r.scans["scan_error_adjusted_m"] for r in runs) \
+        < 0.9 * mean(r.scans["scan_error_before_adjustment_m"] for r in runs)
+    # fig. 5.18: a single loop can do worse; on average the map agrees better with the floor.
+    assert mean(r.after["occupancy_agreement"] for r in runs) > mean(r.before["occupancy_agreement"] for r in runs)
