@@ -21,6 +21,19 @@ point takes the correction as given.
 Only locations are adjusted: headings come from the compass and are kept, as
 in the thesis's state (2.2.3). Everything here is pure; randomness comes from
 an injected numpy Generator.
+
+A CLOSE_LOOP behaviour uses it like this (``deploy/loop_experiment.py`` does it
+end to end against the aggregator's store)::
+
+    loop = parse_loop_params(robot_toml)              # robot_core.loop_params
+    seen = ...  # the camera's estimate, or noisy_relative_observation(truth, loop.relative_cov_m2, rng)
+    pose, cov = corrected_pose(supervisor_pose, supervisor_cov, seen, loop.relative_cov_m2,
+                               heading_rad=compass)
+    path = adjust_path(poses_since_known, covs_since_known, pose, cov, step_cov_m2=loop.step_cov_m2)
+    redrawn = redraw_local_maps(kept_local_maps, path.by_scan(scan_ids), error_scale=emax)
+    offers = [updated_submission(m, rid=rid, seq=next_seq(), emax=emax) for m in redrawn.for_sale]
+    # the robot's pose and covariance become path.poses[-1], path.covs_m2[-1]; its working
+    # map is redrawn.maps[k] (and is best rebased on the aggregator's map once it has committed)
 """
 
 from __future__ import annotations
