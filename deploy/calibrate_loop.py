@@ -38,7 +38,8 @@ from robot_core.loop_params import MM2_PER_M2, parse_relative_cov
 from robot_core.motion import MotionParams, Move, default_robot_file, parse_robot_file
 from sim.motion import compass_reading, sample_move
 
-TABLE = re.compile(r"^\[loop_closing\].*?(?=^\[|\Z)", re.S | re.M)
+TABLE = re.compile(r"^\[loop_closing\].*?(?=^\[|\Z)", re.DOTALL | re.MULTILINE)
+ORIGIN = Pose(0.0, 0.0, 0.0)
 ROTATION_SHARE = 0.35
 """Share of rotation steps among the random moves (exploration mixes both)."""
 
@@ -60,7 +61,7 @@ def random_move(params: MotionParams, rng: np.random.Generator) -> Move:
 
 
 def simulate_path(params: MotionParams, *, moves: int, rng: np.random.Generator,
-                  start: Pose = Pose(0.0, 0.0, 0.0), start_cov_m2: np.ndarray | None = None) -> SimulatedPath:
+                  start: Pose = ORIGIN, start_cov_m2: np.ndarray | None = None) -> SimulatedPath:
     """``moves`` random moves on open ground: true motion with the calibrated noise, and the
     robot's dead reckoning with a noisy compass. Pose 0 is the known start."""
     cov = np.zeros((2, 2)) if start_cov_m2 is None else np.asarray(start_cov_m2, dtype=np.float64)
@@ -153,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agora calibrate-loop", description=__doc__.splitlines()[0])
     parser.add_argument("--paths", type=int, default=400, help="simulated paths")
     parser.add_argument("--moves", type=int, default=200,
-                        help="moves per path (thesis: typically over 100; 200 brings the error near the collaboration emax of 20)")
+                        help="moves per path (thesis: typically over 100; 200 bring the error to about 12 cells^2)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--robot", type=Path, default=default_robot_file(), help="robot file")
     parser.add_argument("--supervisor-error", type=float, default=1.0,

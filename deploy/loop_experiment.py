@@ -33,8 +33,7 @@ from robot_core.loop_closing import (
 )
 from robot_core.loop_params import parse_loop_params
 from robot_core.map_keeping import submission_of
-from robot_core.motion import default_robot_file
-from robot_core.motion import parse_robot_file
+from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.wire import pose_data
 from schemas.compute import Economy
 from schemas.mapping import MapSummary, SubmissionReceipt

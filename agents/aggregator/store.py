@@ -29,6 +29,7 @@
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -315,7 +316,7 @@ class MapStore:
         return hashlib.sha256(self.grid.tobytes()).hexdigest()
 
 
-def _ids(ids) -> str:  # noqa: ANN001 - any iterable of ints
+def _ids(ids: Iterable[int]) -> str:
     ordered = sorted(ids)
     return ", ".join(map(str, ordered[:5])) + (", ..." if len(ordered) > 5 else "")
 
