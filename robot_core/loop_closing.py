@@ -224,6 +224,9 @@ def step_errors(adjusted: list[Pose], true: list[Pose]) -> np.ndarray:
     For every pair of poses (i−1, i): (r_{i−1} − r_i), r the adjusted-minus-true
     offset, rotated into the frame of the heading held during move i−1 → i
     (x along it). Returns an (n, 2) array [m]; its covariance is ``step_cov_m2``.
+    The thesis aligns the frame with the vector from l_{i−1} to l_i; a rotation step
+    moves the robot a millimetre or two, which gives that vector no useful direction,
+    so the heading (which a forward move follows) stands in for it.
     """
     if len(adjusted) != len(true):
         raise ValueError(f"{len(adjusted)} adjusted poses for {len(true)} true ones")
