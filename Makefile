@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/planner_report.py
 	$(BIN)/python bench/profit_offload.py
 	$(BIN)/python bench/arbiter.py
+	$(BIN)/python bench/loop_closing.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
