@@ -20,6 +20,7 @@ receipt and changes nothing.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -75,9 +76,8 @@ class Proposal:
 
     def __post_init__(self) -> None:
         _check_id("supervisor", self.supervisor)
-        cov = np.asarray(self.cov_xy_m2)
-        if not np.allclose(cov, cov.T) or cov[0, 0] < 0 or cov[1, 1] < 0:
-            raise ValueError("cov_xy_m2 must be a symmetric covariance with non-negative variances")
+        if self.cov_xy_m2[0, 0] < 0 or self.cov_xy_m2[1, 1] < 0:
+            raise ValueError("cov_xy_m2 must have non-negative variances")
 
     @property
     def proposal_id(self) -> str:
@@ -92,8 +92,8 @@ class Bid:
     bidder: str = spec("bidding robot (a prospective explorer)")
     seq: int = spec("the bidder's request counter", lo=0)
     proposal_id: str = spec("the proposal bid on, '{supervisor}:{seq}'")
-    value: float = spec("bid rs/re: the share of its loop-closing revenue the bidder gives the supervisor",
-                        lo=0.0, hi=1.0)
+    value: float = spec("bid rs/re (capped at 1 by the bidder): the share of its loop-closing revenue the "
+                        "bidder gives the supervisor", lo=0.0, hi=1.0)
     expected_revenue: float = spec("m of the fitness: the map revenue the bidder expects from the coalition",
                                    lo=0.0)
     error_cells2: float = spec("es of the fitness: the error magnitude the bidder expects its map data to carry "
@@ -166,9 +166,6 @@ class CoalitionReceipt:
     tick: int = spec("arbiter tick at which it was taken", lo=0)
 
 
-EVENT_KINDS = ("formed", "joined", "left", "dissolved", "unfilled")
-
-
 @message
 @dataclass(frozen=True)
 class CoalitionEvent:
@@ -180,7 +177,7 @@ class CoalitionEvent:
     a coalition (``coalition_id`` is the proposal's id).
     """
 
-    kind: str = spec(f"one of {EVENT_KINDS}")
+    kind: Literal["formed", "joined", "left", "dissolved", "unfilled"] = spec("what changed")
     coalition_id: str = spec("coalition (or proposal) id")
     supervisor: str = spec("the supervisor")
     members: list[str] = spec("explorers after the change, sorted")
@@ -191,10 +188,6 @@ class CoalitionEvent:
     affected: list[str] = spec("robots to alert, sorted", default_factory=list)
     shares: dict[str, float] = spec("per explorer: the share owed to the supervisor", default_factory=dict)
     tick: int = spec("arbiter tick of the change", lo=0, default=0)
-
-    def __post_init__(self) -> None:
-        if self.kind not in EVENT_KINDS:
-            raise ValueError(f"kind {self.kind!r} is not one of {EVENT_KINDS}")
 
 
 @message

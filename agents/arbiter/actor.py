@@ -115,7 +115,7 @@ class CoalitionArbiter(Actor):
         s = self.book.summary()
         refused = dict(s.refused)
         if self.bus.bad_payloads:
-            refused["malformed"] = self.bus.bad_payloads
+            refused["malformed"] = refused.get("malformed", 0) + self.bus.bad_payloads
         return dataclasses.replace(s, refused=dict(sorted(refused.items())))
 
     # ------------------------------------------------------------ the clock

@@ -10,6 +10,12 @@ the fitness km·m + ks·(1 − es/emax) (3.2.1), ties going to the higher bid
 fig. 3.2, every other bid, proposal, potential coalition and existing coalition
 of the two robots, and the robots affected are named in the events.
 
+Beyond fig. 3.2, which pairs one explorer with a supervisor, a proposal may take
+``max_explorers`` > 1: the supervisor's own auction then keeps allocating its
+next-best bidders in the same pass, and an explorer that leaves (or joins
+another coalition) leaves only itself; the last explorer leaving dissolves the
+coalition, as does the supervisor leaving. A bid counts as a view.
+
 Everything iterates in sorted order and reads no clock, so the same requests
 applied in the same order give the same book.
 """
@@ -21,6 +27,8 @@ import json
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from schemas.coalition import (
     ALLOCATION_RULES,
@@ -177,6 +185,8 @@ class CoalitionBook:
             return ErrorReply(code="unknown_rule", field="allocation_rule",
                               message=f"allocation rule {p.allocation_rule!r} is not built; "
                                       f"accepted: {', '.join(ALLOCATION_RULES)}")
+        if not np.allclose(p.cov_xy_m2, p.cov_xy_m2.T):
+            return ErrorReply(code="malformed", field="cov_xy_m2", message="cov_xy_m2 is not a symmetric covariance")
         if p.supervisor not in self.alive:
             return ErrorReply(code="not_alive", field="supervisor",
                               message=f"robot {p.supervisor!r} holds no liveliness token")

@@ -222,8 +222,10 @@ async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_b
     cases = [
         (keys.COALITION_BID, ViewRequest(rid="r2"), "malformed", "t"),
         (keys.COALITION_BID, bid("r2", "r3:1", 2, value=1.5), "malformed", "value"),
-        (keys.COALITION_PROPOSE, forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[1.0, 0.5], [0.0, 1.0]])),
+        (keys.COALITION_PROPOSE, forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[-1.0, 0.0], [0.0, 1.0]])),
          "malformed", "Proposal"),
+        (keys.COALITION_PROPOSE, forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[1.0, 0.5], [0.0, 1.0]])),
+         "malformed", "cov_xy_m2"),
         (keys.COALITION_VIEW, forged(ViewRequest(rid="r4"), rid="r4/x"), "malformed", "ViewRequest"),
         (keys.COALITION_BID, bid("r9", "r3:1", 1), "not_alive", "bidder"),
         (keys.COALITION_BID, bid("r3", "r3:1", 2), "own_proposal", "bidder"),
@@ -247,7 +249,7 @@ async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_b
     assert [c.coalition_id for c in seen.coalitions] == ["r1:1"] and [p.proposal_id for p in seen.proposals] == [
         "r3:1"]
     summary = await r1.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
-    assert summary.refused["malformed"] == 4 and summary.refused["not_alive"] == 1
+    assert summary.refused["malformed"] == 5 and summary.refused["not_alive"] == 1
     assert summary.refused["not_member"] == 2 and summary.refused["expired"] == 2
     assert (summary.proposals, summary.bids, summary.formed) == (2, 1, 1) and arbiter.late_refusals == 0
 

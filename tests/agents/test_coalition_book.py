@@ -277,3 +277,33 @@ def test_a_resend_gets_the_original_receipt_and_counts_once():
     again, _ = book.apply(bid("r2", "r1:0", seq=4, value=0.3))
     assert again == first and book.summary().bids == 1
     assert book.auctions["r1:0"].bids["r2"].value == 0.3
+
+
+def test_staging_refuses_what_an_earlier_request_of_the_same_tick_rules_out():
+    book = make_book()
+    ok(book.apply(proposal("r1", seq=0)))
+    staged = [proposal("r2", seq=1), bid("r3", "r1:0", seq=1)]
+    assert book.admit(proposal("r2", seq=2), staged).code == "already_proposed"
+    assert book.admit(bid("r3", "r1:0", seq=2, value=0.9), staged).code == "already_bid"
+    assert book.admit(bid("r2", "r1:0", seq=3), staged) is None
+    assert book.summary().refused == {"already_bid": 1, "already_proposed": 1}
+
+
+def test_the_allocation_does_not_depend_on_the_order_bids_arrived_in():
+    proposals = [proposal("r1", seq=1, expiry=3), proposal("r3", seq=1, expiry=3)]
+    bids = [bid("r2", "r1:1", seq=2, m=2.0), bid("r4", "r1:1", seq=2, m=2.0), bid("r4", "r3:1", seq=3),
+            bid("r2", "r3:1", seq=3)]
+    digests = set()
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        book = make_book("r1 r2 r3 r4")
+        events = []
+        for tick, arrived in enumerate((proposals, bids)):
+            for request in rng.permutation(np.array(arrived, dtype=object)):
+                ok(book.apply(request))
+            events += book.end_tick(tick)
+        events += book.end_tick(2) + book.end_tick(3)
+        digests.add(book.digest())
+        # r2 and r4 tie on r1:1 (same fitness, same bid): the smaller id wins it, r4 gets r3:1.
+        assert formed(events) == {"r1:1": ["r2"], "r3:1": ["r4"]}
+    assert len(digests) == 1

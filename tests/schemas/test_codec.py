@@ -21,7 +21,7 @@ from schemas.mapping import LocalMapSubmission, MapPatch, ScanRecord, SyncStatus
 from schemas.robot import FootprintScan, RobotState
 from schemas.sim import WorldTruth
 
-MODULES = ["schemas.common", "schemas.robot", "schemas.mapping", "schemas.compute", "schemas.sim"]
+MODULES = ["schemas.common", "schemas.robot", "schemas.mapping", "schemas.compute", "schemas.sim", "schemas.coalition"]
 
 
 # ---------------------------------------------------------------- helpers
