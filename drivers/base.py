@@ -4,12 +4,12 @@ out moves; it publishes its readings on the robot's sensor keys."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 from robot_core.geometry import Pose
 from robot_core.motion import Move
-from schemas.robot import CompassReading, FootprintScan, OdometryReading
+from schemas.robot import CompassReading, FootprintScan, OdometryReading, RobotSighting
 
 
 @dataclass(frozen=True)
@@ -19,6 +19,8 @@ class Readings:
     scan: FootprintScan
     compass: CompassReading
     odometry: OdometryReading
+    sightings: list[RobotSighting] = field(default_factory=list)
+    """Other robots the camera shows (5.2.1)."""
 
 
 class Driver(Protocol):

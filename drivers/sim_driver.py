@@ -40,7 +40,8 @@ class SimDriver:
         self.bus.publish(keys.robot_sensor(self.rid, "footprint"), reply.scan)
         self.bus.publish(keys.robot_sensor(self.rid, "compass"), reply.compass)
         self.bus.publish(keys.robot_sensor(self.rid, "odometry"), reply.odometry)
-        return Readings(scan=reply.scan, compass=reply.compass, odometry=reply.odometry)
+        return Readings(scan=reply.scan, compass=reply.compass, odometry=reply.odometry,
+                        sightings=list(reply.sightings))
 
     async def act(self, tick: int, move: Move) -> None:
         request = MoveRequest(rid=self.rid, tick=tick, kind=move.kind, direction=move.direction,

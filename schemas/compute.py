@@ -83,6 +83,22 @@ class ProfitRequest:
         "targets (i, j, ti, tj) the robot recently failed to explore; not offered again", default_factory=list)
     explored_threshold: float = spec("fraction mapped at which a target counts as explored", lo=0.0, hi=1.0,
                                      default=0.9)
+    supervisor: str = spec("collaboration: the supervisor of this robot's coalition, if it explores in one",
+                           default="")
+    supervisor_pose: PoseData | None = spec("the supervisor's estimated pose", default=None)
+    supervisor_cov_xy_m2: np.ndarray | None = spec("its 2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2),
+                                                   default=None)
+    supervisor_ready: bool = spec("the supervisor stands at its landmark spot (is_at_destination)", default=False)
+    loop_share: float = spec("share of loop-closing revenue owed to the supervisor (the winning bid)", lo=0.0,
+                             hi=1.0, default=0.0)
+    region: tuple[float, float, float] | None = spec("the coalition's supervision area: centre x, y and side [m]",
+                                                     default=None)
+    trail_poses: np.ndarray | None = spec("(N,3) estimated poses of the scans since the last known pose",
+                                          dtype="<f8", shape=(None, 3), default=None)
+    trail_covs: np.ndarray | None = spec("(N,2,2) their location covariances [m^2]", dtype="<f8",
+                                         shape=(None, 2, 2), default=None)
+    trail_cells: np.ndarray | None = spec("(N,) cells each of those scans mapped", dtype="<i4", shape=(None,),
+                                          default=None)
     view_leeway_m: float = spec("how close the view centre must come to a local-area target's centre [m]",
                                 lo=1e-3, hi=1.0, default=0.15)
 

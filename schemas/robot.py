@@ -56,6 +56,17 @@ class FootprintScan:
 
 @message
 @dataclass(frozen=True)
+class RobotSighting:
+    """Another robot seen by the camera (5.2.1): where it stands relative to the observer."""
+
+    rid: str = spec("the robot seen")
+    x_m: float = spec("its position ahead of the observer [m]")
+    y_m: float = spec("its position to the observer's left [m]")
+    theta_rad: float = spec("its heading relative to the observer's [rad]", lo=-7.0, hi=7.0)
+
+
+@message
+@dataclass(frozen=True)
 class CompassReading:
     """A heading from the compass."""
 

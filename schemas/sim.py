@@ -8,7 +8,7 @@ import numpy as np
 
 from schemas.codec import message, spec
 from schemas.common import PoseData
-from schemas.robot import CompassReading, FootprintScan, OdometryReading
+from schemas.robot import CompassReading, FootprintScan, OdometryReading, RobotSighting
 
 
 @message
@@ -58,6 +58,8 @@ class CaptureReply:
     scan: FootprintScan = spec("footprint scan")
     compass: CompassReading = spec("compass")
     odometry: OdometryReading = spec("the last move as commanded, and whether it hit something")
+    sightings: list[RobotSighting] = spec("other robots in view, with the relative-localisation noise of 5.2.1",
+                                          default_factory=list)
 
 
 @message

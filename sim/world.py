@@ -30,6 +30,7 @@ from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, S
 from robot_core.wire import pose_data
 from sim.floors import Floor, start_poses
 from sim.footprint import footprint_reading
+from sim.sightings import sightings
 from sim.motion import compass_reading, resolve_contact, sample_move
 
 log = logging.getLogger(__name__)
@@ -48,6 +49,9 @@ class TrueRobot:
     pose: Pose
     rng: np.random.Generator
     slot: int
+    sight_rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+    """Noise of this robot's relative observations: a generator of its own, so sightings
+    leave the motion and compass noise as they were."""
     scans: int = 0
     moves: int = 0
     last_move: Move | None = None
@@ -64,14 +68,18 @@ class WorldState:
     motion: MotionParams
     robots: dict[str, TrueRobot] = field(default_factory=dict)
     scan_poses: dict[int, Pose] = field(default_factory=dict)
+    relative_cov_m2: np.ndarray | None = None
+    """Noise of robots' relative observations of each other (5.2.1); None: report no sightings."""
 
     @classmethod
-    def create(cls, floor: Floor, motion: MotionParams, robot_ids: list[str], *, seed: int) -> WorldState:
+    def create(cls, floor: Floor, motion: MotionParams, robot_ids: list[str], *, seed: int,
+               relative_cov_m2: np.ndarray | None = None) -> WorldState:
         rng = np.random.default_rng([seed, 0x5747])
         poses = start_poses(floor, len(robot_ids), rng, radius_m=motion.body_radius_m, clearance_m=0.3)
-        robots = {rid: TrueRobot(pose=pose, rng=np.random.default_rng(robot_seed(seed, rid)), slot=slot)
+        robots = {rid: TrueRobot(pose=pose, rng=np.random.default_rng(robot_seed(seed, rid)), slot=slot,
+                                 sight_rng=np.random.default_rng([*robot_seed(seed, rid), 0x5167]))
                   for slot, (rid, pose) in enumerate(zip(sorted(robot_ids), poses))}
-        return cls(floor=floor, motion=motion, robots=robots)
+        return cls(floor=floor, motion=motion, robots=robots, relative_cov_m2=relative_cov_m2)
 
     def capture(self, rid: str, tick: int) -> CaptureReply:
         robot = self.robots[rid]
@@ -84,6 +92,11 @@ class WorldState:
         self.scan_poses[scan_id] = robot.pose
         compass = compass_reading(robot.pose.theta_rad, robot.rng, sigma_rad=m.compass_sigma_rad)
         last = robot.last_move
+        seen = []
+        if self.relative_cov_m2 is not None:
+            others = {other: r.pose for other, r in self.robots.items() if other != rid}
+            seen = sightings(self.floor, robot.pose, others, motion=m, relative_cov_m2=self.relative_cov_m2,
+                             rng=robot.sight_rng)
         return CaptureReply(
             scan=FootprintScan(rid=rid, tick=tick, scan_id=scan_id, points_robot_m=points.astype(np.float32),
                                occupied=occupied.astype(bool)),
@@ -91,6 +104,7 @@ class WorldState:
             odometry=OdometryReading(rid=rid, tick=tick, kind=last.kind if last else "none",
                                      direction=last.direction if last else 0,
                                      burst_us=last.burst_us if last else 0, contact=robot.contact),
+            sightings=seen,
         )
 
     def execute(self, rid: str, move: Move | None) -> None:

@@ -22,7 +22,9 @@ import numpy as np
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap
 from robot_core.motion import MotionParams, Move
+from schemas.coalition import Coalition
 from schemas.mapping import WideAreaGrid
+from schemas.robot import RobotSighting, RobotState
 from schemas.compute import Economy, NavigationData, ProfitData, ProfitReply, ProfitRequest
 from robot_core.wire import pose_data
 
@@ -133,6 +135,29 @@ class RobotContext:
     for planning paths beyond the local map (FOLLOW_PATH); None when the robot has none."""
     outbox: list[tuple[str, Any]] = field(default_factory=list)
     """(key, message) the robot sends for its behaviours after acting (behaviours do no I/O)."""
+    coalition: Coalition | None = None
+    """Collaboration (5.2.2): the coalition this robot is in, as the arbiter committed it."""
+    supervisor_state: RobotState | None = None
+    """An explorer's supervisor as it last reported itself (pose, covariance, is_at_destination)."""
+    sightings: list[RobotSighting] = field(default_factory=list)
+    """Other robots the camera showed this iteration (5.2.1)."""
+    trail_poses: np.ndarray | None = None
+    """(N,3) estimated poses of the scans since the last known pose (the path a loop close adjusts)."""
+    trail_covs: np.ndarray | None = None
+    """(N,2,2) their location covariances [m^2]."""
+    trail_cells: np.ndarray | None = None
+    """(N,) cells each of those scans mapped."""
+    loop_closes: list[tuple[str, RobotSighting]] = field(default_factory=list)
+    """(supervisor, sighting) the robot is to close its loop on after deciding (CLOSE_LOOP, 5.2.3)."""
+    at_destination: bool = False
+    """Set by a behaviour standing at its destination (RobotState.is_at_destination)."""
+
+    @property
+    def role(self) -> str:
+        """'supervisor', 'explorer' or '' (not in a coalition)."""
+        if self.coalition is None:
+            return ""
+        return "supervisor" if self.coalition.supervisor == self.rid else "explorer"
 
     def profit_request(self, behaviour: str) -> ProfitRequest:
         """The serialisable input of calculate_profit (4.2.2)."""
@@ -146,7 +171,26 @@ class RobotContext:
             geometry=(g.env_cells, g.local_cells, g.step_cells, g.target_cells, g.cell_m),
             explored_threshold=self.explored_threshold, planner=self.planner,
             estimate_planner=self.estimate_planner, view_leeway_m=self.view_leeway_m,
+            **self._coalition_fields(),
         )
+
+    def _coalition_fields(self) -> dict[str, Any]:
+        """An explorer's coalition, its supervisor and the path a loop close would adjust."""
+        if self.role != "explorer" or self.coalition is None:
+            return {}
+        region = self.coalition.region
+        side_m = region.side_cells * self.local_map.geometry.cell_m
+        fields: dict[str, Any] = {"supervisor": self.coalition.supervisor,
+                                  "loop_share": float(self.coalition.shares.get(self.rid, 0.0)),
+                                  "region": (region.centre_x_m, region.centre_y_m, side_m)}
+        if self.supervisor_state is not None:
+            fields.update(supervisor_pose=self.supervisor_state.pose,
+                          supervisor_cov_xy_m2=np.asarray(self.supervisor_state.cov_xy_m2, dtype=np.float64),
+                          supervisor_ready=bool(self.supervisor_state.is_at_destination))
+        if self.trail_poses is not None:
+            fields.update(trail_poses=self.trail_poses, trail_covs=self.trail_covs, trail_cells=self.trail_cells)
+        return fields
+
 
 
 class Behaviour:

@@ -1,0 +1,185 @@
+"""CLOSE_LOOP (5.2.3): return into view of the supervisor and remove the error of the path.
+
+An explorer in a coalition values a loop close by what adjusting its path
+would earn: for every scan since its last known pose, the revenue its data
+earns at the adjusted error less what it earns (or, above emax, fails to earn)
+at the dead-reckoned one; less the share it bid to the supervisor. The
+adjusted errors come from ``loop_closing.adjust_path`` with the correction the
+supervisor's pose and the relative-localisation covariance would give. The
+resources are those of the trip back into view of the supervisor.
+
+Once adopted it drives (FOLLOW_PATH) to within reach of the supervisor, then
+plans with the accurate planner to put the centre of its view on the
+supervisor. When the camera shows the supervisor it asks the robot to close
+the loop (``ctx.loop_closes``): the robot corrects its pose, adjusts and
+redraws its path and resubmits the maps as updated. When the supervisor is not
+where it should be, RECONNAISSANCE searches for it; if that fails too, the
+loop close fails.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from robot_core.behaviours.follow_path import FAILURES_KEY
+from robot_core.behaviours.wide_area_exploration import straight_move_increment
+from robot_core.economy import map_revenue, profit_data, utility
+from robot_core.geometry import Pose, error_magnitude_cells2
+from robot_core.loop_closing import adjust_path, rotation
+from robot_core.loop_params import parse_loop_params
+from robot_core.motion import params_from_text
+from robot_core.planning.clearance import move_is_clear
+from robot_core.planning.select import plan_for
+from robot_core.planning.simple import max_forward_m, view_distance_m
+from robot_core.wire import pose_of
+from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+
+REACH_M = 0.7
+"""Within this distance of the supervisor the view planner takes over from FOLLOW_PATH."""
+VIEW_LEEWAY_M = 0.06
+"""How close the view centre must come to the supervisor."""
+MAX_ITERATIONS = 150
+ROTATIONS_PER_FORWARD = 0.5
+MIN_GAIN = 1e-6
+
+
+def trail_of(request: ProfitRequest) -> tuple[list[Pose], list[np.ndarray], np.ndarray] | None:
+    """The path a loop close would adjust: poses, covariances and cells per scan."""
+    if request.trail_poses is None or request.trail_covs is None or request.trail_cells is None:
+        return None
+    if len(request.trail_poses) == 0:
+        return None
+    poses = [Pose(float(x), float(y), float(t)) for x, y, t in request.trail_poses]
+    return poses, [np.asarray(c, dtype=np.float64) for c in request.trail_covs], np.asarray(request.trail_cells)
+
+
+def adjustment_gain(request: ProfitRequest, corrected_cov_m2: np.ndarray) -> float:
+    """What the path's data would earn more after the adjustment (3.2.2, 5.2.3)."""
+    trail = trail_of(request)
+    if trail is None:
+        return 0.0
+    poses, covs, cells = trail
+    cell_m = request.geometry[4]
+    economy = request.economy
+    step_cov = parse_loop_params(request.robot_toml).step_cov_m2
+    adjusted = adjust_path(poses, covs, poses[-1], corrected_cov_m2, step_cov_m2=step_cov)
+    gain = 0.0
+    for n, cov, after in zip(cells, covs, adjusted.error_cells2(cell_m=cell_m)):
+        if n <= 0:
+            continue
+        before = error_magnitude_cells2(cov, cell_m=cell_m)
+        gain += (map_revenue(float(n), after, km=economy.km, emax=economy.emax)
+                 - map_revenue(float(n), before, km=economy.km, emax=economy.emax))
+    return gain
+
+
+def correction_cov(request: ProfitRequest, heading_rad: float) -> np.ndarray:
+    """Covariance of the pose a sighting of the supervisor gives: C_s + R C_rel Rᵀ."""
+    rel = parse_loop_params(request.robot_toml).relative_cov_m2
+    sup = np.asarray(request.supervisor_cov_xy_m2, dtype=np.float64)
+    rot = rotation(heading_rad)
+    return sup + rot @ rel @ rot.T
+
+
+class CloseLoop(Behaviour):
+    name = "CLOSE_LOOP"
+    level = "high"
+    profit_centric = True
+
+    def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
+        if not request.supervisor or not request.supervisor_ready or request.supervisor_pose is None:
+            return ProfitReply(behaviour=self.name, utility=0.0)
+        motion = params_from_text(request.robot_toml)
+        economy = request.economy
+        cell_m = request.geometry[4]
+        pose, sup = pose_of(request.pose), pose_of(request.supervisor_pose)
+        heading = math.atan2(sup.y_m - pose.y_m, sup.x_m - pose.x_m)
+        distance = max(0.0, math.hypot(sup.x_m - pose.x_m, sup.y_m - pose.y_m) - view_distance_m(motion))
+        forwards = int(math.ceil(distance / max_forward_m(motion)))
+        moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD)) + 2  # and the final view plan
+        cov = np.asarray(request.cov_xy_m2, dtype=np.float64)
+        e0 = error_magnitude_cells2(cov, cell_m=cell_m)
+        e1 = error_magnitude_cells2(cov + forwards * straight_move_increment(motion, heading), cell_m=cell_m)
+        gain = adjustment_gain(request, correction_cov(request, heading))
+        if gain <= MIN_GAIN:
+            return ProfitReply(behaviour=self.name, utility=0.0)
+        energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j
+                  + moves * motion.battery_idle_j)
+        profit = profit_data(gross=gain, probability=1.0, expenditure=gain * request.loop_share,
+                             delta_error_cells2=e1 - e0, delta_battery=energy / motion.battery_capacity_j,
+                             ticks=moves, economy=economy)
+        return ProfitReply(behaviour=self.name, utility=utility(profit), profit=profit,
+                           navigation=NavigationData(target_point=(sup.x_m, sup.y_m), navigation_type="accurate",
+                                                     leeway_m=VIEW_LEEWAY_M),
+                           extra={"planned_moves": float(moves), "adjustment_gain": gain})
+
+    # ------------------------------------------------------------ execution
+
+    def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
+        entry = super().adopt(ctx, reply)
+        entry.data["supervisor"] = ctx.coalition.supervisor if ctx.coalition else ""
+        return entry
+
+    def _supervisor_xy(self, ctx: RobotContext) -> tuple[float, float] | None:
+        state = ctx.supervisor_state
+        return None if state is None else (state.pose.x_m, state.pose.y_m)
+
+    def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        supervisor = entry.data.get("supervisor", "")
+        if ctx.coalition is None or ctx.coalition.supervisor != supervisor:
+            return Check(Outcome.FAILURE, "the coalition ended")
+        for sighting in ctx.sightings:
+            if sighting.rid == supervisor:
+                ctx.loop_closes.append((supervisor, sighting))
+                return Check(Outcome.SUCCESS, f"saw supervisor {supervisor}")
+        target = self._supervisor_xy(ctx)
+        if target is None:
+            return Check(Outcome.FAILURE, "the supervisor is not reporting")
+        if entry.data.get("searched"):
+            return Check(Outcome.FAILURE, "reconnaissance did not find the supervisor")
+        if ctx.tick - entry.adopted_tick > MAX_ITERATIONS:
+            return Check(Outcome.FAILURE, "too many iterations")
+        distance = math.hypot(target[0] - ctx.pose.x_m, target[1] - ctx.pose.y_m)
+        if distance > REACH_M:
+            failures = ctx.memory.get(FAILURES_KEY, 0)
+            if entry.data.get("legs", 0) and failures > entry.data.get("failures_at_leg", failures):
+                return self._search(entry, target, "no path to the supervisor")
+            if entry.data.get("legs", 0) >= 4:
+                return self._search(entry, target, "still far from the supervisor")
+            entry.data["legs"] = entry.data.get("legs", 0) + 1
+            entry.data["failures_at_leg"] = failures
+            towards = math.atan2(ctx.pose.y_m - target[1], ctx.pose.x_m - target[0])
+            stand_off = 0.8 * REACH_M
+            goal = (target[0] + stand_off * math.cos(towards), target[1] + stand_off * math.sin(towards))
+            return Check(Outcome.REQUIRE, "drive towards the supervisor", require="FOLLOW_PATH",
+                         navigation=NavigationData(target_point=goal, navigation_type="follow_path",
+                                                   leeway_m=0.15))
+        if entry.data.get("in_view"):
+            return self._search(entry, target, "the supervisor is not where it should be")
+        return CONTINUE
+
+    def _search(self, entry: StackEntry, target: tuple[float, float], why: str) -> Check:
+        entry.data["searched"] = True
+        return Check(Outcome.REQUIRE, why, require="RECONNAISSANCE",
+                     navigation=NavigationData(target_point=target, navigation_type="follow_path", leeway_m=0.15))
+
+    def next_move(self, ctx: RobotContext, entry: StackEntry):
+        target = self._supervisor_xy(ctx)
+        if target is None:
+            return None
+
+        def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
+            return move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m)
+
+        plan = plan_for("accurate", ctx.pose, target, ctx.motion, leeway_m=VIEW_LEEWAY_M, is_clear=is_clear)
+        if plan is None or not plan.moves:
+            entry.data["in_view"] = True  # it should show now, or cannot be brought into view from here
+            return None
+        return plan.moves[0]
+
+    def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        ctx.memory["close_loop.failed_tick"] = ctx.tick
+        return StackOp.POP

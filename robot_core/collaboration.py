@@ -1,0 +1,108 @@
+"""COLLABORATION mode's evaluateBehaviours (5.2.2, fig. 5.5): proposals and bids.
+
+The independent behaviours are evaluated first; the best of them is the
+reserve. A robot not in a coalition then makes a proposal when SUPERVISION
+promises more than the reserve (it keeps to the reserve while the auction
+runs), and bids on other robots' open proposals that promise it more than the
+reserve. Every bidder computes its bid the same way, rs / re: the resources
+the supervisor states it will spend over those the bidder expects to spend
+exploring the area, so the arbiter allocates robots by suitability rather than
+by bidding skill. The functions are pure: they return the requests; the robot
+sends them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot_core.behaviours.supervision import partner_estimate, trip
+from robot_core.geometry import error_magnitude_cells2
+from robot_core.local_map import MapGeometry
+from robot_core.motion import params_from_text
+from robot_core.wire import pose_data, pose_of
+from schemas.coalition import Bid, CoalitionRegion, OpenProposals, Proposal
+from schemas.compute import ProfitReply, ProfitRequest
+
+PROPOSAL_TICKS = 4
+"""How long a proposal stays open (arbiter ticks)."""
+RETRY_TICKS = 25
+"""After an unfilled proposal, wait this long before proposing again."""
+MAX_PROPOSER_ERROR = 0.25
+"""A robot proposes only while its error is below this fraction of emax: a landmark must be accurate."""
+BID_RANGE = (0.05, 0.95)
+
+
+@dataclass(frozen=True)
+class JoinEstimate:
+    utility: float
+    bid: Bid
+
+
+def proposal_for(request: ProfitRequest, reply: ProfitReply, *, seq: int, tick: int) -> Proposal | None:
+    """The proposal a SUPERVISION option makes (fig. 5.4), or None if this robot should not supervise."""
+    geometry = MapGeometry(*request.geometry)
+    error = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
+    if reply.utility <= 0.0 or reply.navigation.target_point is None or \
+            error > MAX_PROPOSER_ERROR * request.economy.emax:
+        return None
+    x, y = reply.navigation.target_point
+    return Proposal(supervisor=request.rid, seq=seq, pose=request.pose,
+                    cov_xy_m2=np.asarray(request.cov_xy_m2, dtype=np.float64), error_cells2=error,
+                    region=CoalitionRegion(centre_x_m=float(x), centre_y_m=float(y)),
+                    expiry_tick=tick + PROPOSAL_TICKS, supervisor_cost=float(reply.extra.get("supervisor_cost", 0.0)))
+
+
+def join_estimate(request: ProfitRequest, proposal: Proposal, *, seq: int) -> JoinEstimate | None:
+    """What joining ``proposal`` as its explorer is worth to this robot, and the bid rs/re it makes."""
+    if request.wide_mapped is None:
+        return None
+    motion = params_from_text(request.robot_toml)
+    geometry = MapGeometry(*request.geometry)
+    economy = request.economy
+    pose = pose_of(request.pose)
+    centre_xy = (proposal.region.centre_x_m, proposal.region.centre_y_m)
+    centre = geometry.index_for(*centre_xy)
+    cov0 = np.asarray(request.cov_xy_m2, dtype=np.float64)
+    forwards, moves, cov1 = trip(motion, cov0, (pose.x_m, pose.y_m), centre_xy)
+    partner = partner_estimate(request, tuple(centre), start_cov=cov1,
+                               supervisor_cov=np.asarray(proposal.cov_xy_m2, dtype=np.float64))
+    if partner.gain <= 0.0:
+        return None
+    total_moves = moves + partner.moves
+    energy = total_moves * (motion.battery_forward_j + motion.battery_idle_j)
+    e0 = error_magnitude_cells2(cov0, cell_m=geometry.cell_m)
+    e1 = error_magnitude_cells2(cov1, cell_m=geometry.cell_m)
+    resources = (economy.kt * total_moves + economy.kb * energy / motion.battery_capacity_j
+                 + economy.ke * max(e1 - e0, 0.0))
+    if resources <= 0.0:
+        return None
+    value = float(np.clip(proposal.supervisor_cost / resources, *BID_RANGE))
+    net = partner.revenue - value * partner.gain
+    bid = Bid(bidder=request.rid, seq=seq, proposal_id=proposal.proposal_id, value=value,
+              expected_revenue=max(partner.revenue, 0.0), error_cells2=partner.error_cells2)
+    return JoinEstimate(utility=net / resources, bid=bid)
+
+
+def bids_for(request: ProfitRequest, view: OpenProposals, *, reserve_utility: float, seq: int,
+             already: set[str]) -> list[Bid]:
+    """Bids on the open proposals worth more than the reserve (considerProposals), best first."""
+    estimates = []
+    for proposal in view.proposals:
+        if proposal.supervisor == request.rid or proposal.proposal_id in already or proposal.expiry_tick < view.tick:
+            continue
+        estimate = join_estimate(request, proposal, seq=seq + len(estimates))
+        if estimate is not None and estimate.utility > reserve_utility:
+            estimates.append(estimate)
+    estimates.sort(key=lambda e: -e.utility)
+    return [e.bid for e in estimates]
+
+
+def in_region(point_m: tuple[float, float], region: CoalitionRegion, *, cell_m: float) -> bool:
+    """Whether a point lies in a coalition's supervision area."""
+    half = 0.5 * region.side_cells * cell_m
+    return abs(point_m[0] - region.centre_x_m) <= half and abs(point_m[1] - region.centre_y_m) <= half
+
+
+__all__ = ["bids_for", "in_region", "join_estimate", "proposal_for", "pose_data"]
