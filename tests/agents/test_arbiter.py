@@ -146,6 +146,17 @@ async def test_a_robot_whose_token_goes_dissolves_its_coalition_and_the_partner_
     assert "r2" not in arbiter.book.alive  # r1 is free to propose again
 
 
+async def test_running_free_an_unviewed_auction_expires_on_the_arbiters_clock(arbiters):
+    arbiter, robots = await arbiters(lockstep=False)
+    r1 = robots["r1"]
+    tick = (await r1.view()).tick
+    receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 6))
+    event = await r1.next_event()  # r2 never looks: nobody bids
+    assert (event.kind, event.coalition_id, event.reason, event.affected) == ("unfilled", "r1:1", "expired", ["r1"])
+    assert event.tick == tick + 6 and receipt.tick < tick + 6
+    assert (await r1.view()).proposals == []
+
+
 async def test_lockstep_stages_requests_until_the_barrier(arbiters):
     arbiter, robots = await arbiters(lockstep=True)
     r1, r2 = robots["r1"], robots["r2"]
