@@ -111,17 +111,16 @@ async def _cycles(robots: int, cycles: int) -> tuple[float, int]:
         await arbiter.wait_for_robots(rids)
         by_rid = dict(zip(rids, buses))
         supervisors, explorers = rids[: robots // 2], rids[robots // 2:]
-        tick, requests, seq = 1, 0, 0
+        tick, requests = 1, 0
         started = time.perf_counter()
-        for _ in range(cycles):
-            seq += 1
+        for seq in range(1, cycles + 1):
             await asyncio.gather(*(by_rid[s].ask(keys.COALITION_PROPOSE, _proposal(s, seq, tick + 5),
                                                  expected=CoalitionReceipt) for s in supervisors))
             requests += len(supervisors)
             await by_rid[rids[0]].ask(keys.clock_commit(arbiter.id), CommitRequest(tick=tick), expected=Ack)
             tick += 1
 
-            async def view_and_bid(rid: str, n: int) -> None:
+            async def view_and_bid(rid: str, n: int, seq: int = seq) -> None:
                 seen = await by_rid[rid].ask(keys.COALITION_VIEW, ViewRequest(rid=rid), expected=OpenProposals)
                 for k, p in enumerate(seen.proposals):
                     await by_rid[rid].ask(keys.COALITION_BID,

@@ -109,7 +109,7 @@ async def commit(robot: Robot, tick: int) -> None:
 
 
 async def test_propose_view_bid_forms_a_coalition_both_robots_hear_of(arbiters):
-    arbiter, robots = await arbiters(lockstep=False)
+    _, robots = await arbiters(lockstep=False)
     r1, r2 = robots["r1"], robots["r2"]
     tick = (await r1.view()).tick
     receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 1000))
@@ -147,7 +147,7 @@ async def test_a_robot_whose_token_goes_dissolves_its_coalition_and_the_partner_
 
 
 async def test_running_free_an_unviewed_auction_expires_on_the_arbiters_clock(arbiters):
-    arbiter, robots = await arbiters(lockstep=False)
+    _, robots = await arbiters(lockstep=False)
     r1 = robots["r1"]
     tick = (await r1.view()).tick
     receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 6))
