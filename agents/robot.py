@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.coalition_member import CoalitionMember
+from agents.robot_collaboration import Collaborating
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus, BusError
@@ -37,8 +39,9 @@ from robot_core.control import BehaviourControl
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from robot_core.map_keeping import mark_disc_free, neighbourhood, overlay, submission_of
+from robot_core.map_keeping import mark_disc_free, mark_disc_occupied, neighbourhood, overlay, submission_of
 from robot_core.motion import Move, parse_robot_file
+from schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from schemas.common import Ack, ClockDone, ClockTick
 from schemas.compute import Economy, ProfitReply, ProfitRequest
 from schemas.mapping import (
@@ -58,6 +61,8 @@ from robot_core.wire import pose_data
 
 log = logging.getLogger(__name__)
 MAX_DECISIONS_PER_ITERATION = 3
+TRAVELLING = {"WIDE_AREA_EXPLORATION", "FOLLOW_PATH", "CLOSE_LOOP", "RECONNAISSANCE", "SUPERVISION"}
+"""Behaviours that plan paths beyond the local map: the robot fetches its navigation map for them."""
 NAV_MAPS = 9
 """Side of the navigation map FOLLOW_PATH plans over, in local-map grid steps (9 × 28 cells ≈ 5 m)."""
 
@@ -82,10 +87,12 @@ class RobotConfig:
     idle_limit: int = 30
     view_leeway_m: float = 0.15
     """How close the view centre must come to a local-area target's centre [m]."""
+    mode: str = "independent"
+    """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
 
 
-class RobotActor(Actor):
+class RobotActor(Collaborating, Actor):
     kind = "robot"
 
     def __init__(self, bus: Bus, driver: Driver, config: RobotConfig, *,
@@ -121,6 +128,13 @@ class RobotActor(Actor):
         handed in (table 4.4, fig. 4.22 count local maps submitted to the aggregator)."""
         self._events_logged = 0
         self.wide_area: WideAreaGrid | None = None
+        self.team_states: dict[str, RobotState] = {}
+        self.member: CoalitionMember | None = None
+        """This robot's part in COLLABORATION mode; None in INDEPENDENT mode."""
+        self.at_destination = False
+        self.proposal: tuple[str, int] | None = None
+        """This robot's open proposal (id, expiry tick)."""
+        self.propose_after = 0
 
     # ------------------------------------------------------------ lifecycle
 
@@ -132,6 +146,10 @@ class RobotActor(Actor):
         # The robot stands on its start position: that ground is known free.
         mark_disc_free(self.local_map, (pose.x_m, pose.y_m), radius_m=self.motion.body_radius_m + 2 * cell_m,
                        error_scale=self.config.economy.emax)
+        if self.config.mode == "collaboration":
+            self.member = CoalitionMember(rid=self.id, robot_toml=self.config.robot_toml,
+                                          emax=self.config.economy.emax, cell_m=cell_m)
+            self.member.start_trail(-1, pose, self.cov)
         if self.config.use_workers:
             self.bus.watch_liveliness(keys.alive_all("worker"), self._worker_liveliness)
         if self.config.lockstep:
@@ -185,6 +203,8 @@ class RobotActor(Actor):
             old = tuple(self.local_map.index)
             previous = self.local_map
             self._submit_local_map()
+            if self.member is not None:
+                self.member.handed_in(previous)
             self.local_map = await self._fetch_local_map(index)
             self._carry_over(previous)
             self.handlers.emit("local_map_changed", old, tuple(index))
@@ -192,10 +212,11 @@ class RobotActor(Actor):
         await self._resend_unacked()
         self._integrate(readings)
         others = await self._team()
+        coalition_fields = await self._coalition_context(tick, readings)
         nav_map = None
         if "WIDE_AREA_EXPLORATION" in self.config.behaviours:
             await self._refresh_wide_area()
-            if {e.name for e in self.control.stack} & {"WIDE_AREA_EXPLORATION", "FOLLOW_PATH"} \
+            if {e.name for e in self.control.stack} & TRAVELLING \
                     or self.control.needs_evaluation():
                 nav_map = await self._navigation_map()
         ctx = RobotContext(rid=self.id, tick=tick, pose=self.pose, cov_xy_m2=self.cov,
@@ -206,19 +227,27 @@ class RobotActor(Actor):
                            planner=self.config.planner, estimate_planner=self.config.estimate_planner,
                            view_leeway_m=self.config.view_leeway_m,
                            moves=self.moves, wide_area=self.wide_area,
-                           handlers=self.handlers, nav_map=nav_map)
+                           handlers=self.handlers, nav_map=nav_map, **coalition_fields)
+        self._follow_coalition(ctx)
         move = None
         for _ in range(MAX_DECISIONS_PER_ITERATION):
             self.control.process(ctx)
             if self.control.needs_evaluation():
-                replies = [await self._evaluate(request) for request in self.control.profit_requests(ctx)]
-                self.control.choose(ctx, replies)
+                requests = self._profit_requests(ctx)
+                replies = [await self._evaluate(request) for request in requests]
+                if self.member is None:
+                    self.control.choose(ctx, replies)
+                else:
+                    self._choose_collaborating(ctx, requests, replies)
             move = self.control.act(ctx)
             # A behaviour that has nothing to do this iteration may have finished: look again
             # rather than waste the iteration standing still.
             if move is not None or self.control.needs_evaluation():
                 break
         self.idle_ticks = self.idle_ticks + 1 if self.control.needs_evaluation() else 0
+        self.at_destination = ctx.at_destination
+        if ctx.loop_closes:
+            self._close_loop(tick, *ctx.loop_closes[-1])
         for event in self.control.events[self._events_logged:]:
             log.debug("%s tick %d: %s %s %s", self.id, event.tick, event.kind, event.behaviour, event.message)
         self._events_logged = len(self.control.events)
@@ -233,7 +262,7 @@ class RobotActor(Actor):
                                else self.motion.battery_forward_j)
         if self.battery_j <= 0.0:
             self.stopped_reason = "battery empty"
-        elif self.error_cells2 > self.config.economy.emax:
+        elif self.error_cells2 > self.config.economy.emax and not self._may_close_loop():
             self.stopped_reason = "localisation error above emax: its data would be refused"
         elif self.config.idle_limit and self.idle_ticks >= self.config.idle_limit:
             self.stopped_reason = f"nothing profitable for {self.idle_ticks} iterations"
@@ -252,7 +281,9 @@ class RobotActor(Actor):
         scan = readings.scan
         reading = SensorReading(scan_id=scan.scan_id, pose=self.pose, error_cells2=self.error_cells2,
                                 points_robot_m=scan.points_robot_m, occupied=scan.occupied)
-        self.local_map.integrate(reading, error_scale=self.config.economy.emax)
+        cells = self.local_map.integrate(reading, error_scale=self.config.economy.emax)
+        if self.member is not None:
+            self.member.add_scan(scan.scan_id, self.pose, self.cov, cells)
 
     def _carry_over(self, previous: LocalMap) -> None:
         """Keep what the robot knows of the overlap with the local map it left.
@@ -304,7 +335,10 @@ class RobotActor(Actor):
         self.handlers.emit("profit_allocated", allocation, tuple(submission.index))
         for name, amount in allocation.items():
             self.revenue_by_behaviour[name] = self.revenue_by_behaviour.get(name, 0.0) + amount
-        if receipt.status == "refused":
+        if receipt.status == "refused" and submission.updated:
+            log.info("%s: update %d refused (%s); offering it as new data", self.id, receipt.seq, receipt.reason)
+            self._resubmit_plain(submission)
+        elif receipt.status == "refused":
             log.warning("%s: submission %d refused: %s", self.id, receipt.seq, receipt.reason)
 
     async def _refresh_wide_area(self) -> None:
@@ -328,13 +362,19 @@ class RobotActor(Actor):
             return None
         cells = patch.cells.copy()
         overlay(cells, (ox, oy), self.local_map.grid, self.geometry.origin_cells(self.local_map.index))
-        return LocalMap.from_base(wide, index, cells)
+        nav = LocalMap.from_base(wide, index, cells)
+        # Other robots are obstacles too, where they last reported themselves (a supervisor stands still).
+        for rid, state in self.team_states.items():
+            if rid != self.id:
+                mark_disc_occupied(nav, (state.pose.x_m, state.pose.y_m), radius_m=2 * self.motion.body_radius_m)
+        return nav
 
     async def _send_outbox(self, ctx: RobotContext) -> None:
         """What behaviours asked to tell others (they do no I/O themselves)."""
         for key, message in ctx.outbox:
+            expected = CoalitionReceipt if isinstance(message, (Proposal, Bid, LeaveRequest)) else Ack
             try:
-                await self.bus.ask(key, message, expected=Ack, timeout_s=self.config.ask_timeout_s)
+                await self.bus.ask(key, message, expected=expected, timeout_s=self.config.ask_timeout_s)
             except BusError as exc:
                 log.info("%s: could not send %s (%s)", self.id, key, exc)
         ctx.outbox.clear()
@@ -374,6 +414,7 @@ class RobotActor(Actor):
         except BusError:
             return []
         gone = set(team.gone)
+        self.team_states = {s.rid: s for s in team.robots if s.rid not in gone}
         return [(s.rid, s.pose.x_m, s.pose.y_m) for s in team.robots if s.rid != self.id and s.rid not in gone]
 
     # ------------------------------------------------------------ offloading
@@ -403,6 +444,9 @@ class RobotActor(Actor):
                           cov_xy_m2=np.asarray(self.cov, dtype=np.float64), error_cells2=self.error_cells2,
                           behaviour=top.name, target=target, battery=self.battery, revenue=self.revenue,
                           moves=self.moves, plan_m=list(top.data.get("path", [])),
+                          is_at_destination=self.at_destination,
+                          coalition=self.member.coalition.coalition_id if self.member and self.member.coalition
+                          else None,
                           stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason)
 
     async def _report(self) -> None:

@@ -29,6 +29,7 @@ from agents.aggregator.actor import MapAggregator
 from agents.aggregator.journal import Journal
 from agents.aggregator.store import MapStore
 from agents.arbiter.actor import CoalitionArbiter
+from agents.robot_collaboration import COLLABORATION_BEHAVIOURS
 from agents.recorder import Recorder
 from agents.recording import (
     Recording,
@@ -48,6 +49,7 @@ from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
 from robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
 from robot_core.cells import UNMAPPED
 from robot_core.local_map import MapGeometry
+from robot_core.loop_params import parse_relative_cov
 from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.planning.select import planner_for
 from schemas.compute import Economy
@@ -183,11 +185,15 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
     wide = [t for r in robots for t in r.memory.get(WIDE_LOG_KEY, [])]
     sold = [(r.id, index, fraction) for r in robots for index, fraction in r.sold_maps]
     fractions = [fraction for _, _, fraction in sold]
+    loops = [loop for r in robots if r.member is not None for loop in r.member.loops]
     return {
         "area_mapped": m["area_mapped"],
         "avg_map_error": m["avg_map_error"],
         "avg_position_error_cells": m["avg_position_error_cells"],
         "scans_adjusted": int(m.get("scans_adjusted", 0)),
+        "loop_closes": len(loops),
+        "avg_error_reduction": float(np.mean([l.error_before_cells2 - l.error_after_cells2 for l in loops]))
+        if loops else 0.0,
         "scan_error_before_adjustment_m": m.get("scan_error_before_adjustment_m", 0.0),
         "scan_error_adjusted_m": m.get("scan_error_adjusted_m", 0.0),
         "occupancy_agreement": m["occupancy_agreement"],
@@ -266,7 +272,11 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     robot_toml = cfg.robot_file.read_text(encoding="utf-8")
     motion = parse_robot_file(robot_toml, source=str(cfg.robot_file))
     robot_ids = [f"r{i + 1}" for i in range(cfg.robots)]
-    world_state = WorldState.create(floor, motion, robot_ids, seed=cfg.seed)
+    collaborating = cfg.mode == "collaboration"
+    # Robots see each other (5.2.1) only where it matters: closing loops on a supervisor.
+    world_state = WorldState.create(floor, motion, robot_ids, seed=cfg.seed,
+                                    relative_cov_m2=parse_relative_cov(robot_toml) if collaborating else None)
+    behaviours = cfg.behaviours + (COLLABORATION_BEHAVIOURS if collaborating else ())
     geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
     cfg.out.mkdir(parents=True, exist_ok=True)
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
@@ -307,8 +317,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
                                                  lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
                                                  estimate_planner=cfg.estimate_planner or cfg.planner,
-                                                 idle_limit=cfg.idle_limit, behaviours=cfg.behaviours,
-                                                 view_leeway_m=cfg.view_leeway_m)))
+                                                 idle_limit=cfg.idle_limit, behaviours=behaviours,
+                                                 view_leeway_m=cfg.view_leeway_m, mode=cfg.mode)))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,

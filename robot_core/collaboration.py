@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot_core.behaviours.supervision import partner_estimate, trip
-from robot_core.geometry import error_magnitude_cells2
+from robot_core.geometry import error_magnitude_cells2, in_square
 from robot_core.local_map import MapGeometry
 from robot_core.motion import params_from_text
-from robot_core.wire import pose_data, pose_of
+from robot_core.wire import pose_of
 from schemas.coalition import Bid, CoalitionRegion, OpenProposals, Proposal
 from schemas.compute import ProfitReply, ProfitRequest
 
@@ -37,6 +37,9 @@ BID_RANGE = (0.05, 0.95)
 @dataclass(frozen=True)
 class JoinEstimate:
     utility: float
+    """Net profit over resources of exploring the area in the coalition (after the share)."""
+    alone_utility: float
+    """The same exploration without the coalition: its data at the dead-reckoned error."""
     bid: Bid
 
 
@@ -82,27 +85,71 @@ def join_estimate(request: ProfitRequest, proposal: Proposal, *, seq: int) -> Jo
     net = partner.revenue - value * partner.gain
     bid = Bid(bidder=request.rid, seq=seq, proposal_id=proposal.proposal_id, value=value,
               expected_revenue=max(partner.revenue, 0.0), error_cells2=partner.error_cells2)
-    return JoinEstimate(utility=net / resources, bid=bid)
+    return JoinEstimate(utility=net / resources, alone_utility=(partner.revenue - partner.gain) / resources, bid=bid)
 
 
 def bids_for(request: ProfitRequest, view: OpenProposals, *, reserve_utility: float, seq: int,
              already: set[str]) -> list[Bid]:
-    """Bids on the open proposals worth more than the reserve (considerProposals), best first."""
+    """Bids on the open proposals worth joining (considerProposals), best first.
+
+    isProposalMoreProfitableThanIndependentBehaviour compares like with like: the
+    coalition against exploring the same area alone (the reserve's next target is a
+    few moves, the coalition a whole area), and it must also pay at all.
+    """
     estimates = []
+    here = (request.pose.x_m, request.pose.y_m)
+    cell_m = request.geometry[4]
     for proposal in view.proposals:
         if proposal.supervisor == request.rid or proposal.proposal_id in already or proposal.expiry_tick < view.tick:
             continue
+        region = proposal.region
+        if not in_square(here, (region.centre_x_m, region.centre_y_m, region.side_cells * cell_m)):
+            continue  # partners are robots in the supervision area: a landmark is only useful nearby
         estimate = join_estimate(request, proposal, seq=seq + len(estimates))
-        if estimate is not None and estimate.utility > reserve_utility:
+        if estimate is not None and estimate.utility > max(estimate.alone_utility, 0.0):
             estimates.append(estimate)
     estimates.sort(key=lambda e: -e.utility)
     return [e.bid for e in estimates]
 
 
-def in_region(point_m: tuple[float, float], region: CoalitionRegion, *, cell_m: float) -> bool:
-    """Whether a point lies in a coalition's supervision area."""
-    half = 0.5 * region.side_cells * cell_m
-    return abs(point_m[0] - region.centre_x_m) <= half and abs(point_m[1] - region.centre_y_m) <= half
 
 
-__all__ = ["bids_for", "in_region", "join_estimate", "proposal_for", "pose_data"]
+@dataclass(frozen=True)
+class Evaluation:
+    """The outcome of fig. 5.5 for one iteration."""
+
+    adopt: ProfitReply | None
+    """The behaviour to adopt now (the reserve while an auction runs)."""
+    requests: list[Proposal | Bid]
+    """Proposals and bids to send to the arbiter."""
+    leave: bool = False
+    """Leave the current coalition (an explorer whose best option lies outside it, or who has none)."""
+
+
+def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: ProfitRequest | None,
+                           view: OpenProposals | None, tick: int, seq: int, may_propose: bool,
+                           bid_on: set[str]) -> Evaluation:
+    """evaluateBehaviours in COLLABORATION mode (fig. 5.5).
+
+    replies: every profit-centric behaviour's reply this iteration.
+    request: a request carrying the wide-area grid (for proposals and bids).
+    may_propose: no proposal of this robot is open and its retry time has passed.
+    bid_on: proposals this robot has bid on already.
+    """
+    independent = [r for r in replies if r.behaviour != "SUPERVISION" and r.utility > 0.0]
+    reserve = max(independent, key=lambda r: r.utility, default=None)
+    if role == "supervisor":
+        return Evaluation(adopt=None, requests=[])
+    if role == "explorer":
+        # Its wide-area targets are limited to the supervision area; with nothing left there, it leaves.
+        return Evaluation(adopt=reserve, requests=[], leave=reserve is None)
+    requests: list[Proposal | Bid] = []
+    reserve_utility = reserve.utility if reserve is not None else 0.0
+    supervision = next((r for r in replies if r.behaviour == "SUPERVISION"), None)
+    if request is not None and may_propose and supervision is not None and supervision.utility > reserve_utility:
+        proposal = proposal_for(request, supervision, seq=seq, tick=tick)
+        if proposal is not None:
+            requests.append(proposal)
+    if request is not None and view is not None and not requests:
+        requests += bids_for(request, view, reserve_utility=reserve_utility, seq=seq, already=bid_on)[:1]
+    return Evaluation(adopt=reserve, requests=requests)

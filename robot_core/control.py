@@ -79,6 +79,7 @@ class BehaviourControl:
         if ctx.contact and len(self.stack) > 1:
             behaviour = self._instances[self.top.name]
             self._finish(ctx, behaviour.handle_failure(ctx, self.top), "failure", "contact")
+            ctx.contact = False  # one bump ends one behaviour, not each one adopted after it this iteration
         while len(self.stack) > 1:
             entry = self.top
             behaviour = self._instances[entry.name]
@@ -106,6 +107,30 @@ class BehaviourControl:
                 self.stack.append(behaviour.adopt(ctx, None))
                 self._log(ctx, "push", name)
                 break
+
+    def reset(self, ctx: RobotContext, reason: str) -> None:
+        """Back to AVAILABLE (a coalition formed or ended: re-consider everything, 5.2.2)."""
+        if len(self.stack) > 1:
+            self.stack = [self.stack[0]]
+            self._log(ctx, "clear", AVAILABLE, reason)
+
+    def push(self, ctx: RobotContext, name: str, reason: str = "") -> None:
+        """Adopt ``name`` on top of the stack without evaluation (e.g. SUPERVISION once a coalition formed)."""
+        self.stack.append(self._instances[name].adopt(ctx, None))
+        self._log(ctx, "adopt", name, reason)
+
+    def unwind_to(self, ctx: RobotContext, name: str, reason: str) -> bool:
+        """Pop what lies above ``name`` (e.g. FOLLOW_PATH under way when CLOSE_LOOP's supervisor came
+        into view); True if ``name`` is on the stack."""
+        names = [entry.name for entry in self.stack]
+        if name not in names:
+            return False
+        while self.stack[-1].name != name:
+            self._log(ctx, "interrupt", self.stack.pop().name, reason)
+        return True
+
+    def has(self, name: str) -> bool:
+        return name in self._instances
 
     def needs_evaluation(self) -> bool:
         """True when the robot is AVAILABLE and should look for something profitable."""

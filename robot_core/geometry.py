@@ -121,3 +121,9 @@ def error_ellipse(cov_xy_m2: np.ndarray) -> tuple[float, float, float]:
     elif angle > math.pi / 2:
         angle -= math.pi
     return (math.sqrt(eigvals[1]), math.sqrt(eigvals[0]), angle)
+
+
+def in_square(point_m: tuple[float, float], square: tuple[float, float, float]) -> bool:
+    """Whether a point lies in a square given as (centre x, centre y, side) [m]."""
+    cx, cy, side = square
+    return abs(point_m[0] - cx) <= side / 2 and abs(point_m[1] - cy) <= side / 2

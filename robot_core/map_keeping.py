@@ -29,18 +29,26 @@ def overlay(dest: np.ndarray, dest_origin: tuple[int, int], src: np.ndarray, src
     dest[region], _ = merge_cells(dest[region], src[y0 - sy:y1 - sy, x0 - sx:x1 - sx])
 
 
-def mark_disc_free(local_map: LocalMap, centre_m: tuple[float, float], *, radius_m: float,
-                   error_scale: float) -> None:
-    """Mark the cells of a disc as known free in the map's base (and redraw)."""
+def _disc(local_map: LocalMap, centre_m: tuple[float, float], radius_m: float) -> np.ndarray:
     g = local_map.geometry
     radius = int(np.ceil(radius_m / g.cell_m))
     cx, cy = g.cell_of(*centre_m)
     ox, oy = g.origin_cells(local_map.index)
     yy, xx = np.mgrid[0:g.local_cells, 0:g.local_cells]
-    disc = (xx + ox - cx) ** 2 + (yy + oy - cy) ** 2 <= radius * radius
+    return (xx + ox - cx) ** 2 + (yy + oy - cy) ** 2 <= radius * radius
+
+
+def mark_disc_free(local_map: LocalMap, centre_m: tuple[float, float], *, radius_m: float,
+                   error_scale: float) -> None:
+    """Mark the cells of a disc as known free in the map's base (and redraw)."""
     base = local_map.base.copy()
-    base[disc] = encode_cells(False, 0.0, error_scale=error_scale)
+    base[_disc(local_map, centre_m, radius_m)] = encode_cells(False, 0.0, error_scale=error_scale)
     local_map.rebase(base, error_scale=error_scale)
+
+
+def mark_disc_occupied(local_map: LocalMap, centre_m: tuple[float, float], *, radius_m: float) -> None:
+    """Mark a disc as occupied in the working grid only (a robot standing there, for planning)."""
+    local_map.grid[_disc(local_map, centre_m, radius_m)] = encode_cells(True, 0.0, error_scale=1.0)
 
 
 def neighbourhood(geometry: MapGeometry, index: tuple[int, int], *, maps: int) -> tuple[MapGeometry, tuple[int, int]]:

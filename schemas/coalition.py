@@ -124,6 +124,8 @@ class ViewRequest:
     """Read the open proposals and the coalitions; the arbiter notes that ``rid`` has viewed them."""
 
     rid: str = spec("viewing robot")
+    considering: bool = spec("the robot is evaluating its behaviours and considers the proposals (counts as "
+                             "having viewed them); False: it only reads its coalition", default=True)
 
     def __post_init__(self) -> None:
         _check_id("rid", self.rid)

@@ -106,7 +106,7 @@ class CoalitionArbiter(Actor):
         return staged
 
     async def _view(self, _key: str, request: ViewRequest) -> OpenProposals:
-        return self.book.view(request.rid)
+        return self.book.view(request.rid, considering=request.considering)
 
     async def _summary(self, _key: str, _request: object) -> ArbiterSummary:
         return self.summary()

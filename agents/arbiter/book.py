@@ -136,9 +136,10 @@ class CoalitionBook:
                 return c
         return None
 
-    def view(self, rid: str) -> OpenProposals:
-        """The open proposals and coalitions; notes that ``rid`` has viewed each proposal it did not post."""
-        for pid in sorted(self.auctions):
+    def view(self, rid: str, *, considering: bool = True) -> OpenProposals:
+        """The open proposals and coalitions; notes that ``rid`` has viewed each proposal it did not post
+        (only when it is ``considering`` them, i.e. evaluating its behaviours)."""
+        for pid in sorted(self.auctions) if considering else ():
             auction = self.auctions[pid]
             if rid != auction.proposal.supervisor:
                 auction.viewed.setdefault(rid, self.tick)

@@ -24,14 +24,16 @@ import math
 import numpy as np
 
 from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
-from robot_core.behaviours.follow_path import FAILURES_KEY
+from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map
+from robot_core.cells import is_mapped, is_occupied
+from robot_core.local_map import LocalMap
 from robot_core.behaviours.wide_area_exploration import straight_move_increment
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.loop_closing import adjust_path, rotation
 from robot_core.loop_params import parse_loop_params
-from robot_core.motion import params_from_text
-from robot_core.planning.clearance import move_is_clear
+from robot_core.motion import MotionParams, params_from_text
+from robot_core.planning.clearance import disc_offsets, move_is_clear
 from robot_core.planning.select import plan_for
 from robot_core.planning.simple import max_forward_m, view_distance_m
 from robot_core.wire import pose_of
@@ -44,6 +46,10 @@ VIEW_LEEWAY_M = 0.06
 MAX_ITERATIONS = 150
 ROTATIONS_PER_FORWARD = 0.5
 MIN_GAIN = 1e-6
+MIN_TRAIL_SCANS = 40
+"""A loop is worth closing only after this many scans since the last known pose."""
+MIN_PROGRESS_M = 0.05
+"""A leg of FOLLOW_PATH must bring the robot this much nearer the supervisor, or it searches."""
 
 
 def trail_of(request: ProfitRequest) -> tuple[list[Pose], list[np.ndarray], np.ndarray] | None:
@@ -84,6 +90,38 @@ def correction_cov(request: ProfitRequest, heading_rad: float) -> np.ndarray:
     return sup + rot @ rel @ rot.T
 
 
+def viewing_spot(area: LocalMap, supervisor_m: tuple[float, float], robot_m: tuple[float, float],
+                 motion: MotionParams) -> tuple[float, float] | None:
+    """The known-free place nearest the robot from which the supervisor is within camera range.
+
+    Cells of ``area`` between the camera's near and far range of the supervisor,
+    with the robot's whole body disc known free; None if the map holds none.
+    """
+    g = area.geometry
+    ix0, iy0 = g.origin_cells(area.index)
+    side = g.local_cells
+    free = is_mapped(area.grid) & ~is_occupied(area.grid)
+    radius = int(math.ceil(motion.body_radius_m / g.cell_m))
+    # A cell is a place to stand when the body's disc around it is all known free.
+    clear = free.copy()
+    for dx, dy in disc_offsets(radius):
+        clear &= np.roll(np.roll(free, -int(dy), axis=0), -int(dx), axis=1)
+    clear[:radius, :] = clear[-radius:, :] = False
+    clear[:, :radius] = clear[:, -radius:] = False
+    ys, xs = np.nonzero(clear)
+    if xs.size == 0:
+        return None
+    x_m = (xs + ix0 + 0.5) * g.cell_m
+    y_m = (ys + iy0 + 0.5) * g.cell_m
+    to_supervisor = np.hypot(x_m - supervisor_m[0], y_m - supervisor_m[1])
+    usable = (to_supervisor >= motion.camera_near_m) & (to_supervisor <= motion.camera_far_m)
+    if not usable.any():
+        return None
+    to_robot = np.hypot(x_m - robot_m[0], y_m - robot_m[1])
+    best = int(np.argmin(np.where(usable, to_robot, np.inf)))
+    return (float(x_m[best]), float(y_m[best]))
+
+
 class CloseLoop(Behaviour):
     name = "CLOSE_LOOP"
     level = "high"
@@ -92,6 +130,8 @@ class CloseLoop(Behaviour):
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         if not request.supervisor or not request.supervisor_ready or request.supervisor_pose is None:
             return ProfitReply(behaviour=self.name, utility=0.0)
+        if request.trail_poses is None or len(request.trail_poses) < MIN_TRAIL_SCANS:
+            return ProfitReply(behaviour=self.name, utility=0.0)  # explore first (5.2.2: n local maps)
         motion = params_from_text(request.robot_toml)
         economy = request.economy
         cell_m = request.geometry[4]
@@ -147,13 +187,12 @@ class CloseLoop(Behaviour):
             failures = ctx.memory.get(FAILURES_KEY, 0)
             if entry.data.get("legs", 0) and failures > entry.data.get("failures_at_leg", failures):
                 return self._search(entry, target, "no path to the supervisor")
-            if entry.data.get("legs", 0) >= 4:
-                return self._search(entry, target, "still far from the supervisor")
+            if distance > entry.data.get("distance_at_leg", math.inf) - MIN_PROGRESS_M:
+                return self._search(entry, target, "no nearer to the supervisor")
             entry.data["legs"] = entry.data.get("legs", 0) + 1
             entry.data["failures_at_leg"] = failures
-            towards = math.atan2(ctx.pose.y_m - target[1], ctx.pose.x_m - target[0])
-            stand_off = 0.8 * REACH_M
-            goal = (target[0] + stand_off * math.cos(towards), target[1] + stand_off * math.sin(towards))
+            entry.data["distance_at_leg"] = distance
+            goal = viewing_spot(planning_map(ctx), target, (ctx.pose.x_m, ctx.pose.y_m), ctx.motion) or target
             return Check(Outcome.REQUIRE, "drive towards the supervisor", require="FOLLOW_PATH",
                          navigation=NavigationData(target_point=goal, navigation_type="follow_path",
                                                    leeway_m=0.15))
@@ -171,8 +210,11 @@ class CloseLoop(Behaviour):
         if target is None:
             return None
 
+        keep_off_m = 2.2 * ctx.motion.body_radius_m  # the supervisor is not in the map: do not drive into it
+
         def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
-            return move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m)
+            return (math.hypot(end[0] - target[0], end[1] - target[1]) >= keep_off_m
+                    and move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m))
 
         plan = plan_for("accurate", ctx.pose, target, ctx.motion, leeway_m=VIEW_LEEWAY_M, is_clear=is_clear)
         if plan is None or not plan.moves:

@@ -27,7 +27,7 @@ from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, Robo
 from robot_core.cells import is_mapped, is_occupied
 from robot_core.estimation import move_covariance
 from robot_core.economy import map_revenue, profit_data, utility
-from robot_core.geometry import Pose, error_magnitude_cells2, propagate_covariance
+from robot_core.geometry import Pose, error_magnitude_cells2, in_square, propagate_covariance
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
@@ -131,6 +131,8 @@ class LocalAreaExploration(Behaviour):
                 if unmapped[tj, ti] < MIN_NEW_CELLS or (*local.index, ti, tj) in excluded:
                     continue
                 target_m = geometry.target_centre_m(local.index, (ti, tj))
+                if request.region is not None and not in_square(target_m, request.region):
+                    continue  # an explorer in a coalition explores its supervision area (5.2.2)
                 bound = utility_bound(pose, target_m, motion, economy, e0=e0, share=request.revenue_share,
                                       leeway_m=request.view_leeway_m,
                                       view_cells=view_cells_max)

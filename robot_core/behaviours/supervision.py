@@ -26,7 +26,7 @@ import numpy as np
 
 from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
 from robot_core.behaviours.follow_path import FAILURES_KEY
-from robot_core.behaviours.wide_area_exploration import centre_of, straight_move_increment
+from robot_core.behaviours.wide_area_exploration import WideAreaExploration, centre_of, straight_move_increment
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.exploration_stats import parse_exploration_stats
 from robot_core.geometry import error_magnitude_cells2
@@ -131,10 +131,24 @@ def partner_estimate(request: ProfitRequest, centre: tuple[int, int], *, start_c
                            error_cells2=error_sum / cells_sum if cells_sum else 0.0)
 
 
+def partner_cov(cov: np.ndarray, emax: float, cell_m: float) -> np.ndarray:
+    """A partner's covariance: this robot's, grown (isotropically) to half of emax if it is below."""
+    e = error_magnitude_cells2(cov, cell_m=cell_m)
+    target = 0.5 * emax
+    if e >= target:
+        return cov
+    # error magnitude = sqrt(det C) / cell², so adding s·I to an isotropic C scales it to the target.
+    return cov + np.eye(2) * max(target * cell_m * cell_m - math.sqrt(max(np.linalg.det(cov), 0.0)), 0.0)
+
+
 class Supervision(Behaviour):
     name = "SUPERVISION"
     level = "high"
     profit_centric = True
+
+    def profit_request(self, ctx: RobotContext) -> ProfitRequest:
+        """The wide-area grid is what fig. 5.6 needs: the same request WIDE_AREA_EXPLORATION makes."""
+        return dataclasses.replace(WideAreaExploration().profit_request(ctx), behaviour=self.name)
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         if request.wide_mapped is None:
@@ -159,14 +173,18 @@ class Supervision(Behaviour):
                 if e1 > economy.emax:
                     continue
                 evaluated += 1
-                # The partner is assumed to start as accurate as the supervisor is now (same platform).
-                partner = partner_estimate(request, (i, j), start_cov=cov0, supervisor_cov=cov1)
+                # The partner is assumed halfway into its error budget, where independent robots'
+                # data sits on average (table 5.3: avg map error about emax / 2).
+                partner = partner_estimate(request, (i, j), start_cov=partner_cov(cov0, economy.emax, geometry.cell_m),
+                                           supervisor_cov=cov1)
                 if partner.gain <= 0.0:
                     continue
                 standing = partner.moves
                 energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j
                           + (moves + standing) * motion.battery_idle_j)
-                profit = profit_data(gross=INITIAL_SHARE * partner.gain, probability=1.0,
+                # closeLoopProfit: the adjusted data is bought anew once the preliminary revenue is handed
+                # back (5.2.3), and the supervisor's share is of that payment.
+                profit = profit_data(gross=INITIAL_SHARE * partner.revenue, probability=1.0,
                                      delta_error_cells2=e1 - e0, delta_battery=energy / motion.battery_capacity_j,
                                      ticks=moves + standing, economy=economy)
                 value = utility(profit)

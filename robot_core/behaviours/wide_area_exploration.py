@@ -30,7 +30,7 @@ from robot_core.behaviours.local_area_exploration import SESSION_KEY, success_pr
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.estimation import move_covariance
 from robot_core.exploration_stats import parse_exploration_stats
-from robot_core.geometry import error_magnitude_cells2, propagate_covariance
+from robot_core.geometry import error_magnitude_cells2, in_square, propagate_covariance
 from robot_core.local_map import MapGeometry
 from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.route import coarse_route
@@ -150,6 +150,8 @@ class WideAreaExploration(Behaviour):
                 if route is None:
                     continue
                 goal = centre_of(geometry, (i, j))
+                if request.region is not None and not in_square(goal, request.region):
+                    continue  # in a coalition, only areas inside its supervision area (4.2.5, adopt)
                 straight = math.hypot(goal[0] - pose.x_m, goal[1] - pose.y_m)
                 route_m = max(straight, (len(route) - 1) * step_m)
                 forwards = int(math.ceil(route_m / max_forward))

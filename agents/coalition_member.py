@@ -1,0 +1,153 @@
+"""A robot's part in COLLABORATION mode (5.2.2, 5.2.3): its coalition, its trail, its loop closes.
+
+The robot actor owns one of these. Each iteration it reads the committed
+coalitions from the arbiter (``coalitions/view``, which also tells the arbiter
+this robot has seen the open proposals), keeps the trail a loop close adjusts
+(every scan since the last known pose, and the local maps sold meanwhile), and
+closes loops when CLOSE_LOOP sees the supervisor: the pose is corrected from
+the sighting, the correction spread along the trail, the maps redrawn and
+offered again as ``updated``, so the aggregator replaces the preliminary data.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.runtime import keys
+from agents.runtime.bus import Bus, BusError
+from robot_core.geometry import Pose, error_magnitude_cells2
+from robot_core.local_map import LocalMap
+from robot_core.loop_closing import adjust_path, corrected_pose, redraw_local_maps, updated_submission
+from robot_core.loop_params import parse_loop_params
+from schemas.coalition import Coalition, OpenProposals, ViewRequest
+from schemas.mapping import LocalMapSubmission
+from schemas.robot import RobotSighting, RobotState
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrailPoint:
+    scan_id: int
+    pose: Pose
+    cov_xy_m2: np.ndarray
+    cells: int
+
+
+@dataclass
+class LoopClose:
+    """What one loop close did, for the metrics and the recorder."""
+
+    tick: int
+    supervisor: str
+    error_before_cells2: float
+    error_after_cells2: float
+    scans: int
+    maps: int
+
+
+@dataclass
+class CoalitionMember:
+    rid: str
+    robot_toml: str
+    emax: float
+    cell_m: float
+    coalition: Coalition | None = None
+    view: OpenProposals | None = None
+    trail: list[TrailPoint] = field(default_factory=list)
+    trail_maps: list[LocalMap] = field(default_factory=list)
+    """Local maps handed in since the last known pose (each visit its own map)."""
+    seq: int = 0
+    """Counter of this robot's arbiter requests."""
+    bid_on: set[str] = field(default_factory=set)
+    loops: list[LoopClose] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        params = parse_loop_params(self.robot_toml)
+        self.relative_cov_m2 = params.relative_cov_m2
+        self.step_cov_m2 = params.step_cov_m2
+
+    # ------------------------------------------------------------ the arbiter
+
+    async def refresh(self, bus: Bus, *, considering: bool, timeout_s: float) -> None:
+        """Read the committed coalitions; when ``considering``, the view counts as having seen the proposals."""
+        try:
+            self.view = await bus.ask(keys.COALITION_VIEW, ViewRequest(rid=self.rid, considering=considering),
+                                      expected=OpenProposals,
+                                      timeout_s=timeout_s)
+        except BusError as exc:
+            log.debug("%s: no coalition view (%s)", self.rid, exc)
+            return
+        mine = [c for c in self.view.coalitions if c.supervisor == self.rid or self.rid in c.members]
+        self.coalition = mine[0] if mine else None
+
+    def next_seq(self) -> int:
+        self.seq += 1
+        return self.seq
+
+    def supervisor_state(self, team: dict[str, RobotState]) -> RobotState | None:
+        if self.coalition is None or self.coalition.supervisor == self.rid:
+            return None
+        return team.get(self.coalition.supervisor)
+
+    # ------------------------------------------------------------ the trail
+
+    def start_trail(self, scan_id: int, pose: Pose, cov: np.ndarray) -> None:
+        """A known pose: the start, or a loop close. What was before it is settled."""
+        self.trail = [TrailPoint(scan_id, pose, np.array(cov, dtype=np.float64), 0)]
+        self.trail_maps = []
+
+    def add_scan(self, scan_id: int, pose: Pose, cov: np.ndarray, cells: int) -> None:
+        self.trail.append(TrailPoint(scan_id, pose, np.array(cov, dtype=np.float64), int(cells)))
+
+    def handed_in(self, local_map: LocalMap) -> None:
+        self.trail_maps.append(local_map)
+
+    def trail_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        if len(self.trail) < 2:
+            return None
+        poses = np.array([p.pose.as_tuple() for p in self.trail], dtype=np.float64)
+        covs = np.stack([p.cov_xy_m2 for p in self.trail]).astype(np.float64)
+        cells = np.array([p.cells for p in self.trail], dtype=np.int32)
+        return poses, covs, cells
+
+    # ------------------------------------------------------------ closing the loop (5.2.3)
+
+    def close_loop(self, *, tick: int, sighting: RobotSighting, supervisor: RobotState, pose: Pose, cov: np.ndarray,
+                   current: LocalMap, seq: int) -> tuple[Pose, np.ndarray, LocalMap, list[LocalMapSubmission]]:
+        """Correct the pose from the sighting, adjust the trail and redraw its maps.
+
+        Returns the corrected pose and covariance, the redrawn current local map and
+        the updated submissions for the maps already sold (sequence numbers from ``seq``).
+        """
+        relative = Pose(sighting.x_m, sighting.y_m, sighting.theta_rad)
+        sup_pose = Pose(supervisor.pose.x_m, supervisor.pose.y_m, supervisor.pose.theta_rad)
+        new_pose, new_cov = corrected_pose(sup_pose, np.asarray(supervisor.cov_xy_m2), relative,
+                                           self.relative_cov_m2, heading_rad=pose.theta_rad)
+        poses = [p.pose for p in self.trail]
+        covs = [p.cov_xy_m2 for p in self.trail]
+        adjusted = adjust_path(poses, covs, new_pose, new_cov, step_cov_m2=self.step_cov_m2)
+        by_scan = adjusted.by_scan([p.scan_id for p in self.trail], cell_m=self.cell_m)
+        redrawn = redraw_local_maps([*self.trail_maps, current], by_scan, error_scale=self.emax)
+        # The sold maps that changed go back as updated; the current one is not sold yet.
+        inputs = [*self.trail_maps, current]
+        touched = [any(r.scan_id in by_scan for r in m.readings) for m in inputs]
+        for_sale = iter(redrawn.for_sale)
+        updates = []
+        for i, (local, was_touched) in enumerate(zip(inputs, touched)):
+            if not was_touched:
+                continue
+            own = next(for_sale)
+            if i == len(inputs) - 1:
+                continue
+            submission = updated_submission(own, rid=self.rid, seq=seq + len(updates), emax=self.emax)
+            if submission is not None:
+                updates.append(submission)
+        before = error_magnitude_cells2(cov, cell_m=self.cell_m)
+        after = error_magnitude_cells2(new_cov, cell_m=self.cell_m)
+        self.loops.append(LoopClose(tick=tick, supervisor=supervisor.rid, error_before_cells2=before,
+                                    error_after_cells2=after, scans=len(self.trail), maps=len(updates)))
+        return new_pose, new_cov, redrawn.maps[-1], updates

@@ -1,0 +1,145 @@
+"""The robot actor's COLLABORATION mode (5.2.2, 5.2.3, fig. 5.5), as a mixin of RobotActor.
+
+Each iteration the robot reads the committed coalitions from the arbiter and
+follows them (a supervisor pushes SUPERVISION; an explorer that just joined
+re-considers everything), gives its behaviours the coalition, the supervisor's
+reported state, what the camera showed and the trail a loop close adjusts,
+evaluates behaviours as fig. 5.5 does (the independent reserve first, then a
+proposal or a bid), and closes its loop when CLOSE_LOOP saw the supervisor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from typing import TYPE_CHECKING, Any
+
+from agents.runtime import keys
+from drivers.base import Readings
+from robot_core.behaviours.base import RobotContext
+from robot_core.collaboration import RETRY_TICKS, evaluate_collaboration
+from schemas.coalition import LeaveRequest, Proposal
+from schemas.compute import ProfitReply, ProfitRequest
+from schemas.robot import RobotSighting
+
+if TYPE_CHECKING:
+    from agents.robot import RobotActor
+
+log = logging.getLogger(__name__)
+COLLABORATION_BEHAVIOURS = ("SUPERVISION", "CLOSE_LOOP", "RECONNAISSANCE")
+LEAVE_AFTER_IDLE = 5
+"""An explorer with nothing to do in its supervision area for this many iterations leaves the coalition."""
+ERROR_LIMIT_IN_COALITION = 3.0
+"""An explorer keeps going up to this many times emax: closing its loop will take the error back."""
+
+
+class Collaborating:
+    """Methods RobotActor uses in COLLABORATION mode (``self.member`` is set)."""
+
+    async def _coalition_context(self: RobotActor, tick: int, readings: Readings) -> dict[str, Any]:
+        """The RobotContext fields of collaboration, after reading the arbiter."""
+        member = self.member
+        if member is None:
+            return {}
+        # Only a robot about to evaluate its behaviours considers the open proposals (fig. 5.5).
+        await member.refresh(self.bus, considering=self.control.needs_evaluation(),
+                             timeout_s=self.config.ask_timeout_s)
+        if self.proposal is not None:
+            pid, expiry = self.proposal
+            view = member.view
+            still_open = view is not None and any(p.proposal_id == pid for p in view.proposals)
+            if member.coalition is not None or (not still_open and tick > expiry):
+                if member.coalition is None:
+                    self.propose_after = tick + RETRY_TICKS
+                self.proposal = None
+        fields: dict[str, Any] = {"coalition": member.coalition, "sightings": list(readings.sightings),
+                                  "supervisor_state": member.supervisor_state(self.team_states)}
+        arrays = member.trail_arrays()
+        if arrays is not None:
+            fields.update(trail_poses=arrays[0], trail_covs=arrays[1], trail_cells=arrays[2])
+        return fields
+
+    def _follow_coalition(self: RobotActor, ctx: RobotContext) -> None:
+        """A coalition formed or ended since the last iteration: adjust the behaviour stack (5.2.2).
+        The supervisor came into view while CLOSE_LOOP drives or searches: CLOSE_LOOP takes over."""
+        if self.member is None:
+            return
+        if ctx.coalition is not None and any(s.rid == ctx.coalition.supervisor for s in ctx.sightings):
+            self.control.unwind_to(ctx, "CLOSE_LOOP", "the supervisor is in view")
+        current = ctx.coalition.coalition_id if ctx.coalition else None
+        previous = self.memory.get("collaboration.coalition")
+        if current == previous:
+            return
+        self.memory["collaboration.coalition"] = current
+        self.control.reset(ctx, f"coalition {current or 'ended'}")
+        if ctx.role == "supervisor":
+            self.control.push(ctx, "SUPERVISION", f"supervising coalition {current}")
+
+    def _profit_requests(self: RobotActor, ctx: RobotContext) -> list[ProfitRequest]:
+        """Every profit-centric behaviour's request, leaving out those that cannot apply."""
+        requests = self.control.profit_requests(ctx)
+        if self.member is None:
+            return [r for r in requests if r.behaviour not in COLLABORATION_BEHAVIOURS]
+        skip = set()
+        if ctx.role:
+            skip.add("SUPERVISION")
+        if ctx.role != "explorer":
+            skip.add("CLOSE_LOOP")
+        if self.tick < self.propose_after or self.proposal is not None:
+            skip.add("SUPERVISION")
+        return [r for r in requests if r.behaviour not in skip]
+
+    def _choose_collaborating(self: RobotActor, ctx: RobotContext, requests: list[ProfitRequest],
+                              replies: list[ProfitReply]) -> None:
+        """Fig. 5.5: the reserve, then a proposal or a bid; an explorer may leave its coalition."""
+        member = self.member
+        assert member is not None
+        wide = next((r for r in requests if r.behaviour in ("SUPERVISION", "WIDE_AREA_EXPLORATION")), None)
+        may_propose = self.proposal is None and ctx.tick >= self.propose_after
+        evaluation = evaluate_collaboration(
+            role=ctx.role, replies=replies, request=wide, view=member.view, tick=ctx.tick, seq=member.seq + 1,
+            may_propose=may_propose, bid_on=member.bid_on)
+        for request in evaluation.requests:
+            member.seq = max(member.seq, request.seq)
+            if isinstance(request, Proposal):
+                self.proposal = (request.proposal_id, request.expiry_tick)
+                ctx.outbox.append((keys.COALITION_PROPOSE, request))
+            else:
+                member.bid_on.add(request.proposal_id)
+                ctx.outbox.append((keys.COALITION_BID, request))
+        if evaluation.leave and ctx.coalition is not None and self.idle_ticks >= LEAVE_AFTER_IDLE:
+            ctx.outbox.append((keys.COALITION_LEAVE, LeaveRequest(rid=self.id, seq=member.next_seq(),
+                                                                  coalition_id=ctx.coalition.coalition_id)))
+        self.control.choose(ctx, [evaluation.adopt] if evaluation.adopt is not None else [])
+
+    def _may_close_loop(self: RobotActor) -> bool:
+        """An explorer above emax goes on: its loop close will bring the error back."""
+        member = self.member
+        return (member is not None and member.coalition is not None and member.coalition.supervisor != self.id
+                and self.error_cells2 <= ERROR_LIMIT_IN_COALITION * self.config.economy.emax)
+
+    def _close_loop(self: RobotActor, tick: int, supervisor: str, sighting: RobotSighting) -> None:
+        """CLOSE_LOOP saw the supervisor: correct, adjust, redraw and resubmit (5.2.3)."""
+        member = self.member
+        state = self.team_states.get(supervisor)
+        if member is None or state is None or self.local_map is None:
+            return
+        pose, cov, current, updates = member.close_loop(tick=tick, sighting=sighting, supervisor=state,
+                                                        pose=self.pose, cov=self.cov, current=self.local_map,
+                                                        seq=self.seq)
+        for submission in updates:
+            self.unacked[submission.seq] = (-1, submission)
+            self.submitted_fraction[submission.seq] = self.submitted_fraction.get(submission.seq, 0.0)
+        self.seq += len(updates)
+        self.pose, self.cov, self.local_map = pose, cov, current
+        member.start_trail(-1, pose, cov)
+        last = member.loops[-1]
+        log.info("%s tick %d: closed the loop on %s: error %.1f -> %.1f cells^2 over %d scans, %d maps resubmitted",
+                 self.id, tick, supervisor, last.error_before_cells2, last.error_after_cells2, last.scans,
+                 last.maps)
+
+    def _resubmit_plain(self: RobotActor, submission) -> None:
+        """An update the aggregator had nothing to replace with: offer it as new data instead."""
+        plain = dataclasses.replace(submission, seq=self.seq, updated=False)
+        self.unacked[self.seq] = (-1, plain)
+        self.seq += 1
