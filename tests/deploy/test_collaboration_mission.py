@@ -1,0 +1,17 @@
+"""A collaboration mission end to end (5.2.2, 5.2.3): a coalition forms over the arbiter, the
+explorer closes its loop on the standing supervisor, and its adjusted data replaces the preliminary."""
+
+import asyncio
+
+from deploy.mission import MissionConfig, run_mission
+
+
+def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):
+    cfg = MissionConfig(robots=4, steps=200, emax=20.0, seed=0, record=False, workers=0, mode="collaboration",
+                        out=tmp_path)
+    report = asyncio.run(run_mission(cfg)).report
+    assert report["coalitions"]["formed"] >= 1
+    assert report["loop_closes"] >= 1
+    assert report["avg_error_reduction"] > 0.0  # the explorer's error after the close is below its error before
+    assert report["scans_adjusted"] > 0  # updated submissions replaced preliminary data at the aggregator
+    assert report["local_maps_refused"] == 0

@@ -1,0 +1,169 @@
+"""COLLABORATION mode's pure parts (5.2.2, 5.2.3): SUPERVISION's estimate (fig. 5.6), CLOSE_LOOP's
+value, RECONNAISSANCE's search, and fig. 5.5's proposals and bids."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from robot_core.behaviours.close_loop import CloseLoop, viewing_spot
+from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
+from robot_core.behaviours.supervision import Supervision
+from robot_core.cells import encode_cells
+from robot_core.collaboration import bids_for, evaluate_collaboration, proposal_for
+from robot_core.geometry import Pose
+from robot_core.local_map import LocalMap, MapGeometry
+from robot_core.motion import default_robot_file, parse_robot_file
+from schemas.coalition import CoalitionRegion, OpenProposals, Proposal
+from schemas.common import PoseData
+from schemas.compute import Economy, ProfitReply, ProfitRequest
+
+ROBOT_TOML = default_robot_file().read_text()
+MOTION = parse_robot_file(ROBOT_TOML)
+GEOMETRY = MapGeometry()  # 504 cells, 16 x 16 local maps
+ECONOMY = Economy(emax=20.0)
+N = GEOMETRY.maps_per_axis
+CM = 0.01
+
+
+def request(behaviour: str, *, x_m: float = 5.0, y_m: float = 5.0, sigma_m: float = 0.0, **fields) -> ProfitRequest:
+    """A robot at (x, y) in a fresh environment (nothing mapped) with an isotropic error sigma."""
+    wide = dict(wide_mapped=np.zeros((N, N), np.float32), wide_occupied=np.zeros((N, N), np.float32),
+                wide_blocked=np.zeros((N, N), bool))
+    return ProfitRequest(behaviour=behaviour, rid="r1", pose=PoseData(x_m, y_m, 0.0),
+                         cov_xy_m2=np.eye(2) * sigma_m ** 2, battery=1.0,
+                         local_index=GEOMETRY.index_for(x_m, y_m),
+                         local_cells=np.full((84, 84), 127, np.uint8), robot_toml=ROBOT_TOML, economy=ECONOMY,
+                         **{**wide, **fields})
+
+
+def trail(n: int, *, step_m: float = 0.02, sigma_growth_m: float = 0.004) -> dict:
+    """A straight trail of n scans whose error grows along it, 50 new cells each."""
+    poses = np.array([[4.0 + step_m * i, 5.0, 0.0] for i in range(n)])
+    covs = np.array([np.eye(2) * (sigma_growth_m * i) ** 2 for i in range(n)])
+    return dict(trail_poses=poses, trail_covs=covs, trail_cells=np.full(n, 50, np.int32))
+
+
+def explorer_request(n: int, **kw) -> ProfitRequest:
+    return request("CLOSE_LOOP", x_m=4.0 + 0.02 * n, sigma_m=0.004 * n, supervisor="r2",
+                   supervisor_pose=PoseData(4.8, 5.4, 0.0), supervisor_cov_xy_m2=np.eye(2) * 1e-4,
+                   supervisor_ready=True, **{"loop_share": 0.5, **trail(n), **kw})
+
+
+# ------------------------------------------------------------ CLOSE_LOOP (5.2.3)
+
+def test_closing_a_loop_is_worth_more_the_more_error_the_path_carries():
+    short, long = CloseLoop().calculate_profit(explorer_request(60)), CloseLoop().calculate_profit(explorer_request(160))
+    assert 0.0 < short.extra["adjustment_gain"] < long.extra["adjustment_gain"]
+    assert long.utility > 0.0
+    assert long.navigation.target_point == (4.8, 5.4)  # the view is put on the supervisor
+
+
+def test_no_loop_to_close_without_a_supervisor_standing_ready_or_without_a_path():
+    assert CloseLoop().calculate_profit(dataclasses.replace(explorer_request(160), supervisor_ready=False)).utility == 0
+    assert CloseLoop().calculate_profit(dataclasses.replace(explorer_request(160), supervisor="")).utility == 0
+    assert CloseLoop().calculate_profit(explorer_request(10)).utility == 0  # explore first
+
+
+def test_the_share_owed_to_the_supervisor_lowers_the_explorers_utility():
+    mine = CloseLoop().calculate_profit(explorer_request(160, loop_share=0.1)).utility
+    shared = CloseLoop().calculate_profit(explorer_request(160, loop_share=0.9)).utility
+    assert mine > shared > 0.0
+
+
+def test_a_viewing_spot_is_known_free_ground_within_camera_range_of_the_supervisor():
+    free = int(encode_cells(False, 0.0, error_scale=20.0))
+    local = LocalMap.from_base(GEOMETRY, (6, 6), np.full((84, 84), free, np.uint8))
+    ox, oy = GEOMETRY.origin_cells((6, 6))
+    supervisor = ((ox + 42) * GEOMETRY.cell_m, (oy + 42) * GEOMETRY.cell_m)
+    robot = (supervisor[0] + 1.0, supervisor[1])
+    spot = viewing_spot(local, supervisor, robot, MOTION)
+    assert spot is not None
+    distance = math.hypot(spot[0] - supervisor[0], spot[1] - supervisor[1])
+    assert MOTION.camera_near_m <= distance <= MOTION.camera_far_m
+    assert spot[0] > supervisor[0]  # on the robot's side
+    unknown = LocalMap.empty(GEOMETRY, (6, 6))
+    assert viewing_spot(unknown, supervisor, robot, MOTION) is None
+
+
+# ------------------------------------------------------------ RECONNAISSANCE (5.2.3)
+
+def test_reconnaissance_searches_circles_a_camera_range_apart_starting_nearest_the_robot():
+    centre, start = (5.0, 5.0), (6.0, 5.0)
+    points = search_points(centre, start, MOTION)
+    radii = sorted({round(math.hypot(x - centre[0], y - centre[1]), 6) for x, y in points})
+    assert radii == [round(MOTION.camera_far_m, 6), round(2 * MOTION.camera_far_m, 6)]
+    assert points[0] == min(points[:3], key=lambda p: math.hypot(p[0] - start[0], p[1] - start[1]))
+    gaps = [math.dist(a, b) for a, b in zip(points, points[1:]) if
+            round(math.dist(a, centre), 6) == round(math.dist(b, centre), 6)]
+    assert max(gaps) <= 2 * MOTION.camera_far_m + 1e-9
+    assert rotations_per_turn(MOTION) * abs(MOTION.rotation_left.delta_orient_rad) >= 2 * math.pi
+
+
+# ------------------------------------------------------------ SUPERVISION (fig. 5.6) and fig. 5.5
+
+def test_supervision_values_an_unexplored_area_around_the_robot():
+    reply = Supervision().calculate_profit(request("SUPERVISION"))
+    assert reply.utility > 0.0
+    assert reply.extra["partner_moves"] > 0 and reply.extra["supervisor_cost"] > 0
+    x, y = reply.navigation.target_point
+    assert math.hypot(x - 5.0, y - 5.0) < 1.5  # an area near the robot, not across the floor
+
+
+def test_supervision_is_worth_nothing_where_everything_is_explored():
+    explored = request("SUPERVISION", wide_mapped=np.ones((N, N), np.float32))
+    assert Supervision().calculate_profit(explored).utility == 0.0
+
+
+def proposal_near(x_m: float, y_m: float, *, seq: int = 1) -> Proposal:
+    return Proposal(supervisor="r2", seq=seq, pose=PoseData(x_m, y_m, 0.0), cov_xy_m2=np.eye(2) * 1e-4,
+                    error_cells2=0.25, region=CoalitionRegion(centre_x_m=x_m, centre_y_m=y_m), expiry_tick=10,
+                    supervisor_cost=40.0)
+
+
+def test_robots_bid_on_proposals_whose_area_they_are_in_and_only_once():
+    view = OpenProposals(tick=2, proposals=[proposal_near(5.3, 5.3, seq=1), proposal_near(1.0, 9.0, seq=2)],
+                         coalitions=[])
+    worried = request("WIDE_AREA_EXPLORATION", sigma_m=0.06)
+    bids = bids_for(worried, view, reserve_utility=0.0, seq=7, already=set())
+    assert [b.proposal_id for b in bids] == ["r2:1"]
+    assert 0.05 <= bids[0].value <= 0.95 and bids[0].bidder == "r1" and bids[0].seq == 7
+    assert bids_for(worried, view, reserve_utility=0.0, seq=8, already={"r2:1"}) == []
+
+
+def test_fig_5_5_proposes_when_supervision_beats_the_reserve_and_keeps_the_reserve_meanwhile():
+    wide = request("WIDE_AREA_EXPLORATION")
+    lae = ProfitReply(behaviour="LOCAL_AREA_EXPLORATION", utility=3.0)
+    supervision = Supervision().calculate_profit(request("SUPERVISION"))
+    result = evaluate_collaboration(role="", replies=[lae, supervision], request=wide, view=None, tick=5, seq=1,
+                                    may_propose=True, bid_on=set())
+    assert result.adopt is lae
+    assert len(result.requests) == 1 and isinstance(result.requests[0], Proposal)
+    assert result.requests[0].expiry_tick > 5
+    waiting = evaluate_collaboration(role="", replies=[lae, supervision], request=wide, view=None, tick=5, seq=1,
+                                     may_propose=False, bid_on=set())
+    assert waiting.requests == [] and waiting.adopt is lae
+
+
+def test_an_inaccurate_robot_makes_no_proposal_a_landmark_must_be_accurate():
+    inaccurate = request("SUPERVISION", sigma_m=0.1)
+    reply = ProfitReply(behaviour="SUPERVISION", utility=100.0, extra={"supervisor_cost": 5.0})
+    reply = dataclasses.replace(reply, navigation=dataclasses.replace(reply.navigation, target_point=(5.0, 5.0)))
+    assert proposal_for(inaccurate, reply, seq=1, tick=0) is None
+    assert proposal_for(request("SUPERVISION"), reply, seq=1, tick=0) is not None
+
+
+def test_an_explorer_with_nothing_left_in_its_area_leaves_and_a_supervisor_evaluates_nothing():
+    lae = ProfitReply(behaviour="LOCAL_AREA_EXPLORATION", utility=3.0)
+    assert evaluate_collaboration(role="explorer", replies=[], request=None, view=None, tick=1, seq=1,
+                                  may_propose=True, bid_on=set()).leave
+    stays = evaluate_collaboration(role="explorer", replies=[lae], request=None, view=None, tick=1, seq=1,
+                                   may_propose=True, bid_on=set())
+    assert stays.adopt is lae and not stays.leave
+    supervising = evaluate_collaboration(role="supervisor", replies=[lae], request=None, view=None, tick=1, seq=1,
+                                         may_propose=True, bid_on=set())
+    assert supervising.adopt is None and supervising.requests == []
+
+
