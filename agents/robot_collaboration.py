@@ -17,9 +17,11 @@ from typing import TYPE_CHECKING, Any
 from agents.runtime import keys
 from drivers.base import Readings
 from robot_core.behaviours.base import RobotContext
+from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS
 from robot_core.collaboration import RETRY_TICKS, evaluate_collaboration
 from schemas.coalition import LeaveRequest, Proposal
-from schemas.compute import ProfitReply, ProfitRequest
+from robot_core.geometry import in_square
+from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting
 
 if TYPE_CHECKING:
@@ -27,6 +29,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 COLLABORATION_BEHAVIOURS = ("SUPERVISION", "CLOSE_LOOP", "RECONNAISSANCE")
+MAX_TRAVEL_LEGS = 20
+"""An explorer that cannot reach its supervision area in this many FOLLOW_PATH legs leaves the coalition."""
 LEAVE_AFTER_IDLE = 5
 """An explorer with nothing to do in its supervision area for this many iterations leaves the coalition."""
 ERROR_LIMIT_IN_COALITION = 3.0
@@ -64,13 +68,20 @@ class Collaborating:
         The supervisor came into view while CLOSE_LOOP drives or searches: CLOSE_LOOP takes over."""
         if self.member is None:
             return
-        if ctx.coalition is not None and any(s.rid == ctx.coalition.supervisor for s in ctx.sightings):
-            self.control.unwind_to(ctx, "CLOSE_LOOP", "the supervisor is in view")
+        supervisor = ctx.coalition.supervisor if ctx.role == "explorer" and ctx.coalition else ""
+        seen = [s for s in ctx.sightings if s.rid == supervisor]
+        if seen and not self.control.unwind_to(ctx, "CLOSE_LOOP", "the supervisor is in view"):
+            # A landmark in view is used whenever it shows, once the path since the last one is long
+            # enough to be worth adjusting; CLOSE_LOOP is what goes looking for it.
+            state = ctx.supervisor_state
+            if state is not None and state.is_at_destination and len(self.member.trail) >= MIN_TRAIL_SCANS:
+                ctx.loop_closes.append((supervisor, seen[0]))
         current = ctx.coalition.coalition_id if ctx.coalition else None
         previous = self.memory.get("collaboration.coalition")
         if current == previous:
             return
         self.memory["collaboration.coalition"] = current
+        self.memory["collaboration.travel_legs"] = 0
         self.control.reset(ctx, f"coalition {current or 'ended'}")
         if ctx.role == "supervisor":
             self.control.push(ctx, "SUPERVISION", f"supervising coalition {current}")
@@ -96,9 +107,15 @@ class Collaborating:
         assert member is not None
         wide = next((r for r in requests if r.behaviour in ("SUPERVISION", "WIDE_AREA_EXPLORATION")), None)
         may_propose = self.proposal is None and ctx.tick >= self.propose_after
+        outside = None
+        if ctx.role == "explorer" and ctx.coalition is not None:
+            region = ctx.coalition.region
+            square = (region.centre_x_m, region.centre_y_m, region.side_cells * ctx.local_map.geometry.cell_m)
+            if not in_square((ctx.pose.x_m, ctx.pose.y_m), square):
+                outside = (region.centre_x_m, region.centre_y_m)
         evaluation = evaluate_collaboration(
             role=ctx.role, replies=replies, request=wide, view=member.view, tick=ctx.tick, seq=member.seq + 1,
-            may_propose=may_propose, bid_on=member.bid_on)
+            may_propose=may_propose, bid_on=member.bid_on, outside_region=outside)
         for request in evaluation.requests:
             member.seq = max(member.seq, request.seq)
             if isinstance(request, Proposal):
@@ -108,6 +125,16 @@ class Collaborating:
                 member.bid_on.add(request.proposal_id)
                 ctx.outbox.append((keys.COALITION_BID, request))
         if evaluation.leave and ctx.coalition is not None and self.idle_ticks >= LEAVE_AFTER_IDLE:
+            ctx.outbox.append((keys.COALITION_LEAVE, LeaveRequest(rid=self.id, seq=member.next_seq(),
+                                                                  coalition_id=ctx.coalition.coalition_id)))
+        legs = self.memory.get("collaboration.travel_legs", 0)
+        if evaluation.travel_to is not None and legs < MAX_TRAVEL_LEGS:
+            self.memory["collaboration.travel_legs"] = legs + 1
+            self.control.push(ctx, "FOLLOW_PATH", "to the supervision area",
+                              navigation=NavigationData(target_point=evaluation.travel_to,
+                                                        navigation_type="follow_path", leeway_m=0.5))
+            return
+        if evaluation.travel_to is not None and ctx.coalition is not None:
             ctx.outbox.append((keys.COALITION_LEAVE, LeaveRequest(rid=self.id, seq=member.next_seq(),
                                                                   coalition_id=ctx.coalition.coalition_id)))
         self.control.choose(ctx, [evaluation.adopt] if evaluation.adopt is not None else [])

@@ -63,6 +63,9 @@ MODES = ("independent", "collaboration")
 """INDEPENDENT: no explicit cooperation; COLLABORATION: a Coalition Arbiter clears coalition auctions (5.2.2)."""
 
 
+STARTS = {"scattered": None, "together": 1.5}
+"""Start layouts: how far from the first robot the others may start [m] (None: anywhere)."""
+
 @dataclass
 class MissionConfig:
     """Everything that defines a simulated mission (also the ``[mission]`` table of a TOML file)."""
@@ -92,6 +95,8 @@ class MissionConfig:
     behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
                                    "AVOID_COLLISION")
     """Behaviours every robot has enabled (AVAILABLE always is)."""
+    start: str = "scattered"
+    """Where robots start: 'scattered' over the floor, or 'together' (deployed within 1.5 m of each other)."""
     view_leeway_m: float = 0.15
     """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
     idle_limit: int = 30
@@ -110,6 +115,8 @@ class MissionConfig:
             raise ValueError(f"steps must be at least 1, got {self.steps}")
         if self.workers < 0:
             raise ValueError(f"workers must be 0 or more, got {self.workers}")
+        if self.start not in STARTS:
+            raise ValueError(f"start {self.start!r} is not one of {', '.join(STARTS)}")
         if not 0.0 < self.view_leeway_m <= 1.0:
             raise ValueError(f"view_leeway_m must be in (0, 1] m, got {self.view_leeway_m}")
         if self.emax <= 0:
@@ -275,7 +282,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     collaborating = cfg.mode == "collaboration"
     # Robots see each other (5.2.1) only where it matters: closing loops on a supervisor.
     world_state = WorldState.create(floor, motion, robot_ids, seed=cfg.seed,
-                                    relative_cov_m2=parse_relative_cov(robot_toml) if collaborating else None)
+                                    relative_cov_m2=parse_relative_cov(robot_toml) if collaborating else None,
+                                    together_m=STARTS[cfg.start])
     behaviours = cfg.behaviours + (COLLABORATION_BEHAVIOURS if collaborating else ())
     geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
     cfg.out.mkdir(parents=True, exist_ok=True)

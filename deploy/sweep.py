@@ -36,6 +36,10 @@ COLUMNS = [  # (report key, column title, format)
     ("avg_local_map_explored", "avg local-map area explored", "{:.3f}"),
     ("path_overlap", "path overlap", "{:.3f}"),
     ("iterations", "iterations", "{:.0f}"),
+    ("loop_closes", "loop closes", "{:.1f}"),
+    ("avg_error_reduction", "avg error reduction", "{:.2f}"),
+    ("scan_error_before_adjustment_m", "scan error before adj. [m]", "{:.3f}"),
+    ("scan_error_adjusted_m", "scan error adjusted [m]", "{:.3f}"),
 ]
 
 

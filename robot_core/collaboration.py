@@ -32,6 +32,8 @@ RETRY_TICKS = 25
 MAX_PROPOSER_ERROR = 0.25
 """A robot proposes only while its error is below this fraction of emax: a landmark must be accurate."""
 BID_RANGE = (0.05, 0.95)
+JOIN_REACH = 1.0
+"""Robots bid on supervision areas they are in (a square of this many area sides around the centre)."""
 
 
 @dataclass(frozen=True)
@@ -103,8 +105,9 @@ def bids_for(request: ProfitRequest, view: OpenProposals, *, reserve_utility: fl
         if proposal.supervisor == request.rid or proposal.proposal_id in already or proposal.expiry_tick < view.tick:
             continue
         region = proposal.region
-        if not in_square(here, (region.centre_x_m, region.centre_y_m, region.side_cells * cell_m)):
-            continue  # partners are robots in the supervision area: a landmark is only useful nearby
+        reach = (region.centre_x_m, region.centre_y_m, JOIN_REACH * region.side_cells * cell_m)
+        if not in_square(here, reach):
+            continue  # partners come from around the supervision area: a landmark is only useful nearby
         estimate = join_estimate(request, proposal, seq=seq + len(estimates))
         if estimate is not None and estimate.utility > max(estimate.alone_utility, 0.0):
             estimates.append(estimate)
@@ -123,25 +126,31 @@ class Evaluation:
     requests: list[Proposal | Bid]
     """Proposals and bids to send to the arbiter."""
     leave: bool = False
-    """Leave the current coalition (an explorer whose best option lies outside it, or who has none)."""
+    """Leave the current coalition (an explorer with nothing left to do in its supervision area)."""
+    travel_to: tuple[float, float] | None = None
+    """An explorer outside its supervision area with nothing to do here: drive towards the area."""
 
 
 def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: ProfitRequest | None,
                            view: OpenProposals | None, tick: int, seq: int, may_propose: bool,
-                           bid_on: set[str]) -> Evaluation:
+                           bid_on: set[str], outside_region: tuple[float, float] | None = None) -> Evaluation:
     """evaluateBehaviours in COLLABORATION mode (fig. 5.5).
 
     replies: every profit-centric behaviour's reply this iteration.
     request: a request carrying the wide-area grid (for proposals and bids).
     may_propose: no proposal of this robot is open and its retry time has passed.
     bid_on: proposals this robot has bid on already.
+    outside_region: an explorer outside its supervision area: the area's centre.
     """
     independent = [r for r in replies if r.behaviour != "SUPERVISION" and r.utility > 0.0]
     reserve = max(independent, key=lambda r: r.utility, default=None)
     if role == "supervisor":
         return Evaluation(adopt=None, requests=[])
     if role == "explorer":
-        # Its wide-area targets are limited to the supervision area; with nothing left there, it leaves.
+        # Its targets are limited to the supervision area: from outside it first drives there;
+        # with nothing left to do inside, it leaves.
+        if reserve is None and outside_region is not None:
+            return Evaluation(adopt=None, requests=[], travel_to=outside_region)
         return Evaluation(adopt=reserve, requests=[], leave=reserve is None)
     requests: list[Proposal | Bid] = []
     reserve_utility = reserve.utility if reserve is not None else 0.0

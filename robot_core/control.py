@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from robot_core.behaviours.base import Behaviour, BehaviourRegistry, Outcome, RobotContext, StackEntry, StackOp
 from robot_core.motion import Move
-from schemas.compute import ProfitReply, ProfitRequest
+from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 AVAILABLE = "AVAILABLE"
 
@@ -114,9 +114,13 @@ class BehaviourControl:
             self.stack = [self.stack[0]]
             self._log(ctx, "clear", AVAILABLE, reason)
 
-    def push(self, ctx: RobotContext, name: str, reason: str = "") -> None:
+    def push(self, ctx: RobotContext, name: str, reason: str = "", *, navigation: NavigationData | None = None
+             ) -> None:
         """Adopt ``name`` on top of the stack without evaluation (e.g. SUPERVISION once a coalition formed)."""
-        self.stack.append(self._instances[name].adopt(ctx, None))
+        entry = self._instances[name].adopt(ctx, None)
+        if navigation is not None:
+            entry.navigation = navigation
+        self.stack.append(entry)
         self._log(ctx, "adopt", name, reason)
 
     def unwind_to(self, ctx: RobotContext, name: str, reason: str) -> bool:

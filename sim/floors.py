@@ -341,13 +341,16 @@ def floor_from_spec(spec: str, rng: np.random.Generator) -> Floor:
 
 
 def start_poses(
-    floor: Floor, n: int, rng: np.random.Generator, *, radius_m: float, clearance_m: float = 0.15
+    floor: Floor, n: int, rng: np.random.Generator, *, radius_m: float, clearance_m: float = 0.15,
+    together_m: float | None = None,
 ) -> list[Pose]:
     """``n`` free start poses (cell centres, random headings), pairwise ≥ 2·clearance apart.
 
     Each pose has a disc of ``max(radius_m, clearance_m)`` free of walls.
     Chosen greedily in a seeded random order, so deterministic for a seed;
     raises ValueError when the greedy pick cannot place ``n`` robots.
+    together_m: deploy the robots together, every one within this distance of the first
+    (None: anywhere on the floor).
     """
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
@@ -367,5 +370,8 @@ def start_poses(
         x, y = float(xs[0]), float(ys[0])
         poses.append(Pose(x_m=x, y_m=y, theta_rad=float(rng.uniform(-math.pi, math.pi))))
         keep = (xs - x) ** 2 + (ys - y) ** 2 >= min_gap2
+        if together_m is not None:
+            first = poses[0]
+            keep &= (xs - first.x_m) ** 2 + (ys - first.y_m) ** 2 <= together_m ** 2
         xs, ys = xs[keep], ys[keep]
     return poses

@@ -73,9 +73,10 @@ class WorldState:
 
     @classmethod
     def create(cls, floor: Floor, motion: MotionParams, robot_ids: list[str], *, seed: int,
-               relative_cov_m2: np.ndarray | None = None) -> WorldState:
+               relative_cov_m2: np.ndarray | None = None, together_m: float | None = None) -> WorldState:
         rng = np.random.default_rng([seed, 0x5747])
-        poses = start_poses(floor, len(robot_ids), rng, radius_m=motion.body_radius_m, clearance_m=0.3)
+        poses = start_poses(floor, len(robot_ids), rng, radius_m=motion.body_radius_m, clearance_m=0.3,
+                            together_m=together_m)
         robots = {rid: TrueRobot(pose=pose, rng=np.random.default_rng(robot_seed(seed, rid)), slot=slot,
                                  sight_rng=np.random.default_rng([*robot_seed(seed, rid), 0x5167]))
                   for slot, (rid, pose) in enumerate(zip(sorted(robot_ids), poses))}

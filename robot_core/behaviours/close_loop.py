@@ -25,7 +25,6 @@ import numpy as np
 
 from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
 from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map
-from robot_core.cells import is_mapped, is_occupied
 from robot_core.local_map import LocalMap
 from robot_core.behaviours.wide_area_exploration import straight_move_increment
 from robot_core.economy import map_revenue, profit_data, utility
@@ -33,7 +32,8 @@ from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.loop_closing import adjust_path, rotation
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, params_from_text
-from robot_core.planning.clearance import disc_offsets, move_is_clear
+from robot_core.planning.clearance import move_is_clear
+from robot_core.planning.route import passable_cells, reachable_from
 from robot_core.planning.select import plan_for
 from robot_core.planning.simple import max_forward_m, view_distance_m
 from robot_core.wire import pose_of
@@ -48,6 +48,8 @@ ROTATIONS_PER_FORWARD = 0.5
 MIN_GAIN = 1e-6
 MIN_TRAIL_SCANS = 40
 """A loop is worth closing only after this many scans since the last known pose."""
+MAX_FAILED_LEGS = 3
+"""FOLLOW_PATH may fail this often (the map changed under the plan) before the robot searches instead."""
 MIN_PROGRESS_M = 0.05
 """A leg of FOLLOW_PATH must bring the robot this much nearer the supervisor, or it searches."""
 
@@ -94,20 +96,19 @@ def viewing_spot(area: LocalMap, supervisor_m: tuple[float, float], robot_m: tup
                  motion: MotionParams) -> tuple[float, float] | None:
     """The known-free place nearest the robot from which the supervisor is within camera range.
 
-    Cells of ``area`` between the camera's near and far range of the supervisor,
-    with the robot's whole body disc known free; None if the map holds none.
+    Cells of ``area`` between the camera's near and far range of the supervisor that
+    the robot can drive to over known free ground; None if the map holds none.
     """
     g = area.geometry
     ix0, iy0 = g.origin_cells(area.index)
     side = g.local_cells
-    free = is_mapped(area.grid) & ~is_occupied(area.grid)
-    radius = int(math.ceil(motion.body_radius_m / g.cell_m))
-    # A cell is a place to stand when the body's disc around it is all known free.
-    clear = free.copy()
-    for dx, dy in disc_offsets(radius):
-        clear &= np.roll(np.roll(free, -int(dy), axis=0), -int(dx), axis=1)
-    clear[:radius, :] = clear[-radius:, :] = False
-    clear[:, :radius] = clear[:, -radius:] = False
+    passable = passable_cells(area, radius_m=motion.body_radius_m)
+    rx, ry = g.cell_of(*robot_m)
+    start = (rx - ix0, ry - iy0)
+    if not (0 <= start[0] < side and 0 <= start[1] < side):
+        return None
+    passable[start[1], start[0]] = True
+    clear = reachable_from(passable, start)
     ys, xs = np.nonzero(clear)
     if xs.size == 0:
         return None
@@ -186,8 +187,10 @@ class CloseLoop(Behaviour):
         if distance > REACH_M:
             failures = ctx.memory.get(FAILURES_KEY, 0)
             if entry.data.get("legs", 0) and failures > entry.data.get("failures_at_leg", failures):
-                return self._search(entry, target, "no path to the supervisor")
-            if distance > entry.data.get("distance_at_leg", math.inf) - MIN_PROGRESS_M:
+                entry.data["failed_legs"] = entry.data.get("failed_legs", 0) + 1
+                if entry.data["failed_legs"] >= MAX_FAILED_LEGS:
+                    return self._search(entry, target, "no path to the supervisor")
+            elif distance > entry.data.get("distance_at_leg", math.inf) - MIN_PROGRESS_M:
                 return self._search(entry, target, "no nearer to the supervisor")
             entry.data["legs"] = entry.data.get("legs", 0) + 1
             entry.data["failures_at_leg"] = failures

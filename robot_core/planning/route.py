@@ -60,7 +60,7 @@ def passable_cells(local_map: LocalMap, *, radius_m: float) -> np.ndarray:
     return is_free(grid) & ~near
 
 
-def _reachable(passable: np.ndarray, start: Cell) -> np.ndarray:
+def reachable_from(passable: np.ndarray, start: Cell) -> np.ndarray:
     """Cells connected to start through passable cells.
 
     4-connected flooding: with no corner cutting, 8-connected A* reaches exactly these.
@@ -128,7 +128,7 @@ def plan_local(local_map: LocalMap, start_m: Point, toward_m: Point, *, radius_m
     block_m = step_cells * geometry.cell_m
     centres_x = (ix0 * geometry.cell_m) + (np.arange(coarse.shape[1]) + 0.5) * block_m
     centres_y = (iy0 * geometry.cell_m) + (np.arange(coarse.shape[0]) + 0.5) * block_m
-    reach = _reachable(coarse, start)
+    reach = reachable_from(coarse, start)
     distance = np.hypot(centres_x[None, :] - toward_m[0], centres_y[:, None] - toward_m[1])
     distance = np.where(reach, distance, np.inf)
     flat = int(np.argmin(distance))  # ties: lowest iy, then ix

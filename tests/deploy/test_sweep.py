@@ -14,11 +14,13 @@ import pytest
 
 import deploy
 from deploy import calibrate, sweep
+from deploy.mission import MissionConfig
 from deploy.sweep import COLUMNS, Sweep, load_campaign, markdown
 from robot_core.exploration_stats import parse_exploration_stats
 from robot_core.motion import default_robot_file, parse_robot_file
 
-SHIPPED_CAMPAIGN = Path(deploy.__file__).parent / "campaigns" / "thesis-ch4.toml"
+CAMPAIGNS = Path(deploy.__file__).parent / "campaigns"
+SHIPPED_CAMPAIGN = CAMPAIGNS / "thesis-ch4.toml"
 
 CAMPAIGN = """
 [campaign]
@@ -83,6 +85,16 @@ def test_the_shipped_thesis_campaign_loads_with_at_least_five_seeds_per_sweep():
     for s in sweeps:
         assert len(set(s.seeds)) >= 5, s.name
         assert s.combinations(), s.name
+
+
+def test_the_shipped_collaboration_campaign_compares_both_modes_with_five_seeds():
+    _, defaults, sweeps = load_campaign(CAMPAIGNS / "thesis-ch5.toml")
+    for s in sweeps:
+        assert len(set(s.seeds)) >= 5, s.name
+        modes = {c["mode"] for c in s.combinations()}
+        assert modes == {"independent", "collaboration"}, s.name
+        for combination in s.combinations():  # every mission is a valid configuration
+            MissionConfig(**{**defaults, **s.base, **combination}, out=Path("unused"))
 
 
 # ---------------------------------------------------------------- the results table

@@ -78,7 +78,7 @@ def test_a_viewing_spot_is_known_free_ground_within_camera_range_of_the_supervis
     local = LocalMap.from_base(GEOMETRY, (6, 6), np.full((84, 84), free, np.uint8))
     ox, oy = GEOMETRY.origin_cells((6, 6))
     supervisor = ((ox + 42) * GEOMETRY.cell_m, (oy + 42) * GEOMETRY.cell_m)
-    robot = (supervisor[0] + 1.0, supervisor[1])
+    robot = (supervisor[0] + 0.6, supervisor[1])
     spot = viewing_spot(local, supervisor, robot, MOTION)
     assert spot is not None
     distance = math.hypot(spot[0] - supervisor[0], spot[1] - supervisor[1])
