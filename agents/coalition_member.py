@@ -24,9 +24,11 @@ from robot_core.loop_closing import adjust_path, corrected_pose, redraw_local_ma
 from robot_core.loop_params import parse_loop_params
 from schemas.coalition import Coalition, OpenProposals, ViewRequest
 from schemas.mapping import LocalMapSubmission
-from schemas.robot import RobotSighting, RobotState
+from schemas.robot import LoopCloseReport, RobotSighting, RobotState
 
 log = logging.getLogger(__name__)
+MAX_PATH_POINTS = 200
+"""Points of a loop close's path kept for the recorder."""
 
 
 @dataclass
@@ -35,18 +37,6 @@ class TrailPoint:
     pose: Pose
     cov_xy_m2: np.ndarray
     cells: int
-
-
-@dataclass
-class LoopClose:
-    """What one loop close did, for the metrics and the recorder."""
-
-    tick: int
-    supervisor: str
-    error_before_cells2: float
-    error_after_cells2: float
-    scans: int
-    maps: int
 
 
 @dataclass
@@ -63,7 +53,8 @@ class CoalitionMember:
     seq: int = 0
     """Counter of this robot's arbiter requests."""
     bid_on: set[str] = field(default_factory=set)
-    loops: list[LoopClose] = field(default_factory=list)
+    loops: list[LoopCloseReport] = field(default_factory=list)
+    """What each loop close did, for the metrics and the recorder."""
 
     def __post_init__(self) -> None:
         params = parse_loop_params(self.robot_toml)
@@ -148,6 +139,10 @@ class CoalitionMember:
                 updates.append(submission)
         before = error_magnitude_cells2(cov, cell_m=self.cell_m)
         after = error_magnitude_cells2(new_cov, cell_m=self.cell_m)
-        self.loops.append(LoopClose(tick=tick, supervisor=supervisor.rid, error_before_cells2=before,
-                                    error_after_cells2=after, scans=len(self.trail), maps=len(updates)))
+        every = max(1, len(poses) // MAX_PATH_POINTS)
+        self.loops.append(LoopCloseReport(
+            rid=self.rid, tick=tick, supervisor=supervisor.rid, error_before_cells2=before, error_after_cells2=after,
+            scans=len(self.trail), maps=len(updates),
+            path_before_m=[(p.x_m, p.y_m) for p in poses[::every]],
+            path_after_m=[(p.x_m, p.y_m) for p in adjusted.poses[::every]]))
         return new_pose, new_cov, redrawn.maps[-1], updates

@@ -20,10 +20,13 @@ from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus, BusError
 from schemas.common import Ack, ClockTick, Metrics, PoseData
 from schemas.mapping import MapAreaRequest, MapPatch
-from schemas.robot import FootprintScan, RobotState, TruePose
+from schemas.coalition import CoalitionEvent
+from schemas.robot import FootprintScan, LoopCloseReport, RobotState, TruePose
 from schemas.sim import WorldTruth
 
 log = logging.getLogger(__name__)
+AFTER_TICKS = 2
+"""A loop close's updated maps are committed at the barrier: the map "after" is logged this many ticks later."""
 TARGET_SIZE_M = 0.28
 
 
@@ -44,6 +47,10 @@ class Recorder(Actor):
         self.had_plan: set[str] = set()
         self.last_tick = 0
         self.logged_maps = 0
+        self.estimated: dict[str, tuple[float, float]] = {}
+        self.coalitions: dict[str, CoalitionEvent] = {}
+        self.maps_after: list[tuple[int, str]] = []
+        """(tick, entity): global maps to log once a loop close's updated maps are committed (fig. 5.8)."""
 
     async def on_start(self) -> None:
         try:
@@ -59,9 +66,14 @@ class Recorder(Actor):
             b.subscribe(keys.ALL_FOOTPRINTS, self._scan, expected=FootprintScan)
         b.subscribe(keys.METRICS, self._metrics, expected=Metrics)
         b.subscribe(keys.CLOCK_TICK, self._tick, expected=ClockTick)
+        b.subscribe(keys.COALITION_EVENTS, self._coalition, expected=CoalitionEvent)
+        b.subscribe(keys.ALL_LOOP_CLOSES, self._loop_close, expected=LoopCloseReport)
 
     async def _state(self, _key: str, s: RobotState) -> None:
         r = self.recording
+        self.estimated[s.rid] = (s.pose.x_m, s.pose.y_m)
+        if s.coalition in self.coalitions:
+            self._log_coalition(s.tick, self.coalitions[s.coalition])
         r.log_pose(s.tick, s.rid, kind="estimated", x_m=s.pose.x_m, y_m=s.pose.y_m, theta_rad=s.pose.theta_rad,
                    cov_xy_m2=s.cov_xy_m2)
         r.log_robot_status(s.tick, s.rid, behaviour=s.behaviour, revenue=s.revenue, battery=s.battery,
@@ -95,6 +107,32 @@ class Recorder(Actor):
         world = np.column_stack([pose.x_m + pts[:, 0] * c - pts[:, 1] * s, pose.y_m + pts[:, 0] * s + pts[:, 1] * c])
         self.recording.log_scan(scan.tick, scan.rid, world, scan.occupied)
 
+    async def _coalition(self, _key: str, event: CoalitionEvent) -> None:
+        if event.kind in ("formed", "joined", "left"):
+            self.coalitions[event.coalition_id] = event
+            self._log_coalition(event.tick, event)
+        elif event.kind == "dissolved":
+            self.coalitions.pop(event.coalition_id, None)
+            self.recording.clear_coalition(event.tick, event.coalition_id)
+
+    def _log_coalition(self, tick: int, c: CoalitionEvent) -> None:
+        if c.supervisor not in self.estimated:
+            return
+        self.recording.log_coalition(tick, c.coalition_id, supervisor_m=self.estimated[c.supervisor],
+                                     explorers_m=[self.estimated[m] for m in c.members if m in self.estimated],
+                                     centre_m=(c.region.centre_x_m, c.region.centre_y_m),
+                                     side_m=c.region.side_cells * self.cell_m)
+
+    async def _loop_close(self, _key: str, report: LoopCloseReport) -> None:
+        self.recording.log_loop_close(
+            report.tick, report.rid, before_m=list(report.path_before_m), after_m=list(report.path_after_m),
+            message=f"{report.rid} closed its loop on {report.supervisor}: error {report.error_before_cells2:.1f} -> "
+                    f"{report.error_after_cells2:.1f} cells^2, {report.scans} scans, {report.maps} maps resubmitted")
+        # Fig. 5.8: the global map before the updated maps are committed, and after.
+        n = len(self.maps_after)
+        await self.log_map(report.tick, entity=f"loop_closes/{n}/map_before")
+        self.maps_after.append((report.tick + AFTER_TICKS, f"loop_closes/{n}/map_after"))
+
     async def _metrics(self, _key: str, m: Metrics) -> None:
         tick = int(m.values.get("tick", self.last_tick))
         self.recording.log_metrics(tick, {k: v for k, v in m.values.items() if k != "tick"})
@@ -107,10 +145,13 @@ class Recorder(Actor):
 
     async def _tick(self, _key: str, t: ClockTick) -> None:
         self.last_tick = t.tick
+        for due, entity in [m for m in self.maps_after if m[0] <= t.tick]:
+            self.maps_after.remove((due, entity))
+            await self.log_map(t.tick, entity=entity)
         if self.map_every and t.tick % self.map_every == 0:
             await self.log_map(t.tick)
 
-    async def log_map(self, tick: int) -> None:
+    async def log_map(self, tick: int, *, entity: str = "world/map") -> None:
         side = self.env_cells
         try:
             patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=0, iy0=0, ix1=side, iy1=side),
@@ -118,5 +159,5 @@ class Recorder(Actor):
         except BusError as exc:
             log.info("recorder: no map at tick %d: %s", tick, exc)
             return
-        self.recording.log_map(tick, patch.cells)
+        self.recording.log_map(tick, patch.cells, entity=entity)
         self.logged_maps += 1

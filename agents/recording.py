@@ -193,12 +193,12 @@ class Recording:
         self.set_frame(cell_m=cell_m, height_cells=image.shape[0])
         self._log(None, "world/truth_floor", rr.Image(image, draw_order=-20.0))
 
-    def log_map(self, tick: int, grid: np.ndarray) -> None:
-        """The shared map (agora cell encoding) as an RGB image under ``world/map``."""
+    def log_map(self, tick: int, grid: np.ndarray, *, entity: str = "world/map") -> None:
+        """The shared map (agora cell encoding) as an RGB image under ``world/map`` (or ``entity``)."""
         image = render_map(grid)
         if self._height_cells is not None and image.shape[0] != self._height_cells:
             raise ValueError(f"map has {image.shape[0]} rows, the view frame {self._height_cells}")
-        self._log(tick, "world/map", rr.Image(image, draw_order=-10.0))
+        self._log(tick, entity, rr.Image(image, draw_order=-10.0))
 
     def log_pose(self, tick: int, rid: str, *, kind: Literal["estimated", "true"], x_m: float,
                  y_m: float, theta_rad: float, cov_xy_m2: np.ndarray | None = None) -> None:
@@ -239,6 +239,30 @@ class Recording:
         """The path the robot means to follow (FOLLOW_PATH) under ``robots/{rid}/plan``; empty clears it."""
         strip = rr.LineStrips2D([self._points(points_m)], colors=[robot_colour(rid)], radii=[0.5])
         self._log(tick, f"robots/{rid}/plan", strip if len(points_m) > 1 else rr.Clear(recursive=False))
+
+    def log_coalition(self, tick: int, coalition_id: str, *, supervisor_m: tuple[float, float],
+                      explorers_m: list[tuple[float, float]], centre_m: tuple[float, float], side_m: float) -> None:
+        """A coalition (5.2.2): its supervision area and a link from the supervisor to each explorer."""
+        base = f"coalitions/{coalition_id.replace(':', '_')}"
+        side = side_m / self._frame()[0]
+        self._log(tick, f"{base}/area", rr.Boxes2D(centers=self._points([centre_m]), sizes=[[side, side]],
+                                                  colors=[(255, 200, 0)]))
+        links = [self._points([supervisor_m, e]) for e in explorers_m]
+        self._log(tick, f"{base}/links", rr.LineStrips2D(links, colors=[(255, 200, 0)], radii=[0.6])
+                  if links else rr.Clear(recursive=False))
+
+    def clear_coalition(self, tick: int, coalition_id: str) -> None:
+        self._log(tick, f"coalitions/{coalition_id.replace(':', '_')}", rr.Clear(recursive=True))
+
+    def log_loop_close(self, tick: int, rid: str, *, before_m: list[tuple[float, float]],
+                       after_m: list[tuple[float, float]], message: str) -> None:
+        """A loop close (5.2.3, fig. 5.8): the path as dead-reckoned and as adjusted, and what it did."""
+        base = f"robots/{rid}/loop_close"
+        if len(before_m) > 1:
+            self._log(tick, f"{base}/before", rr.LineStrips2D([self._points(before_m)], colors=[(200, 60, 60)]))
+        if len(after_m) > 1:
+            self._log(tick, f"{base}/after", rr.LineStrips2D([self._points(after_m)], colors=[(60, 200, 60)]))
+        self._log(tick, f"{base}/log", rr.TextLog(message))
 
     def log_robot_status(self, tick: int, rid: str, *, behaviour: str, revenue: float,
                          battery: float, error_cells2: float) -> None:

@@ -247,7 +247,7 @@ class RobotActor(Collaborating, Actor):
         self.idle_ticks = self.idle_ticks + 1 if self.control.needs_evaluation() else 0
         self.at_destination = ctx.at_destination
         if ctx.loop_closes:
-            self._close_loop(tick, *ctx.loop_closes[-1])
+            self._close_loop(ctx, *ctx.loop_closes[-1])
         for event in self.control.events[self._events_logged:]:
             log.debug("%s tick %d: %s %s %s", self.id, event.tick, event.kind, event.behaviour, event.message)
         self._events_logged = len(self.control.events)
@@ -274,7 +274,8 @@ class RobotActor(Collaborating, Actor):
             move = Move.rotate(odometry.direction)
         elif odometry.kind == "forward":
             move = Move.forward(odometry.burst_us)
-        self.pose, self.cov = dead_reckon(self.pose, self.cov, move, readings.compass.theta_rad, self.motion)
+        self.pose, self.cov = dead_reckon(self.pose, self.cov, move, readings.compass.theta_rad, self.motion,
+                                          contact=odometry.contact)
 
     def _integrate(self, readings: Readings) -> None:
         assert self.local_map is not None

@@ -145,12 +145,13 @@ class Collaborating:
         return (member is not None and member.coalition is not None and member.coalition.supervisor != self.id
                 and self.error_cells2 <= ERROR_LIMIT_IN_COALITION * self.config.economy.emax)
 
-    def _close_loop(self: RobotActor, tick: int, supervisor: str, sighting: RobotSighting) -> None:
+    def _close_loop(self: RobotActor, ctx: RobotContext, supervisor: str, sighting: RobotSighting) -> None:
         """CLOSE_LOOP saw the supervisor: correct, adjust, redraw and resubmit (5.2.3)."""
         member = self.member
         state = self.team_states.get(supervisor)
         if member is None or state is None or self.local_map is None:
             return
+        tick = ctx.tick
         pose, cov, current, updates = member.close_loop(tick=tick, sighting=sighting, supervisor=state,
                                                         pose=self.pose, cov=self.cov, current=self.local_map,
                                                         seq=self.seq)
@@ -160,7 +161,12 @@ class Collaborating:
         self.seq += len(updates)
         self.pose, self.cov, self.local_map = pose, cov, current
         member.start_trail(-1, pose, cov)
+        if member.coalition is not None:
+            # Coalitions are short-lived (3.2.1): the loop is closed, both robots are free again.
+            ctx.outbox.append((keys.COALITION_LEAVE, LeaveRequest(
+                rid=self.id, seq=member.next_seq(), coalition_id=member.coalition.coalition_id)))
         last = member.loops[-1]
+        self.bus.publish(keys.robot_loop_close(self.id), last)
         log.info("%s tick %d: closed the loop on %s: error %.1f -> %.1f cells^2 over %d scans, %d maps resubmitted",
                  self.id, tick, supervisor, last.error_before_cells2, last.error_after_cells2, last.scans,
                  last.maps)

@@ -10,6 +10,8 @@ new compass heading.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from robot_core.geometry import Pose, propagate_covariance
@@ -24,12 +26,24 @@ def move_covariance(motion: MotionParams, move: Move) -> np.ndarray:
 
 
 def dead_reckon(pose: Pose, cov_xy_m2: np.ndarray, move: Move | None, compass_rad: float,
-                motion: MotionParams) -> tuple[Pose, np.ndarray]:
-    """The estimate after ``move`` (None: no move) and a new compass reading."""
+                motion: MotionParams, *, contact: bool = False) -> tuple[Pose, np.ndarray]:
+    """The estimate after ``move`` (None: no move) and a new compass reading.
+
+    contact: the bumper fired during a forward move, so the body stopped somewhere
+    along the way: the estimate takes half the move, with the variance of a stop
+    anywhere along it (d²/12 along the heading) on top of the move's own.
+    """
     if move is None:
         return Pose(pose.x_m, pose.y_m, compass_rad), cov_xy_m2
-    believed = motion.expected_pose(pose, move)
-    distance = abs(motion.calibration(move).delta_fwd_m)
+    cal = motion.calibration(move)
+    distance = abs(cal.delta_fwd_m)
     cov = propagate_covariance(cov_xy_m2, distance_m=distance, heading_rad=pose.theta_rad,
                                move_cov=move_covariance(motion, move))
+    if contact and move.kind == "forward":
+        believed = pose.moved(forward_m=0.5 * cal.delta_fwd_m, lateral_m=0.5 * cal.delta_lat_m)
+        c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+        along = np.array([c, s])
+        cov = cov + (distance * distance / 12.0) * np.outer(along, along)
+        return Pose(believed.x_m, believed.y_m, compass_rad), cov
+    believed = motion.expected_pose(pose, move)
     return Pose(believed.x_m, believed.y_m, compass_rad), cov

@@ -67,6 +67,22 @@ class RobotSighting:
 
 @message
 @dataclass(frozen=True)
+class LoopCloseReport:
+    """A robot closed its loop on a supervisor (5.2.3), for the recorder."""
+
+    rid: str = spec("the explorer")
+    tick: int = spec("tick of the loop close", lo=0)
+    supervisor: str = spec("the landmark robot")
+    error_before_cells2: float = spec("error magnitude before [cells^2]", lo=0.0)
+    error_after_cells2: float = spec("error magnitude after [cells^2]", lo=0.0)
+    scans: int = spec("scans adjusted", lo=0)
+    maps: int = spec("local maps resubmitted as updated", lo=0)
+    path_before_m: list[tuple[float, float]] = spec("the path as dead-reckoned [m]", default_factory=list)
+    path_after_m: list[tuple[float, float]] = spec("the path after adjustment [m]", default_factory=list)
+
+
+@message
+@dataclass(frozen=True)
 class CompassReading:
     """A heading from the compass."""
 

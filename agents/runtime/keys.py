@@ -29,7 +29,12 @@ def robot_sensor(rid: str, sensor: str) -> str:
     return f"robots/{rid}/sensors/{sensor}"
 
 
+def robot_loop_close(rid: str) -> str:
+    return f"robots/{rid}/loop_close"
+
+
 ALL_ROBOT_STATES = "robots/*/state"
+ALL_LOOP_CLOSES = "robots/*/loop_close"
 ALL_ROBOT_TRUTHS = "robots/*/truth"
 ALL_FOOTPRINTS = "robots/*/sensors/footprint"
 

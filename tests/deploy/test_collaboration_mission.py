@@ -3,15 +3,21 @@ explorer closes its loop on the standing supervisor, and its adjusted data repla
 
 import asyncio
 
+from agents.recording import read_entity_paths
 from deploy.mission import MissionConfig, run_mission
 
 
 def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):
-    cfg = MissionConfig(robots=4, steps=200, emax=20.0, seed=0, record=False, workers=0, mode="collaboration",
-                        out=tmp_path)
+    cfg = MissionConfig(robots=4, steps=200, emax=20.0, seed=0, record=True, log_scans=False, workers=0,
+                        mode="collaboration", out=tmp_path)
     report = asyncio.run(run_mission(cfg)).report
     assert report["coalitions"]["formed"] >= 1
     assert report["loop_closes"] >= 1
     assert report["avg_error_reduction"] > 0.0  # the explorer's error after the close is below its error before
     assert report["scans_adjusted"] > 0  # updated submissions replaced preliminary data at the aggregator
     assert report["local_maps_refused"] == 0
+    # The recording shows coalitions (areas, supervisor-explorer links) and the loop close (fig. 5.8).
+    paths = read_entity_paths(tmp_path / "recording.rrd")
+    assert any(p.startswith("coalitions/") and p.endswith("/links") for p in paths)
+    assert {"loop_closes/0/map_before", "loop_closes/0/map_after"} <= paths
+    assert any(p.endswith("/loop_close/after") for p in paths)

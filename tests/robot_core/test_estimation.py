@@ -29,3 +29,13 @@ def test_heading_comes_from_the_compass_and_no_move_keeps_the_covariance():
     assert np.array_equal(after, cov)
     rotated, _ = dead_reckon(Pose(0.0, 0.0, 0.0), cov, Move.rotate(1), 0.81, MOTION)
     assert rotated.theta_rad == 0.81
+
+
+def test_a_bumped_forward_move_is_believed_half_done_and_less_certain():
+    start = Pose(0.0, 0.0, 0.0)
+    move = Move.forward(MOTION.max_burst_us)
+    free, free_cov = dead_reckon(start, np.zeros((2, 2)), move, 0.0, MOTION)
+    bumped, bumped_cov = dead_reckon(start, np.zeros((2, 2)), move, 0.0, MOTION, contact=True)
+    assert bumped.x_m == pytest.approx(free.x_m / 2, rel=1e-9)
+    assert bumped_cov[0, 0] > free_cov[0, 0]  # the stop could be anywhere along the move
+    assert bumped_cov[1, 1] == pytest.approx(free_cov[1, 1])
