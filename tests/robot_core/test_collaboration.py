@@ -13,7 +13,6 @@ from robot_core.behaviours.reconnaissance import rotations_per_turn, search_poin
 from robot_core.behaviours.supervision import Supervision
 from robot_core.cells import encode_cells
 from robot_core.collaboration import bids_for, evaluate_collaboration, proposal_for
-from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
 from schemas.coalition import CoalitionRegion, OpenProposals, Proposal
