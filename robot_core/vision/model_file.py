@@ -1,0 +1,100 @@
+"""The obstacle model as a versioned data file (thesis 4.2.3, figs. 4.5 and 4.6).
+
+The thesis's training application generated C source that was compiled into
+the robots; here the same content (lighting-group descriptions, and per group
+the appearances of free floor and of obstacles) is a msgpack data file:
+
+    {"format": "agora-obstacle-model", "version": 1,
+     "grid": {...}, "params": {...}, "info": {...},
+     "arrays": {name: [dtype, shape, raw bytes]}}
+
+A file of another format or an unknown version is refused with a clear error;
+so is one whose arrays do not fit together. ``dumps``/``loads`` are pure; the
+two file helpers only read and write bytes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from robot_core.vision.classifier import ClassifierParams, ObstacleModel
+from robot_core.vision.features import CellGrid
+
+FORMAT = "agora-obstacle-model"
+VERSION = 1
+SUPPORTED_VERSIONS = (1,)
+_ARRAYS = ("image_sigma", "group_descriptions", "group_images", "cell_sigma", "prototypes", "prototype_group",
+           "prototype_class", "prototype_counts")
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used; the message says why."""
+
+
+def dumps(model: ObstacleModel) -> bytes:
+    arrays = {}
+    for name in _ARRAYS:
+        a = np.ascontiguousarray(getattr(model, name))
+        arrays[name] = [a.dtype.str, list(a.shape), a.tobytes()]
+    g, p = model.grid, model.params
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "grid": {"width_px": g.width_px, "height_px": g.height_px, "cell_w_px": g.cell_w_px, "cell_h_px": g.cell_h_px},
+        "params": {"wc": p.wc, "wi": p.wi, "k_nearest": p.k_nearest, "confidence": p.confidence},
+        "info": model.info,
+        "arrays": arrays,
+    }
+    return msgpack.packb(doc, use_bin_type=True)
+
+
+def _array(name: str, entry: Any) -> np.ndarray:
+    try:
+        dtype, shape, raw = entry
+        dt = np.dtype(dtype)
+        if dt.kind not in "fiub":
+            raise ValueError(f"dtype {dtype} is not numeric")
+        return np.frombuffer(raw, dtype=dt).reshape(shape).copy()
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"model array {name!r} is malformed: {exc}") from exc
+
+
+def loads(data: bytes, *, source: str = "model") -> ObstacleModel:
+    try:
+        doc = msgpack.unpackb(data, raw=False)
+    except (msgpack.exceptions.ExtraData, msgpack.exceptions.FormatError, ValueError) as exc:
+        raise ModelFileError(f"{source}: not an obstacle model file ({exc})") from exc
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise ModelFileError(f"{source}: not an obstacle model file (format {doc.get('format') if isinstance(doc, dict) else None!r}, "
+                             f"expected {FORMAT!r})")
+    version = doc.get("version")
+    if version not in SUPPORTED_VERSIONS:
+        raise ModelFileError(f"{source}: obstacle model format version {version!r} is not supported "
+                             f"(this agora reads version {', '.join(map(str, SUPPORTED_VERSIONS))}); "
+                             "retrain it with `agora vision train`")
+    try:
+        grid = CellGrid(**doc["grid"])
+        params = ClassifierParams(**doc["params"])
+        arrays = {name: _array(name, doc["arrays"][name]) for name in _ARRAYS}
+        return ObstacleModel(grid=grid, params=params, info=dict(doc.get("info") or {}), **arrays)
+    except ModelFileError as exc:
+        raise ModelFileError(f"{source}: {exc}") from exc
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{source}: malformed obstacle model: {exc}") from exc
+
+
+def save(model: ObstacleModel, path: str | Path) -> None:
+    Path(path).write_bytes(dumps(model))
+
+
+def load(path: str | Path) -> ObstacleModel:
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f"cannot read obstacle model {path}: {exc.strerror}") from exc
+    return loads(data, source=str(path))
