@@ -145,6 +145,12 @@ class MotionParams:
     """Energy of one forward move (not from the thesis)."""
     battery_idle_j: float
     """Energy of one idle control-loop step (not from the thesis)."""
+    box_length_m: float = 0.12
+    """Length of the robot's marked box body, front to rear, as other robots' cameras see it (5.2.1)."""
+    box_width_m: float = 0.10
+    """Width of the marked box body, side to side (5.2.1)."""
+    box_height_m: float = 0.06
+    """Height of the marked box body above the floor (5.2.1)."""
 
     def forward_calibration(self, burst_us: int) -> MoveCalibration:
         """Calibration of a forward move of ``burst_us`` µs: base + per_us·burst (fig. B.2)."""
@@ -268,6 +274,16 @@ def _calibration(table: dict[str, Any], section: str) -> MoveCalibration:
     )
 
 
+def _box(table: dict[str, Any]) -> dict[str, float]:
+    """The optional [body] box_*_m keys (robot files older than the camera have none)."""
+    body = _section(table, "body")
+    sizes = {}
+    for key in ("box_length_m", "box_width_m", "box_height_m"):
+        if key in body:
+            sizes[key] = _number(table, "body", key, positive=True)
+    return sizes
+
+
 def _check_covariance(cal: MoveCalibration, what: str) -> None:
     eigenvalues = np.linalg.eigvalsh(cal.cov_fwd_lat_m2)
     if eigenvalues.min() <= 0.0 or cal.var_orient_rad2 < 0.0:
@@ -313,6 +329,7 @@ def parse_robot_file(text: str, *, source: str = "<text>") -> MotionParams:
         battery_rotation_j=_number(table, "battery", "rotation_j"),
         battery_forward_j=_number(table, "battery", "forward_j"),
         battery_idle_j=_number(table, "battery", "idle_j"),
+        **_box(table),
     )
     if params.camera_far_m <= params.camera_near_m:
         raise ValueError("robot file: camera.far_m must be greater than camera.near_m")

@@ -1,0 +1,99 @@
+"""How robots are marked for each other's cameras (thesis 5.2.1, fig. 5.2).
+
+"The problem of detecting robots is somewhat simplified by having distinct
+colours on each robot ... robots are aware of the exact dimension of other
+robots." Every robot is a box of known size (the robot file's ``[body]
+box_*_m``) whose four sides carry three colours: one on the front, one on both
+sides, one on the rear ("Each physical robot has 3 distinct colours"). The
+colours come from one shared palette; robot ``rN`` wears palette entries
+``3(N−1) .. 3(N−1)+2`` (mod the palette size), so every robot knows every other
+robot's colours from its id alone. With 12 colours, up to 4 robots wear
+distinct sets; a fifth repeats the first robot's, and only the broadcast poses
+can tell the two apart.
+
+Face frame: a face's outward normal in the robot frame is +x (front), +y
+(left), −x (rear), −y (right).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot_core.motion import MotionParams
+
+FRONT, LEFT, REAR, RIGHT = 0, 1, 2, 3
+FACE_NAMES = ("front", "left", "rear", "right")
+FACE_COLOUR_SLOT = (0, 1, 2, 1)
+"""Which of a robot's three colours each face wears: front, sides, rear."""
+FACE_NORMAL_RAD = (0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi)
+"""Direction of each face's outward normal in the robot frame [rad]."""
+
+# Saturated, well-separated colours that the floor and obstacle textures (greys,
+# browns, muted paints) do not use. RGB, uint8.
+PALETTE_RGB = np.array([
+    (220, 30, 30),    # red
+    (30, 170, 40),    # green
+    (40, 60, 220),    # blue
+    (235, 215, 20),   # yellow
+    (210, 40, 200),   # magenta
+    (20, 200, 210),   # cyan
+    (245, 130, 10),   # orange
+    (120, 40, 200),   # violet
+    (150, 230, 30),   # lime
+    (250, 120, 170),  # pink
+    (10, 120, 120),   # teal
+    (150, 90, 30),    # brown-orange
+], dtype=np.uint8)
+
+
+@dataclass(frozen=True)
+class RobotBox:
+    """The marked body every robot knows the size of (5.2.1) [m]."""
+
+    length_m: float = 0.12
+    """Front to rear."""
+    width_m: float = 0.10
+    """Side to side."""
+    height_m: float = 0.06
+    """Above the floor."""
+
+    @classmethod
+    def from_motion(cls, params: MotionParams) -> RobotBox:
+        """The box of a robot file's ``[body]`` section."""
+        return cls(length_m=params.box_length_m, width_m=params.box_width_m, height_m=params.box_height_m)
+
+    def half_extent_m(self, face: int) -> tuple[float, float]:
+        """(distance of the face from the centre, half its width) [m]."""
+        if face in (FRONT, REAR):
+            return 0.5 * self.length_m, 0.5 * self.width_m
+        return 0.5 * self.width_m, 0.5 * self.length_m
+
+
+def robot_number(rid: str) -> int:
+    """0 for ``r1``, 1 for ``r2``, ...; other ids hash to a stable number."""
+    match = re.search(r"(\d+)$", rid)
+    if match is not None and int(match.group(1)) >= 1:
+        return int(match.group(1)) - 1
+    return zlib.crc32(rid.encode())
+
+
+def marker_colours(rid: str) -> tuple[int, int, int]:
+    """Palette indices of the robot's three colours (front, sides, rear)."""
+    base = 3 * robot_number(rid)
+    n = len(PALETTE_RGB)
+    return (base % n, (base + 1) % n, (base + 2) % n)
+
+
+def face_colour_index(rid: str, face: int) -> int:
+    """Palette index of the colour on one face of a robot."""
+    return marker_colours(rid)[FACE_COLOUR_SLOT[face]]
+
+
+def faces_of_colour(rid: str, colour_index: int) -> tuple[int, ...]:
+    """The faces of robot ``rid`` that wear a palette colour (empty if none)."""
+    return tuple(face for face in range(4) if face_colour_index(rid, face) == colour_index)
