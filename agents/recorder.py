@@ -3,12 +3,13 @@
 On a ``tick`` timeline it logs the global map as an image (every
 ``map_every`` ticks and at the end), true and estimated poses with covariance
 ellipses, targets, true paths, each robot's behaviour, revenue, battery and
-error, footprint scans and the mission metrics. It only reads the bus; the
+error, footprint scans, camera frames and the mission metrics. It only reads the bus; the
 logging itself is :mod:`agents.recording`.
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 
@@ -20,7 +21,7 @@ from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus, BusError
 from schemas.common import Ack, ClockTick, Metrics, PoseData
 from schemas.mapping import MapAreaRequest, MapPatch
-from schemas.robot import FootprintScan, RobotState, TruePose
+from schemas.robot import CameraFrame, FootprintScan, RobotState, TruePose
 from schemas.sim import WorldTruth
 
 log = logging.getLogger(__name__)
@@ -31,13 +32,17 @@ class Recorder(Actor):
     kind = "recorder"
 
     def __init__(self, bus: Bus, recording: Recording, *, env_cells: int, cell_m: float, map_every: int = 10,
-                 actor_id: str = "recorder", log_scans: bool = True) -> None:
+                 actor_id: str = "recorder", log_scans: bool = True, log_frames: bool = True) -> None:
         super().__init__(bus, actor_id, mailbox_size=4096)
         self.recording = recording
         self.env_cells = env_cells
         self.cell_m = cell_m
         self.map_every = map_every
         self.log_scans = log_scans
+        self.log_frames = log_frames
+        self.frames_logged = 0
+        self.frame_logged = asyncio.Event()
+        """Set whenever a camera frame has been logged (for whoever waits on the recording)."""
         self.paths: dict[str, list[tuple[float, float]]] = {}
         self.had_target: set[str] = set()
         self.true_poses: dict[str, PoseData] = {}
@@ -57,6 +62,8 @@ class Recorder(Actor):
         b.subscribe(keys.ALL_ROBOT_TRUTHS, self._truth, expected=TruePose)
         if self.log_scans:
             b.subscribe(keys.ALL_FOOTPRINTS, self._scan, expected=FootprintScan)
+        if self.log_frames:
+            b.subscribe(keys.robot_sensor("*", "camera"), self._frame, expected=CameraFrame)
         b.subscribe(keys.METRICS, self._metrics, expected=Metrics)
         b.subscribe(keys.CLOCK_TICK, self._tick, expected=ClockTick)
 
@@ -94,6 +101,11 @@ class Recorder(Actor):
         pts = scan.points_robot_m.astype(np.float64)
         world = np.column_stack([pose.x_m + pts[:, 0] * c - pts[:, 1] * s, pose.y_m + pts[:, 0] * s + pts[:, 1] * c])
         self.recording.log_scan(scan.tick, scan.rid, world, scan.occupied)
+
+    async def _frame(self, _key: str, frame: CameraFrame) -> None:
+        self.recording.log_camera(frame.tick, frame.rid, frame.rgb)
+        self.frames_logged += 1
+        self.frame_logged.set()
 
     async def _metrics(self, _key: str, m: Metrics) -> None:
         tick = int(m.values.get("tick", self.last_tick))

@@ -255,9 +255,15 @@ class Recording:
         for name, value in metrics.items():
             self._log(tick, f"metrics/{name}", rr.Scalars(float(value)))
 
-    def log_camera(self, tick: int, rid: str, image: np.ndarray) -> None:
-        """A camera frame (H, W) or (H, W, 3) under ``robots/{rid}/sensors/camera``."""
-        self._log(tick, f"robots/{rid}/sensors/camera", rr.Image(np.asarray(image)))
+    def log_camera(self, tick: int, rid: str, image: np.ndarray, *, jpeg_quality: int | None = 90) -> None:
+        """A camera frame (H, W) or (H, W, 3) under ``robots/{rid}/sensors/camera``.
+
+        Frames are JPEG-compressed (``jpeg_quality``; None logs raw pixels): a
+        176 × 143 frame per robot per tick would otherwise dominate the file.
+        """
+        frame = rr.Image(np.asarray(image))
+        self._log(tick, f"robots/{rid}/sensors/camera",
+                  frame if jpeg_quality is None else frame.compress(jpeg_quality=jpeg_quality))
 
     def log_scan(self, tick: int, rid: str, points_m: np.ndarray, occupied: np.ndarray) -> None:
         """Observed cells (N, 2) [m] under ``robots/{rid}/sensors/footprint``: red occupied, green free."""

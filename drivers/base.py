@@ -9,16 +9,19 @@ from typing import Protocol
 
 from robot_core.geometry import Pose
 from robot_core.motion import Move
-from schemas.robot import CompassReading, FootprintScan, OdometryReading
+from schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading
 
 
 @dataclass(frozen=True)
 class Readings:
     """Everything the sensors report in one iteration."""
 
-    scan: FootprintScan
+    scan: FootprintScan | None
+    """The footprint scan, when the sensor delivers one (the ideal sensor); None with a camera."""
     compass: CompassReading
     odometry: OdometryReading
+    frame: CameraFrame | None = None
+    """The camera frame, when the sensor is a camera: the robot classifies it into a scan (4.2.3)."""
 
 
 class Driver(Protocol):

@@ -1,8 +1,9 @@
 """The simulated driver: asks the world actor over the bus (4.2.1).
 
-It reads exactly what a real driver would (a footprint scan, a compass heading,
-the odometry of the last move with a bumper flag), never the true pose, and
-publishes the readings on ``robots/{rid}/sensors/*`` for the recorder.
+It reads exactly what a real driver would (a footprint scan from the ideal
+sensor or a camera frame, a compass heading, the odometry of the last move with
+a bumper flag), never the true pose, and publishes the readings on
+``robots/{rid}/sensors/*`` for the recorder.
 """
 
 from __future__ import annotations
@@ -37,10 +38,13 @@ class SimDriver:
                                        expected=CaptureReply, timeout_s=self.timeout_s)
         except BusError as exc:
             raise DriverError(f"{self.rid}: capture failed: {exc}") from exc
-        self.bus.publish(keys.robot_sensor(self.rid, "footprint"), reply.scan)
+        if reply.scan is not None:
+            self.bus.publish(keys.robot_sensor(self.rid, "footprint"), reply.scan)
+        if reply.frame is not None:
+            self.bus.publish(keys.robot_sensor(self.rid, "camera"), reply.frame)
         self.bus.publish(keys.robot_sensor(self.rid, "compass"), reply.compass)
         self.bus.publish(keys.robot_sensor(self.rid, "odometry"), reply.odometry)
-        return Readings(scan=reply.scan, compass=reply.compass, odometry=reply.odometry)
+        return Readings(scan=reply.scan, compass=reply.compass, odometry=reply.odometry, frame=reply.frame)
 
     async def act(self, tick: int, move: Move) -> None:
         request = MoveRequest(rid=self.rid, tick=tick, kind=move.kind, direction=move.direction,

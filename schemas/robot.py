@@ -56,6 +56,17 @@ class FootprintScan:
 
 @message
 @dataclass(frozen=True)
+class CameraFrame:
+    """One camera image (4.2.3): what the robot turns into a footprint scan with its classifier."""
+
+    rid: str = spec("robot id")
+    tick: int = spec("tick", lo=0)
+    scan_id: int = spec("unique scan id (the scan made from this frame carries it)", lo=0)
+    rgb: np.ndarray = spec("(H,W,3) image, row 0 at the top", dtype="|u1", shape=(None, None, 3))
+
+
+@message
+@dataclass(frozen=True)
 class CompassReading:
     """A heading from the compass."""
 

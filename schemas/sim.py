@@ -8,7 +8,7 @@ import numpy as np
 
 from schemas.codec import message, spec
 from schemas.common import PoseData
-from schemas.robot import CompassReading, FootprintScan, OdometryReading
+from schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading
 
 
 @message
@@ -55,9 +55,10 @@ class CaptureRequest:
 class CaptureReply:
     """All the driver readings of one iteration."""
 
-    scan: FootprintScan = spec("footprint scan")
+    scan: FootprintScan | None = spec("footprint scan of the ideal sensor; None when the world renders frames")
     compass: CompassReading = spec("compass")
     odometry: OdometryReading = spec("the last move as commanded, and whether it hit something")
+    frame: CameraFrame | None = spec("camera frame, when the world renders them (sensor 'camera')", default=None)
 
 
 @message

@@ -2,13 +2,16 @@
 
 It holds the floor, every robot's true pose and the calibrated motion model.
 Drivers ask it to spawn a robot (initial poses are known), to capture (the
-ideal footprint sensor, a compass reading and the odometry of the last move)
-and to move. In lockstep, a move requested during tick k is staged and executed
+ideal footprint sensor, or with ``sensor="camera"`` a rendered camera frame
+showing the floor and the other robots, plus a compass reading and the odometry
+of the last move) and to move. In lockstep, a move requested during tick k is staged and executed
 at the barrier in robot-id order, so captures during tick k all see the poses
 committed at the end of tick k−1. Running free, moves execute at once.
 
 Noise comes from one generator per robot, seeded from the mission seed and the
-robot id, so it does not depend on the order in which messages arrive.
+robot id, so it does not depend on the order in which messages arrive; camera
+noise from a second one per robot, so a camera run moves exactly like an ideal
+one with the same seed.
 """
 
 from __future__ import annotations
@@ -25,9 +28,13 @@ from agents.runtime.bus import Bus
 from robot_core.geometry import Pose
 from robot_core.motion import MotionParams, Move
 from schemas.common import Ack, CommitRequest, ErrorReply
-from schemas.robot import CompassReading, FootprintScan, OdometryReading, TruePose
+from robot_core.vision.camera import CameraModel
+from robot_core.vision.robot_faces import RobotBox
+from schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading, TruePose
 from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest, WorldTruth
 from robot_core.wire import pose_data
+from sim.appearance import Scene
+from sim.camera import render_frame
 from sim.floors import Floor, start_poses
 from sim.footprint import footprint_reading
 from sim.motion import compass_reading, resolve_contact, sample_move
@@ -36,6 +43,8 @@ log = logging.getLogger(__name__)
 
 
 VISIT_CELL_M = 0.1
+SENSORS = ("ideal", "camera")
+"""What a capture reads: the ideal footprint sensor, or rendered camera frames."""
 
 
 def robot_seed(seed: int, rid: str) -> list[int]:
@@ -48,6 +57,8 @@ class TrueRobot:
     pose: Pose
     rng: np.random.Generator
     slot: int
+    camera_rng: np.random.Generator | None = None
+    """Pixel noise of this robot's camera (sensor 'camera' only)."""
     scans: int = 0
     moves: int = 0
     last_move: Move | None = None
@@ -64,29 +75,53 @@ class WorldState:
     motion: MotionParams
     robots: dict[str, TrueRobot] = field(default_factory=dict)
     scan_poses: dict[int, Pose] = field(default_factory=dict)
+    sensor: str = "ideal"
+    """'ideal' (footprint scans) or 'camera' (rendered frames)."""
+    scene: Scene | None = None
+    """The floor dressed for the camera (sensor 'camera')."""
+    camera: CameraModel | None = None
+    """Every robot's camera (sensor 'camera')."""
 
     @classmethod
-    def create(cls, floor: Floor, motion: MotionParams, robot_ids: list[str], *, seed: int) -> WorldState:
+    def create(cls, floor: Floor, motion: MotionParams, robot_ids: list[str], *, seed: int,
+               sensor: str = "ideal") -> WorldState:
+        if sensor not in SENSORS:
+            raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {sensor!r}")
         rng = np.random.default_rng([seed, 0x5747])
         poses = start_poses(floor, len(robot_ids), rng, radius_m=motion.body_radius_m, clearance_m=0.3)
-        robots = {rid: TrueRobot(pose=pose, rng=np.random.default_rng(robot_seed(seed, rid)), slot=slot)
+        camera = sensor == "camera"
+        robots = {rid: TrueRobot(pose=pose, rng=np.random.default_rng(robot_seed(seed, rid)), slot=slot,
+                                 camera_rng=np.random.default_rng(robot_seed(seed, rid) + [0xCA3]) if camera else None)
                   for slot, (rid, pose) in enumerate(zip(sorted(robot_ids), poses))}
-        return cls(floor=floor, motion=motion, robots=robots)
+        if not camera:
+            return cls(floor=floor, motion=motion, robots=robots)
+        return cls(floor=floor, motion=motion, robots=robots, sensor=sensor,
+                   scene=Scene.create(floor, seed=seed, robot_box=RobotBox.from_motion(motion)),
+                   camera=CameraModel.from_motion(motion))
 
     def capture(self, rid: str, tick: int) -> CaptureReply:
         robot = self.robots[rid]
         m = self.motion
-        points, occupied = footprint_reading(self.floor, robot.pose, near_m=m.camera_near_m,
-                                             far_m=m.camera_far_m, fov_rad=m.camera_fov_rad,
-                                             sample_m=self.floor.cell_m / 2)
         scan_id = (robot.slot << 24) | robot.scans
         robot.scans += 1
         self.scan_poses[scan_id] = robot.pose
+        scan, frame = None, None
+        if self.scene is not None and self.camera is not None and robot.camera_rng is not None:
+            others = {other: r.pose for other, r in self.robots.items() if other != rid}
+            image = render_frame(self.scene, robot.pose, camera=self.camera, tick=tick, rng=robot.camera_rng,
+                                 robots=others)
+            frame = CameraFrame(rid=rid, tick=tick, scan_id=scan_id, rgb=image.rgb)
+        else:
+            points, occupied = footprint_reading(self.floor, robot.pose, near_m=m.camera_near_m,
+                                                 far_m=m.camera_far_m, fov_rad=m.camera_fov_rad,
+                                                 sample_m=self.floor.cell_m / 2)
+            scan = FootprintScan(rid=rid, tick=tick, scan_id=scan_id, points_robot_m=points.astype(np.float32),
+                                 occupied=occupied.astype(bool))
         compass = compass_reading(robot.pose.theta_rad, robot.rng, sigma_rad=m.compass_sigma_rad)
         last = robot.last_move
         return CaptureReply(
-            scan=FootprintScan(rid=rid, tick=tick, scan_id=scan_id, points_robot_m=points.astype(np.float32),
-                               occupied=occupied.astype(bool)),
+            scan=scan,
+            frame=frame,
             compass=CompassReading(rid=rid, tick=tick, theta_rad=compass),
             odometry=OdometryReading(rid=rid, tick=tick, kind=last.kind if last else "none",
                                      direction=last.direction if last else 0,
