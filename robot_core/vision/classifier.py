@@ -14,7 +14,9 @@ Choices where the thesis is vague, stated here:
 
 - sim(ct, o) is the L1 distance normalised per feature (as eq. 4.3) by the
   spread of cell features over ALL the labelled cells of o's image group, so
-  that free and obstacle scores of a group are measured on one scale.
+  that free and obstacle scores of a group are measured on one scale, and
+  weighted per feature by how well the feature separated the classes in that
+  group during training (``training.feature_weights``).
 - sim(it, g) is eq. 4.3 with the image spread of the training set.
 - k defaults to 2 nearest lighting groups.
 
@@ -75,6 +77,8 @@ class ObstacleModel:
     """(G,) training images per group."""
     cell_sigma: np.ndarray
     """(G, 6) cell feature spread per group."""
+    cell_weight: np.ndarray
+    """(G, 6) discriminative weight of each cell feature per group (mean 1)."""
     prototypes: np.ndarray
     """(P, 6) appearances."""
     prototype_group: np.ndarray
@@ -96,6 +100,7 @@ class ObstacleModel:
              f"group_descriptions shape {self.group_descriptions.shape}"),
             (self.group_images.shape == (g,), f"group_images shape {self.group_images.shape}"),
             (self.cell_sigma.shape == (g, N_CELL_FEATURES), f"cell_sigma shape {self.cell_sigma.shape}"),
+            (self.cell_weight.shape == (g, N_CELL_FEATURES), f"cell_weight shape {self.cell_weight.shape}"),
             (self.prototypes.shape == (p, N_CELL_FEATURES), f"prototypes shape {self.prototypes.shape}"),
             (self.prototype_group.shape == (p,) and self.prototype_class.shape == (p,)
              and self.prototype_counts.shape == (p,), "prototype_group/class/counts must have one entry per prototype"),
@@ -103,6 +108,7 @@ class ObstacleModel:
             (bool(np.all((self.prototype_group >= 0) & (self.prototype_group < g))), "prototype_group out of range"),
             (bool(np.all(np.isin(self.prototype_class, (FREE, OBSTACLE)))), "prototype_class must be FREE or OBSTACLE"),
             (bool(np.all(self.image_sigma > 0) and np.all(self.cell_sigma > 0)), "spreads must be positive"),
+            (bool(np.all(self.cell_weight > 0)), "feature weights must be positive"),
         ]
         for ok, what in checks:
             if not ok:
@@ -137,7 +143,8 @@ def from_trained(trained: TrainedModel, *, grid: CellGrid, params: ClassifierPar
         group_descriptions=np.stack([ig.description for ig in trained.groups]).astype(np.float64),
         group_images=np.array([ig.images for ig in trained.groups], dtype=np.int64),
         cell_sigma=np.stack([ig.cell_sigma for ig in trained.groups]).astype(np.float64),
-        prototypes=np.concatenate(protos),
+        cell_weight=np.stack([ig.cell_weight for ig in trained.groups]).astype(np.float64),
+        prototypes=np.concatenate(protos).astype(np.float32),
         prototype_group=np.concatenate(group).astype(np.int64),
         prototype_class=np.concatenate(cls).astype(np.uint8),
         prototype_counts=np.concatenate(counts).astype(np.int64),
@@ -169,7 +176,7 @@ def classify_cells(model: ObstacleModel, cells: np.ndarray, *, params: Classifie
     chosen = np.isin(model.prototype_group, nearest)
     protos = model.prototypes[chosen].astype(np.float32)
     groups = model.prototype_group[chosen]
-    inv_sigma = (1.0 / model.cell_sigma[groups]).astype(np.float32)
+    inv_sigma = (model.cell_weight[groups] / model.cell_sigma[groups]).astype(np.float32)
     # wc * sum_f |c_f - o_f| / sigma_f, accumulated one feature at a time in place
     # (no (N, P, 6) temporary): the cost of a frame is a few (N, P) passes.
     by_feature = np.ascontiguousarray(flat.T)

@@ -27,7 +27,8 @@ from robot_core.vision.features import CellGrid
 FORMAT = "agora-obstacle-model"
 VERSION = 1
 SUPPORTED_VERSIONS = (1,)
-_ARRAYS = ("image_sigma", "group_descriptions", "group_images", "cell_sigma", "prototypes", "prototype_group",
+_ARRAYS = ("image_sigma", "group_descriptions", "group_images", "cell_sigma", "cell_weight", "prototypes",
+           "prototype_group",
            "prototype_class", "prototype_counts")
 
 

@@ -13,7 +13,12 @@
    grouped the same way in the 6-dimensional cell space, normalised by the
    standard deviation of each feature over that class's cells in that image
    group, into the appearances that class takes on.
-3. Quality (table 4.1): for every training image, the distance to its own group
+3. Per image group, a weight per cell feature says how well it tells the
+   classes apart (the thesis: "allow the training system to determine how good
+   each of these features is at distinguishing between objects"): the Fisher
+   ratio |mean_free - mean_obstacle| / (sd_free + sd_obstacle), scaled to a
+   mean of 1 and floored at 0.05 so no feature is ignored outright.
+4. Quality (table 4.1): for every training image, the distance to its own group
    and to the nearest other group, and their ratio.
 
 Choices where the thesis is vague, stated here:
@@ -57,8 +62,14 @@ def spread(points: np.ndarray) -> np.ndarray:
 
 
 def distances(a: np.ndarray, b: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """Eq. 4.3 between every row of a (n, d) and b (m, d): (n, m)."""
-    return (np.abs(a[:, None, :] - b[None, :, :]) / sigma).sum(axis=-1)
+    """Eq. 4.3 between every row of a (n, d) and b (m, d): (n, m), a block of rows at a time."""
+    a = np.asarray(a, dtype=np.float64) / sigma
+    b = np.asarray(b, dtype=np.float64) / sigma
+    out = np.empty((a.shape[0], b.shape[0]))
+    rows = max(1, 2_000_000 // max(1, b.shape[0] * a.shape[1]))
+    for i in range(0, a.shape[0], rows):
+        out[i:i + rows] = np.abs(a[i:i + rows, None, :] - b[None, :, :]).sum(axis=-1)
+    return out
 
 
 def agglomerate(points: np.ndarray, sigma: np.ndarray, *, n_groups: int, k_error: float) -> Groups:
@@ -159,6 +170,8 @@ class ImageGroup:
     error: float
     cell_sigma: np.ndarray
     """(6,) spread of the cell features over this group's cells (both classes), for classification."""
+    cell_weight: np.ndarray
+    """(6,) how well each cell feature separates the classes in this group (mean 1)."""
     free: np.ndarray
     """(n, 6) appearances of free floor."""
     free_counts: np.ndarray
@@ -202,6 +215,20 @@ class TrainedModel:
     params: TrainingParams = field(default_factory=TrainingParams)
 
 
+MIN_FEATURE_WEIGHT = 0.05
+
+
+def feature_weights(free: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
+    """Fisher ratio of each feature between two classes' cells, scaled to mean 1 (ones if a class is missing)."""
+    if free.shape[0] < 2 or obstacle.shape[0] < 2:
+        return np.ones(N_CELL_FEATURES)
+    ratio = np.abs(free.mean(axis=0) - obstacle.mean(axis=0)) / (free.std(axis=0) + obstacle.std(axis=0) + 1e-9)
+    if not ratio.sum() > 0:
+        return np.ones(N_CELL_FEATURES)
+    w = np.maximum(ratio / ratio.mean(), MIN_FEATURE_WEIGHT)
+    return w / w.mean()
+
+
 def _class_groups(cells: np.ndarray, params: TrainingParams, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     if cells.shape[0] == 0:
         return np.zeros((0, N_CELL_FEATURES)), np.zeros(0, dtype=np.int64)
@@ -233,6 +260,7 @@ def train(images: Sequence[TrainingImage], params: TrainingParams | None = None)
         obstacle, obstacle_counts = _class_groups(cells[classes == OBSTACLE], params, rng)
         groups.append(ImageGroup(description=found.means[g], images=int(member.size), error=float(found.errors[g]),
                                  cell_sigma=spread(cells[labelled]) if labelled.any() else np.ones(N_CELL_FEATURES),
+                                 cell_weight=feature_weights(cells[classes == FREE], cells[classes == OBSTACLE]),
                                  free=free, free_counts=free_counts, obstacle=obstacle,
                                  obstacle_counts=obstacle_counts))
     return TrainedModel(image_sigma=image_sigma, groups=groups, quality=grouping_quality(descriptors, found, image_sigma),

@@ -73,3 +73,17 @@ def test_training_is_deterministic_and_refuses_too_little_data():
         np.testing.assert_array_equal(ga.obstacle, gb.obstacle)
     with pytest.raises(ValueError, match="at least 2"):
         train(images[:1])
+
+
+def test_features_that_tell_the_classes_apart_weigh_more():
+    from robot_core.vision.training import feature_weights
+
+    rng = np.random.default_rng(0)
+    free = rng.normal(0.0, 1.0, (200, 6))
+    obstacle = rng.normal(0.0, 1.0, (200, 6))
+    obstacle[:, 2] += 4.0                     # only intensity differs
+    w = feature_weights(free, obstacle)
+    assert w.mean() == pytest.approx(1.0)
+    assert w[2] == w.max() and w[2] > 3 * np.delete(w, 2).max()
+    assert (w > 0).all()                      # no feature is dropped outright
+    assert feature_weights(free, obstacle[:1]).tolist() == [1.0] * 6  # one class missing: no weighting
