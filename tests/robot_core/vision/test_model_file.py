@@ -52,7 +52,7 @@ def test_other_files_and_broken_models_are_refused(model, tmp_path):
         model_file.loads(msgpack.packb({"format": "something-else", "version": 1}))
     doc = _doc(model)
     dtype, shape, raw = doc["arrays"]["prototypes"]
-    doc["arrays"]["prototypes"] = [dtype, [shape[0] - 1, 6], raw[: (shape[0] - 1) * 6 * 8]]
+    doc["arrays"]["prototypes"] = [dtype, [shape[0] - 1, 6], raw[: (shape[0] - 1) * 6 * np.dtype(dtype).itemsize]]
     with pytest.raises(ModelFileError, match="inconsistent obstacle model"):
         model_file.loads(msgpack.packb(doc, use_bin_type=True))
     del doc["arrays"]["cell_sigma"]
