@@ -2,6 +2,8 @@
 
 One iteration:
 1. sense through the driver (footprint scan, compass, odometry of the last move);
+   with a camera, the obstacle classifier turns the frame into that scan (4.2.3)
+   and the robot publishes the cell classes on ``robots/{rid}/sensors/cells``;
 2. model: dead reckoning; when the robot has moved into another local map it
    submits the one it leaves and fetches the new one; it asks the aggregator
    whether its local map is stale (``map/sync``) and re-fetches only then;
@@ -22,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,13 +56,19 @@ from schemas.mapping import (
     WideAreaGrid,
     WideAreaRequest,
 )
-from schemas.robot import RobotState
+from robot_core.vision import model_file
+from robot_core.vision.camera import CameraModel
+from robot_core.vision.to_scan import FrameToScan
+from schemas.robot import CameraFrame, FootprintScan, RobotState
+from schemas.vision import CellClasses
 from robot_core.wire import pose_data
 
 log = logging.getLogger(__name__)
 MAX_DECISIONS_PER_ITERATION = 3
 NAV_MAPS = 9
 """Side of the navigation map FOLLOW_PATH plans over, in local-map grid steps (9 × 28 cells ≈ 5 m)."""
+CLASSIFIED_KEPT = 5000
+"""Frames whose cell classes a robot keeps in memory (camera sensor only)."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +90,8 @@ class RobotConfig:
     estimate_planner: str = "accurate"
     idle_limit: int = 30
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
+    obstacle_model: str = ""
+    """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
 
 
 class RobotActor(Actor):
@@ -118,10 +129,16 @@ class RobotActor(Actor):
         """Local maps this robot sold new data of, with their mapped fraction when last handed in (table 4.4)."""
         self._events_logged = 0
         self.wide_area: WideAreaGrid | None = None
+        self.vision: FrameToScan | None = None
+        self.classified: deque[CellClasses] = deque(maxlen=CLASSIFIED_KEPT)
+        """The latest frames' cell classes, as published (for scoring outside the robot)."""
 
     # ------------------------------------------------------------ lifecycle
 
     async def on_start(self) -> None:
+        if self.config.obstacle_model:
+            self.vision = FrameToScan.create(model_file.load(self.config.obstacle_model),
+                                             CameraModel.from_motion(self.motion))
         pose, env_cells, cell_m = await self.driver.start()
         self.pose = pose
         self.geometry = MapGeometry(env_cells=env_cells, cell_m=cell_m)
@@ -243,9 +260,27 @@ class RobotActor(Actor):
             move = Move.forward(odometry.burst_us)
         self.pose, self.cov = dead_reckon(self.pose, self.cov, move, readings.compass.theta_rad, self.motion)
 
+    def _scan_of_frame(self, frame: CameraFrame) -> FootprintScan:
+        """Camera frame → the same footprint scan the ideal sensor gives, through the classifier (4.2.3)."""
+        if self.vision is None:
+            raise DriverError(f"{self.id}: the driver delivers camera frames but the robot has no obstacle model "
+                              "(RobotConfig.obstacle_model)")
+        classes, points, occupied = self.vision(frame.rgb)
+        cells = CellClasses(rid=self.id, tick=frame.tick, scan_id=frame.scan_id, classes=classes)
+        self.classified.append(cells)
+        scan = FootprintScan(rid=self.id, tick=frame.tick, scan_id=frame.scan_id, points_robot_m=points,
+                             occupied=occupied)
+        self.bus.publish(keys.robot_sensor(self.id, "cells"), cells)
+        self.bus.publish(keys.robot_sensor(self.id, "footprint"), scan)
+        return scan
+
     def _integrate(self, readings: Readings) -> None:
         assert self.local_map is not None
         scan = readings.scan
+        if scan is None:
+            if readings.frame is None:
+                return
+            scan = self._scan_of_frame(readings.frame)
         reading = SensorReading(scan_id=scan.scan_id, pose=self.pose, error_cells2=self.error_cells2,
                                 points_robot_m=scan.points_robot_m, occupied=scan.occupied)
         self.local_map.integrate(reading, error_scale=self.config.economy.emax)

@@ -3,6 +3,7 @@
 - ``agora run``: a whole simulated mission in one process (the embedded default).
 - ``agora agent KIND``: one actor as a daemon with a Zenoh configuration.
 - ``agora router``: a router-mode Zenoh session for a site.
+- ``agora vision``: the obstacle classifier's dataset, training and test application.
 """
 
 from __future__ import annotations
@@ -29,6 +30,13 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--live", action="store_true", default=None, help="serve the Rerun web viewer on localhost")
     p.add_argument("--no-record", dest="record", action="store_false", default=None,
                    help="do not write recording.rrd")
+    p.add_argument("--sensor", choices=["ideal", "camera"],
+                   help="ideal footprint scans (default) or rendered camera frames the robots classify")
+    p.add_argument("--obstacle-model", type=Path,
+                   help="obstacle model for --sensor camera (default: the shipped deploy/models/obstacles.msgpack)")
+    p.add_argument("--vision-training-frames", type=int, metavar="N",
+                   help="--sensor camera: first train a model on N labelled views of this mission's own floor "
+                        "and scene, and use it")
     p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table)")
     p.add_argument("--baseline", type=int, metavar="N",
                    help="also run the same mission with N robots and show both in the summary")
@@ -70,7 +78,13 @@ def _sweep_main():  # noqa: ANN202
     return main
 
 
-PASSTHROUGH = {"calibrate": _calibrate_main, "sweep": _sweep_main}
+def _vision_main():  # noqa: ANN202
+    from deploy.vision import main
+
+    return main
+
+
+PASSTHROUGH = {"calibrate": _calibrate_main, "sweep": _sweep_main, "vision": _vision_main}
 
 
 def _passthrough_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
@@ -87,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     _router_parser(sub)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
+    _passthrough_parser(sub, "vision", "the obstacle classifier: make a labelled dataset, train a model, test it")
     return parser
 
 

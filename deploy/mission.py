@@ -41,6 +41,8 @@ from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
+from deploy.vision import DEFAULT_MODEL, environment_model
+from deploy.vision_metrics import ScoredWorld, score_frames
 from drivers.sim_driver import SimDriver
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
@@ -49,11 +51,12 @@ from robot_core.cells import UNMAPPED
 from robot_core.local_map import MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.planning.select import planner_for
+from robot_core.vision import model_file
 from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
 from sim.floors import floor_from_spec
 from sim.metrics import path_overlap
-from sim.world import WorldActor, WorldState
+from sim.world import SENSORS, WorldActor, WorldState
 
 log = logging.getLogger(__name__)
 MODES = ("independent",)
@@ -93,11 +96,19 @@ class MissionConfig:
     metrics_every: int = 25
     map_every: int = 10
     log_scans: bool = True
+    sensor: str = "ideal"
+    """What the robots sense: "ideal" footprint scans, or "camera" frames they classify (4.2.3)."""
+    obstacle_model: Path = DEFAULT_MODEL
+    """The robots' obstacle model (``agora vision train``), for ``sensor = "camera"``."""
+    vision_training_frames: int = 0
+    """With ``sensor = "camera"``: 0 uses ``obstacle_model``; N > 0 first trains a model on N labelled views of
+    this mission's own floor and scene (as the thesis trained in the robots' environment) and uses that."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         self.behaviours = tuple(self.behaviours)
         self.robot_file = Path(self.robot_file)
+        self.obstacle_model = Path(self.obstacle_model)
         if self.robots < 1:
             raise ValueError(f"robots must be at least 1, got {self.robots}")
         if self.steps < 1:
@@ -116,6 +127,12 @@ class MissionConfig:
             raise ValueError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}")
         if not self.robot_file.exists():
             raise ValueError(f"robot file {self.robot_file} does not exist")
+        if self.sensor not in SENSORS:
+            raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
+        if self.vision_training_frames < 0:
+            raise ValueError(f"vision_training_frames must be 0 or more, got {self.vision_training_frames}")
+        if self.sensor == "camera" and not self.vision_training_frames:
+            model_file.load(self.obstacle_model)  # a clear error now rather than a robot failing later
 
     @property
     def economy(self) -> Economy:
@@ -211,6 +228,27 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
     }
 
 
+def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
+    """The model file the robots load ("" for the ideal sensor), and how it was trained if for this mission."""
+    if cfg.sensor != "camera":
+        return "", {}
+    if not cfg.vision_training_frames:
+        return str(cfg.obstacle_model), {}
+    trained = environment_model(cfg.floor, seed=cfg.seed, frames=cfg.vision_training_frames,
+                                robot_file=cfg.robot_file)
+    path = cfg.out / "obstacles.msgpack"
+    model_file.save(trained.model, path)
+    return str(path), {"frames": cfg.vision_training_frames, "confidence": trained.model.params.confidence,
+                       "held_out": trained.calibration.as_dict() if trained.calibration else {}}
+
+
+def classification_report(world: ScoredWorld, robots: list[RobotActor]) -> dict[str, Any]:
+    """metrics.json's ``classification``: fig. 4.7's counts for the robots' frames, scored against the truth."""
+    outcomes, frames = score_frames(world, [c for r in robots for c in r.classified])
+    return {"frames_scored": frames, "frames_classified": sum(len(r.classified) for r in robots),
+            **outcomes.as_dict()}
+
+
 def _sum_dicts(dicts: Iterable[dict[str, float]]) -> dict[str, float]:
     total: dict[str, float] = {}
     for d in dicts:
@@ -256,9 +294,13 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     robot_toml = cfg.robot_file.read_text(encoding="utf-8")
     motion = parse_robot_file(robot_toml, source=str(cfg.robot_file))
     robot_ids = [f"r{i + 1}" for i in range(cfg.robots)]
-    world_state = WorldState.create(floor, motion, robot_ids, seed=cfg.seed)
+    if cfg.sensor == "camera":
+        world_state: WorldState = ScoredWorld.create(floor, motion, robot_ids, seed=cfg.seed, sensor="camera")
+    else:
+        world_state = WorldState.create(floor, motion, robot_ids, seed=cfg.seed)
     geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
     cfg.out.mkdir(parents=True, exist_ok=True)
+    obstacle_model, vision_training = _obstacle_model(cfg)
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     router = zenoh.open(router_config(endpoint))
     buses: list[Bus] = []
@@ -291,7 +333,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
                                                  lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
                                                  estimate_planner=cfg.estimate_planner or cfg.planner,
-                                                 idle_limit=cfg.idle_limit, behaviours=cfg.behaviours)))
+                                                 idle_limit=cfg.idle_limit, behaviours=cfg.behaviours,
+                                                 obstacle_model=obstacle_model)))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
@@ -305,6 +348,11 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                 final_tick = int(outcome.metrics["tick"])
                 await actor.ask(lambda r=actor: r.finish(final_tick, outcome.metrics), timeout_s=30.0)
         report = build_report(cfg, outcome, robots)
+        if isinstance(world_state, ScoredWorld):
+            report["classification"] = classification_report(world_state, robots)
+            report["classification"]["obstacle_model"] = obstacle_model
+            if vision_training:
+                report["classification"]["environment_training"] = vision_training
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         write_map_png(cfg.out / "map.png", outcome)

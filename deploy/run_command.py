@@ -22,7 +22,8 @@ from deploy.mission import (
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
     overrides = {name: getattr(args, name) for name in
-                 ("robots", "mode", "floor", "seed", "steps", "workers", "emax", "out", "live", "record")}
+                 ("robots", "mode", "floor", "seed", "steps", "workers", "emax", "out", "live", "record",
+                  "sensor", "obstacle_model", "vision_training_frames")}
     if args.config is not None:
         return MissionConfig.from_toml(args.config, **overrides)
     return MissionConfig(**{k: v for k, v in overrides.items() if v is not None})
@@ -59,6 +60,9 @@ SUMMARY_ROWS = [
     ("revenue (all robots)", lambda res, r: f"{sum(r['revenue'].values()):.0f}"),
     ("profit evaluations worker/local", lambda res, r: f"{r['profit_offloaded']}/{r['profit_local']}"),
     ("map sha256", lambda res, r: r["map_sha256"][:16]),
+    ("cells classified: confident correct / incorrect",
+     lambda res, r: f"{r['classification']['confident_correct_of_classified']:.3f} / "
+                    f"{r['classification']['confident_incorrect_of_classified']:.3f}" if "classification" in r else "-"),
     ("wall time [s]", lambda res, r: f"{r['wall_s']:.1f}"),
     ("ticks per second", lambda res, r: f"{r['ticks_per_s']:.1f}"),
 ]
@@ -83,7 +87,7 @@ def run_command(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     progress = ProgressLine(cfg.steps, enabled=not args.quiet)
     print(f"agora run: {cfg.robots} robots, floor {cfg.floor}, seed {cfg.seed}, {cfg.steps} steps, "
-          f"{cfg.workers} workers, emax {cfg.emax:g}", file=sys.stderr)
+          f"{cfg.workers} workers, emax {cfg.emax:g}, sensor {cfg.sensor}", file=sys.stderr)
 
     recording = open_mission_recording(cfg)
     try:

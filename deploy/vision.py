@@ -1,0 +1,499 @@
+"""``agora vision``: the training and test application of the obstacle classifier (thesis 4.2.3).
+
+    agora vision dataset --floor office --frames N --seed S --out DIR
+    agora vision train DIR --out MODEL
+    agora vision test MODEL DIR [--sheet PNG]
+
+A dataset is a folder of frames, each an RGB image ``NAME.png`` (any size the
+model is trained for; the simulator's are 176 x 143) with a labels file
+``NAME.txt`` beside it: one line per row of 9 x 6-pixel image cells, top row
+first, one character per cell, left to right:
+
+    .  free floor                 #  obstacle
+    -  free floor, not confident  +  obstacle, not confident
+    ?  unknown (another robot, nothing seen, not labelled): not learnt, not scored
+
+("not confident": a mixed cell on an edge; the simulator marks a cell so when
+fewer than 80 % of its pixels agree.) A 176 x 143 frame has 23 lines of 19
+characters; the grid drops the 5 spare pixel rows at the top and the 5 spare
+columns 2 left / 3 right. Frames from a real camera need only these two files;
+``agora vision dataset`` also writes ``dataset.json`` recording where each
+simulated frame was taken.
+
+``train`` groups the images by appearance and prints the grouping quality of
+table 4.1; ``test`` prints the six outcomes of fig. 4.7 (confident / not
+confident truth x correct / not classified / incorrect) and writes a contact
+sheet of frames with the classification drawn over them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from robot_core.geometry import Pose
+from robot_core.motion import default_robot_file, parse_robot_file
+from robot_core.vision import model_file
+from robot_core.vision.camera import CameraModel
+from robot_core.vision.classifier import ClassifierParams, ObstacleModel, classify, from_trained
+from robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_features, cell_labels
+from robot_core.vision.training import TrainingImage, TrainingParams, train
+
+DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "obstacles.msgpack"
+"""The model `agora run --sensor camera` uses unless told otherwise."""
+DATASET_FORMAT = "agora-vision-dataset"
+_CHARS = {(FREE, True): ".", (OBSTACLE, True): "#", (FREE, False): "-", (OBSTACLE, False): "+"}
+_PARSE = {".": (FREE, True), "#": (OBSTACLE, True), "-": (FREE, False), "+": (OBSTACLE, False),
+          "?": (UNCLASSIFIED, False)}
+NEAR_OBSTACLE_SHARE = 0.6
+"""Share of simulated frames taken facing a nearby obstacle (the rest from anywhere free)."""
+
+
+# ------------------------------------------------------------------ labels files
+
+
+def labels_text(classes: np.ndarray, confident: np.ndarray) -> str:
+    lines = []
+    for row_c, row_k in zip(classes, confident):
+        lines.append("".join(_CHARS.get((int(c), bool(k)), "?") for c, k in zip(row_c, row_k)))
+    return "\n".join(lines) + "\n"
+
+
+def parse_labels(text: str, grid: CellGrid, *, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """(classes, confident) from a labels file; a clear error naming the line if it is malformed."""
+    lines = [line.rstrip("\r") for line in text.splitlines() if line.strip()]
+    if len(lines) != grid.rows:
+        raise ValueError(f"{source}: {len(lines)} rows of labels, a {grid.width_px} x {grid.height_px} px frame "
+                         f"has {grid.rows}")
+    classes = np.full(grid.shape, UNCLASSIFIED, np.uint8)
+    confident = np.zeros(grid.shape, bool)
+    for r, line in enumerate(lines):
+        if len(line) != grid.cols:
+            raise ValueError(f"{source}: line {r + 1} has {len(line)} cells, expected {grid.cols}")
+        for c, ch in enumerate(line):
+            if ch not in _PARSE:
+                raise ValueError(f"{source}: line {r + 1} column {c + 1}: unknown label {ch!r} "
+                                 f"(use one of {''.join(_PARSE)})")
+            classes[r, c], confident[r, c] = _PARSE[ch]
+    return classes, confident
+
+
+@dataclass(frozen=True)
+class LabelledFrame:
+    name: str
+    rgb: np.ndarray
+    classes: np.ndarray
+    confident: np.ndarray
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"{path}: not a readable image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def read_dataset(folder: Path) -> Iterator[LabelledFrame]:
+    """Every ``NAME.png`` with its ``NAME.txt`` in ``folder``, in name order."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"dataset {folder} is not a folder")
+    images = sorted(folder.glob("*.png"))
+    if not images:
+        raise ValueError(f"dataset {folder} holds no .png frames")
+    for image in images:
+        labels = image.with_suffix(".txt")
+        if not labels.exists():
+            raise ValueError(f"{image}: no labels file {labels.name} beside it")
+        rgb = read_rgb(image)
+        grid = CellGrid(width_px=rgb.shape[1], height_px=rgb.shape[0])
+        classes, confident = parse_labels(labels.read_text(encoding="utf-8"), grid, source=str(labels))
+        yield LabelledFrame(name=image.stem, rgb=rgb, classes=classes, confident=confident)
+
+
+# ------------------------------------------------------------------ simulated frames
+
+
+def sample_view(floor, rng: np.random.Generator, *, radius_m: float, near_obstacle: bool) -> Pose | None:  # noqa: ANN001
+    """A free pose: anywhere, or 0.2-0.5 m from an obstacle and roughly facing it. None if the draw failed."""
+    if near_obstacle:
+        iy, ix = np.nonzero(floor.occupied)
+        k = int(rng.integers(iy.size))
+        ox, oy = (ix[k] + 0.5) * floor.cell_m, (iy[k] + 0.5) * floor.cell_m
+        away = rng.uniform(-math.pi, math.pi)
+        dist = rng.uniform(0.2, 0.5)
+        x, y = ox + dist * math.cos(away), oy + dist * math.sin(away)
+        theta = away + math.pi + rng.normal(0.0, 0.25)
+    else:
+        x, y = rng.uniform(0.0, floor.size_m, 2)
+        theta = rng.uniform(-math.pi, math.pi)
+    if not (0.0 < x < floor.size_m and 0.0 < y < floor.size_m) or not floor.is_free_disc(x, y, radius_m):
+        return None
+    return Pose(float(x), float(y), float(math.atan2(math.sin(theta), math.cos(theta))))
+
+
+def simulated_frames(floor_spec: str, *, frames: int, seed: int, camera: CameraModel, radius_m: float,
+                     max_tick: int = 2000) -> Iterator[tuple[dict, object]]:
+    """(record, sim.camera.Frame) pairs: the floor of ``seed`` (as ``agora run --seed`` builds it), dressed
+    by the scene of that seed, seen from seeded free poses at seeded ticks."""
+    from sim.appearance import Scene
+    from sim.camera import render_frame
+    from sim.floors import floor_from_spec
+
+    floor = floor_from_spec(floor_spec, np.random.default_rng(seed))
+    scene = Scene.create(floor, seed=seed)
+    rng = np.random.default_rng([seed, 0x7615])
+    made = 0
+    while made < frames:
+        pose = sample_view(floor, rng, radius_m=radius_m, near_obstacle=rng.random() < NEAR_OBSTACLE_SHARE)
+        if pose is None:
+            continue
+        tick = int(rng.integers(0, max_tick))
+        frame = render_frame(scene, pose, camera=camera, tick=tick, rng=rng)
+        yield {"floor": floor_spec, "seed": seed, "tick": tick, "pose": [pose.x_m, pose.y_m, pose.theta_rad]}, frame
+        made += 1
+
+
+def truth_of_frame(labels: np.ndarray, grid: CellGrid) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cell truth of a simulated frame: the majority of its pixels' labels (sim.camera LABEL_*)."""
+    from sim.camera import LABEL_FREE, LABEL_OBSTACLE
+
+    return cell_labels(labels, grid, free_label=LABEL_FREE, obstacle_label=LABEL_OBSTACLE)
+
+
+def write_dataset(out: Path, *, floor: str, frames: int, seed: int, robot_file: Path,
+                  progress: Callable[[int, int], None] | None = None) -> int:
+    """Render and label ``frames`` frames into ``out``; returns how many were written."""
+    if frames < 1:
+        raise ValueError(f"--frames must be at least 1, got {frames}")
+    motion = parse_robot_file(Path(robot_file).read_text(encoding="utf-8"), source=str(robot_file))
+    camera = CameraModel.from_motion(motion)
+    grid = CellGrid(width_px=camera.width_px, height_px=camera.height_px)
+    out.mkdir(parents=True, exist_ok=True)
+    records = []
+    for n, (record, frame) in enumerate(simulated_frames(floor, frames=frames, seed=seed, camera=camera,
+                                                        radius_m=motion.body_radius_m)):
+        name = f"{seed:04d}_{n:05d}"
+        cv2.imwrite(str(out / f"{name}.png"), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
+        classes, confident = truth_of_frame(frame.labels, grid)
+        (out / f"{name}.txt").write_text(labels_text(classes, confident), encoding="utf-8")
+        records.append({"name": name, **record})
+        if progress:
+            progress(n + 1, frames)
+    manifest = out / "dataset.json"
+    previous = json.loads(manifest.read_text(encoding="utf-8"))["frames"] if manifest.exists() else []
+    kept = [r for r in previous if r["name"] not in {x["name"] for x in records}]
+    manifest.write_text(json.dumps({"format": DATASET_FORMAT, "version": 1, "width_px": camera.width_px,
+                                    "height_px": camera.height_px, "frames": kept + records}, indent=1) + "\n",
+                        encoding="utf-8")
+    return len(records)
+
+
+# ------------------------------------------------------------------ train and test
+
+
+def train_model(frames: list[LabelledFrame], *, training: TrainingParams, classifier: ClassifierParams,
+                source: str) -> tuple[ObstacleModel, str]:
+    """The model of a labelled dataset and the grouping-quality table (table 4.1)."""
+    if not frames:
+        raise ValueError("no frames to train on")
+    shapes = {f.rgb.shape for f in frames}
+    if len(shapes) > 1:
+        raise ValueError(f"frames of several sizes in one dataset: {sorted(shapes)}")
+    grid = CellGrid(width_px=frames[0].rgb.shape[1], height_px=frames[0].rgb.shape[0])
+    images = [TrainingImage(cells=cell_features(f.rgb, grid),
+                            classes=np.where(f.confident, f.classes, UNCLASSIFIED).astype(np.uint8)) for f in frames]
+    trained = train(images, training)
+    model = from_trained(trained, grid=grid, params=classifier, info={"source": source})
+    return model, trained.quality.table()
+
+
+def scene_keys(folder: Path, frames: list[LabelledFrame]) -> list[str]:
+    """What each frame was taken of: the simulated seed from dataset.json, else the frame itself."""
+    manifest = Path(folder) / "dataset.json"
+    seeds: dict[str, str] = {}
+    if manifest.exists():
+        seeds = {r["name"]: f"{r.get('floor')}/{r.get('seed')}" for r in json.loads(manifest.read_text())["frames"]}
+    return [seeds.get(f.name, f.name) for f in frames]
+
+
+def split_held_out(frames: list[LabelledFrame], keys: list[str], *, every: int = 5
+                   ) -> tuple[list[LabelledFrame], list[LabelledFrame]]:
+    """(train, held out): every ``every``-th scene held out whole (every ``every``-th frame if one scene)."""
+    unique = sorted(set(keys))
+    if len(unique) >= every:
+        held = set(unique[every - 1::every])
+        pick = [k in held for k in keys]
+    else:
+        pick = [(i % every) == every - 1 for i in range(len(frames))]
+    return ([f for f, p in zip(frames, pick) if not p], [f for f, p in zip(frames, pick) if p])
+
+
+def calibrate_confidence(model: ObstacleModel, frames: list[LabelledFrame], *, max_incorrect: float
+                         ) -> tuple[float, Outcomes]:
+    """The smallest margin at which at most ``max_incorrect`` of the classified held-out cells are wrong."""
+    margins, truths = [], []
+    for f in frames:
+        got = classify(model, f.rgb, params=replace(model.params, confidence=0.0))
+        scored = f.classes != UNCLASSIFIED
+        margins.append(got.margin[scored])
+        truths.append(f.classes[scored])
+    m, t = np.concatenate(margins), np.concatenate(truths)
+    if m.size == 0:
+        raise ValueError("the held-out frames have no labelled cells to calibrate the confidence margin on")
+    says_obstacle = m > 0
+    wrong = says_obstacle != (t == OBSTACLE)
+    order = np.argsort(-np.abs(m), kind="stable")
+    wrong_share = np.cumsum(wrong[order]) / np.arange(1, m.size + 1)
+    ok = np.flatnonzero(wrong_share <= max_incorrect)
+    # The most cells classified while the wrong share stays low; the margin is the next |m| below them.
+    n = int(ok.max()) + 1 if ok.size else 1
+    confidence = float(np.abs(m[order[n]])) if n < m.size else 0.0
+    outcomes = Outcomes.empty()
+    calibrated = replace(model, params=replace(model.params, confidence=confidence))
+    for f in frames:
+        outcomes.add(f.classes, f.confident, classify(calibrated, f.rgb).classes)
+    return confidence, outcomes
+
+
+@dataclass(frozen=True)
+class Trained:
+    model: ObstacleModel
+    quality: str
+    """Table 4.1 for the training images."""
+    calibration: Outcomes | None
+    """Fig. 4.7 on the held-out frames the confidence margin was calibrated on (None: margin given)."""
+    held_out: int
+
+
+def train_calibrated(frames: list[LabelledFrame], keys: list[str], *, training: TrainingParams,
+                     classifier: ClassifierParams, max_incorrect: float | None, source: str,
+                     announce: Callable[[str], None] = lambda _text: None) -> Trained:
+    """Train; with ``max_incorrect``, hold out every 5th scene and calibrate the confidence margin on it."""
+    held_out: list[LabelledFrame] = []
+    if max_incorrect is not None:
+        frames, held_out = split_held_out(frames, keys)
+        if not frames or not held_out:
+            raise ValueError("calibrating the confidence margin needs at least 5 frames (some are held out)")
+    announce(f"training on {len(frames)} frames" + (f", {len(held_out)} held out to calibrate the confidence "
+                                                    "margin" if held_out else ""))
+    model, quality = train_model(frames, training=training, classifier=classifier, source=source)
+    if max_incorrect is None:
+        return Trained(model=model, quality=quality, calibration=None, held_out=0)
+    confidence, outcomes = calibrate_confidence(model, held_out, max_incorrect=max_incorrect)
+    model = replace(model, params=replace(model.params, confidence=confidence),
+                    info={**model.info, "calibrated_on_frames": len(held_out), "calibration": outcomes.as_dict()})
+    return Trained(model=model, quality=quality, calibration=outcomes, held_out=len(held_out))
+
+
+ENVIRONMENT_TRAINING = TrainingParams(n_image_groups=24)
+"""Training of a model for one environment (``agora run --vision-training-frames``)."""
+
+
+def environment_model(floor: str, *, seed: int, frames: int, robot_file: Path, max_incorrect: float = 0.015
+                      ) -> Trained:
+    """A model trained on ``frames`` labelled views of one mission's own floor and scene (seed), taken from
+    seeded poses of their own (not the robots'), as the thesis trained on images of the environment its
+    robots were to explore (4.2.3)."""
+    motion = parse_robot_file(Path(robot_file).read_text(encoding="utf-8"), source=str(robot_file))
+    camera = CameraModel.from_motion(motion)
+    grid = CellGrid(width_px=camera.width_px, height_px=camera.height_px)
+    labelled = []
+    for n, (_, frame) in enumerate(simulated_frames(floor, frames=frames, seed=seed, camera=camera,
+                                                    radius_m=motion.body_radius_m)):
+        classes, confident = truth_of_frame(frame.labels, grid)
+        labelled.append(LabelledFrame(name=f"{seed:04d}_{n:05d}", rgb=frame.rgb, classes=classes, confident=confident))
+    return train_calibrated(labelled, [f.name for f in labelled], training=ENVIRONMENT_TRAINING,
+                            classifier=ClassifierParams(confidence=0.0), max_incorrect=max_incorrect,
+                            source=f"environment {floor} seed {seed}")
+
+
+CATEGORIES = [(conf, out) for conf in ("Confident", "Not confident")
+              for out in ("correct", "not classified", "incorrect")]
+
+
+@dataclass
+class Outcomes:
+    """Fig. 4.7's six counts (truth confident or not x correct / not classified / incorrect)."""
+
+    counts: dict[tuple[str, str], int]
+
+    @classmethod
+    def empty(cls) -> Outcomes:
+        return cls(counts={c: 0 for c in CATEGORIES})
+
+    def add(self, truth: np.ndarray, confident: np.ndarray, got: np.ndarray) -> None:
+        scored = truth != UNCLASSIFIED
+        for flag, name in ((True, "Confident"), (False, "Not confident")):
+            sel = scored & (confident == flag)
+            self.counts[(name, "correct")] += int((sel & (got == truth)).sum())
+            self.counts[(name, "not classified")] += int((sel & (got == UNCLASSIFIED)).sum())
+            self.counts[(name, "incorrect")] += int((sel & (got != truth) & (got != UNCLASSIFIED)).sum())
+
+    @property
+    def classified(self) -> int:
+        return sum(v for (_, out), v in self.counts.items() if out != "not classified")
+
+    def share(self, confidence: str, outcome: str) -> float:
+        """A count as a share of the classified cells (what reaches the map)."""
+        return self.counts[(confidence, outcome)] / self.classified if self.classified else 0.0
+
+    def as_dict(self) -> dict[str, float | int]:
+        d: dict[str, float | int] = {f"{c.lower().replace(' ', '_')}_{o.replace(' ', '_')}": v
+                                     for (c, o), v in self.counts.items()}
+        d["classified_cells"] = self.classified
+        d["confident_correct_of_classified"] = self.share("Confident", "correct")
+        d["confident_incorrect_of_classified"] = self.share("Confident", "incorrect")
+        return d
+
+    def table(self) -> str:
+        total = sum(self.counts.values()) or 1
+        lines = [f"{'truth':15s}{'classifier':16s}{'cells':>8s}{'of all':>9s}{'of classified':>15s}"]
+        for (conf, out), v in self.counts.items():
+            of_cls = "" if out == "not classified" else f"{(v / self.classified if self.classified else 0):15.3f}"
+            lines.append(f"{conf:15s}{out:16s}{v:8d}{v / total:9.3f}{of_cls}")
+        return "\n".join(lines)
+
+
+_TINT = {FREE: np.array([40, 200, 60]), OBSTACLE: np.array([230, 40, 40])}
+
+
+def overlay(frame: LabelledFrame, classes: np.ndarray, grid: CellGrid, *, scale: int = 2) -> np.ndarray:
+    """The frame with free cells tinted green, obstacle cells red, wrong cells boxed in yellow."""
+    img = frame.rgb.astype(np.float32).copy()
+    for r in range(grid.rows):
+        for c in range(grid.cols):
+            cls = int(classes[r, c])
+            if cls in _TINT:
+                v, u = grid.v0_px + r * grid.cell_h_px, grid.u0_px + c * grid.cell_w_px
+                block = img[v:v + grid.cell_h_px, u:u + grid.cell_w_px]
+                block[:] = 0.55 * block + 0.45 * _TINT[cls]
+    big = cv2.resize(np.clip(img, 0, 255).astype(np.uint8), None, fx=scale, fy=scale,
+                     interpolation=cv2.INTER_NEAREST)
+    wrong = (frame.classes != UNCLASSIFIED) & (classes != UNCLASSIFIED) & (classes != frame.classes)
+    for r, c in zip(*np.nonzero(wrong)):
+        v, u = grid.v0_px + r * grid.cell_h_px, grid.u0_px + c * grid.cell_w_px
+        cv2.rectangle(big, (u * scale, v * scale), ((u + grid.cell_w_px) * scale - 1, (v + grid.cell_h_px) * scale - 1),
+                      (255, 230, 0), 1)
+    cv2.putText(big, frame.name, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+    return big
+
+
+def contact_sheet(tiles: list[np.ndarray], *, columns: int = 6) -> np.ndarray:
+    h, w = tiles[0].shape[:2]
+    rows = math.ceil(len(tiles) / columns)
+    sheet = np.full((rows * (h + 4), columns * (w + 4), 3), 24, np.uint8)
+    for i, tile in enumerate(tiles):
+        r, c = divmod(i, columns)
+        sheet[r * (h + 4):r * (h + 4) + h, c * (w + 4):c * (w + 4) + w] = tile
+    return sheet
+
+
+def test_model(model: ObstacleModel, frames: Iterator[LabelledFrame], *, sheet_frames: int = 24
+               ) -> tuple[Outcomes, list[np.ndarray]]:
+    outcomes = Outcomes.empty()
+    tiles = []
+    for frame in frames:
+        if frame.rgb.shape[:2] != (model.grid.height_px, model.grid.width_px):
+            raise ValueError(f"frame {frame.name} is {frame.rgb.shape[1]} x {frame.rgb.shape[0]} px, the model "
+                             f"is for {model.grid.width_px} x {model.grid.height_px}")
+        got = classify(model, frame.rgb).classes
+        outcomes.add(frame.classes, frame.confident, got)
+        if len(tiles) < sheet_frames:
+            tiles.append(overlay(frame, got, model.grid))
+    return outcomes, tiles
+
+
+# ------------------------------------------------------------------ command line
+
+
+def _progress_printer(label: str) -> Callable[[int, int], None]:
+    def show(done: int, total: int) -> None:
+        if done == total or done % max(1, total // 10) == 0:
+            print(f"{label}: {done}/{total} frames", file=sys.stderr, flush=True)
+    return show
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="agora vision", description=__doc__.split("\n\n")[0],
+                                     epilog=__doc__.split("\n\n", 2)[2],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="action", required=True)
+    d = sub.add_parser("dataset", help="render labelled frames from the simulator")
+    d.add_argument("--floor", default="office", help="generated floor name or floor image (as agora run --floor)")
+    d.add_argument("--frames", type=int, default=200, help="frames to render")
+    d.add_argument("--seed", type=int, default=0, help="floor, scene and view seed (as agora run --seed)")
+    d.add_argument("--out", type=Path, required=True, help="dataset folder (frames are added to it)")
+    d.add_argument("--robot-file", type=Path, default=default_robot_file(), help="robot file with the [camera]")
+    t = sub.add_parser("train", help="train an obstacle model on a labelled dataset")
+    t.add_argument("dataset", type=Path)
+    t.add_argument("--out", type=Path, required=True, help="model file to write")
+    t.add_argument("--image-groups", type=int, default=TrainingParams.n_image_groups)
+    t.add_argument("--cell-groups", type=int, default=TrainingParams.n_cell_groups)
+    t.add_argument("--k-error", type=float, default=TrainingParams.k_error, help="error coefficient k of eq. 4.4")
+    t.add_argument("--k-nearest", type=int, default=ClassifierParams.k_nearest, help="lighting groups compared")
+    t.add_argument("--confidence", default="auto",
+                   help="margin below which a cell is left unclassified, or 'auto': calibrated on held-out "
+                        "scenes (every 5th seed of a simulated dataset) so that at most --max-incorrect of the "
+                        "cells classified there are wrong")
+    t.add_argument("--max-incorrect", type=float, default=0.015,
+                   help="share of wrong cells among classified held-out cells --confidence auto allows")
+    t.add_argument("--seed", type=int, default=0, help="seed of the cell subsampling")
+    s = sub.add_parser("test", help="test a model on a labelled dataset (fig. 4.7) and draw a contact sheet")
+    s.add_argument("model", type=Path)
+    s.add_argument("dataset", type=Path)
+    s.add_argument("--sheet", type=Path, help="contact sheet PNG (default: DATASET_classified.png beside the dataset)")
+    s.add_argument("--sheet-frames", type=int, default=24)
+    s.add_argument("--confidence", type=float, help="override the model's confidence margin")
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    if args.action == "dataset":
+        n = write_dataset(args.out, floor=args.floor, frames=args.frames, seed=args.seed, robot_file=args.robot_file,
+                          progress=_progress_printer("dataset"))
+        print(f"wrote {n} labelled frames to {args.out}")
+        return 0
+    if args.action == "train":
+        frames = list(read_dataset(args.dataset))
+        auto = str(args.confidence).lower() == "auto"
+        result = train_calibrated(
+            frames, scene_keys(args.dataset, frames), source=args.dataset.name,
+            training=TrainingParams(n_image_groups=args.image_groups, n_cell_groups=args.cell_groups,
+                                    k_error=args.k_error, seed=args.seed),
+            classifier=ClassifierParams(k_nearest=args.k_nearest, confidence=0.0 if auto else float(args.confidence)),
+            max_incorrect=args.max_incorrect if auto else None,
+            announce=lambda text: print(text, file=sys.stderr, flush=True))
+        model = result.model
+        print("grouping of the training images (table 4.1)")
+        print(result.quality)
+        if result.calibration is not None:
+            print(f"confidence margin {model.params.confidence:.3f}, calibrated on {result.held_out} held-out "
+                  "frames (fig. 4.7):")
+            print(result.calibration.table())
+        print(f"{model.n_groups} lighting groups, {int((model.prototype_class == FREE).sum())} free and "
+              f"{int((model.prototype_class == OBSTACLE).sum())} obstacle appearances")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        model_file.save(model, args.out)
+        print(f"wrote {args.out} ({args.out.stat().st_size} bytes)")
+        return 0
+    model = model_file.load(args.model)
+    if args.confidence is not None:
+        model = replace(model, params=replace(model.params, confidence=args.confidence))
+    outcomes, tiles = test_model(model, read_dataset(args.dataset), sheet_frames=args.sheet_frames)
+    print(f"classification of {args.dataset} with {args.model} (fig. 4.7)")
+    print(outcomes.table())
+    sheet = args.sheet or args.dataset.parent / f"{args.dataset.resolve().name}_classified.png"
+    if tiles:
+        cv2.imwrite(str(sheet), cv2.cvtColor(contact_sheet(tiles), cv2.COLOR_RGB2BGR))
+        print(f"wrote {sheet} (green: free, red: obstacle, yellow box: wrong)")
+    return 0
