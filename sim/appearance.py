@@ -87,9 +87,9 @@ class Scene:
         floor_rgb = np.empty((n_regions, 3), np.float32)
         wall_rgb = np.empty((n_regions, 3), np.float32)
         for r in range(n_regions):
-            floor_rgb[r] = _muted(rng, value=(0.35, 0.75), saturation=(0.05, 0.35))
+            floor_rgb[r] = _muted(rng, value=(0.35, 0.75), saturation=(0.05, 0.3))
             wall_rgb[r] = _muted(rng, value=(0.55, 0.9), saturation=(0.0, 0.2))
-        furniture_rgb = np.array([_muted(rng, value=(0.2, 0.6), saturation=(0.2, 0.55))
+        furniture_rgb = np.array([_muted(rng, value=(0.2, 0.6), saturation=(0.15, 0.35))
                                   for _ in range(n_furniture)], np.float32).reshape(-1, 3)
         furniture_height = rng.uniform(*FURNITURE_HEIGHT_M, n_furniture).astype(np.float32)
 

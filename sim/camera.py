@@ -31,7 +31,12 @@ import numpy as np
 
 from robot_core.geometry import Pose
 from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_faces import FACE_COLOUR_SLOT, PALETTE_RGB, RobotBox, marker_colours
+from robot_core.vision.robot_faces import (
+    FACE_COLOUR_SLOT,
+    PALETTE_RGB,
+    RobotBox,
+    marker_colours,
+)
 from sim.appearance import Scene
 
 LABEL_FREE, LABEL_OBSTACLE, LABEL_ROBOT, LABEL_NONE = 0, 1, 2, 3
@@ -99,21 +104,21 @@ def _pixel_rays(camera: CameraModel) -> _PixelRays:
     return _PixelRays(bearing, kappa, horizontal, floor_range, bins, bearings, ranges, query)
 
 
-def _box_hits(origin_m: np.ndarray, rays: _PixelRays, box_pose: Pose, box: RobotBox
-              ) -> tuple[np.ndarray, np.ndarray]:
+def _box_hits(origin_m: np.ndarray, hx: np.ndarray, hy: np.ndarray, kappa: np.ndarray, box_pose: Pose,
+              box: RobotBox) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal range to where each pixel's ray enters a robot box (inf if never) and the face entered.
 
     origin_m: camera centre (x, y, z) in the world; the ray for a pixel is
-    origin + r·(horizontal, −κ) for horizontal range r. Face: 0..3 as in
+    origin + r·(hx, hy, −κ) for horizontal range r, (hx, hy) its unit floor
+    direction in the world. Face: 0..3 as in
     robot_faces, 4 for the top.
     """
     c, s = math.cos(box_pose.theta_rad), math.sin(box_pose.theta_rad)
     ox, oy = origin_m[0] - box_pose.x_m, origin_m[1] - box_pose.y_m
     # Into the box frame (x along the observed robot's heading).
     bx, by = c * ox + s * oy, -s * ox + c * oy
-    hx, hy = rays.horizontal[..., 0], rays.horizontal[..., 1]
     dx, dy = c * hx + s * hy, -s * hx + c * hy
-    dz = -rays.kappa
+    dz = -kappa
     half = (0.5 * box.length_m, 0.5 * box.width_m)
     t_in = np.zeros(dx.shape)
     t_out = np.full(dx.shape, np.inf)
@@ -138,7 +143,7 @@ def _box_hits(origin_m: np.ndarray, rays: _PixelRays, box_pose: Pose, box: Robot
 
 
 def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rng: np.random.Generator,
-                 robots: Mapping[str, Pose] = {}) -> Frame:  # noqa: B006 - read-only default
+                 robots: Mapping[str, Pose] = {}) -> Frame:
     """The frame the camera of a robot at ``pose`` captures at ``tick``.
 
     robots: the OTHER robots' true poses, drawn as marked boxes. Noise is drawn
@@ -181,12 +186,14 @@ def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rn
     on_top = ~on_floor & ~no_hit & (j > 0) & (previous == hit_height) & (hit_height < 10.0)
 
     # Other robots, exactly.
+    hx = rays.horizontal[..., 0] * cos_t - rays.horizontal[..., 1] * sin_t
+    hy = rays.horizontal[..., 0] * sin_t + rays.horizontal[..., 1] * cos_t
     origin = np.array([foot_x, foot_y, h])
     robot_range = np.full(shape, np.inf)
     robot_face = np.full(shape, -1, np.int8)
     robot_colour = np.full(shape, -1, np.int8)
     for rid, other in sorted(robots.items()):
-        hit_range, face = _box_hits(origin, rays, other, scene.robot_box)
+        hit_range, face = _box_hits(origin, hx, hy, rays.kappa, other, scene.robot_box)
         closer = hit_range < np.minimum(robot_range, range_m)
         robot_range = np.where(closer, hit_range, robot_range)
         robot_face = np.where(closer, face, robot_face)
@@ -196,8 +203,6 @@ def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rn
     range_m = np.where(sees_robot, robot_range, range_m)
 
     # Hit points in the world.
-    hx = rays.horizontal[..., 0] * cos_t - rays.horizontal[..., 1] * sin_t
-    hy = rays.horizontal[..., 0] * sin_t + rays.horizontal[..., 1] * cos_t
     finite = np.isfinite(range_m)
     r = np.where(finite, range_m, 0.0)
     wx, wy = foot_x + r * hx, foot_y + r * hy

@@ -5,11 +5,11 @@ colours on each robot ... robots are aware of the exact dimension of other
 robots." Every robot is a box of known size (the robot file's ``[body]
 box_*_m``) whose four sides carry three colours: one on the front, one on both
 sides, one on the rear ("Each physical robot has 3 distinct colours"). The
-colours come from one shared palette; robot ``rN`` wears palette entries
-``3(N−1) .. 3(N−1)+2`` (mod the palette size), so every robot knows every other
-robot's colours from its id alone. With 12 colours, up to 4 robots wear
-distinct sets; a fifth repeats the first robot's, and only the broadcast poses
-can tell the two apart.
+colours come from one shared palette of 12 hues; robot ``rN`` wears hues
+``k, k+4, k+8`` with ``k = (N−1) mod 4`` (a robot's own three colours are 120°
+apart), so every robot knows every other robot's colours from its id alone. Up
+to 4 robots wear distinct sets; a fifth repeats the first robot's, and only
+the broadcast poses can tell the two apart.
 
 Face frame: a face's outward normal in the robot frame is +x (front), +y
 (left), −x (rear), −y (right).
@@ -17,6 +17,7 @@ Face frame: a face's outward normal in the robot frame is +x (front), +y
 
 from __future__ import annotations
 
+import colorsys
 import math
 import re
 import zlib
@@ -33,22 +34,13 @@ FACE_COLOUR_SLOT = (0, 1, 2, 1)
 FACE_NORMAL_RAD = (0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi)
 """Direction of each face's outward normal in the robot frame [rad]."""
 
-# Saturated, well-separated colours that the floor and obstacle textures (greys,
-# browns, muted paints) do not use. RGB, uint8.
+PALETTE_SIZE = 12
 PALETTE_RGB = np.array([
-    (220, 30, 30),    # red
-    (30, 170, 40),    # green
-    (40, 60, 220),    # blue
-    (235, 215, 20),   # yellow
-    (210, 40, 200),   # magenta
-    (20, 200, 210),   # cyan
-    (245, 130, 10),   # orange
-    (120, 40, 200),   # violet
-    (150, 230, 30),   # lime
-    (250, 120, 170),  # pink
-    (10, 120, 120),   # teal
-    (150, 90, 30),    # brown-orange
+    [round(255 * c) for c in colorsys.hsv_to_rgb(k / PALETTE_SIZE, 0.85, 0.9)] for k in range(PALETTE_SIZE)
 ], dtype=np.uint8)
+"""Twelve saturated hues 30° apart (RGB uint8); the floor and obstacle textures are muted (S ≤ 0.35)."""
+ROBOT_SETS = 4
+"""Robots with distinct colour sets: robot k wears hues k, k+4, k+8 (120° apart, never confused with each other)."""
 
 
 @dataclass(frozen=True)
@@ -84,9 +76,8 @@ def robot_number(rid: str) -> int:
 
 def marker_colours(rid: str) -> tuple[int, int, int]:
     """Palette indices of the robot's three colours (front, sides, rear)."""
-    base = 3 * robot_number(rid)
-    n = len(PALETTE_RGB)
-    return (base % n, (base + 1) % n, (base + 2) % n)
+    k = robot_number(rid) % ROBOT_SETS
+    return (k, k + ROBOT_SETS, k + 2 * ROBOT_SETS)
 
 
 def face_colour_index(rid: str, face: int) -> int:

@@ -10,7 +10,7 @@ import pytest
 from robot_core.geometry import Pose
 from robot_core.motion import default_robot_file, load_robot_file
 from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_faces import PALETTE_RGB, REAR, LEFT, face_colour_index
+from robot_core.vision.robot_faces import LEFT, PALETTE_RGB, REAR, face_colour_index
 from sim.appearance import WALL_HEIGHT_M, Scene
 from sim.camera import LABEL_FREE, LABEL_OBSTACLE, LABEL_ROBOT, render_frame
 from sim.floors import generate_floor, generate_open_floor, start_poses
@@ -110,6 +110,14 @@ def test_another_robot_ahead_shows_in_its_face_colours() -> None:
     turned = Pose(ahead.x_m, ahead.y_m, ahead.theta_rad - math.pi / 2)
     side = render_frame(OPEN_SCENE, me, camera=CAMERA, tick=0, rng=rng, robots={"r2": turned})
     assert (side.colour_index[side.labels == LABEL_ROBOT] == face_colour_index("r2", LEFT)).mean() > 0.95
+    # Whatever way the observer faces, a robot straight ahead looks the same.
+    counts = []
+    for heading in np.linspace(-math.pi, math.pi, 7):
+        observer = Pose(5.0, 5.0, float(heading))
+        view = render_frame(OPEN_SCENE, observer, camera=CAMERA, tick=0, rng=rng,
+                            robots={"r2": observer.moved(forward_m=0.33, dtheta_rad=0.4)})
+        counts.append(int((view.labels == LABEL_ROBOT).sum()))
+    assert min(counts) > 500 and max(counts) - min(counts) <= 0.01 * max(counts)
     # Out of view: nothing.
     behind = me.moved(forward_m=-0.5)
     assert not (render_frame(OPEN_SCENE, me, camera=CAMERA, tick=0, rng=rng, robots={"r2": behind}).labels
