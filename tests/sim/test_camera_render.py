@@ -106,7 +106,7 @@ def test_another_robot_ahead_shows_in_its_face_colours() -> None:
     expected = PALETTE_RGB[rear].astype(float)
     # Lit by the room's light: the same hue, scaled.
     assert np.corrcoef(seen, expected)[0, 1] > 0.95
-    # Turned 90 degrees left it shows its right side... and turned right, its left side.
+    # Turned 90 degrees right it shows its right side (both sides wear the same colour).
     turned = Pose(ahead.x_m, ahead.y_m, ahead.theta_rad - math.pi / 2)
     side = render_frame(OPEN_SCENE, me, camera=CAMERA, tick=0, rng=rng, robots={"r2": turned})
     assert (side.colour_index[side.labels == LABEL_ROBOT] == face_colour_index("r2", LEFT)).mean() > 0.95

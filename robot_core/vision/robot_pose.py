@@ -1,0 +1,146 @@
+"""Fusing the edges of a robot's faces into one relative pose (thesis 5.2.1, fig. 5.2: updateRobotPose).
+
+"Horizontal edges typically provide estimates with low error along the normal
+to the face, while vertical edges provide low lateral error relative to the
+robot's orientation. Thus, combining covariances from more than one edge can
+provide a more accurate localisation estimate." Every edge measurement (the two
+floor end points of each bottom edge, the bearing of each seen corner) is a
+residual whitened by its σ; a Gauss–Newton solution over the observed robot's
+(x, y, θ) fuses them, and the inverse of the information matrix JᵀJ is the
+fused covariance. A face without any seen corner adds a weak constraint along
+itself (its centre lies where the visible stretch allows). Measurements more
+than GATE_SIGMA from the first solution are dropped once and the pose solved
+again.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robot_core.geometry import wrap_angle
+from robot_core.vision.camera import CameraModel
+from robot_core.vision.robot_edges import (
+    FaceEdges,
+    face_geometry,
+    floor_bearing,
+    rotation,
+)
+from robot_core.vision.robot_faces import RobotBox
+
+GAUSS_NEWTON_STEPS = 6
+GATE_SIGMA = 4.0
+"""Edge measurements further than this (whitened) from the fused pose are dropped as outliers."""
+
+
+
+def _residuals(q: np.ndarray, faces: list[FaceEdges], camera: CameraModel, box: RobotBox,
+               corner_of: dict[tuple[int, int], int], use: dict[tuple[int, int], bool]) -> np.ndarray:
+    """Whitened residuals of every edge measurement for the pose q = (x, y, θ).
+
+    ``use`` switches single measurements off, keyed (face, k): k = 0, 1 the
+    bottom end points, k = 2 + side for a corner; a switched-off measurement
+    contributes a zero residual.
+    """
+    out = []
+    rot = rotation(q[2])
+    for fe in faces:
+        normal, tangent, depth, half = face_geometry(box, fe.face)
+        n_w, t_w = rot @ normal, rot @ tangent
+        centre = q[:2] + depth * n_w
+        assert fe.bottom_m is not None and fe.bottom_sigma_m is not None
+        ends = ((fe.bottom_m - centre) @ n_w) / fe.bottom_sigma_m
+        out.extend(ends[k] if use[(fe.face, k)] else 0.0 for k in (0, 1))
+        for side, bearing, sigma in fe.corner_bearings_rad:
+            corner = centre + corner_of[(fe.face, side)] * half * t_w
+            on = use[(fe.face, 2 + side)]
+            out.append(wrap_angle(bearing - floor_bearing(camera, corner)) / sigma if on else 0.0)
+        if not any(use[(fe.face, 2 + side)] for side, _, _ in fe.corner_bearings_rad):
+            # No corner seen: the face centre lies somewhere the visible stretch allows.
+            along = (fe.bottom_m - centre) @ t_w
+            seen_half = 0.5 * abs(along[1] - along[0])
+            spread = max(half - seen_half, 0.005) / math.sqrt(3.0)
+            out.append(0.5 * (along[0] + along[1]) / spread)
+    return np.array(out)
+
+
+def _initial_pose(fe: FaceEdges, camera: CameraModel, box: RobotBox, hint_rad: float) -> np.ndarray:
+    normal, tangent, depth, _ = face_geometry(box, fe.face)
+    assert fe.bottom_m is not None
+    d = fe.bottom_m[1] - fe.bottom_m[0]
+    line_angle = math.atan2(d[1], d[0])
+    # θ makes the face's tangent parallel to the edge; of θ and θ + π, the nearer the hint.
+    theta = wrap_angle(line_angle - math.atan2(tangent[1], tangent[0]))
+    if math.cos(theta - hint_rad) < 0:
+        theta = wrap_angle(theta + math.pi)
+    centre = fe.bottom_m.mean(axis=0)
+    xy = centre - depth * (rotation(theta) @ normal)
+    return np.array([xy[0], xy[1], theta])
+
+
+def fuse_faces(faces: list[FaceEdges], *, camera: CameraModel, box: RobotBox, heading_hint_rad: float
+               ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Gauss–Newton over all edge measurements: (pose (3,), covariance (3, 3), cost) or None if degenerate.
+
+    cost: the sum of squared whitened residuals, each dropped outlier counted as GATE_SIGMA².
+    """
+    best = max(faces, key=lambda fe: fe.blob_px)
+    q = _initial_pose(best, camera, box, heading_hint_rad)
+    corner_of: dict[tuple[int, int], int] = {}
+    for fe in faces:
+        normal, tangent, depth, half = face_geometry(box, fe.face)
+        centre = q[:2] + depth * (rotation(q[2]) @ normal)
+        bearings = {s: floor_bearing(camera, centre + s * half * (rotation(q[2]) @ tangent)) for s in (+1, -1)}
+        # The image-left corner is the one with the larger bearing.
+        left = max(bearings, key=bearings.get)
+        corner_of[(fe.face, +1)], corner_of[(fe.face, -1)] = left, -left
+    use = {(fe.face, k): True for fe in faces for k in (0, 1)}
+    use.update({(fe.face, 2 + side): True for fe in faces for side, _, _ in fe.corner_bearings_rad})
+    solved = _gauss_newton(q, faces, camera, box, corner_of, use)
+    if solved is None:
+        return None
+    # Gate: measurements more than GATE_SIGMA from the fit are outliers (a blob edge
+    # bitten by an obstacle in front, a corner hidden by another face); drop them once.
+    q, jac = solved
+    r = _residuals(q, faces, camera, box, corner_of, use)
+    keys = [k for fe in faces for k in ([(fe.face, 0), (fe.face, 1)]
+                                         + [(fe.face, 2 + side) for side, _, _ in fe.corner_bearings_rad]
+                                         + ([] if fe.corner_bearings_rad else [None]))]
+    outliers = [key for key, value in zip(keys, r) if key is not None and abs(value) > GATE_SIGMA]
+    if outliers:
+        for key in outliers:
+            use[key] = False
+        if not any(use[(fe.face, 0)] or use[(fe.face, 1)] for fe in faces):
+            return None
+        solved = _gauss_newton(q, faces, camera, box, corner_of, use)
+        if solved is None:
+            return None
+        q, jac = solved
+    cost = float(np.sum(_residuals(q, faces, camera, box, corner_of, use) ** 2)) + GATE_SIGMA**2 * len(outliers)
+    return q, np.linalg.inv(jac.T @ jac), cost
+
+
+def _gauss_newton(q: np.ndarray, faces: list[FaceEdges], camera: CameraModel, box: RobotBox,
+                  corner_of: dict[tuple[int, int], int], use: dict[tuple[int, int], bool]
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Minimise the whitened residuals from q; (pose, Jacobian at it) or None if unobservable."""
+    jac = np.zeros((0, 3))
+    for _ in range(GAUSS_NEWTON_STEPS):
+        r = _residuals(q, faces, camera, box, corner_of, use)
+        jac = np.empty((r.size, 3))
+        for i in range(3):
+            dq = np.zeros(3)
+            dq[i] = 1e-6
+            jac[:, i] = (_residuals(q + dq, faces, camera, box, corner_of, use) - r) / 1e-6
+        info = jac.T @ jac
+        if np.linalg.cond(info) > 1e12:
+            return None
+        step = np.linalg.solve(info, -jac.T @ r)
+        q = q + step
+        q[2] = wrap_angle(q[2])
+        if np.abs(step).max() < 1e-7:
+            break
+    if np.linalg.cond(jac.T @ jac) > 1e12:
+        return None
+    return q, jac
