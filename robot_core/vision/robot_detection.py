@@ -41,7 +41,14 @@ from robot_core.geometry import Pose, wrap_angle
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.colour_model import ColourModels
 from robot_core.vision.robot_blobs import colour_blob, score_cells
-from robot_core.vision.robot_edges import EdgeErrors, FaceEdges, face_edges, face_geometry, pick_face, rotation
+from robot_core.vision.robot_edges import (
+    EdgeErrors,
+    FaceEdges,
+    face_edges,
+    face_geometry,
+    pick_face,
+    rotation,
+)
 from robot_core.vision.robot_faces import RobotBox, faces_of_colour, marker_colours
 from robot_core.vision.robot_pose import fuse_faces
 

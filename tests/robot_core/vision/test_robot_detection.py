@@ -11,8 +11,19 @@ from robot_core.geometry import Pose, wrap_angle
 from robot_core.motion import default_robot_file, load_robot_file
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.robot_detection import RobotModels, detect_robot, observe_faces
-from robot_core.vision.robot_faces import LEFT, REAR, RIGHT, RobotBox, face_colour_index, marker_colours
-from robot_core.vision.robot_training import LabelledView, colour_statistics, train_robot_models
+from robot_core.vision.robot_faces import (
+    LEFT,
+    REAR,
+    RIGHT,
+    RobotBox,
+    face_colour_index,
+    marker_colours,
+)
+from robot_core.vision.robot_training import (
+    LabelledView,
+    colour_statistics,
+    train_robot_models,
+)
 from sim.appearance import Scene
 from sim.camera import render_frame
 from sim.floors import generate_floor, generate_open_floor
