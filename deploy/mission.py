@@ -41,7 +41,7 @@ from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
-from deploy.vision import DEFAULT_MODEL, environment_model
+from deploy.vision import environment_model
 from deploy.vision_metrics import ScoredWorld, score_frames
 from drivers.sim_driver import SimDriver
 from robot_core.behaviours import default_registry
@@ -60,6 +60,7 @@ from sim.world import SENSORS, WorldActor, WorldState
 
 log = logging.getLogger(__name__)
 MODES = ("independent",)
+MIN_TRAINING_FRAMES = 10
 
 
 @dataclass
@@ -98,17 +99,18 @@ class MissionConfig:
     log_scans: bool = True
     sensor: str = "ideal"
     """What the robots sense: "ideal" footprint scans, or "camera" frames they classify (4.2.3)."""
-    obstacle_model: Path = DEFAULT_MODEL
-    """The robots' obstacle model (``agora vision train``), for ``sensor = "camera"``."""
-    vision_training_frames: int = 0
-    """With ``sensor = "camera"``: 0 uses ``obstacle_model``; N > 0 first trains a model on N labelled views of
-    this mission's own floor and scene (as the thesis trained in the robots' environment) and uses that."""
+    obstacle_model: Path | None = None
+    """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``; the shipped one is
+    ``deploy/models/obstacles.msgpack``). None: first train a model for this mission's own floor and scene."""
+    vision_training_frames: int = 300
+    """Labelled views of the mission's floor and scene the environment's model is trained on (when
+    ``obstacle_model`` is None), as the thesis trained on images of the robots' environment (4.2.3)."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         self.behaviours = tuple(self.behaviours)
         self.robot_file = Path(self.robot_file)
-        self.obstacle_model = Path(self.obstacle_model)
+        self.obstacle_model = None if self.obstacle_model in (None, "") else Path(self.obstacle_model)
         if self.robots < 1:
             raise ValueError(f"robots must be at least 1, got {self.robots}")
         if self.steps < 1:
@@ -129,10 +131,11 @@ class MissionConfig:
             raise ValueError(f"robot file {self.robot_file} does not exist")
         if self.sensor not in SENSORS:
             raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
-        if self.vision_training_frames < 0:
-            raise ValueError(f"vision_training_frames must be 0 or more, got {self.vision_training_frames}")
-        if self.sensor == "camera" and not self.vision_training_frames:
+        if self.sensor == "camera" and self.obstacle_model is not None:
             model_file.load(self.obstacle_model)  # a clear error now rather than a robot failing later
+        elif self.sensor == "camera" and self.vision_training_frames < MIN_TRAINING_FRAMES:
+            raise ValueError(f"vision_training_frames must be at least {MIN_TRAINING_FRAMES} to train a model for "
+                             f"the environment, got {self.vision_training_frames}")
 
     @property
     def economy(self) -> Economy:
@@ -232,7 +235,7 @@ def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
     """The model file the robots load ("" for the ideal sensor), and how it was trained if for this mission."""
     if cfg.sensor != "camera":
         return "", {}
-    if not cfg.vision_training_frames:
+    if cfg.obstacle_model is not None:
         return str(cfg.obstacle_model), {}
     trained = environment_model(cfg.floor, seed=cfg.seed, frames=cfg.vision_training_frames,
                                 robot_file=cfg.robot_file)

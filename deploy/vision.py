@@ -47,8 +47,8 @@ from robot_core.vision.classifier import ClassifierParams, ObstacleModel, classi
 from robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_features, cell_labels
 from robot_core.vision.training import TrainingImage, TrainingParams, train
 
-DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "obstacles.msgpack"
-"""The model `agora run --sensor camera` uses unless told otherwise."""
+SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "obstacles.msgpack"
+"""The model that ships: trained with `agora vision` on 120 generated scenes (see the README)."""
 DATASET_FORMAT = "agora-vision-dataset"
 _CHARS = {(FREE, True): ".", (OBSTACLE, True): "#", (FREE, False): "-", (OBSTACLE, False): "+"}
 _PARSE = {".": (FREE, True), "#": (OBSTACLE, True), "-": (FREE, False), "+": (OBSTACLE, False),
@@ -473,7 +473,8 @@ def main(argv: list[str]) -> int:
             classifier=ClassifierParams(k_nearest=args.k_nearest, confidence=0.0 if auto else float(args.confidence)),
             max_incorrect=args.max_incorrect if auto else None,
             announce=lambda text: print(text, file=sys.stderr, flush=True))
-        model = result.model
+        model = replace(result.model, info={**result.model.info,
+                                            "trained_on": sorted(set(scene_keys(args.dataset, frames)))[:1000]})
         print("grouping of the training images (table 4.1)")
         print(result.quality)
         if result.calibration is not None:

@@ -1,0 +1,61 @@
+"""`agora run --sensor camera`: the world renders, the robots classify and map (thesis 4.2.3).
+
+By default a camera mission first trains a model for its own floor and scene
+(the thesis's protocol: train on images of the environment, then run). The
+model that ships was trained that way for the default mission's environment
+(office floor, seed 0) on views of its own, so the mission's frames are
+held out from its training.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from deploy.mission import MissionConfig, run_mission
+from deploy.vision import SHIPPED_MODEL
+from robot_core.vision import model_file
+
+pytestmark = pytest.mark.timeout(60)
+SEED = 3
+
+
+async def test_robots_map_from_camera_frames_classified_with_a_model_of_their_environment(tmp_path):
+    cfg = MissionConfig(robots=2, steps=30, seed=SEED, sensor="camera", vision_training_frames=300,
+                        out=tmp_path, record=False, metrics_every=15)
+    report = (await run_mission(cfg)).report
+    assert json.loads((tmp_path / "metrics.json").read_text())["classification"] == report["classification"]
+    c = report["classification"]
+    assert c["obstacle_model"] == str(tmp_path / "obstacles.msgpack") and (tmp_path / "obstacles.msgpack").exists()
+    assert c["environment_training"]["frames"] == 300
+    assert c["frames_scored"] == c["frames_classified"] >= 30          # every frame both robots took
+    assert c["confident_correct_of_classified"] >= 0.90                # the requirement of issue 4
+    assert c["confident_incorrect_of_classified"] < 0.03
+    classified_share = c["classified_cells"] / (c["classified_cells"] + c["confident_not_classified"]
+                                                + c["not_confident_not_classified"])
+    assert classified_share > 0.3                                      # most of each frame reaches the map
+    assert report["area_mapped"] > 0.005 and report["occupancy_agreement"] > 0.9
+
+
+async def test_the_shipped_model_maps_the_default_environment_accurately(tmp_path):
+    model = model_file.load(SHIPPED_MODEL)
+    assert model.info["trained_on"] == ["office/0"]
+    cfg = MissionConfig(robots=2, steps=30, seed=0, sensor="camera", obstacle_model=SHIPPED_MODEL, out=tmp_path,
+                        record=False, metrics_every=15)
+    report = (await run_mission(cfg)).report
+    c = report["classification"]
+    assert c["obstacle_model"] == str(SHIPPED_MODEL) and "environment_training" not in c
+    assert c["classified_cells"] > 0.3 * 30 * 2 * 23 * 19              # most cells of most frames classified
+    assert c["confident_correct_of_classified"] >= 0.90
+    assert c["confident_incorrect_of_classified"] < 0.03
+    assert report["area_mapped"] > 0.005
+
+
+def test_camera_missions_refuse_bad_settings(tmp_path):
+    with pytest.raises(ValueError, match="sensor must be one of"):
+        MissionConfig(sensor="lidar", out=tmp_path)
+    with pytest.raises(ValueError, match="cannot read obstacle model"):
+        MissionConfig(sensor="camera", obstacle_model=tmp_path / "none.msgpack", out=tmp_path)
+    with pytest.raises(ValueError, match="vision_training_frames must be at least 10"):
+        MissionConfig(sensor="camera", vision_training_frames=3, out=tmp_path)
