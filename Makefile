@@ -26,6 +26,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bus_ask.py
 	$(BIN)/python bench/rle_ratio.py
 	$(BIN)/python bench/planner_report.py
+	$(BIN)/python bench/vision_classify.py
 	$(BIN)/python bench/profit_offload.py
 
 clean:

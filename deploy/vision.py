@@ -141,16 +141,16 @@ def sample_view(floor, rng: np.random.Generator, *, radius_m: float, near_obstac
 
 
 def simulated_frames(floor_spec: str, *, frames: int, seed: int, camera: CameraModel, radius_m: float,
-                     max_tick: int = 2000) -> Iterator[tuple[dict, object]]:
+                     max_tick: int = 2000, view_seed: int | None = None) -> Iterator[tuple[dict, object]]:
     """(record, sim.camera.Frame) pairs: the floor of ``seed`` (as ``agora run --seed`` builds it), dressed
-    by the scene of that seed, seen from seeded free poses at seeded ticks."""
+    by the scene of that seed, seen from free poses at ticks drawn from ``view_seed`` (default ``seed``)."""
     from sim.appearance import Scene
     from sim.camera import render_frame
     from sim.floors import floor_from_spec
 
     floor = floor_from_spec(floor_spec, np.random.default_rng(seed))
     scene = Scene.create(floor, seed=seed)
-    rng = np.random.default_rng([seed, 0x7615])
+    rng = np.random.default_rng([seed if view_seed is None else view_seed, 0x7615])
     made = 0
     while made < frames:
         pose = sample_view(floor, rng, radius_m=radius_m, near_obstacle=rng.random() < NEAR_OBSTACLE_SHARE)

@@ -44,6 +44,9 @@ async def test_the_shipped_model_maps_the_default_environment_accurately(tmp_pat
     cfg = MissionConfig(robots=2, steps=30, seed=0, sensor="camera", obstacle_model=SHIPPED_MODEL, out=tmp_path,
                         record=False, metrics_every=15)
     report = (await run_mission(cfg)).report
+    again = (await run_mission(cfg)).report                         # lockstep: same seed, same everything
+    assert again["map_sha256"] == report["map_sha256"]
+    assert again["classification"] == report["classification"]
     c = report["classification"]
     assert c["obstacle_model"] == str(SHIPPED_MODEL) and "environment_training" not in c
     assert c["classified_cells"] > 0.3 * 30 * 2 * 23 * 19              # most cells of most frames classified
