@@ -6,7 +6,7 @@ against each colour description. Here a colour is a Gaussian in a lighting-
 tolerant colour space: normalised chromaticity ``r = R/(R+G+B)``,
 ``g = G/(R+G+B)`` (a room's brighter or dimmer light scales R, G and B alike and
 leaves them unchanged) and ``log`` intensity (which the light does change, so
-its learned variance is wide). Each palette colour gets a mean and covariance
+its learned variance is widened by LIGHTING_LOG_SIGMA). Each palette colour gets a mean and covariance
 twice: over image cells of 9 × 6 px (eq. 4.1's cells, for seeding blobs) and
 over single pixels (for filling blobs out to the face edges, where pixel noise
 is larger).
@@ -26,6 +26,10 @@ CELL_W_PX, CELL_H_PX = 9, 6
 CELL_MIN_FILL = 0.8
 """A training cell counts for a colour when this share of its pixels shows it."""
 _REGULARISE = 1e-5
+LIGHTING_LOG_SIGMA = 0.35
+"""Added to the learned spread of log intensity: rooms are lit ×0.5–×1.5 (4.2.3, fig. 4.4), and a
+training set seldom sees every colour under every light, so the models must not insist on the
+brightness they happened to see."""
 
 
 def pixel_features(rgb: np.ndarray) -> np.ndarray:
@@ -70,6 +74,7 @@ class Gaussian:
         if samples.shape[0] < 4:
             raise ValueError(f"need at least 4 samples to fit a colour, got {samples.shape[0]}")
         cov = np.cov(samples, rowvar=False) + _REGULARISE * np.eye(3)
+        cov[2, 2] += LIGHTING_LOG_SIGMA**2
         return cls(mean=samples.mean(axis=0), cov=cov, count=int(samples.shape[0]))
 
     def distance2(self, features: np.ndarray) -> np.ndarray:

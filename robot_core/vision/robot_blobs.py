@@ -8,7 +8,8 @@ possible." Here: a 9 × 6 px cell belongs to a colour when that colour is its
 nearest model (squared Mahalanobis distance) and the distance is under a χ²
 bound; 4-connected cells form blobs; the largest blob of each colour is then
 filled at pixel level inside the blob grown by one cell, with the pixel model,
-and cleaned by a morphological opening and closing.
+cleaned by a morphological opening and closing, and filled to its convex hull
+(a face, clipped by the image, is convex).
 """
 
 from __future__ import annotations
@@ -118,6 +119,11 @@ def colour_blob(scores: CellScores, models: ColourModels, colour: int) -> Colour
     piece = labels == int(np.argmax(overlap))
     if overlap.max() == 0 or piece.sum() < MIN_FACE_PX:
         return None
+    # A face seen by a pinhole camera, clipped by the image, is convex: fill the piece's hull,
+    # which closes the gaps noise bites into dark faces (a gap would look like an edge).
+    hull = cv2.convexHull(np.column_stack(np.nonzero(piece)[::-1]).astype(np.int32))
+    filled = np.zeros(piece.shape, np.uint8)
+    cv2.fillConvexPoly(filled, hull, 1)
     mask = np.zeros((h, w), bool)
-    mask[y0:y1, x0:x1] = piece
+    mask[y0:y1, x0:x1] = filled > 0
     return ColourBlob(colour=colour, cells=n_cells, mask=mask)

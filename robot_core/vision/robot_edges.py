@@ -31,6 +31,8 @@ HOUGH_WINDOW_RAD = 0.25
 INLIER_PX = 1.5
 """Edge points this close to the Hough line are refitted."""
 MIN_EDGE_POINTS = 8
+QUANTISATION_PX = 0.29
+"""Scatter of a sharp straight edge's boundary points about their line on the pixel grid (1/√12 px)."""
 BORDER_PX = 3
 """Edges this close to the image border may be the border itself."""
 CORNER_MATCH_PX = 3.0
@@ -58,11 +60,11 @@ class EdgeErrors:
     vertical_systematic_px: float = 0.3
     """σ of a vertical edge that does not average out."""
 
-    def bottom_px(self, n_points: int) -> float:
+    def bottom_px(self, n_points: float) -> float:
         """σ across a bottom edge fitted to ``n_points`` points, at its ends."""
         return math.hypot(2.0 * self.bottom_point_px / math.sqrt(n_points), self.bottom_systematic_px)
 
-    def vertical_px(self, n_points: int) -> float:
+    def vertical_px(self, n_points: float) -> float:
         """σ across a vertical edge fitted to ``n_points`` points."""
         return math.hypot(2.0 * self.vertical_point_px / math.sqrt(n_points), self.vertical_systematic_px)
 
@@ -82,18 +84,21 @@ class FaceEdges:
     """(2,) σ of each end point along the face normal [m]."""
     corner_bearings_rad: tuple[tuple[int, float, float], ...] = ()
     """(side, bearing from the camera, σ) per seen vertical edge; side +1 = the image-left corner."""
-    bottom_points: int = 0
-    """Edge points the bottom edge was fitted to."""
-    corner_points: tuple[int, ...] = ()
-    """Edge points each vertical edge was fitted to (same order as corner_bearings_rad)."""
+    bottom_points: float = 0.0
+    """Effective edge points the bottom edge was fitted to (fewer than the inliers if they scatter)."""
+    corner_points: tuple[float, ...] = ()
+    """Effective edge points of each vertical edge (same order as corner_bearings_rad)."""
 
 
 
 def _hough_line(points: np.ndarray, shape: tuple[int, int], expected_normal_rad: float
-                ) -> tuple[np.ndarray, np.ndarray, float, float, int] | None:
+                ) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
     """Fit a line to (N, 2) edge points (u, v) [px] with a restricted Hough transform, then TLS on its inliers.
 
-    Returns (centre, unit direction, lowest and highest inlier offset along it [px], inlier count).
+    Returns (centre, unit direction, lowest and highest inlier offset along it [px], effective
+    point count). A perfectly sharp edge on the pixel grid scatters QUANTISATION_PX about its line;
+    an edge whose inliers scatter more (a boundary frayed by noise, a dim room) counts as
+    proportionally fewer points, so its σ grows with what the image shows.
     """
     if points.shape[0] < MIN_EDGE_POINTS:
         return None
@@ -122,7 +127,9 @@ def _hough_line(points: np.ndarray, shape: tuple[int, int], expected_normal_rad:
     extent = (inliers - centre) @ direction
     if extent.max() - extent.min() < MIN_EDGE_POINTS:
         return None
-    return centre, direction, float(extent.min()), float(extent.max()), int(inliers.shape[0])
+    scatter_px = float(np.sqrt(np.mean(((inliers - centre) @ vt[1]) ** 2)))
+    effective = inliers.shape[0] * (QUANTISATION_PX / max(scatter_px, QUANTISATION_PX)) ** 2
+    return centre, direction, float(extent.min()), float(extent.max()), float(effective)
 
 
 def _bottom_points(mask: np.ndarray) -> np.ndarray:
@@ -225,7 +232,7 @@ def face_edges(blob: ColourBlob, face: int, *, camera: CameraModel, edges: EdgeE
     sigma_m = edges.bottom_px(n_bottom) * np.abs((moved_m - ends_m) @ floor_normal)
 
     corners: list[tuple[int, float, float]] = []
-    corner_points: list[int] = []
+    corner_points: list[float] = []
     left_first = ends[0, 0] <= ends[1, 0]
     for side in (+1, -1):
         # The bottom edge's end on this side is where the corner's vertical edge must meet it.

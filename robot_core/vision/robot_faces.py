@@ -36,9 +36,10 @@ FACE_NORMAL_RAD = (0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi)
 
 PALETTE_SIZE = 12
 PALETTE_RGB = np.array([
-    [round(255 * c) for c in colorsys.hsv_to_rgb(k / PALETTE_SIZE, 0.85, 0.9)] for k in range(PALETTE_SIZE)
+    [round(255 * c) for c in colorsys.hsv_to_rgb(k / PALETTE_SIZE, 0.85, 0.65)] for k in range(PALETTE_SIZE)
 ], dtype=np.uint8)
-"""Twelve saturated hues 30° apart (RGB uint8); the floor and obstacle textures are muted (S ≤ 0.35)."""
+"""Twelve saturated hues 30° apart (RGB uint8); the floor and obstacle textures are muted (S ≤ 0.35).
+Value 0.65, so that the brightest room light (×1.5) does not clip a channel and shift the hue."""
 ROBOT_SETS = 4
 """Robots with distinct colour sets: robot k wears hues k, k+4, k+8 (120° apart, never confused with each other)."""
 
