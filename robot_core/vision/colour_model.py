@@ -33,11 +33,14 @@ brightness they happened to see."""
 
 
 def pixel_features(rgb: np.ndarray) -> np.ndarray:
-    """(H, W, 3) float64 features (r, g, log intensity) of an (H, W, 3) uint8 image."""
-    pixels = np.asarray(rgb, dtype=np.float64)
+    """(H, W, 3) float32 features (r, g, log intensity) of an (H, W, 3) uint8 image."""
+    pixels = np.asarray(rgb, dtype=np.float32)
     total = pixels.sum(axis=-1) + 3.0  # +1 per channel keeps black defined
-    chroma = (pixels[..., :2] + 1.0) / total[..., None]
-    return np.concatenate([chroma, np.log(total / 3.0)[..., None]], axis=-1)
+    features = np.empty(pixels.shape, np.float32)
+    np.divide(pixels[..., 0] + 1.0, total, out=features[..., 0])
+    np.divide(pixels[..., 1] + 1.0, total, out=features[..., 1])
+    np.log(total * (1.0 / 3.0), out=features[..., 2])
+    return features
 
 
 def cell_grid(height_px: int, width_px: int) -> tuple[int, int]:
@@ -63,24 +66,25 @@ class Gaussian:
     """(3, 3) covariance."""
     count: int
     """Training samples it was estimated from."""
-    inverse: np.ndarray = field(init=False, repr=False, compare=False)
+    whiten: np.ndarray = field(init=False, repr=False, compare=False)
+    """W with W Wᵀ = cov⁻¹, so that |(x − mean) W|² is the squared Mahalanobis distance."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "inverse", np.linalg.inv(self.cov))
+        object.__setattr__(self, "whiten", np.linalg.cholesky(np.linalg.inv(self.cov)).astype(np.float32))
 
     @classmethod
     def fit(cls, samples: np.ndarray) -> Gaussian:
         """Fit to (N, 3) samples, N ≥ 4."""
         if samples.shape[0] < 4:
             raise ValueError(f"need at least 4 samples to fit a colour, got {samples.shape[0]}")
-        cov = np.cov(samples, rowvar=False) + _REGULARISE * np.eye(3)
+        cov = np.cov(samples.astype(np.float64), rowvar=False) + _REGULARISE * np.eye(3)
         cov[2, 2] += LIGHTING_LOG_SIGMA**2
-        return cls(mean=samples.mean(axis=0), cov=cov, count=int(samples.shape[0]))
+        return cls(mean=samples.mean(axis=0, dtype=np.float64), cov=cov, count=int(samples.shape[0]))
 
     def distance2(self, features: np.ndarray) -> np.ndarray:
         """Squared Mahalanobis distance of (..., 3) features."""
-        d = features - self.mean
-        return np.einsum("...i,ij,...j->...", d, self.inverse, d)
+        y = (features - self.mean.astype(np.float32)) @ self.whiten
+        return np.einsum("...i,...i->...", y, y)
 
 
 @dataclass(frozen=True)

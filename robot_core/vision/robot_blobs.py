@@ -102,9 +102,14 @@ def colour_blob(scores: CellScores, models: ColourModels, colour: int) -> Colour
     mine = models.pixels[colour].distance2(window)
     # Competing colours: those nearest to some cell of the grown blob (the others are far anyway).
     rivals = sorted(set(scores.nearest[grown].tolist()) - {colour})
-    others = [models.pixels[c].distance2(window) for c in rivals]
-    nearest = mine < np.min(others, axis=0) if others else np.ones_like(mine, bool)
-    keep = ((mine < PIXEL_CHI2) & nearest & region[y0:y1, x0:x1]).astype(np.uint8)
+    candidate = (mine < PIXEL_CHI2) & region[y0:y1, x0:x1]
+    # Only the candidates need comparing with the rivals.
+    features = window[candidate]
+    nearest = np.ones(features.shape[0], bool)
+    for rival in rivals:
+        nearest &= mine[candidate] < models.pixels[rival].distance2(features)
+    candidate[candidate] = nearest
+    keep = candidate.astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)
     keep = cv2.morphologyEx(cv2.morphologyEx(keep, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
     # The connected piece that overlaps the seeding cells most.
@@ -121,7 +126,11 @@ def colour_blob(scores: CellScores, models: ColourModels, colour: int) -> Colour
         return None
     # A face seen by a pinhole camera, clipped by the image, is convex: fill the piece's hull,
     # which closes the gaps noise bites into dark faces (a gap would look like an edge).
-    hull = cv2.convexHull(np.column_stack(np.nonzero(piece)[::-1]).astype(np.int32))
+    rows = np.nonzero(piece.any(axis=1))[0]
+    first = np.argmax(piece[rows], axis=1)
+    last = piece.shape[1] - 1 - np.argmax(piece[rows, ::-1], axis=1)
+    ends = np.concatenate([np.column_stack([first, rows]), np.column_stack([last, rows])]).astype(np.int32)
+    hull = cv2.convexHull(ends)
     filled = np.zeros(piece.shape, np.uint8)
     cv2.fillConvexPoly(filled, hull, 1)
     mask = np.zeros((h, w), bool)

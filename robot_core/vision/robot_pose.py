@@ -139,7 +139,7 @@ def _gauss_newton(q: np.ndarray, faces: list[FaceEdges], camera: CameraModel, bo
         step = np.linalg.solve(info, -jac.T @ r)
         q = q + step
         q[2] = wrap_angle(q[2])
-        if np.abs(step).max() < 1e-7:
+        if np.abs(step).max() < 1e-6:  # a micrometre, a microradian
             break
     if np.linalg.cond(jac.T @ jac) > 1e12:
         return None

@@ -83,13 +83,13 @@ def test_relative_poses_are_accurate_and_consistent_with_their_covariance(
         errors.append(error)
         mahalanobis.append(float(error @ np.linalg.solve(seen.cov, error)))
     errors_arr, m2 = np.array(errors), np.array(mahalanobis)
-    assert len(errors) >= 0.9 * len(test_views)  # the robot is found in (almost) every view
+    assert len(errors) >= 0.95 * len(test_views)  # the robot is found in (almost) every view
     distance_m = np.hypot(errors_arr[:, 0], errors_arr[:, 1])
     assert np.percentile(distance_m, 90) < 0.02 and distance_m.max() < 0.05  # "below a few cm"
     assert np.percentile(np.abs(errors_arr[:, 2]), 90) < 0.05
     # Errors as the covariances say: mean squared Mahalanobis distance near 3, most inside the 95 % ellipsoid.
-    assert 1.0 < m2.mean() < 6.0
-    assert (m2 < CHI2_3DOF_95).mean() >= 0.8
+    assert 1.5 < m2.mean() < 4.5
+    assert (m2 < CHI2_3DOF_95).mean() >= 0.85
 
 
 def test_faces_are_identified_and_the_hint_picks_the_side_facing_the_camera(models: RobotModels) -> None:
