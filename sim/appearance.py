@@ -128,25 +128,30 @@ class Scene:
         return self.light_gain[region] * (1.0 + self.light_swing[region] * np.sin(phase))
 
     def noise_at(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
-        """The tiled value noise at surface coordinates (a, b) [m], nearest texel."""
-        ia = np.floor(a_m / NOISE_CELL_M).astype(np.int64) % NOISE_TILE_PX
-        ib = np.floor(b_m / NOISE_CELL_M).astype(np.int64) % NOISE_TILE_PX
+        """The tiled value noise at surface coordinates (a, b) [m] (≥ 0 on the floor), nearest texel."""
+        # The tile side is a power of two, so the wrap is a bit mask.
+        ia = (np.asarray(a_m, np.float32) * np.float32(1.0 / NOISE_CELL_M)).astype(np.int32) & (NOISE_TILE_PX - 1)
+        ib = (np.asarray(b_m, np.float32) * np.float32(1.0 / NOISE_CELL_M)).astype(np.int32) & (NOISE_TILE_PX - 1)
         return self.noise[ib, ia]
 
     def floor_shade(self, x_m: np.ndarray, y_m: np.ndarray, region: np.ndarray) -> np.ndarray:
         """Multiplicative pattern of the floor texture at world points in their regions."""
-        tile = self.floor_tile_m[region]
-        contrast = self.floor_contrast[region]
+        x = np.asarray(x_m, np.float32)
+        y = np.asarray(y_m, np.float32)
+        inverse_tile = np.float32(1.0) / self.floor_tile_m[region]
         kind = self.floor_kind[region]
-        fx, fy = np.mod(x_m / tile, 1.0), np.mod(y_m / tile, 1.0)
-        grout = (np.minimum(fx, fy) < 0.06).astype(np.float32)
-        plank_id = np.floor(y_m / tile)
-        plank = np.sin(plank_id * 12.9898 + 78.233) * 0.5  # a fixed brightness per plank
-        fine = self.noise_at(x_m * 3.0, y_m * 3.0)
-        coarse = self.noise_at(x_m, y_m)
-        pattern = np.where(kind == TILES, -2.0 * grout + 0.3 * fine,
-                           np.where(kind == PLANKS, plank + 0.4 * fine, 0.3 * coarse + 0.9 * fine))
-        return 1.0 + contrast * pattern
+        u, v = x * inverse_tile, y * inverse_tile
+        fine = self.noise_at(x * 3.0, y * 3.0)
+        pattern = np.empty(x.shape, np.float32)
+        tiles, planks = kind == TILES, kind == PLANKS
+        carpet = ~(tiles | planks)
+        grout = np.minimum(u[tiles] - np.floor(u[tiles]), v[tiles] - np.floor(v[tiles])) < 0.06
+        pattern[tiles] = -2.0 * grout + 0.3 * fine[tiles]
+        # A fixed brightness per plank, from the noise texture.
+        plank = self.noise[v[planks].astype(np.int32) & (NOISE_TILE_PX - 1), 0] * 0.5
+        pattern[planks] = plank + 0.4 * fine[planks]
+        pattern[carpet] = 0.3 * self.noise_at(x[carpet], y[carpet]) + 0.9 * fine[carpet]
+        return 1.0 + self.floor_contrast[region] * pattern
 
 
 def _muted(rng: np.random.Generator, *, value: tuple[float, float],

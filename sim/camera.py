@@ -43,7 +43,7 @@ LABEL_FREE, LABEL_OBSTACLE, LABEL_ROBOT, LABEL_NONE = 0, 1, 2, 3
 """What each pixel sees."""
 RANGE_STEP_M = 0.005
 """Spacing of the polar floor samples along each bearing [m]."""
-BEARING_BINS = 720
+BEARING_BINS = 360
 """Polar bearings across the camera's view."""
 MAX_RANGE_M = 3.0
 """Rays that reach no floor within this range see nothing (LABEL_NONE)."""
@@ -142,6 +142,30 @@ def _box_hits(origin_m: np.ndarray, hx: np.ndarray, hy: np.ndarray, kappa: np.nd
     return np.where(hit, t_in, np.inf), face
 
 
+def _box_window(camera: CameraModel, observer: Pose, box_pose: Pose, box: RobotBox
+                ) -> tuple[slice, slice] | None:
+    """The image rectangle a robot box can cover (its corners' pixels, one pixel margin), None if out of view."""
+    c, s = math.cos(box_pose.theta_rad), math.sin(box_pose.theta_rad)
+    corners = np.array([(sx * 0.5 * box.length_m, sy * 0.5 * box.width_m, z)
+                        for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, box.height_m)])
+    wx = box_pose.x_m + c * corners[:, 0] - s * corners[:, 1]
+    wy = box_pose.y_m + s * corners[:, 0] + c * corners[:, 1]
+    co, so = math.cos(observer.theta_rad), math.sin(observer.theta_rad)
+    dx, dy = wx - observer.x_m, wy - observer.y_m
+    local = np.column_stack([co * dx + so * dy, -so * dx + co * dy, corners[:, 2]])
+    uv = camera.pixels_of_points(local)
+    if np.isnan(uv).any():
+        # A corner behind the camera plane: the box may cover anything (never in the robots' range).
+        return (slice(0, camera.height_px), slice(0, camera.width_px))
+    u0, u1 = int(math.floor(uv[:, 0].min())) - 1, int(math.ceil(uv[:, 0].max())) + 2
+    v0, v1 = int(math.floor(uv[:, 1].min())) - 1, int(math.ceil(uv[:, 1].max())) + 2
+    u0, v0 = max(u0, 0), max(v0, 0)
+    u1, v1 = min(u1, camera.width_px), min(v1, camera.height_px)
+    if u0 >= u1 or v0 >= v1:
+        return None
+    return (slice(v0, v1), slice(u0, u1))
+
+
 def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rng: np.random.Generator,
                  robots: Mapping[str, Pose] = {}) -> Frame:
     """The frame the camera of a robot at ``pose`` captures at ``tick``.
@@ -193,12 +217,15 @@ def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rn
     robot_face = np.full(shape, -1, np.int8)
     robot_colour = np.full(shape, -1, np.int8)
     for rid, other in sorted(robots.items()):
-        hit_range, face = _box_hits(origin, hx, hy, rays.kappa, other, scene.robot_box)
-        closer = hit_range < np.minimum(robot_range, range_m)
-        robot_range = np.where(closer, hit_range, robot_range)
-        robot_face = np.where(closer, face, robot_face)
+        window = _box_window(camera, pose, other, scene.robot_box)
+        if window is None:
+            continue  # out of view
+        hit_range, face = _box_hits(origin, hx[window], hy[window], rays.kappa[window], other, scene.robot_box)
+        closer = hit_range < np.minimum(robot_range[window], range_m[window])
+        robot_range[window] = np.where(closer, hit_range, robot_range[window])
+        robot_face[window] = np.where(closer, face, robot_face[window])
         colours = np.array([marker_colours(rid)[FACE_COLOUR_SLOT[f]] for f in range(4)] + [-1], np.int8)
-        robot_colour = np.where(closer, colours[np.maximum(face, 0)], robot_colour)
+        robot_colour[window] = np.where(closer, colours[np.maximum(face, 0)], robot_colour[window])
     sees_robot = robot_range < range_m
     range_m = np.where(sees_robot, robot_range, range_m)
 
@@ -231,9 +258,9 @@ def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rn
     shade = np.array(FACE_SHADE + (TOP_BRIGHTNESS,), np.float32)[np.clip(face_px, 0, 4)]
     rgb[sees_robot] = marker * shade[:, None]
     # Light of the room where the ray lands, then sensor noise.
-    rgb *= scene.light(region, tick)[..., None]
+    rgb *= scene.light(np.arange(scene.n_regions), tick).astype(np.float32)[region][..., None]
     rgb[no_hit & ~sees_robot] = 10.0
-    rgb += rng.normal(0.0, scene.sensor_sigma, rgb.shape).astype(np.float32)
+    rgb += np.float32(scene.sensor_sigma) * rng.standard_normal(rgb.shape, dtype=np.float32)
     image = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
 
     labels = np.full(shape, LABEL_OBSTACLE, np.uint8)
