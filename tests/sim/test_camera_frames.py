@@ -5,8 +5,10 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
 
 from agents.recorder import Recorder
 from agents.recording import RecordingTarget, open_recording, read_entity_paths
@@ -99,3 +101,26 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
         recording.close()
     assert "robots/r1/sensors/camera" in read_entity_paths(rrd)
     assert "robots/r1/sensors/footprint" not in read_entity_paths(rrd)  # a camera world sends no scans
+
+
+async def test_a_camera_mission_records_every_robots_frames(tmp_path: Path) -> None:
+    # The whole of `agora run --sensor camera` (V2's mission wiring) over this plumbing.
+    from deploy.mission import MissionConfig, run_mission
+    from deploy.vision import SHIPPED_MODEL
+
+    cfg = MissionConfig(robots=2, steps=3, seed=0, sensor="camera", obstacle_model=SHIPPED_MODEL, out=tmp_path,
+                        metrics_every=3, map_every=0)
+    await run_mission(cfg)
+    paths = read_entity_paths(tmp_path / "recording.rrd")
+    assert {"robots/r1/sensors/camera", "robots/r2/sensors/camera"} <= paths
+    # One image per tick, each a JPEG of the camera's size.
+    ticks, shapes = [], set()
+    for chunk in RrdReader(tmp_path / "recording.rrd").stream():
+        if chunk.entity_path == "/robots/r1/sensors/camera":
+            batch = chunk.to_record_batch()
+            ticks += batch.column("tick").to_pylist()
+            for blob in batch.column("EncodedImage:blob").to_pylist():
+                image = cv2.imdecode(np.frombuffer(bytes(blob[0]), np.uint8), cv2.IMREAD_COLOR)
+                shapes.add(image.shape)
+    assert sorted(ticks) == [1, 2, 3]
+    assert shapes == {(MOTION.camera_height_px, MOTION.camera_width_px, 3)}
