@@ -31,6 +31,7 @@ import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Sequence
 from typing import IO, Literal, Self
 from urllib.parse import quote
 
@@ -119,15 +120,24 @@ def robot_colour(rid: str) -> tuple[int, int, int]:
     return int(red * 255), int(green * 255), int(blue * 255)
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """One 2D view of the floor, map and robots; time series for metrics and robot status."""
+def default_blueprint(camera_robots: Sequence[str] = ()) -> rrb.Blueprint:
+    """One 2D view of the floor, map and robots; time series for metrics and robot status.
+
+    camera_robots: robots whose camera frames are logged; each gets a view of
+    its camera in tabs under the floor.
+    """
     floor = rrb.Spatial2DView(name="floor", origin="/", contents=[
         "+ /world/**", "+ /robots/*/pose/**", "+ /robots/*/target", "+ /robots/*/path",
         "+ /robots/*/sensors/footprint"])
     plots = rrb.Vertical(rrb.TimeSeriesView(name="metrics", origin="/metrics"),
                          rrb.TimeSeriesView(name="robots", origin="/robots"),
                          rrb.TextLogView(name="behaviours", origin="/robots"))
-    return rrb.Blueprint(rrb.Horizontal(floor, plots, column_shares=[3, 2]))
+    left: rrb.Container | rrb.View = floor
+    if camera_robots:
+        cameras = rrb.Tabs(*[rrb.Spatial2DView(name=f"{rid} camera", origin=f"/robots/{rid}/sensors/camera")
+                             for rid in camera_robots])
+        left = rrb.Vertical(floor, cameras, row_shares=[3, 1])
+    return rrb.Blueprint(rrb.Horizontal(left, plots, column_shares=[3, 2]))
 
 
 class Recording:
@@ -147,6 +157,7 @@ class Recording:
         self._cell_m: float | None = None
         self._height_cells: int | None = None
         self._last_behaviour: dict[str, str] = {}
+        self._camera_robots: set[str] = set()
 
     def set_frame(self, *, cell_m: float, height_cells: int) -> None:
         """Fix the view frame: cell size [m] and map height [cells]."""
@@ -261,6 +272,11 @@ class Recording:
         Frames are JPEG-compressed (``jpeg_quality``; None logs raw pixels): a
         176 × 143 frame per robot per tick would otherwise dominate the file.
         """
+        if rid not in self._camera_robots:
+            # A new camera: lay out a view of it (the blueprint replaces the one sent at open).
+            self._camera_robots.add(rid)
+            if self._enabled and not self._closed:
+                self.stream.send_blueprint(default_blueprint(sorted(self._camera_robots)))
         frame = rr.Image(np.asarray(image))
         self._log(tick, f"robots/{rid}/sensors/camera",
                   frame if jpeg_quality is None else frame.compress(jpeg_quality=jpeg_quality))

@@ -124,3 +124,17 @@ async def test_a_camera_mission_records_every_robots_frames(tmp_path: Path) -> N
                 shapes.add(image.shape)
     assert sorted(ticks) == [1, 2, 3]
     assert shapes == {(MOTION.camera_height_px, MOTION.camera_width_px, 3)}
+    # The viewer lays out a view of each robot's camera: the last blueprint sent has both.
+    reader = RrdReader(tmp_path / "recording.rrd")
+    origins = [_view_origins(reader, store) for store in reader.blueprints()]
+    assert any({"/robots/r1/sensors/camera", "/robots/r2/sensors/camera"} <= found for found in origins)
+
+
+def _view_origins(reader: RrdReader, store: object) -> set[str]:
+    found: set[str] = set()
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if "origin" in name.lower():
+                found.update(str(v[0]) for v in batch.column(name).to_pylist() if v)
+    return found
