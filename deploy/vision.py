@@ -294,11 +294,11 @@ def train_calibrated(frames: list[LabelledFrame], keys: list[str], *, training: 
     return Trained(model=model, quality=quality, calibration=outcomes, held_out=len(held_out))
 
 
-ENVIRONMENT_TRAINING = TrainingParams(n_image_groups=24)
+ENVIRONMENT_TRAINING = TrainingParams(n_image_groups=48)
 """Training of a model for one environment (``agora run --vision-training-frames``)."""
 
 
-def environment_model(floor: str, *, seed: int, frames: int, robot_file: Path, max_incorrect: float = 0.015
+def environment_model(floor: str, *, seed: int, frames: int, robot_file: Path, max_incorrect: float = 0.02
                       ) -> Trained:
     """A model trained on ``frames`` labelled views of one mission's own floor and scene (seed), taken from
     seeded poses of their own (not the robots'), as the thesis trained on images of the environment its
@@ -444,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="margin below which a cell is left unclassified, or 'auto': calibrated on held-out "
                         "scenes (every 5th seed of a simulated dataset) so that at most --max-incorrect of the "
                         "cells classified there are wrong")
-    t.add_argument("--max-incorrect", type=float, default=0.015,
+    t.add_argument("--max-incorrect", type=float, default=0.02,
                    help="share of wrong cells among classified held-out cells --confidence auto allows")
     t.add_argument("--seed", type=int, default=0, help="seed of the cell subsampling")
     s = sub.add_parser("test", help="test a model on a labelled dataset (fig. 4.7) and draw a contact sheet")

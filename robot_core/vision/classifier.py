@@ -18,7 +18,9 @@ Choices where the thesis is vague, stated here:
   weighted per feature by how well the feature separated the classes in that
   group during training (``training.feature_weights``).
 - sim(it, g) is eq. 4.3 with the image spread of the training set.
-- k defaults to 2 nearest lighting groups.
+- k defaults to 2 nearest lighting groups, chosen per class among the groups
+  that hold appearances of that class (a lighting group whose images showed
+  no obstacle has no obstacle appearances to compare with).
 
 :class:`ObstacleModel` is the model as flat arrays; ``model_file`` reads and
 writes it, ``from_trained`` builds it from the training's output.
@@ -120,6 +122,16 @@ class ObstacleModel:
     def n_groups(self) -> int:
         return int(self.group_descriptions.shape[0])
 
+    @property
+    def group_has(self) -> dict[int, np.ndarray]:
+        """Per class, (G,) True for the lighting groups that hold appearances of it."""
+        cached = self.__dict__.get("_group_has")
+        if cached is None:
+            cached = {cls: np.isin(np.arange(self.n_groups), self.prototype_group[self.prototype_class == cls])
+                      for cls in (FREE, OBSTACLE)}
+            object.__setattr__(self, "_group_has", cached)
+        return cached
+
 
 def from_trained(trained: TrainedModel, *, grid: CellGrid, params: ClassifierParams | None = None,
                  info: dict[str, Any] | None = None) -> ObstacleModel:
@@ -162,7 +174,7 @@ class Classification:
     margin: np.ndarray
     """(rows, cols) float32 best free score minus best obstacle score (> 0: looks like an obstacle)."""
     groups: np.ndarray
-    """The lighting groups compared, nearest first."""
+    """The lighting groups compared (for free floor, then obstacles), nearest first."""
 
 
 def classify_cells(model: ObstacleModel, cells: np.ndarray, *, params: ClassifierParams | None = None) -> Classification:
@@ -172,8 +184,15 @@ def classify_cells(model: ObstacleModel, cells: np.ndarray, *, params: Classifie
     flat = np.asarray(cells, dtype=np.float32).reshape(-1, N_CELL_FEATURES)
     image = image_features(cells)
     d_image = (np.abs(image - model.group_descriptions) / model.image_sigma).sum(axis=1)
-    nearest = np.argsort(d_image, kind="stable")[:p.k_nearest]
-    chosen = np.isin(model.prototype_group, nearest)
+    order = np.argsort(d_image, kind="stable")
+    # Per class, the k most similar lighting groups that hold appearances of that class.
+    chosen = np.zeros(model.prototypes.shape[0], dtype=bool)
+    nearest: list[int] = []
+    for cls in (FREE, OBSTACLE):
+        has = model.group_has[cls][order]
+        picked = order[has][:p.k_nearest]
+        chosen |= np.isin(model.prototype_group, picked) & (model.prototype_class == cls)
+        nearest += [int(g) for g in picked if g not in nearest]
     protos = model.prototypes[chosen].astype(np.float32)
     groups = model.prototype_group[chosen]
     inv_sigma = (model.cell_weight[groups] / model.cell_sigma[groups]).astype(np.float32)
@@ -196,12 +215,12 @@ def classify_cells(model: ObstacleModel, cells: np.ndarray, *, params: Classifie
     best_free = np.where(~is_obstacle[None, :], score, big).min(axis=1) if (~is_obstacle).any() \
         else np.full(flat.shape[0], big)
     with np.errstate(invalid="ignore"):
-        margin = best_free - best_obstacle
+        margin = best_free - best_obstacle  # both classes always have k groups (the model holds both)
     classes = np.full(flat.shape[0], UNCLASSIFIED, dtype=np.uint8)
     classes[margin > p.confidence] = OBSTACLE
     classes[margin < -p.confidence] = FREE
     return Classification(classes=classes.reshape(shape), margin=np.nan_to_num(margin).reshape(shape).astype(np.float32),
-                          groups=nearest)
+                          groups=np.array(nearest))
 
 
 def classify(model: ObstacleModel, rgb: np.ndarray, *, params: ClassifierParams | None = None) -> Classification:

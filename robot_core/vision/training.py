@@ -147,8 +147,8 @@ class TrainingImage:
 
 @dataclass(frozen=True)
 class TrainingParams:
-    n_image_groups: int = 8
-    """Lighting conditions to find (fewer if there are fewer images)."""
+    n_image_groups: int = 48
+    """Lighting conditions (image appearances) to find (fewer if there are fewer images)."""
     n_cell_groups: int = 32
     """Appearances per class and image group (the thesis's model has 32)."""
     k_error: float = 1.0
