@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.vision import SHIPPED_MODEL, LabelledFrame, Outcomes, simulated_frames, truth_of_frame
+from deploy.vision import Outcomes
+from deploy.vision_data import SHIPPED_MODEL, LabelledFrame, simulated_frames, truth_of_frame
 from robot_core.vision import model_file
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.classifier import classify

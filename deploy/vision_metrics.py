@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deploy.vision import Outcomes, truth_of_frame
+from deploy.vision import Outcomes
+from deploy.vision_data import truth_of_frame
 from robot_core.geometry import Pose
 from robot_core.vision.features import CellGrid
 from schemas.sim import CaptureReply

@@ -14,7 +14,7 @@ import json
 import pytest
 
 from deploy.mission import MissionConfig, run_mission
-from deploy.vision import SHIPPED_MODEL
+from deploy.vision_data import SHIPPED_MODEL
 from robot_core.vision import model_file
 
 pytestmark = pytest.mark.timeout(60)

@@ -8,9 +8,12 @@ import numpy as np
 import pytest
 
 from robot_core.vision.classifier import ClassifierParams, classify, from_trained
-from robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_labels
+from robot_core.vision.features import (
+    UNCLASSIFIED,
+    CellGrid,
+    cell_labels,
+)
 from robot_core.vision.training import TrainingParams, train
-
 from tests.robot_core.vision import synth
 from tests.robot_core.vision.test_training import training_images
 

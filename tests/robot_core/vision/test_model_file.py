@@ -11,7 +11,6 @@ from robot_core.vision.classifier import classify, from_trained
 from robot_core.vision.features import CellGrid
 from robot_core.vision.model_file import ModelFileError
 from robot_core.vision.training import TrainingParams, train
-
 from tests.robot_core.vision import synth
 from tests.robot_core.vision.test_training import training_images
 

@@ -9,7 +9,13 @@ import pytest
 
 from robot_core.geometry import Pose
 from robot_core.vision.camera import CameraModel
-from robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_labels
+from robot_core.vision.features import (
+    FREE,
+    OBSTACLE,
+    UNCLASSIFIED,
+    CellGrid,
+    cell_labels,
+)
 from robot_core.vision.to_scan import ScanProjector, scan_of_classes
 
 CAMERA = CameraModel()

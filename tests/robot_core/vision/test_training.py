@@ -5,9 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_features, cell_labels
-from robot_core.vision.training import TrainingImage, TrainingParams, agglomerate, distances, spread, train
-
+from robot_core.vision.features import (
+    UNCLASSIFIED,
+    CellGrid,
+    cell_features,
+    cell_labels,
+)
+from robot_core.vision.training import (
+    TrainingImage,
+    TrainingParams,
+    agglomerate,
+    distances,
+    spread,
+    train,
+)
 from tests.robot_core.vision import synth
 
 GRID = CellGrid()
