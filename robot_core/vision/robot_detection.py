@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,7 +41,12 @@ import numpy as np
 from robot_core.geometry import Pose, wrap_angle
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.colour_model import ColourModels
-from robot_core.vision.robot_blobs import colour_blob, score_cells
+from robot_core.vision.robot_blobs import (
+    PIXEL_CHI2,
+    CellScores,
+    colour_blob,
+    score_cells,
+)
 from robot_core.vision.robot_edges import (
     EdgeErrors,
     FaceEdges,
@@ -89,20 +95,43 @@ def _faces_camera(q: np.ndarray, face: int, camera: CameraModel, box: RobotBox) 
 
 
 def observe_faces(rgb: np.ndarray, *, camera: CameraModel, models: RobotModels, rid: str,
-                  observed_heading_hint_rad: float) -> list[FaceEdges]:
-    """Blobs of the robot's colours, their faces and the edges seen on each (steps 1–4 of fig. 5.2)."""
-    scores = score_cells(rgb, models.colours)
+                  observed_heading_hint_rad: float, scores: CellScores | None = None) -> list[FaceEdges]:
+    """Blobs of the robot's colours, their faces and the edges seen on each (steps 1–4 of fig. 5.2).
+
+    scores: the image's cell scores, if already computed (they do not depend on the robot).
+    """
+    if scores is None:
+        scores = score_cells(rgb, models.colours)
     faces: list[FaceEdges] = []
-    for colour in sorted(set(marker_colours(rid))):
+    own = set(marker_colours(rid))
+    others = [models.colours.pixels[c] for c in models.colours.colours if c not in own]
+    features = scores.features
+
+    def occluder(uv: np.ndarray) -> np.ndarray:
+        """Pixels that show another robot's colour (which may stand in front of this one)."""
+        if not others:
+            return np.zeros(uv.shape[0], bool)
+        f = features[uv[:, 1], uv[:, 0]]
+        return np.min([g.distance2(f) for g in others], axis=0) < PIXEL_CHI2
+
+    for colour in sorted(own):
         blob = colour_blob(scores, models.colours, colour)
         if blob is None:
             continue
         face = pick_face(faces_of_colour(rid, colour), blob, camera, observed_heading_hint_rad)
         edges = face_edges(blob, face, camera=camera, edges=models.edges, box=models.box,
-                           heading_hint_rad=observed_heading_hint_rad)
+                           heading_hint_rad=observed_heading_hint_rad, occluder=occluder)
         if edges is not None:
             faces.append(edges)
     return faces
+
+
+def _check_image(rgb: np.ndarray, camera: CameraModel) -> np.ndarray:
+    image = np.asarray(rgb)
+    if image.shape != (camera.height_px, camera.width_px, 3) or image.dtype != np.uint8:
+        raise ValueError(f"expected a ({camera.height_px}, {camera.width_px}, 3) uint8 image, "
+                         f"got {image.dtype} {image.shape}")
+    return image
 
 
 def detect_robot(rgb: np.ndarray, *, camera: CameraModel, models: RobotModels, rid: str,
@@ -114,12 +143,30 @@ def detect_robot(rgb: np.ndarray, *, camera: CameraModel, models: RobotModels, r
     Returns None when no face of the robot is seen well enough. Raises
     ValueError for an image that is not the camera's (H, W, 3) uint8 frame.
     """
-    image = np.asarray(rgb)
-    if image.shape != (camera.height_px, camera.width_px, 3) or image.dtype != np.uint8:
-        raise ValueError(f"expected a ({camera.height_px}, {camera.width_px}, 3) uint8 image, "
-                         f"got {image.dtype} {image.shape}")
-    faces = observe_faces(rgb, camera=camera, models=models, rid=rid,
-                          observed_heading_hint_rad=observed_heading_hint_rad)
+    image = _check_image(rgb, camera)
+    return _detect(image, score_cells(image, models.colours), camera, models, rid, observed_heading_hint_rad)
+
+
+def detect_robots(rgb: np.ndarray, *, camera: CameraModel, models: RobotModels,
+                  heading_hints_rad: Mapping[str, float]) -> dict[str, RelativeObservation]:
+    """Every robot of ``heading_hints_rad`` (id → expected relative heading) found in the image.
+
+    The cells are scored once for all of them (fig. 5.2's outer loop over colours).
+    """
+    image = _check_image(rgb, camera)
+    scores = score_cells(image, models.colours)
+    found = {}
+    for rid, hint in sorted(heading_hints_rad.items()):
+        seen = _detect(image, scores, camera, models, rid, hint)
+        if seen is not None:
+            found[rid] = seen
+    return found
+
+
+def _detect(image: np.ndarray, scores: CellScores, camera: CameraModel, models: RobotModels, rid: str,
+            observed_heading_hint_rad: float) -> RelativeObservation | None:
+    faces = observe_faces(image, camera=camera, models=models, rid=rid,
+                          observed_heading_hint_rad=observed_heading_hint_rad, scores=scores)
     if not faces:
         return None
     # Both sides wear one colour: the hint picked the side facing the camera, but near

@@ -16,6 +16,7 @@ the camera geometry.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -37,6 +38,8 @@ BORDER_PX = 3
 """Edges this close to the image border may be the border itself."""
 CORNER_MATCH_PX = 3.0
 """A vertical edge is a corner only if it passes this close to the end of the bottom edge."""
+OCCLUSION_PROBE_PX = 3.0
+"""How far beyond an edge to look for an occluder [px]."""
 MIN_EDGE_M = 0.015
 """Shorter bottom edges (slivers of a face) say too little about its direction to be used."""
 
@@ -163,6 +166,32 @@ def _side_points(mask: np.ndarray, side: int, bottom_centre: np.ndarray, bottom_
     return points[keep]
 
 
+def _occluded(occluder: Callable[[np.ndarray], np.ndarray], probes: np.ndarray, shape: tuple[int, int],
+              *, below_v: float | None = None) -> bool:
+    """Is this edge where something in front hides the face?
+
+    More than a quarter of the probe pixels (inside the image) must show an
+    occluder. With ``below_v`` (the row where this face's edge meets the floor)
+    the occluder must also be nearer: standing on the floor, a nearer thing
+    reaches lower in the image, so its pixels go on below that row.
+    """
+    inside = ((probes[:, 0] >= 0) & (probes[:, 0] <= shape[1] - 1) & (probes[:, 1] >= 0)
+              & (probes[:, 1] <= shape[0] - 1))
+    if not inside.any():
+        return False
+    uv = np.rint(probes[inside]).astype(int)
+    if float(np.mean(occluder(uv))) <= 0.25:
+        return False
+    if below_v is None:
+        return True
+    # Look just below the face's lowest point, in the probe columns.
+    row = int(round(below_v)) + 2
+    if row > shape[0] - 1:
+        return True  # cannot tell: keep away from the edge
+    columns = np.unique(uv[:, 0])
+    return float(np.mean(occluder(np.column_stack([columns, np.full(columns.size, row)])))) > 0.25
+
+
 def _distance_to_line(point: np.ndarray, centre: np.ndarray, direction: np.ndarray) -> float:
     offset = point - centre
     return float(abs(offset[0] * direction[1] - offset[1] * direction[0]))
@@ -201,12 +230,20 @@ def rotation(theta: float) -> np.ndarray:
 
 
 def face_edges(blob: ColourBlob, face: int, *, camera: CameraModel, edges: EdgeErrors, box: RobotBox,
-               heading_hint_rad: float) -> FaceEdges | None:
-    """The bottom edge and the corners seen on one face's blob; None without a usable bottom edge."""
+               heading_hint_rad: float, occluder: Callable[[np.ndarray], np.ndarray] | None = None
+               ) -> FaceEdges | None:
+    """The bottom edge and the corners seen on one face's blob; None without a usable bottom edge.
+
+    occluder: tells, for (N, 2) pixels (u, v), which show something that may stand in
+    front of this face (another robot). An edge with such pixels just beyond it is where
+    the face is hidden, not where it ends, and is not used.
+    """
     mask = blob.mask
     shape = mask.shape
     bottom = _bottom_points(mask)
     if bottom.shape[0] < MIN_EDGE_POINTS:
+        return None
+    if occluder is not None and _occluded(occluder, bottom + np.array([0.0, OCCLUSION_PROBE_PX]), shape):
         return None
     # Expected slope of the bottom edge from the hint: the face's tangent on the floor.
     anchor_px = bottom[np.argsort(bottom[:, 0])[bottom.shape[0] // 2]]
@@ -242,6 +279,9 @@ def face_edges(blob: ColourBlob, face: int, *, camera: CameraModel, edges: EdgeE
             continue  # the corner is out of the image: what ends there is the border
         side_pts = _side_points(mask, side, centre, direction)
         if side_pts.shape[0] < MIN_EDGE_POINTS:
+            continue
+        beyond = side_pts - np.array([side * OCCLUSION_PROBE_PX, 0.0])
+        if occluder is not None and _occluded(occluder, beyond, shape, below_v=float(end_px[1])):
             continue
         corner_m = ends_m[end]
         vert_px = camera.pixels_of_points(np.array([[*corner_m, 0.0], [*corner_m, box.height_m]]))

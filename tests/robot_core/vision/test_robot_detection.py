@@ -10,7 +10,12 @@ import pytest
 from robot_core.geometry import Pose, wrap_angle
 from robot_core.motion import default_robot_file, load_robot_file
 from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_detection import RobotModels, detect_robot, observe_faces
+from robot_core.vision.robot_detection import (
+    RobotModels,
+    detect_robot,
+    detect_robots,
+    observe_faces,
+)
 from robot_core.vision.robot_faces import (
     LEFT,
     REAR,
@@ -134,3 +139,22 @@ def test_training_is_deterministic() -> None:
     assert first.edges == second.edges and first.cov_scale == second.cov_scale
     for colour in first.colours.colours:
         assert np.array_equal(first.colours.cells[colour].cov, second.colours.cells[colour].cov)
+
+
+def test_two_robots_in_one_frame_are_each_found_where_they_stand() -> None:
+    scene = Scene.create(generate_floor(np.random.default_rng(21)), seed=21, robot_box=BOX)
+    # Models that know r2's and r3's colours.
+    views = _labelled(scene, 25, seed=4, rid="r2") + _labelled(scene, 25, seed=5, rid="r3")
+    both = train_robot_models(views, camera=CAMERA, box=BOX)
+    open_scene = Scene.create(generate_open_floor(np.random.default_rng(0)), seed=4, robot_box=BOX)
+    me = Pose(5.0, 5.0, -0.3)
+    truth = {"r2": Pose(0.33, 0.06, 0.5), "r3": Pose(0.40, -0.07, -2.0)}
+    placed = {rid: me.moved(forward_m=q.x_m, lateral_m=q.y_m, dtheta_rad=q.theta_rad) for rid, q in truth.items()}
+    frame = render_frame(open_scene, me, camera=CAMERA, tick=0, rng=np.random.default_rng(8), robots=placed)
+    found = detect_robots(frame.rgb, camera=CAMERA, models=both,
+                          heading_hints_rad={"r2": 0.55, "r3": -2.05, "r4": 0.0})
+    assert set(found) == {"r2", "r3"}  # r4 is not in the picture
+    for rid, q in truth.items():
+        p = found[rid].pose_robot
+        assert math.hypot(p.x_m - q.x_m, p.y_m - q.y_m) < 0.01
+        assert abs(wrap_angle(p.theta_rad - q.theta_rad)) < 0.05
