@@ -6,7 +6,7 @@ generated office floor and tested on fresh views on another floor, with other
 textures and light; each observed robot's broadcast heading (the hint) is its
 true relative heading plus Gaussian noise.
 
-    .venv/bin/python bench/vision_robots.py [--train 60] [--test 100] [--seed 0] [--hint-sigma 0.1]
+    .venv/bin/python bench/vision_robots.py [--train 60] [--test 100] [--seed 0] [--hint-sigma 0.1] [--blur 0]
 """
 
 from __future__ import annotations
@@ -21,8 +21,17 @@ from robot_core.geometry import Pose, wrap_angle
 from robot_core.motion import default_robot_file, load_robot_file
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.robot_detection import RobotModels, detect_robot
-from robot_core.vision.robot_faces import FACE_NAMES, FACE_COLOUR_SLOT, RobotBox, marker_colours
-from robot_core.vision.robot_training import LabelledView, colour_statistics, train_robot_models
+from robot_core.vision.robot_faces import (
+    FACE_COLOUR_SLOT,
+    FACE_NAMES,
+    RobotBox,
+    marker_colours,
+)
+from robot_core.vision.robot_training import (
+    LabelledView,
+    colour_statistics,
+    train_robot_models,
+)
 from sim.appearance import Scene
 from sim.camera import render_frame
 from sim.floors import generate_floor
@@ -120,18 +129,21 @@ def timing(scene: Scene, camera: CameraModel, detect_ms: list[float], train_s: f
     print("targets: detection <= 5 ms per frame; thesis: an image took ~6 s to grab on the robots (4.2.3)")
 
 
-def main(n_train: int, n_test: int, seed: int, hint_sigma: float) -> None:
+def main(n_train: int, n_test: int, seed: int, hint_sigma: float, blur_px: float) -> None:
     motion = load_robot_file(default_robot_file())
     camera, box = CameraModel.from_motion(motion), RobotBox.from_motion(motion)
-    train_scene = Scene.create(generate_floor(np.random.default_rng([seed, 1])), seed=seed * 2 + 1, robot_box=box)
-    test_scene = Scene.create(generate_floor(np.random.default_rng([seed, 2])), seed=seed * 2 + 2, robot_box=box)
+    train_scene = Scene.create(generate_floor(np.random.default_rng([seed, 1])), seed=seed * 2 + 1, robot_box=box,
+                               blur_px=blur_px)
+    test_scene = Scene.create(generate_floor(np.random.default_rng([seed, 2])), seed=seed * 2 + 2, robot_box=box,
+                              blur_px=blur_px)
     train = labelled(train_scene, n_train, seed * 2 + 1, camera)
     test = labelled(test_scene, n_test, seed * 2 + 2, camera)
     started = time.perf_counter()
     models = train_robot_models(train, camera=camera, box=box)
     train_s = time.perf_counter() - started
     e = models.edges
-    print(f"{len(train)} training views, {len(test)} test views (robots {', '.join(ROBOTS)}), seed {seed}")
+    print(f"{len(train)} training views, {len(test)} test views (robots {', '.join(ROBOTS)}), seed {seed}, "
+          f"lens blur {blur_px} px")
     print(f"calibrated edge errors [px]: bottom {e.bottom_point_px:.3f} per point + {e.bottom_systematic_px:.3f}, "
           f"vertical {e.vertical_point_px:.3f} per point + {e.vertical_systematic_px:.3f}; "
           f"covariance scale {models.cov_scale:.3f}\n")
@@ -146,5 +158,6 @@ if __name__ == "__main__":
     parser.add_argument("--test", type=int, default=100, help="test views per robot")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--hint-sigma", type=float, default=0.1, help="noise of the broadcast heading [rad]")
+    parser.add_argument("--blur", type=float, default=0.0, help="lens blur of the synthetic camera, sigma [px]")
     args = parser.parse_args()
-    main(args.train, args.test, args.seed, args.hint_sigma)
+    main(args.train, args.test, args.seed, args.hint_sigma, args.blur)

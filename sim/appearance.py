@@ -73,13 +73,17 @@ class Scene:
     """Size of every robot's marked body."""
     sensor_sigma: float = 6.0
     """Standard deviation of the camera's Gaussian pixel noise [0–255 levels]."""
+    blur_px: float = 0.0
+    """σ of the lens blur [px] applied before the noise (0: sharp, the default)."""
 
     @classmethod
     def create(cls, floor: Floor, *, seed: int, robot_box: RobotBox = RobotBox(),
-               sensor_sigma: float = 6.0) -> Scene:
+               sensor_sigma: float = 6.0, blur_px: float = 0.0) -> Scene:
         """Dress ``floor`` for the camera; the same floor and seed give the same scene."""
         if sensor_sigma < 0:
             raise ValueError(f"sensor_sigma must be >= 0, got {sensor_sigma}")
+        if blur_px < 0:
+            raise ValueError(f"blur_px must be >= 0, got {blur_px}")
         rng = np.random.default_rng([seed, 0xCA3E])
         region, n_regions = _rooms(floor)
         walls, furniture, n_furniture = _obstacles(floor)
@@ -115,7 +119,7 @@ class Scene:
             light_swing=rng.uniform(0.05, 0.2, n_regions).astype(np.float32),
             light_period_ticks=rng.uniform(300.0, 1500.0, n_regions).astype(np.float32),
             light_phase_rad=rng.uniform(0.0, 2 * math.pi, n_regions).astype(np.float32),
-            noise=noise, robot_box=robot_box, sensor_sigma=float(sensor_sigma))
+            noise=noise, robot_box=robot_box, sensor_sigma=float(sensor_sigma), blur_px=float(blur_px))
 
     @property
     def n_regions(self) -> int:

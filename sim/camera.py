@@ -27,6 +27,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 
+import cv2
 import numpy as np
 
 from robot_core.geometry import Pose
@@ -260,6 +261,8 @@ def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rn
     # Light of the room where the ray lands, then sensor noise.
     rgb *= scene.light(np.arange(scene.n_regions), tick).astype(np.float32)[region][..., None]
     rgb[no_hit & ~sees_robot] = 10.0
+    if scene.blur_px > 0:
+        rgb = cv2.GaussianBlur(rgb, (0, 0), scene.blur_px, borderType=cv2.BORDER_REPLICATE)
     rgb += np.float32(scene.sensor_sigma) * rng.standard_normal(rgb.shape, dtype=np.float32)
     image = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
 

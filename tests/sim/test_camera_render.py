@@ -151,3 +151,18 @@ def test_rooms_are_lit_differently() -> None:
 def test_a_negative_sensor_noise_is_refused() -> None:
     with pytest.raises(ValueError, match="sensor_sigma"):
         Scene.create(OPEN, seed=0, sensor_sigma=-1.0)
+
+
+def test_lens_blur_softens_edges_and_keeps_the_labels() -> None:
+    pose = Pose(0.38, 5.0, math.pi - 0.2)  # the wall test's view: a sharp floor/wall boundary
+    sharp = render_frame(Scene.create(OPEN, seed=5, sensor_sigma=0.0), pose, camera=CAMERA, tick=0,
+                         rng=np.random.default_rng(1))
+    soft = render_frame(Scene.create(OPEN, seed=5, sensor_sigma=0.0, blur_px=1.5), pose, camera=CAMERA, tick=0,
+                        rng=np.random.default_rng(1))
+    assert (soft.labels == sharp.labels).all()
+    # Across the boundary, neighbouring rows differ less once blurred.
+    def contrast(rgb: np.ndarray) -> float:
+        return float(np.abs(np.diff(rgb.astype(float), axis=0)).max())
+    assert contrast(soft.rgb) < 0.6 * contrast(sharp.rgb)
+    with pytest.raises(ValueError, match="blur_px"):
+        Scene.create(OPEN, seed=0, blur_px=-1.0)
