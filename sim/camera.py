@@ -125,9 +125,9 @@ def _box_hits(origin_m: np.ndarray, hx: np.ndarray, hy: np.ndarray, kappa: np.nd
     t_out = np.full(dx.shape, np.inf)
     face = np.full(dx.shape, -1, np.int8)
     with np.errstate(divide="ignore", invalid="ignore"):
-        for axis, (o, d, lo, hi, neg_face, pos_face) in enumerate((
+        for o, d, lo, hi, neg_face, pos_face in (
                 (bx, dx, -half[0], half[0], 2, 0), (by, dy, -half[1], half[1], 3, 1),
-                (origin_m[2], dz, 0.0, box.height_m, -1, 4))):
+                (origin_m[2], dz, 0.0, box.height_m, -1, 4)):
             t1, t2 = (lo - o) / d, (hi - o) / d
             near, far = np.minimum(t1, t2), np.maximum(t1, t2)
             parallel = d == 0

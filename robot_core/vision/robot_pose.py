@@ -107,7 +107,7 @@ def fuse_faces(faces: list[FaceEdges], *, camera: CameraModel, box: RobotBox, he
     keys = [k for fe in faces for k in ([(fe.face, 0), (fe.face, 1)]
                                          + [(fe.face, 2 + side) for side, _, _ in fe.corner_bearings_rad]
                                          + ([] if fe.corner_bearings_rad else [None]))]
-    outliers = [key for key, value in zip(keys, r) if key is not None and abs(value) > GATE_SIGMA]
+    outliers = [key for key, value in zip(keys, r, strict=True) if key is not None and abs(value) > GATE_SIGMA]
     if outliers:
         for key in outliers:
             use[key] = False

@@ -69,7 +69,7 @@ def edge_residuals_px(views: Sequence[LabelledView], *, camera: CameraModel, col
             scale = 2.0 / math.sqrt(fe.bottom_points)
             bottom.extend(((fe.bottom_m - centre) @ n_w) / fe.bottom_sigma_m * scale)
             bottom_n.extend([fe.bottom_points] * 2)
-            for (_side, bearing, sigma), n in zip(fe.corner_bearings_rad, fe.corner_points):
+            for (_side, bearing, sigma), n in zip(fe.corner_bearings_rad, fe.corner_points, strict=True):
                 # The seen edge is whichever true corner lies nearer in bearing.
                 errors = [wrap_angle(bearing - floor_bearing(camera, centre + m * half * t_w)) for m in (1, -1)]
                 vertical.append(min(errors, key=abs) / sigma * 2.0 / math.sqrt(n))
