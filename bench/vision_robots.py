@@ -7,6 +7,7 @@ textures and light; each observed robot's broadcast heading (the hint) is its
 true relative heading plus Gaussian noise.
 
     .venv/bin/python bench/vision_robots.py [--train 60] [--test 100] [--seed 0] [--hint-sigma 0.1] [--blur 0]
+                                            [--sheet runs/vision_robots.png]
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import argparse
 import math
 import time
 
+import cv2
 import numpy as np
 
 from robot_core.geometry import Pose, wrap_angle
@@ -107,6 +109,42 @@ def localisation(models: RobotModels, test: list[LabelledView], camera: CameraMo
     return times_ms
 
 
+def _box_outline_px(camera: CameraModel, pose: Pose, box: RobotBox) -> np.ndarray:
+    """The box's footprint on the floor, as pixels of the observer's image (for drawing)."""
+    c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+    corners = [(sx * 0.5 * box.length_m, sy * 0.5 * box.width_m) for sx, sy in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
+    floor = np.array([(pose.x_m + c * a - s * b, pose.y_m + s * a + c * b) for a, b in corners])
+    return camera.pixels_of_ground(floor)
+
+
+def contact_sheet(path: str, models: RobotModels, test: list[LabelledView], camera: CameraModel) -> None:
+    """Fig. 5.1: test images with the faces found (their bottom edges, white), the robot's true footprint
+    (green) and the estimated one (magenta), 2x, 4 x 3 tiles."""
+    scale, tiles = 2, []
+    for view in test[:: max(1, len(test) // 12)][:12]:
+        seen = detect_robot(view.rgb, camera=camera, models=models, rid=view.rid,
+                            observed_heading_hint_rad=view.relative.theta_rad)
+        image = cv2.resize(view.rgb, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+        image = np.ascontiguousarray(image)
+
+        def draw(points_px: np.ndarray, colour: tuple[int, int, int], closed: bool) -> None:
+            pts = np.rint(points_px * scale + scale / 2).astype(np.int32)
+            cv2.polylines(image, [pts], closed, colour, 1, cv2.LINE_AA)
+
+        draw(_box_outline_px(camera, view.relative, models.box), (0, 255, 0), True)
+        if seen is not None:
+            draw(_box_outline_px(camera, seen.pose_robot, models.box), (255, 0, 255), True)
+            for face in seen.faces:
+                if face.bottom_m is not None:
+                    draw(camera.pixels_of_ground(face.bottom_m), (255, 255, 255), False)
+        tiles.append(image)
+    while len(tiles) % 4:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.concatenate(tiles[i : i + 4], axis=1) for i in range(0, len(tiles), 4)]
+    cv2.imwrite(path, cv2.cvtColor(np.concatenate(rows, axis=0), cv2.COLOR_RGB2BGR))
+    print(f"contact sheet (fig. 5.1): {path}\n")
+
+
 def timing(scene: Scene, camera: CameraModel, detect_ms: list[float], train_s: float) -> None:
     rng = np.random.default_rng(3)
     me = Pose(scene.floor.size_m / 2, scene.floor.size_m / 2, 0.3)
@@ -129,7 +167,7 @@ def timing(scene: Scene, camera: CameraModel, detect_ms: list[float], train_s: f
     print("targets: detection <= 5 ms per frame; thesis: an image took ~6 s to grab on the robots (4.2.3)")
 
 
-def main(n_train: int, n_test: int, seed: int, hint_sigma: float, blur_px: float) -> None:
+def main(n_train: int, n_test: int, seed: int, hint_sigma: float, blur_px: float, sheet: str | None) -> None:
     motion = load_robot_file(default_robot_file())
     camera, box = CameraModel.from_motion(motion), RobotBox.from_motion(motion)
     train_scene = Scene.create(generate_floor(np.random.default_rng([seed, 1])), seed=seed * 2 + 1, robot_box=box,
@@ -149,6 +187,8 @@ def main(n_train: int, n_test: int, seed: int, hint_sigma: float, blur_px: float
           f"covariance scale {models.cov_scale:.3f}\n")
     colour_table(models, test)
     detect_ms = localisation(models, test, camera, hint_sigma)
+    if sheet:
+        contact_sheet(sheet, models, test, camera)
     timing(test_scene, camera, detect_ms, train_s)
 
 
@@ -159,5 +199,6 @@ if __name__ == "__main__":
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--hint-sigma", type=float, default=0.1, help="noise of the broadcast heading [rad]")
     parser.add_argument("--blur", type=float, default=0.0, help="lens blur of the synthetic camera, sigma [px]")
+    parser.add_argument("--sheet", default=None, help="write a contact sheet of detections (fig. 5.1) to this PNG")
     args = parser.parse_args()
-    main(args.train, args.test, args.seed, args.hint_sigma, args.blur)
+    main(args.train, args.test, args.seed, args.hint_sigma, args.blur, args.sheet)
