@@ -78,9 +78,9 @@ def localisation(models: RobotModels, test: list[LabelledView], camera: CameraMo
     errors, m2, times_ms, faces = [], [], [], []
     for view in test:
         hint = view.relative.theta_rad + rng.normal(0.0, hint_sigma)
-        started = time.perf_counter()
+        started = time.process_time()
         seen = detect_robot(view.rgb, camera=camera, models=models, rid=view.rid, observed_heading_hint_rad=hint)
-        times_ms.append((time.perf_counter() - started) * 1e3)
+        times_ms.append((time.process_time() - started) * 1e3)
         if seen is None:
             continue
         q, p = view.relative, seen.pose_robot
@@ -154,11 +154,11 @@ def timing(scene: Scene, camera: CameraModel, detect_ms: list[float], train_s: f
                                                    "r4": me.moved(forward_m=-0.4)})):
         times = []
         for tick in range(60):
-            started = time.perf_counter()
+            started = time.process_time()
             render_frame(scene, me, camera=camera, tick=tick, rng=rng, robots=robots)
-            times.append((time.perf_counter() - started) * 1e3)
+            times.append((time.process_time() - started) * 1e3)
         renders[name] = np.array(times)
-    print("time per frame (this machine, one core)")
+    print("CPU time per frame (this process; the 2-core machine is shared, so wall time varies more)")
     print(f"{'what':<24} {'frames':>6} {'mean ms':>8} {'p50 ms':>8} {'p95 ms':>8}")
     for name, times in list(renders.items()) + [("detect_robot", np.array(detect_ms))]:
         print(f"{name:<24} {times.size:>6} {times.mean():>8.2f} {np.percentile(times, 50):>8.2f} "

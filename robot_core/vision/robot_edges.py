@@ -216,7 +216,7 @@ def floor_bearing(camera: CameraModel, point_m: np.ndarray) -> float:
 
 
 def face_geometry(box: RobotBox, face: int) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Outward normal, tangent (to the face's left seen from outside... robot-frame +90°), depth, half-width."""
+    """(outward normal, tangent = normal turned +90°, distance of the face from the centre, half its width) in the robot frame."""
     angle = FACE_NORMAL_RAD[face]
     normal = np.array([math.cos(angle), math.sin(angle)])
     tangent = np.array([-normal[1], normal[0]])
