@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.motion import default_robot_file, load_robot_file
+from robot_core.motion import default_robot_file, load_robot_file, parse_robot_file
 from robot_core.vision.camera import CameraModel, solve_mounting
+from robot_core.vision.robot_faces import RobotBox
 
 
 def _pixel_grid(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
@@ -79,3 +80,14 @@ def test_impossible_footprints_and_cameras_are_refused() -> None:
         solve_mounting(width_px=176, height_px=143, hfov_rad=0.5236, tilt_rad=0.1, near_m=0.2, far_m=0.4)
     with pytest.raises(ValueError, match="height_m"):
         CameraModel(height_m=0.0)
+
+
+def test_the_robot_file_gives_the_marked_box_and_refuses_a_bad_one() -> None:
+    text = default_robot_file().read_text()
+    params = parse_robot_file(text)
+    assert RobotBox.from_motion(params) == RobotBox(length_m=0.12, width_m=0.10, height_m=0.06)
+    # Robot files from before the camera have no box keys: the default box.
+    older = "\n".join(line for line in text.splitlines() if not line.startswith("box_"))
+    assert RobotBox.from_motion(parse_robot_file(older)) == RobotBox()
+    with pytest.raises(ValueError, match="body.box_height_m must be > 0"):
+        parse_robot_file(text.replace("box_height_m = 0.06", "box_height_m = -0.06"))
