@@ -42,6 +42,7 @@ from robot_core.geometry import Pose, wrap_angle
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.colour_model import ColourModels
 from robot_core.vision.robot_blobs import (
+    CELL_CHI2,
     PIXEL_CHI2,
     CellScores,
     colour_blob,
@@ -104,7 +105,9 @@ def observe_faces(rgb: np.ndarray, *, camera: CameraModel, models: RobotModels, 
         scores = score_cells(rgb, models.colours)
     faces: list[FaceEdges] = []
     own = set(marker_colours(rid))
-    others = [models.colours.pixels[c] for c in models.colours.colours if c not in own]
+    # Occluders can only wear colours that some cell of the image matched.
+    present = set(np.unique(scores.nearest[scores.distance2 < CELL_CHI2]).tolist())
+    others = [models.colours.pixels[c] for c in sorted(present - own)]
     features = scores.features
 
     def occluder(uv: np.ndarray) -> np.ndarray:
@@ -118,11 +121,11 @@ def observe_faces(rgb: np.ndarray, *, camera: CameraModel, models: RobotModels, 
         blob = colour_blob(scores, models.colours, colour)
         if blob is None:
             continue
-        face = pick_face(faces_of_colour(rid, colour), blob, camera, observed_heading_hint_rad)
+        face, doubtful = pick_face(faces_of_colour(rid, colour), blob, camera, observed_heading_hint_rad)
         edges = face_edges(blob, face, camera=camera, edges=models.edges, box=models.box,
                            heading_hint_rad=observed_heading_hint_rad, occluder=occluder)
         if edges is not None:
-            faces.append(edges)
+            faces.append(dataclasses.replace(edges, alternatives=doubtful))
     return faces
 
 
@@ -171,8 +174,7 @@ def _detect(image: np.ndarray, scores: CellScores, camera: CameraModel, models: 
         return None
     # Both sides wear one colour: the hint picked the side facing the camera, but near
     # grazing views a noisy hint can pick the wrong one, so the fit decides between them.
-    options = [[fe] + [dataclasses.replace(fe, face=f) for f in faces_of_colour(rid, fe.colour) if f != fe.face]
-               for fe in faces]
+    options = [[fe] + [dataclasses.replace(fe, face=f, alternatives=()) for f in fe.alternatives] for fe in faces]
     best: tuple[np.ndarray, np.ndarray, float] | None = None
     chosen: tuple[FaceEdges, ...] = ()
     for combination in itertools.product(*options):

@@ -38,6 +38,8 @@ BORDER_PX = 3
 """Edges this close to the image border may be the border itself."""
 CORNER_MATCH_PX = 3.0
 """A vertical edge is a corner only if it passes this close to the end of the bottom edge."""
+FACE_CHOICE_MARGIN = 0.5
+"""Faces whose facing (cosine to the camera) is this close to the best stay candidates."""
 OCCLUSION_PROBE_PX = 3.0
 """How far beyond an edge to look for an occluder [px]."""
 MIN_EDGE_M = 0.015
@@ -91,6 +93,8 @@ class FaceEdges:
     """Effective edge points the bottom edge was fitted to (fewer than the inliers if they scatter)."""
     corner_points: tuple[float, ...] = ()
     """Effective edge points of each vertical edge (same order as corner_bearings_rad)."""
+    alternatives: tuple[int, ...] = ()
+    """Other faces of the same colour that this blob may be (the fit decides)."""
 
 
 
@@ -308,11 +312,19 @@ def face_edges(blob: ColourBlob, face: int, *, camera: CameraModel, edges: EdgeE
                      bottom_points=n_bottom, corner_points=tuple(corner_points))
 
 
-def pick_face(candidates: tuple[int, ...], blob: ColourBlob, camera: CameraModel, heading_hint_rad: float) -> int:
-    """Of the faces wearing a colour, the one whose normal points most towards the camera."""
+def pick_face(candidates: tuple[int, ...], blob: ColourBlob, camera: CameraModel, heading_hint_rad: float
+              ) -> tuple[int, tuple[int, ...]]:
+    """Of the faces wearing a colour, the one whose normal points most towards the camera.
+
+    Returns (face, the other candidates that face the camera nearly as well): with a
+    noisy hint near a grazing view, the choice is not certain and the fit must decide.
+    """
     if len(candidates) == 1:
-        return candidates[0]
+        return candidates[0], ()
     rows, cols = np.nonzero(blob.mask)
     ground = camera.ground_of_pixels(np.array(cols.mean()), np.array(rows.max()))
     view = math.atan2(ground[1], ground[0] - camera.forward_offset_m) if np.isfinite(ground).all() else 0.0
-    return max(candidates, key=lambda f: math.cos(heading_hint_rad + FACE_NORMAL_RAD[f] - (view + math.pi)))
+    facing = {f: math.cos(heading_hint_rad + FACE_NORMAL_RAD[f] - (view + math.pi)) for f in candidates}
+    best = max(candidates, key=facing.__getitem__)
+    doubtful = tuple(f for f in candidates if f != best and facing[best] - facing[f] < FACE_CHOICE_MARGIN)
+    return best, doubtful
