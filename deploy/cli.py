@@ -36,7 +36,7 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
                    help="--sensor camera: the robots' obstacle model file (e.g. the shipped "
                         "deploy/models/obstacles.msgpack); default: train one for this mission's floor and scene")
     p.add_argument("--vision-training-frames", type=int, metavar="N",
-                   help="--sensor camera without --obstacle-model: labelled views to train on (default 300)")
+                   help="--sensor camera without --obstacle-model: labelled views to train on (default 600)")
     p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table)")
     p.add_argument("--baseline", type=int, metavar="N",
                    help="also run the same mission with N robots and show both in the summary")

@@ -102,7 +102,7 @@ class MissionConfig:
     obstacle_model: Path | None = None
     """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``; the shipped one is
     ``deploy/models/obstacles.msgpack``). None: first train a model for this mission's own floor and scene."""
-    vision_training_frames: int = 300
+    vision_training_frames: int = 600
     """Labelled views of the mission's floor and scene the environment's model is trained on (when
     ``obstacle_model`` is None), as the thesis trained on images of the robots' environment (4.2.3)."""
 
