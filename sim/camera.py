@@ -231,12 +231,14 @@ def render_frame(scene: Scene, pose: Pose, *, camera: CameraModel, tick: int, rn
     range_m = np.where(sees_robot, robot_range, range_m)
 
     # Hit points in the world.
-    finite = np.isfinite(range_m)
-    r = np.where(finite, range_m, 0.0)
-    wx, wy = foot_x + r * hx, foot_y + r * hy
-    wz = np.where(on_floor, 0.0, h - rays.kappa * r)
-    cx = np.clip(np.floor(wx / floor.cell_m).astype(np.int64), 0, n - 1)
-    cy = np.clip(np.floor(wy / floor.cell_m).astype(np.int64), 0, n - 1)
+    r = np.where(np.isfinite(range_m), range_m, 0.0).astype(np.float32)
+    wx = np.float32(foot_x) + r * hx.astype(np.float32)
+    wy = np.float32(foot_y) + r * hy.astype(np.float32)
+    wz = np.where(on_floor, np.float32(0.0), np.float32(h) - rays.kappa.astype(np.float32) * r)
+    # Truncation is the floor for the points on the floor (x, y ≥ 0); the clip catches the rest.
+    inverse_cell = np.float32(1.0 / floor.cell_m)
+    cx = np.clip((wx * inverse_cell).astype(np.int32), 0, n - 1)
+    cy = np.clip((wy * inverse_cell).astype(np.int32), 0, n - 1)
     region = scene.region[cy, cx]
 
     rgb = np.zeros(shape + (3,), np.float32)
