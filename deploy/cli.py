@@ -57,6 +57,10 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--env-cells", type=int, default=504, help="aggregator: environment side [cells]")
     p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
     p.add_argument("--period", type=float, default=0.05, help="robot: seconds between iterations (running free)")
+    p.add_argument("--sensor", choices=["ideal", "camera"], default="ideal",
+                   help="world: ideal footprint scans or rendered camera frames")
+    p.add_argument("--obstacle-model", type=Path, default=Path(__file__).resolve().parent / "models" /
+                   "obstacles.msgpack", help="robot: obstacle model for camera frames (default: the shipped one)")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
     add_zenoh_args(p)
 

@@ -32,7 +32,8 @@ def _world(bus: Bus, args: argparse.Namespace) -> Actor:
 
     floor = floor_from_spec(args.floor, np.random.default_rng(args.seed))
     robots = [f"r{i + 1}" for i in range(args.robots)]
-    state = WorldState.create(floor, load_robot_file(default_robot_file()), robots, seed=args.seed)
+    state = WorldState.create(floor, load_robot_file(default_robot_file()), robots, seed=args.seed,
+                              sensor=args.sensor)
     return WorldActor(bus, state, lockstep=False)
 
 
@@ -62,7 +63,8 @@ def _robot(bus: Bus, args: argparse.Namespace) -> Actor:
 
     rid = args.id or "r1"
     config = RobotConfig(rid=rid, robot_toml=default_robot_file().read_text(encoding="utf-8"),
-                         economy=Economy(emax=args.emax), lockstep=False, period_s=args.period)
+                         economy=Economy(emax=args.emax), lockstep=False, period_s=args.period,
+                         obstacle_model=str(args.obstacle_model))
     return RobotActor(bus, SimDriver(bus, rid), config)
 
 
