@@ -9,13 +9,13 @@ descends ``κ`` metres per metre travelled hits, at range r, anything of height
 first sample where ``(h − height) / r ≤ κ``. A running minimum of that ratio
 along each bearing makes the first hit of every pixel one ``searchsorted``.
 Free floor is hit exactly (at ``h / κ``); obstacles within the 5 mm step.
-Other robots are boxes of known size, intersected exactly per pixel; their
-front, sides and rear wear their marker colours
-(:mod:`robot_core.vision.robot_faces`).
+Other robots are boxes of known size, intersected exactly per pixel (over the
+image rectangle each can cover); their front, sides and rear wear their marker
+colours (:mod:`robot_core.vision.robot_faces`).
 
 Appearance comes from the :class:`~sim.appearance.Scene` (textures per room,
-wall paint, furniture colours and tops, room lighting drifting with ``tick``)
-and Gaussian sensor noise from the injected generator. Labels (what each pixel
+wall paint, furniture colours and tops, room lighting drifting with ``tick``),
+an optional lens blur, and Gaussian sensor noise from the injected generator. Labels (what each pixel
 truly sees) and marker colour indices are ground truth for training and tests;
 robots never get them.
 """
