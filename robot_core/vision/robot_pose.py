@@ -37,32 +37,64 @@ GATE_SIGMA = 4.0
 
 def _residuals(q: np.ndarray, faces: list[FaceEdges], camera: CameraModel, box: RobotBox,
                corner_of: dict[tuple[int, int], int], use: dict[tuple[int, int], bool]) -> np.ndarray:
-    """Whitened residuals of every edge measurement for the pose q = (x, y, θ).
+    """Whitened residuals of every edge measurement for the pose q = (x, y, θ)."""
+    return _residuals_and_jacobian(q, faces, camera, box, corner_of, use)[0]
+
+
+def _residuals_and_jacobian(q: np.ndarray, faces: list[FaceEdges], camera: CameraModel, box: RobotBox,
+                            corner_of: dict[tuple[int, int], int], use: dict[tuple[int, int], bool]
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Whitened residuals of every edge measurement for the pose q = (x, y, θ), and their Jacobian.
 
     ``use`` switches single measurements off, keyed (face, k): k = 0, 1 the
     bottom end points, k = 2 + side for a corner; a switched-off measurement
-    contributes a zero residual.
+    contributes a zero residual. The normal n and tangent t of a face turn with
+    θ as dn/dθ = t, dt/dθ = −n, which gives the Jacobian in closed form.
     """
-    out = []
+    rows: list[float] = []
+    jac: list[tuple[float, float, float]] = []
+    p = q[:2]
     rot = rotation(q[2])
+    off = camera.forward_offset_m
     for fe in faces:
         normal, tangent, depth, half = face_geometry(box, fe.face)
         n_w, t_w = rot @ normal, rot @ tangent
-        centre = q[:2] + depth * n_w
         assert fe.bottom_m is not None and fe.bottom_sigma_m is not None
-        ends = ((fe.bottom_m - centre) @ n_w) / fe.bottom_sigma_m
-        out.extend(ends[k] if use[(fe.face, k)] else 0.0 for k in (0, 1))
+        for k in (0, 1):
+            rel = fe.bottom_m[k] - p
+            if use[(fe.face, k)]:
+                sigma = fe.bottom_sigma_m[k]
+                rows.append((rel @ n_w - depth) / sigma)
+                jac.append((-n_w[0] / sigma, -n_w[1] / sigma, (rel @ t_w) / sigma))
+            else:
+                rows.append(0.0)
+                jac.append((0.0, 0.0, 0.0))
         for side, bearing, sigma in fe.corner_bearings_rad:
-            corner = centre + corner_of[(fe.face, side)] * half * t_w
-            on = use[(fe.face, 2 + side)]
-            out.append(wrap_angle(bearing - floor_bearing(camera, corner)) / sigma if on else 0.0)
+            m = corner_of[(fe.face, side)]
+            corner = p + depth * n_w + m * half * t_w
+            if not use[(fe.face, 2 + side)]:
+                rows.append(0.0)
+                jac.append((0.0, 0.0, 0.0))
+                continue
+            dx, dy = corner[0] - off, corner[1]
+            rho2 = dx * dx + dy * dy
+            grad = np.array([-dy / rho2, dx / rho2])  # of the predicted bearing, by the corner
+            d_theta = depth * t_w - m * half * n_w
+            rows.append(wrap_angle(bearing - floor_bearing(camera, corner)) / sigma)
+            jac.append((-grad[0] / sigma, -grad[1] / sigma, -(grad @ d_theta) / sigma))
         if not any(use[(fe.face, 2 + side)] for side, _, _ in fe.corner_bearings_rad):
             # No corner seen: the face centre lies somewhere the visible stretch allows.
-            along = (fe.bottom_m - centre) @ t_w
-            seen_half = 0.5 * abs(along[1] - along[0])
-            spread = max(half - seen_half, 0.005) / math.sqrt(3.0)
-            out.append(0.5 * (along[0] + along[1]) / spread)
-    return np.array(out)
+            mid = 0.5 * (fe.bottom_m[0] + fe.bottom_m[1]) - p
+            span = fe.bottom_m[1] - fe.bottom_m[0]
+            along = mid @ t_w
+            seen = span @ t_w
+            room = half - 0.5 * abs(seen)
+            spread = max(room, 0.005) / math.sqrt(3.0)
+            d_spread = (-0.5 * math.copysign(1.0, seen) * (span @ -n_w) / math.sqrt(3.0)) if room > 0.005 else 0.0
+            d_along = mid @ -n_w
+            rows.append(along / spread)
+            jac.append((-t_w[0] / spread, -t_w[1] / spread, (d_along * spread - along * d_spread) / spread**2))
+    return np.array(rows), np.array(jac).reshape(-1, 3)
 
 
 def _initial_pose(fe: FaceEdges, camera: CameraModel, box: RobotBox, hint_rad: float) -> np.ndarray:
@@ -127,12 +159,7 @@ def _gauss_newton(q: np.ndarray, faces: list[FaceEdges], camera: CameraModel, bo
     """Minimise the whitened residuals from q; (pose, Jacobian at it) or None if unobservable."""
     jac = np.zeros((0, 3))
     for _ in range(GAUSS_NEWTON_STEPS):
-        r = _residuals(q, faces, camera, box, corner_of, use)
-        jac = np.empty((r.size, 3))
-        for i in range(3):
-            dq = np.zeros(3)
-            dq[i] = 1e-6
-            jac[:, i] = (_residuals(q + dq, faces, camera, box, corner_of, use) - r) / 1e-6
+        r, jac = _residuals_and_jacobian(q, faces, camera, box, corner_of, use)
         info = jac.T @ jac
         if np.linalg.cond(info) > 1e12:
             return None

@@ -158,3 +158,28 @@ def test_two_robots_in_one_frame_are_each_found_where_they_stand() -> None:
         p = found[rid].pose_robot
         assert math.hypot(p.x_m - q.x_m, p.y_m - q.y_m) < 0.01
         assert abs(wrap_angle(p.theta_rad - q.theta_rad)) < 0.05
+
+
+def test_the_fusion_jacobian_is_the_derivative_of_the_residuals(models: RobotModels,
+                                                                test_views: list[LabelledView]) -> None:
+    from robot_core.vision import robot_pose
+
+    checked = 0
+    for view in test_views[:20]:
+        faces = observe_faces(view.rgb, camera=CAMERA, models=models, rid=view.rid,
+                              observed_heading_hint_rad=view.relative.theta_rad)
+        if not faces:
+            continue
+        q = np.array(view.relative.as_tuple()) + np.array([0.003, -0.002, 0.02])
+        corner_of = {(fe.face, side): side for fe in faces for side in (1, -1)}
+        use = {(fe.face, k): True for fe in faces for k in (0, 1)}
+        use.update({(fe.face, 2 + side): True for fe in faces for side, _, _ in fe.corner_bearings_rad})
+        _, jac = robot_pose._residuals_and_jacobian(q, faces, CAMERA, BOX, corner_of, use)
+        for i in range(3):
+            dq = np.zeros(3)
+            dq[i] = 1e-7
+            numeric = (robot_pose._residuals(q + dq, faces, CAMERA, BOX, corner_of, use)
+                       - robot_pose._residuals(q - dq, faces, CAMERA, BOX, corner_of, use)) / 2e-7
+            assert np.allclose(jac[:, i], numeric, rtol=1e-5, atol=1e-3)
+        checked += 1
+    assert checked >= 15
