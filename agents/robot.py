@@ -26,6 +26,7 @@ import logging
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -58,6 +59,7 @@ from schemas.mapping import (
 )
 from robot_core.vision import model_file
 from robot_core.vision.camera import CameraModel
+from robot_core.vision.classifier import ObstacleModel
 from robot_core.vision.to_scan import FrameToScan
 from schemas.robot import CameraFrame, FootprintScan, RobotState
 from schemas.vision import CellClasses
@@ -92,6 +94,14 @@ class RobotConfig:
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
     obstacle_model: str = ""
     """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
+
+
+def _read_model(path: str) -> ObstacleModel:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise model_file.ModelFileError(f"cannot read obstacle model {path}: {exc.strerror}") from exc
+    return model_file.loads(data, source=path)
 
 
 class RobotActor(Actor):
@@ -137,7 +147,7 @@ class RobotActor(Actor):
 
     async def on_start(self) -> None:
         if self.config.obstacle_model:
-            self.vision = FrameToScan.create(model_file.load(self.config.obstacle_model),
+            self.vision = FrameToScan.create(_read_model(self.config.obstacle_model),
                                              CameraModel.from_motion(self.motion))
         pose, env_cells, cell_m = await self.driver.start()
         self.pose = pose

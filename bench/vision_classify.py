@@ -20,8 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.vision import Outcomes
-from deploy.vision_data import SHIPPED_MODEL, LabelledFrame, simulated_frames, truth_of_frame
-from robot_core.vision import model_file
+from deploy.vision_data import SHIPPED_MODEL, LabelledFrame, load_model, simulated_frames, truth_of_frame
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.classifier import classify
 from robot_core.vision.features import cell_features, image_features
@@ -47,7 +46,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=40, help="frames per seed")
     parser.add_argument("--repeat", type=int, default=20)
     args = parser.parse_args()
-    model = model_file.load(args.model)
+    model = load_model(args.model)
     camera = CameraModel()
 
     def render(seed: int, view_seed: int) -> list[LabelledFrame]:

@@ -42,6 +42,7 @@ from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
 from deploy.vision import environment_model
+from deploy.vision_data import load_model, save_model
 from deploy.vision_metrics import ScoredWorld, score_frames
 from drivers.sim_driver import SimDriver
 from robot_core.behaviours import default_registry
@@ -51,7 +52,6 @@ from robot_core.cells import UNMAPPED
 from robot_core.local_map import MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.planning.select import planner_for
-from robot_core.vision import model_file
 from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
 from sim.floors import floor_from_spec
@@ -132,7 +132,7 @@ class MissionConfig:
         if self.sensor not in SENSORS:
             raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
         if self.sensor == "camera" and self.obstacle_model is not None:
-            model_file.load(self.obstacle_model)  # a clear error now rather than a robot failing later
+            load_model(self.obstacle_model)  # a clear error now rather than a robot failing later
         elif self.sensor == "camera" and self.vision_training_frames < MIN_TRAINING_FRAMES:
             raise ValueError(f"vision_training_frames must be at least {MIN_TRAINING_FRAMES} to train a model for "
                              f"the environment, got {self.vision_training_frames}")
@@ -240,7 +240,7 @@ def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
     trained = environment_model(cfg.floor, seed=cfg.seed, frames=cfg.vision_training_frames,
                                 robot_file=cfg.robot_file)
     path = cfg.out / "obstacles.msgpack"
-    model_file.save(trained.model, path)
+    save_model(trained.model, path)
     return str(path), {"frames": cfg.vision_training_frames, "confidence": trained.model.params.confidence,
                        "held_out": trained.calibration.as_dict() if trained.calibration else {}}
 

@@ -41,7 +41,9 @@ import numpy as np
 from deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     SHIPPED_MODEL,
     LabelledFrame,
+    load_model,
     read_dataset,
+    save_model,
     scene_keys,
     simulated_frames,
     split_held_out,
@@ -49,7 +51,6 @@ from deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     write_dataset,
 )
 from robot_core.motion import default_robot_file, parse_robot_file
-from robot_core.vision import model_file
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.classifier import (
     ClassifierParams,
@@ -332,10 +333,10 @@ def main(argv: list[str]) -> int:
         print(f"{model.n_groups} lighting groups, {int((model.prototype_class == FREE).sum())} free and "
               f"{int((model.prototype_class == OBSTACLE).sum())} obstacle appearances")
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        model_file.save(model, args.out)
+        save_model(model, args.out)
         print(f"wrote {args.out} ({args.out.stat().st_size} bytes)")
         return 0
-    model = model_file.load(args.model)
+    model = load_model(args.model)
     if args.confidence is not None:
         model = replace(model, params=replace(model.params, confidence=args.confidence))
     outcomes, tiles = test_model(model, read_dataset(args.dataset), sheet_frames=args.sheet_frames)

@@ -19,7 +19,9 @@ import numpy as np
 
 from robot_core.geometry import Pose
 from robot_core.motion import parse_robot_file
+from robot_core.vision import model_file
 from robot_core.vision.camera import CameraModel
+from robot_core.vision.classifier import ObstacleModel
 from robot_core.vision.features import (
     FREE,
     OBSTACLE,
@@ -27,6 +29,20 @@ from robot_core.vision.features import (
     CellGrid,
     cell_labels,
 )
+
+def load_model(path: str | Path) -> ObstacleModel:
+    """An obstacle model file; ModelFileError (a ValueError) says why one cannot be used."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise model_file.ModelFileError(f"cannot read obstacle model {path}: {exc.strerror}") from exc
+    return model_file.loads(data, source=str(path))
+
+
+def save_model(model: ObstacleModel, path: str | Path) -> None:
+    Path(path).write_bytes(model_file.dumps(model))
+
 
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "obstacles.msgpack"
 """The model that ships: trained with `agora vision` on 120 generated scenes (see the README)."""

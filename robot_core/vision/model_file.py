@@ -9,13 +9,13 @@ the appearances of free floor and of obstacles) is a msgpack data file:
      "arrays": {name: [dtype, shape, raw bytes]}}
 
 A file of another format or an unknown version is refused with a clear error;
-so is one whose arrays do not fit together. ``dumps``/``loads`` are pure; the
-two file helpers only read and write bytes.
+so is one whose arrays do not fit together. Pure: ``dumps``/``loads`` turn a
+model into bytes and back; reading and writing files is the caller's (the
+robot actor, ``deploy``).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import msgpack
@@ -87,15 +87,3 @@ def loads(data: bytes, *, source: str = "model") -> ObstacleModel:
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(f"{source}: malformed obstacle model: {exc}") from exc
 
-
-def save(model: ObstacleModel, path: str | Path) -> None:
-    Path(path).write_bytes(dumps(model))
-
-
-def load(path: str | Path) -> ObstacleModel:
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ModelFileError(f"cannot read obstacle model {path}: {exc.strerror}") from exc
-    return loads(data, source=str(path))

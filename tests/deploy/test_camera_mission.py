@@ -14,8 +14,7 @@ import json
 import pytest
 
 from deploy.mission import MissionConfig, run_mission
-from deploy.vision_data import SHIPPED_MODEL
-from robot_core.vision import model_file
+from deploy.vision_data import SHIPPED_MODEL, load_model
 
 pytestmark = pytest.mark.timeout(60)
 SEED = 3
@@ -39,7 +38,7 @@ async def test_robots_map_from_camera_frames_classified_with_a_model_of_their_en
 
 
 async def test_the_shipped_model_maps_the_default_environment_accurately(tmp_path):
-    model = model_file.load(SHIPPED_MODEL)
+    model = load_model(SHIPPED_MODEL)
     assert model.info["trained_on"] == ["office/0"]
     cfg = MissionConfig(robots=2, steps=30, seed=0, sensor="camera", obstacle_model=SHIPPED_MODEL, out=tmp_path,
                         record=False, metrics_every=15)

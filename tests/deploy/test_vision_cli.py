@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from deploy.cli import main
-from robot_core.vision import model_file
+from deploy.vision_data import load_model
 from robot_core.vision.classifier import classify
 
 pytestmark = pytest.mark.timeout(60)
@@ -35,7 +35,7 @@ def test_dataset_train_test_round_trip(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Distance to classified group" in out and "Distance to closest other group" in out and "Ratio" in out
     assert "calibrated on 12 held-out frames" in out       # one whole scene held out
-    model = model_file.load(model_path)
+    model = load_model(model_path)
     assert model.n_groups == 4 and model.params.confidence >= 0 and model.info["calibrated_on_frames"] == 12
 
     sheet = tmp_path / "sheet.png"
@@ -68,7 +68,7 @@ def test_frames_from_a_real_camera_need_only_an_image_and_a_labels_file(tmp_path
     model_path = tmp_path / "cam.msgpack"
     assert main(["vision", "train", str(folder), "--out", str(model_path), "--image-groups", "2",
                  "--cell-groups", "4", "--confidence", "0.5"]) == 0
-    model = model_file.load(model_path)
+    model = load_model(model_path)
     probe = np.full((143, 176, 3), (190, 160, 110), np.uint8)
     probe[:41] = (60, 70, 160)
     classes = classify(model, probe).classes
@@ -78,3 +78,5 @@ def test_frames_from_a_real_camera_need_only_an_image_and_a_labels_file(tmp_path
     assert main(["vision", "train", str(folder), "--out", str(tmp_path / "bad.msgpack")]) == 2
     err = capsys.readouterr().err
     assert "img0.txt: line 6 column 3: unknown label 'x'" in err and not (tmp_path / "bad.msgpack").exists()
+    assert main(["vision", "test", str(tmp_path / "missing.msgpack"), str(folder)]) == 2
+    assert "cannot read obstacle model" in capsys.readouterr().err

@@ -22,10 +22,8 @@ def model():
                         grid=CellGrid(), info={"source": "synthetic"})
 
 
-def test_a_saved_model_classifies_exactly_as_the_one_in_memory(model, tmp_path):
-    path = tmp_path / "m.msgpack"
-    model_file.save(model, path)
-    loaded = model_file.load(path)
+def test_a_saved_model_classifies_exactly_as_the_one_in_memory(model):
+    loaded = model_file.loads(model_file.dumps(model))
     assert loaded.info["source"] == "synthetic" and loaded.info["images"] == 6
     assert loaded.params == model.params and loaded.grid == model.grid
     rgb = synth.dataset(5, 1)[1][1]
@@ -44,7 +42,7 @@ def test_an_unknown_version_is_refused_with_a_clear_error(model):
         model_file.loads(msgpack.packb(doc, use_bin_type=True))
 
 
-def test_other_files_and_broken_models_are_refused(model, tmp_path):
+def test_other_files_and_broken_models_are_refused(model):
     with pytest.raises(ModelFileError, match="not an obstacle model"):
         model_file.loads(b"\x00\x01garbage")
     with pytest.raises(ModelFileError, match="not an obstacle model"):
@@ -57,5 +55,3 @@ def test_other_files_and_broken_models_are_refused(model, tmp_path):
     del doc["arrays"]["cell_sigma"]
     with pytest.raises(ModelFileError, match="cell_sigma"):
         model_file.loads(msgpack.packb(doc, use_bin_type=True))
-    with pytest.raises(ModelFileError, match="cannot read"):
-        model_file.load(tmp_path / "missing.msgpack")
