@@ -18,9 +18,9 @@ Choices where the thesis is vague, stated here:
   scaled to 0..255, as the numbers of the thesis's model files suggest (fig. 4.5).
 - Hue is averaged as a plain number, as the equations are written (no circular
   mean); the training normalises every feature by its spread anyway.
-- A 176 x 143 frame holds 19 x 23 whole cells; the 5 pixels left over on each
-  axis are split evenly left/right and dropped at the TOP of the image, so the
-  bottom rows (the nearest floor) are always inside the grid.
+- A 176 x 143 frame holds 19 x 23 whole cells; of the 5 pixels left over on
+  each axis, the columns are dropped 2 left / 3 right and the rows at the TOP
+  of the image, so the bottom rows (the nearest floor) are always in the grid.
 
 Pure numpy; one frame's features take well under a millisecond (see
 ``bench/vision_classify.py``).

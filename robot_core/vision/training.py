@@ -26,7 +26,7 @@ Choices where the thesis is vague, stated here:
 - The "sorted queue" is kept as a distance matrix with a cached minimum per
   row, which pops the same pairs in the same order (ties: lowest indices).
 - Cells of a class within an image group are subsampled (seeded) to at most
-  ``max_cells`` before grouping, so training stays minutes-free; cell groups
+  ``max_cells`` before grouping, so training takes seconds; cell groups
   of fewer than ``min_cell_group`` members are dropped as outliers.
 - A feature with zero spread is normalised by 1 rather than divided by zero.
 """
