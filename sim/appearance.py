@@ -146,15 +146,12 @@ class Scene:
         kind = self.floor_kind[region]
         u, v = x * inverse_tile, y * inverse_tile
         fine = self.noise_at(x * 3.0, y * 3.0)
-        pattern = np.empty(x.shape, np.float32)
-        tiles, planks = kind == TILES, kind == PLANKS
-        carpet = ~(tiles | planks)
-        grout = np.minimum(u[tiles] - np.floor(u[tiles]), v[tiles] - np.floor(v[tiles])) < 0.06
-        pattern[tiles] = -2.0 * grout + 0.3 * fine[tiles]
+        grout = np.minimum(u - np.floor(u), v - np.floor(v)) < 0.06
         # A fixed brightness per plank, from the noise texture.
-        plank = self.noise[v[planks].astype(np.int32) & (NOISE_TILE_PX - 1), 0] * 0.5
-        pattern[planks] = plank + 0.4 * fine[planks]
-        pattern[carpet] = 0.3 * self.noise_at(x[carpet], y[carpet]) + 0.9 * fine[carpet]
+        plank = self.noise[v.astype(np.int32) & (NOISE_TILE_PX - 1), 0] * 0.5
+        carpet = 0.3 * self.noise_at(x, y)
+        pattern = np.where(kind == TILES, np.float32(0.3) * fine - np.float32(2.0) * grout,
+                           np.where(kind == PLANKS, plank + np.float32(0.4) * fine, carpet + np.float32(0.9) * fine))
         return 1.0 + self.floor_contrast[region] * pattern
 
 
