@@ -61,6 +61,8 @@ from sim.world import SENSORS, WorldActor, WorldState
 log = logging.getLogger(__name__)
 MODES = ("independent",)
 MIN_TRAINING_FRAMES = 10
+MIN_CLASSIFIED_SHARE = 0.2
+"""An environment's model classifying less of its held-out views than this is reported as weak."""
 
 
 @dataclass
@@ -241,6 +243,13 @@ def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
                                 robot_file=cfg.robot_file)
     path = cfg.out / "obstacles.msgpack"
     save_model(trained.model, path)
+    if trained.calibration is not None:
+        scored = sum(trained.calibration.counts.values())
+        share = trained.calibration.classified / scored if scored else 0.0
+        if share < MIN_CLASSIFIED_SHARE:
+            log.warning("the obstacle model trained for this environment classifies only %.1f %% of the cells of "
+                        "its held-out views (margin %.2f); the robots will map little: try more "
+                        "--vision-training-frames", 100 * share, trained.model.params.confidence)
     return str(path), {"frames": cfg.vision_training_frames, "confidence": trained.model.params.confidence,
                        "held_out": trained.calibration.as_dict() if trained.calibration else {}}
 
