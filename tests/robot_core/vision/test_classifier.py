@@ -8,11 +8,7 @@ import numpy as np
 import pytest
 
 from robot_core.vision.classifier import ClassifierParams, classify, from_trained
-from robot_core.vision.features import (
-    UNCLASSIFIED,
-    CellGrid,
-    cell_labels,
-)
+from robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_labels
 from robot_core.vision.training import TrainingParams, train
 from tests.robot_core.vision import synth
 from tests.robot_core.vision.test_training import training_images
@@ -76,3 +72,24 @@ def test_weights_and_margin_are_checked():
         ClassifierParams(k_nearest=0)
     with pytest.raises(ValueError, match="confidence"):
         ClassifierParams(confidence=-1.0)
+
+
+def test_each_class_is_compared_in_the_nearest_lighting_groups_that_hold_it():
+    from robot_core.vision.classifier import ObstacleModel
+    from robot_core.vision.features import cell_features, image_features
+
+    rng = np.random.default_rng(8)
+    rgb, _ = synth.image(rng, "bright", horizon_px=60)
+    cells = cell_features(rgb, GRID)
+    wall_cell, floor_cell = cells[2, 5].astype(np.float64), cells[20, 5].astype(np.float64)
+    image = image_features(cells)
+    # Group 0 looks exactly like this image but only ever saw floor; group 1 is far off and saw the wall.
+    model = ObstacleModel(
+        grid=GRID, image_sigma=np.ones(12), group_descriptions=np.stack([image, image + 50.0]),
+        group_images=np.array([1, 1]), cell_sigma=np.ones((2, 6)), cell_weight=np.ones((2, 6)),
+        prototypes=np.stack([floor_cell, wall_cell]).astype(np.float32), prototype_group=np.array([0, 1]),
+        prototype_class=np.array([FREE, OBSTACLE], np.uint8), prototype_counts=np.array([10, 10]),
+        params=ClassifierParams(k_nearest=1, wi=0.0, confidence=0.5))
+    got = classify(model, rgb)
+    assert set(got.groups.tolist()) == {0, 1}          # group 1 is the nearest one that holds obstacles
+    assert got.classes[2, 5] == OBSTACLE and got.classes[20, 5] == FREE
