@@ -2,6 +2,8 @@
 
 One iteration:
 1. sense through the driver (footprint scan, compass, odometry of the last move);
+   with a camera, the obstacle classifier turns the frame into that scan (4.2.3)
+   and the robot publishes the cell classes on ``robots/{rid}/sensors/cells``;
 2. model: dead reckoning; when the robot has moved into another local map it
    submits the one it leaves and fetches the new one; it asks the aggregator
    whether its local map is stale (``map/sync``) and re-fetches only then;
@@ -22,7 +24,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -56,7 +60,12 @@ from schemas.mapping import (
     WideAreaGrid,
     WideAreaRequest,
 )
-from schemas.robot import RobotState
+from robot_core.vision import model_file
+from robot_core.vision.camera import CameraModel
+from robot_core.vision.classifier import ObstacleModel
+from robot_core.vision.to_scan import FrameToScan
+from schemas.robot import CameraFrame, FootprintScan, RobotState
+from schemas.vision import CellClasses
 from robot_core.wire import pose_data
 
 log = logging.getLogger(__name__)
@@ -65,6 +74,8 @@ TRAVELLING = {"WIDE_AREA_EXPLORATION", "FOLLOW_PATH", "CLOSE_LOOP", "RECONNAISSA
 """Behaviours that plan paths beyond the local map: the robot fetches its navigation map for them."""
 NAV_MAPS = 9
 """Side of the navigation map FOLLOW_PATH plans over, in local-map grid steps (9 × 28 cells ≈ 5 m)."""
+CLASSIFIED_KEPT = 5000
+"""Frames whose cell classes a robot keeps in memory (camera sensor only)."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +101,16 @@ class RobotConfig:
     mode: str = "independent"
     """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
+    obstacle_model: str = ""
+    """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
+
+
+def _read_model(path: str) -> ObstacleModel:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise model_file.ModelFileError(f"cannot read obstacle model {path}: {exc.strerror}") from exc
+    return model_file.loads(data, source=path)
 
 
 class RobotActor(Collaborating, Actor):
@@ -135,10 +156,16 @@ class RobotActor(Collaborating, Actor):
         self.proposal: tuple[str, int] | None = None
         """This robot's open proposal (id, expiry tick)."""
         self.propose_after = 0
+        self.vision: FrameToScan | None = None
+        self.classified: deque[CellClasses] = deque(maxlen=CLASSIFIED_KEPT)
+        """The latest frames' cell classes, as published (for scoring outside the robot)."""
 
     # ------------------------------------------------------------ lifecycle
 
     async def on_start(self) -> None:
+        if self.config.obstacle_model:
+            self.vision = FrameToScan.create(_read_model(self.config.obstacle_model),
+                                             CameraModel.from_motion(self.motion))
         pose, env_cells, cell_m = await self.driver.start()
         self.pose = pose
         self.geometry = MapGeometry(env_cells=env_cells, cell_m=cell_m)
@@ -277,9 +304,27 @@ class RobotActor(Collaborating, Actor):
         self.pose, self.cov = dead_reckon(self.pose, self.cov, move, readings.compass.theta_rad, self.motion,
                                           contact=odometry.contact)
 
+    def _scan_of_frame(self, frame: CameraFrame) -> FootprintScan:
+        """Camera frame → the same footprint scan the ideal sensor gives, through the classifier (4.2.3)."""
+        if self.vision is None:
+            raise DriverError(f"{self.id}: the driver delivers camera frames but the robot has no obstacle model "
+                              "(RobotConfig.obstacle_model)")
+        classes, points, occupied = self.vision(frame.rgb)
+        cells = CellClasses(rid=self.id, tick=frame.tick, scan_id=frame.scan_id, classes=classes)
+        self.classified.append(cells)
+        scan = FootprintScan(rid=self.id, tick=frame.tick, scan_id=frame.scan_id, points_robot_m=points,
+                             occupied=occupied)
+        self.bus.publish(keys.robot_sensor(self.id, "cells"), cells)
+        self.bus.publish(keys.robot_sensor(self.id, "footprint"), scan)
+        return scan
+
     def _integrate(self, readings: Readings) -> None:
         assert self.local_map is not None
         scan = readings.scan
+        if scan is None:
+            if readings.frame is None:
+                return
+            scan = self._scan_of_frame(readings.frame)
         reading = SensorReading(scan_id=scan.scan_id, pose=self.pose, error_cells2=self.error_cells2,
                                 points_robot_m=scan.points_robot_m, occupied=scan.occupied)
         cells = self.local_map.integrate(reading, error_scale=self.config.economy.emax)

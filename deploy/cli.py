@@ -3,6 +3,7 @@
 - ``agora run``: a whole simulated mission in one process (the embedded default).
 - ``agora agent KIND``: one actor as a daemon with a Zenoh configuration.
 - ``agora router``: a router-mode Zenoh session for a site.
+- ``agora vision``: the obstacle classifier's dataset, training and test application.
 """
 
 from __future__ import annotations
@@ -29,6 +30,13 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--live", action="store_true", default=None, help="serve the Rerun web viewer on localhost")
     p.add_argument("--no-record", dest="record", action="store_false", default=None,
                    help="do not write recording.rrd")
+    p.add_argument("--sensor", choices=["ideal", "camera"],
+                   help="ideal footprint scans (default) or rendered camera frames the robots classify")
+    p.add_argument("--obstacle-model", type=Path,
+                   help="--sensor camera: the robots' obstacle model file (e.g. the shipped "
+                        "deploy/models/obstacles.msgpack); default: train one for this mission's floor and scene")
+    p.add_argument("--vision-training-frames", type=int, metavar="N",
+                   help="--sensor camera without --obstacle-model: labelled views to train on (default 600)")
     p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table)")
     p.add_argument("--baseline", type=int, metavar="N",
                    help="also run the same mission with N robots and show both in the summary")
@@ -50,6 +58,10 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
     p.add_argument("--period", type=float, default=0.05,
                    help="robot: seconds between iterations; coalition-arbiter: seconds per arbiter tick (running free)")
+    p.add_argument("--sensor", choices=["ideal", "camera"], default="ideal",
+                   help="world: ideal footprint scans or rendered camera frames")
+    p.add_argument("--obstacle-model", type=Path, default=Path(__file__).resolve().parent / "models" /
+                   "obstacles.msgpack", help="robot: obstacle model for camera frames (default: the shipped one)")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
     add_zenoh_args(p)
 
@@ -77,7 +89,14 @@ def _sweep_main():  # noqa: ANN202
     return main
 
 
-PASSTHROUGH = {"calibrate": _calibrate_main, "calibrate-loop": _calibrate_loop_main, "sweep": _sweep_main}
+def _vision_main():  # noqa: ANN202
+    from deploy.vision import main
+
+    return main
+
+
+PASSTHROUGH = {"calibrate": _calibrate_main, "calibrate-loop": _calibrate_loop_main, "sweep": _sweep_main,
+               "vision": _vision_main}
 
 
 def _passthrough_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
@@ -95,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
     _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
+    _passthrough_parser(sub, "vision", "the obstacle classifier: make a labelled dataset, train a model, test it")
     return parser
 
 

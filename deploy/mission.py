@@ -43,6 +43,9 @@ from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
+from deploy.vision import environment_model
+from deploy.vision_data import load_model, save_model
+from deploy.vision_metrics import ScoredWorld, score_frames
 from drivers.sim_driver import SimDriver
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
@@ -56,11 +59,14 @@ from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
 from sim.floors import floor_from_spec
 from sim.metrics import path_overlap
-from sim.world import WorldActor, WorldState
+from sim.world import SENSORS, WorldActor, WorldState
 
 log = logging.getLogger(__name__)
 MODES = ("independent", "collaboration")
 """INDEPENDENT: no explicit cooperation; COLLABORATION: a Coalition Arbiter clears coalition auctions (5.2.2)."""
+MIN_TRAINING_FRAMES = 10
+MIN_CLASSIFIED_SHARE = 0.2
+"""An environment's model classifying less of its held-out views than this is reported as weak."""
 
 
 STARTS = {"scattered": None, "together": 1.5}
@@ -104,11 +110,20 @@ class MissionConfig:
     metrics_every: int = 25
     map_every: int = 10
     log_scans: bool = True
+    sensor: str = "ideal"
+    """What the robots sense: "ideal" footprint scans, or "camera" frames they classify (4.2.3)."""
+    obstacle_model: Path | None = None
+    """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``; the shipped one is
+    ``deploy/models/obstacles.msgpack``). None: first train a model for this mission's own floor and scene."""
+    vision_training_frames: int = 600
+    """Labelled views of the mission's floor and scene the environment's model is trained on (when
+    ``obstacle_model`` is None), as the thesis trained on images of the robots' environment (4.2.3)."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         self.behaviours = tuple(self.behaviours)
         self.robot_file = Path(self.robot_file)
+        self.obstacle_model = None if self.obstacle_model in (None, "") else Path(self.obstacle_model)
         if self.robots < 1:
             raise ValueError(f"robots must be at least 1, got {self.robots}")
         if self.steps < 1:
@@ -130,6 +145,13 @@ class MissionConfig:
             raise ValueError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}")
         if not self.robot_file.exists():
             raise ValueError(f"robot file {self.robot_file} does not exist")
+        if self.sensor not in SENSORS:
+            raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
+        if self.sensor == "camera" and self.obstacle_model is not None:
+            load_model(self.obstacle_model)  # a clear error now rather than a robot failing later
+        elif self.sensor == "camera" and self.vision_training_frames < MIN_TRAINING_FRAMES:
+            raise ValueError(f"vision_training_frames must be at least {MIN_TRAINING_FRAMES} to train a model for "
+                             f"the environment, got {self.vision_training_frames}")
 
     @property
     def economy(self) -> Economy:
@@ -234,6 +256,34 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
     }
 
 
+def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
+    """The model file the robots load ("" for the ideal sensor), and how it was trained if for this mission."""
+    if cfg.sensor != "camera":
+        return "", {}
+    if cfg.obstacle_model is not None:
+        return str(cfg.obstacle_model), {}
+    trained = environment_model(cfg.floor, seed=cfg.seed, frames=cfg.vision_training_frames,
+                                robot_file=cfg.robot_file)
+    path = cfg.out / "obstacles.msgpack"
+    save_model(trained.model, path)
+    if trained.calibration is not None:
+        scored = sum(trained.calibration.counts.values())
+        share = trained.calibration.classified / scored if scored else 0.0
+        if share < MIN_CLASSIFIED_SHARE:
+            log.warning("the obstacle model trained for this environment classifies only %.1f %% of the cells of "
+                        "its held-out views (margin %.2f); the robots will map little: try more "
+                        "--vision-training-frames", 100 * share, trained.model.params.confidence)
+    return str(path), {"frames": cfg.vision_training_frames, "confidence": trained.model.params.confidence,
+                       "held_out": trained.calibration.as_dict() if trained.calibration else {}}
+
+
+def classification_report(world: ScoredWorld, robots: list[RobotActor]) -> dict[str, Any]:
+    """metrics.json's ``classification``: fig. 4.7's counts for the robots' frames, scored against the truth."""
+    outcomes, frames = score_frames(world, [c for r in robots for c in r.classified])
+    return {"frames_scored": frames, "frames_classified": sum(len(r.classified) for r in robots),
+            **outcomes.as_dict()}
+
+
 def _sum_dicts(dicts: Iterable[dict[str, float]]) -> dict[str, float]:
     total: dict[str, float] = {}
     for d in dicts:
@@ -281,12 +331,14 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     robot_ids = [f"r{i + 1}" for i in range(cfg.robots)]
     collaborating = cfg.mode == "collaboration"
     # Robots see each other (5.2.1) only where it matters: closing loops on a supervisor.
-    world_state = WorldState.create(floor, motion, robot_ids, seed=cfg.seed,
-                                    relative_cov_m2=parse_relative_cov(robot_toml) if collaborating else None,
-                                    together_m=STARTS[cfg.start])
+    world_kind = ScoredWorld if cfg.sensor == "camera" else WorldState
+    world_state: WorldState = world_kind.create(
+        floor, motion, robot_ids, seed=cfg.seed, sensor=cfg.sensor, together_m=STARTS[cfg.start],
+        relative_cov_m2=parse_relative_cov(robot_toml) if collaborating else None)
     behaviours = cfg.behaviours + (COLLABORATION_BEHAVIOURS if collaborating else ())
     geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
     cfg.out.mkdir(parents=True, exist_ok=True)
+    obstacle_model, vision_training = _obstacle_model(cfg)
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     router = zenoh.open(router_config(endpoint))
     buses: list[Bus] = []
@@ -326,7 +378,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                                  lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
                                                  estimate_planner=cfg.estimate_planner or cfg.planner,
                                                  idle_limit=cfg.idle_limit, behaviours=behaviours,
-                                                 view_leeway_m=cfg.view_leeway_m, mode=cfg.mode)))
+                                                 view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
+                                                 obstacle_model=obstacle_model)))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
@@ -343,6 +396,11 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         if arbiter is not None:
             summary = await arbiter.ask(arbiter.summary, timeout_s=10.0)
             report["coalitions"] = dataclasses.asdict(summary)
+        if isinstance(world_state, ScoredWorld):
+            report["classification"] = classification_report(world_state, robots)
+            report["classification"]["obstacle_model"] = obstacle_model
+            if vision_training:
+                report["classification"]["environment_training"] = vision_training
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         write_map_png(cfg.out / "map.png", outcome)

@@ -9,16 +9,19 @@ from typing import Protocol
 
 from robot_core.geometry import Pose
 from robot_core.motion import Move
-from schemas.robot import CompassReading, FootprintScan, OdometryReading, RobotSighting
+from schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading, RobotSighting
 
 
 @dataclass(frozen=True)
 class Readings:
     """Everything the sensors report in one iteration."""
 
-    scan: FootprintScan
+    scan: FootprintScan | None
+    """The footprint scan, when the sensor delivers one (the ideal sensor); None with a camera."""
     compass: CompassReading
     odometry: OdometryReading
+    frame: CameraFrame | None = None
+    """The camera frame, when the sensor is a camera: the robot classifies it into a scan (4.2.3)."""
     sightings: list[RobotSighting] = field(default_factory=list)
     """Other robots the camera shows (5.2.1)."""
 
