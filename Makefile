@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/rle_ratio.py
 	$(BIN)/python bench/planner_report.py
 	$(BIN)/python bench/vision_classify.py
+	$(BIN)/python bench/vision_robots.py
 	$(BIN)/python bench/profit_offload.py
 	$(BIN)/python bench/arbiter.py
 	$(BIN)/python bench/loop_closing.py
