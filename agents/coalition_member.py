@@ -20,7 +20,12 @@ from agents.runtime import keys
 from agents.runtime.bus import Bus, BusError
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap
-from robot_core.loop_closing import adjust_path, corrected_pose, redraw_local_maps, updated_submission
+from robot_core.loop_closing import (
+    adjust_path,
+    corrected_pose,
+    redraw_local_maps,
+    updated_submission,
+)
 from robot_core.loop_params import parse_loop_params
 from schemas.coalition import Coalition, OpenProposals, ViewRequest
 from schemas.mapping import LocalMapSubmission

@@ -19,8 +19,8 @@ from drivers.base import Readings
 from robot_core.behaviours.base import RobotContext
 from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS
 from robot_core.collaboration import RETRY_TICKS, evaluate_collaboration
-from schemas.coalition import LeaveRequest, Proposal
 from robot_core.geometry import in_square
+from schemas.coalition import LeaveRequest, Proposal
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting
 

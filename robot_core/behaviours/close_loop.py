@@ -23,12 +23,20 @@ import math
 
 import numpy as np
 
-from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from robot_core.behaviours.base import (
+    CONTINUE,
+    Behaviour,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+    StackOp,
+)
 from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map
-from robot_core.local_map import LocalMap
 from robot_core.behaviours.wide_area_exploration import straight_move_increment
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2
+from robot_core.local_map import LocalMap
 from robot_core.loop_closing import adjust_path, rotation
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, params_from_text

@@ -14,7 +14,14 @@ from __future__ import annotations
 
 import math
 
-from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry
+from robot_core.behaviours.base import (
+    CONTINUE,
+    Behaviour,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+)
 from robot_core.behaviours.follow_path import FAILURES_KEY
 from robot_core.motion import MotionParams, Move
 from schemas.compute import NavigationData

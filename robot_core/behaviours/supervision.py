@@ -24,9 +24,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from robot_core.behaviours.base import (
+    CONTINUE,
+    Behaviour,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+    StackOp,
+)
 from robot_core.behaviours.follow_path import FAILURES_KEY
-from robot_core.behaviours.wide_area_exploration import WideAreaExploration, centre_of, straight_move_increment
+from robot_core.behaviours.wide_area_exploration import (
+    WideAreaExploration,
+    centre_of,
+    straight_move_increment,
+)
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.exploration_stats import parse_exploration_stats
 from robot_core.geometry import error_magnitude_cells2
