@@ -8,14 +8,20 @@ a bumper flag), never the true pose, and publishes the readings on
 
 from __future__ import annotations
 
+import asyncio
+
 from agents.runtime import keys
-from agents.runtime.bus import Bus, BusError
+from agents.runtime.bus import Bus, BusError, NoResponder
 from drivers.base import DriverError, Readings
 from robot_core.geometry import Pose
 from robot_core.motion import Move
 from schemas.common import Ack
 from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest
 from robot_core.wire import pose_of
+
+
+SPAWN_RETRY_S = 0.05
+"""Pause between spawn requests while no world answers."""
 
 
 class SimDriver:
@@ -25,12 +31,21 @@ class SimDriver:
         self.timeout_s = timeout_s
 
     async def start(self) -> tuple[Pose, int, float]:
-        try:
-            reply = await self.bus.ask(keys.WORLD_SPAWN, SpawnRequest(rid=self.rid), expected=SpawnReply,
-                                       timeout_s=self.timeout_s)
-        except BusError as exc:
-            raise DriverError(f"{self.rid}: the world did not spawn the robot: {exc}") from exc
-        return pose_of(reply.pose), reply.env_cells, reply.cell_m
+        """Spawn in the world; a world not reachable yet (its queryable still being routed, or
+        its daemon still starting) is asked again until ``timeout_s`` has passed."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.timeout_s
+        while True:
+            try:
+                reply = await self.bus.ask(keys.WORLD_SPAWN, SpawnRequest(rid=self.rid), expected=SpawnReply,
+                                           timeout_s=max(deadline - loop.time(), 0.1))
+                return pose_of(reply.pose), reply.env_cells, reply.cell_m
+            except NoResponder as exc:
+                if loop.time() >= deadline:
+                    raise DriverError(f"{self.rid}: the world did not spawn the robot: {exc}") from exc
+                await asyncio.sleep(SPAWN_RETRY_S)
+            except BusError as exc:
+                raise DriverError(f"{self.rid}: the world did not spawn the robot: {exc}") from exc
 
     async def sense(self, tick: int) -> Readings:
         try:
