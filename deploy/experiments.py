@@ -24,20 +24,32 @@ def _run_one(cfg: MissionConfig) -> dict[str, Any]:
     return report
 
 
+def _run_or_report(cfg: MissionConfig) -> dict[str, Any]:
+    """A mission's report, or ``{"error": ...}`` if it failed (a campaign goes on without it)."""
+    try:
+        return _run_one(cfg)
+    except Exception as exc:  # noqa: BLE001 - any failure of one mission is reported, not fatal
+        return {"error": f"{type(exc).__name__}: {exc}"}
+
+
 def run_missions(configs: list[MissionConfig], *, processes: int = 2,
-                 progress: Callable[[int, int, MissionConfig, dict[str, Any]], None] | None = None
-                 ) -> Iterator[tuple[int, dict[str, Any]]]:
-    """Yield (index, report) as missions finish (not necessarily in order)."""
+                 progress: Callable[[int, int, MissionConfig, dict[str, Any]], None] | None = None,
+                 keep_going: bool = False) -> Iterator[tuple[int, dict[str, Any]]]:
+    """Yield (index, report) as missions finish (not necessarily in order).
+
+    keep_going: a mission that fails yields ``{"error": message}`` instead of raising.
+    """
+    run = _run_or_report if keep_going else _run_one
     if processes <= 1:
         for i, cfg in enumerate(configs):
-            report = _run_one(cfg)
+            report = run(cfg)
             if progress:
                 progress(i + 1, len(configs), cfg, report)
             yield i, report
         return
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
-        futures = {pool.submit(_run_one, cfg): i for i, cfg in enumerate(configs)}
+        futures = {pool.submit(run, cfg): i for i, cfg in enumerate(configs)}
         for done, future in enumerate(as_completed(futures), start=1):
             i = futures[future]
             report = future.result()
@@ -56,5 +68,7 @@ class Progress:
     def __call__(self, done: int, total: int, cfg: MissionConfig, report: dict[str, Any]) -> None:
         elapsed = time.perf_counter() - self.started
         eta = elapsed / done * (total - done)
-        print(f"[{done:3d}/{total}] {elapsed:6.1f} s (eta {eta:5.0f} s)  {self.label(cfg)}  "
-              f"area {report['area_mapped']:.3f}  moves {report['moves']}", file=sys.stderr, flush=True)
+        outcome = (f"FAILED: {report['error']}" if "error" in report
+                   else f"area {report['area_mapped']:.3f}  moves {report['moves']}")
+        print(f"[{done:3d}/{total}] {elapsed:6.1f} s (eta {eta:5.0f} s)  {self.label(cfg)}  {outcome}",
+              file=sys.stderr, flush=True)

@@ -88,6 +88,8 @@ def markdown(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
     for combo in sweep.combinations():
         mine = [r for r in rows if all(r[k] == combo[k] for k in keys)]
         cells = [str(combo[k]) for k in keys]
+        if len(mine) != len(sweep.seeds):
+            cells[-1 if cells else 0:] = [f"{cells[-1] if cells else ''} ({len(mine)} of {len(sweep.seeds)} seeds)"]
         for key, _, fmt in COLUMNS:
             mean, sd = _spread([float(r[key]) for r in mine])
             cells.append(f"{fmt.format(mean)} ± {fmt.format(sd)}")
@@ -123,9 +125,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"agora sweep: {len(configs)} missions in {len(sweeps)} sweeps, {processes} at a time", file=sys.stderr)
     rows: list[dict[str, Any]] = [{} for _ in configs]
     label = {id(c): f"{sweeps[owners[i][0]].name}: {owners[i][1]} seed={owners[i][2]}" for i, c in enumerate(configs)}
-    for i, report in run_missions(configs, processes=processes, progress=Progress(lambda c: label[id(c)])):
+    failed: list[str] = []
+    for i, report in run_missions(configs, processes=processes, progress=Progress(lambda c: label[id(c)]),
+                                  keep_going=True):
         s_index, combo, seed = owners[i]
         robots = configs[i].robots
+        if "error" in report:
+            failed.append(f"{label[id(configs[i])]}: {report['error']}")
+            rows[i] = {"sweep": sweeps[s_index].name, **combo, "seed": seed, "robots": robots,
+                       "error": report["error"]}
+            continue
         rows[i] = {"sweep": sweeps[s_index].name, **combo, "seed": seed, "robots": robots,
                    **{k: report[k] for k, _, _ in COLUMNS if k in report},
                    "area_per_robot": report["area_mapped"] / robots, "map_sha256": report["map_sha256"],
@@ -136,11 +145,13 @@ def main(argv: list[str] | None = None) -> int:
         writer.writeheader()
         writer.writerows(rows)
     text = f"# {campaign.get('name', args.campaign.stem)}\n\n" + "\n".join(
-        markdown(sweep, [r for r in rows if r["sweep"] == sweep.name]) for sweep in sweeps)
+        markdown(sweep, [r for r in rows if r["sweep"] == sweep.name and "error" not in r]) for sweep in sweeps)
+    if failed:
+        text += f"\n{len(failed)} missions failed and are left out:\n" + "".join(f"- {f}\n" for f in failed)
     (out / "results.md").write_text(text, encoding="utf-8")
     print(text)
     print(f"wrote {out / 'results.csv'} and {out / 'results.md'}", file=sys.stderr)
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -132,13 +132,18 @@ def test_markdown_has_one_line_per_combination_with_mean_and_standard_deviation(
     assert two_robots["avg map error"] == f"{mean:.2f} ± {sd:.2f}" == "2.33 ± 1.53"
 
 
-def _fake_runs(monkeypatch) -> list:
-    """Run sweep.main with missions replaced by made-up reports; returns the configs it asked for."""
+def _fake_runs(monkeypatch, *, failing: int | None = None) -> list:
+    """Run sweep.main with missions replaced by made-up reports; returns the configs it asked for.
+    Mission ``failing`` (an index) fails, as a crashed mission does under keep_going."""
     asked: list = []
 
-    def run_missions(configs, *, processes, progress):
+    def run_missions(configs, *, processes, progress, keep_going=False):
+        assert keep_going  # one failed mission must not lose the campaign
         asked.extend(configs)
         for i, cfg in enumerate(configs):
+            if i == failing:
+                yield i, {"error": "DriverError: the world did not spawn the robot"}
+                continue
             yield i, {**fake_report(cfg.seed), "map_sha256": "0" * 64, "stop_reason": "steps", "wall_s": 0.1}
 
     monkeypatch.setattr(sweep, "run_missions", run_missions)
@@ -167,6 +172,17 @@ def test_the_results_table_states_the_number_of_seeds_that_ran(tmp_path, monkeyp
     sweep.main([str(write(tmp_path, CAMPAIGN)), "--out", str(out), "--seeds", "2", "--only", "robots"])
     assert sorted({c.seed for c in asked}) == [0, 1]
     assert "2 seeds per row" in (out / "results.md").read_text()
+
+
+def test_a_failed_mission_is_reported_and_the_rest_of_the_campaign_is_kept(tmp_path, monkeypatch):
+    _fake_runs(monkeypatch, failing=0)
+    out = tmp_path / "out"
+    assert sweep.main([str(write(tmp_path, CAMPAIGN)), "--out", str(out)]) == 1
+    text = (out / "results.md").read_text()
+    assert len(table_rows(text)) == 6 + 2  # every row is still there
+    assert "(2 of 3 seeds)" in text and "1 missions failed" in text and "did not spawn" in text
+    with (out / "results.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == 20
 
 
 # ---------------------------------------------------------------- agora calibrate
