@@ -14,6 +14,7 @@ import argparse
 import csv
 import dataclasses
 import itertools
+import json
 import sys
 import tomllib
 from dataclasses import dataclass, field
@@ -97,6 +98,16 @@ def markdown(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def finished(cfg: MissionConfig) -> dict[str, Any] | None:
+    """The report of a mission already run into ``cfg.out`` with this very configuration, if any."""
+    path = cfg.out / "metrics.json"
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return report if report.get("config") == json.loads(json.dumps(cfg.as_dict())) else None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
     parser.add_argument("campaign", type=Path, help="campaign TOML file")
@@ -104,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--processes", type=int, help="missions at once (default from the file, else 2)")
     parser.add_argument("--seeds", type=int, help="use only the first N seeds of each sweep")
     parser.add_argument("--only", help="run only sweeps whose name contains this text")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the results of missions the output folder already holds (same configuration)")
     args = parser.parse_args(argv)
     campaign, defaults, sweeps = load_campaign(args.campaign)
     if args.only:
@@ -122,12 +135,16 @@ def main(argv: list[str] | None = None) -> int:
                 configs.append(MissionConfig(**settings))
                 owners.append((s_index, combo, seed))
     processes = args.processes or int(campaign.get("processes", 2))
-    print(f"agora sweep: {len(configs)} missions in {len(sweeps)} sweeps, {processes} at a time", file=sys.stderr)
+    done = {i: report for i, cfg in enumerate(configs) if args.resume and (report := finished(cfg)) is not None}
+    todo = [i for i in range(len(configs)) if i not in done]
+    print(f"agora sweep: {len(configs)} missions in {len(sweeps)} sweeps, {processes} at a time"
+          + (f"; {len(done)} done already" if done else ""), file=sys.stderr)
     rows: list[dict[str, Any]] = [{} for _ in configs]
     label = {id(c): f"{sweeps[owners[i][0]].name}: {owners[i][1]} seed={owners[i][2]}" for i, c in enumerate(configs)}
     failed: list[str] = []
-    for i, report in run_missions(configs, processes=processes, progress=Progress(lambda c: label[id(c)]),
-                                  keep_going=True):
+    ran = ((todo[j], report) for j, report in run_missions(
+        [configs[i] for i in todo], processes=processes, progress=Progress(lambda c: label[id(c)]), keep_going=True))
+    for i, report in itertools.chain(done.items(), ran):
         s_index, combo, seed = owners[i]
         robots = configs[i].robots
         if "error" in report:

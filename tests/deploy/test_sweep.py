@@ -6,6 +6,7 @@ No mission runs here: the sweep's driver is given reports made up in the test.
 from __future__ import annotations
 
 import csv
+import json
 import statistics
 import textwrap
 from pathlib import Path
@@ -183,6 +184,26 @@ def test_a_failed_mission_is_reported_and_the_rest_of_the_campaign_is_kept(tmp_p
     assert "(2 of 3 seeds)" in text and "1 missions failed" in text and "did not spawn" in text
     with (out / "results.csv").open() as f:
         assert len(list(csv.DictReader(f))) == 20
+
+
+def test_resume_reuses_the_missions_already_run_with_the_same_configuration(tmp_path, monkeypatch):
+    asked = _fake_runs(monkeypatch)
+    out = tmp_path / "out"
+    campaign = write(tmp_path, CAMPAIGN)
+    sweep.main([str(campaign), "--out", str(out)])
+    first = asked[0]
+    report = {**fake_report(99), "map_sha256": "1" * 64, "stop_reason": "steps", "wall_s": 1.0,
+              "config": first.as_dict()}
+    first.out.mkdir(parents=True)
+    (first.out / "metrics.json").write_text(json.dumps(report))
+    stale = asked[1]  # a folder from another configuration is run again
+    stale.out.mkdir(parents=True)
+    (stale.out / "metrics.json").write_text(json.dumps({**report, "config": {**first.as_dict(), "seed": 7}}))
+    asked.clear()
+    sweep.main([str(campaign), "--out", str(out), "--resume"])
+    assert first not in asked and stale in asked and len(asked) == 19
+    with (out / "results.csv").open() as f:
+        assert any(r["map_sha256"] == "1" * 64 for r in csv.DictReader(f))
 
 
 # ---------------------------------------------------------------- agora calibrate
