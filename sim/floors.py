@@ -350,10 +350,25 @@ def start_poses(
     Chosen greedily in a seeded random order, so deterministic for a seed;
     raises ValueError when the greedy pick cannot place ``n`` robots.
     together_m: deploy the robots together, every one within this distance of the first
-    (None: anywhere on the floor).
+    (None: anywhere on the floor); where that many robots do not fit (walls, a crowd),
+    the distance grows by half until they do.
     """
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
+    if together_m is not None:
+        while True:
+            try:
+                return _place(floor, n, rng, radius_m=radius_m, clearance_m=clearance_m, together_m=together_m)
+            except ValueError:
+                if together_m > floor.size_cells * floor.cell_m:
+                    raise
+                together_m *= 1.5
+    return _place(floor, n, rng, radius_m=radius_m, clearance_m=clearance_m, together_m=None)
+
+
+def _place(floor: Floor, n: int, rng: np.random.Generator, *, radius_m: float, clearance_m: float,
+           together_m: float | None) -> list[Pose]:
+    """The greedy pick of ``start_poses``."""
     mask = free_space_mask(floor, max(radius_m, clearance_m))
     iy, ix = np.nonzero(mask)
     order = rng.permutation(iy.size)

@@ -146,3 +146,12 @@ def test_start_poses_refuse_an_impossible_request() -> None:
     tiny = Floor(name="tiny", occupied=np.pad(np.zeros((32, 32), bool), 4, constant_values=True))  # 0.64 m inside
     with pytest.raises(ValueError, match="cannot place"):
         start_poses(tiny, 10, np.random.default_rng(0), radius_m=ROBOT_RADIUS_M)
+
+
+def test_robots_deployed_together_start_near_each_other_and_a_crowd_still_fits() -> None:
+    floor = generate_floor(np.random.default_rng(1))
+    poses = start_poses(floor, 4, np.random.default_rng(1), radius_m=0.06, clearance_m=0.3, together_m=1.5)
+    assert max(math.dist((p.x_m, p.y_m), (poses[0].x_m, poses[0].y_m)) for p in poses) <= 1.5
+    crowd = start_poses(floor, 8, np.random.default_rng(1), radius_m=0.06, clearance_m=0.3, together_m=1.5)
+    assert len(crowd) == 8
+    assert min(math.dist((a.x_m, a.y_m), (b.x_m, b.y_m)) for i, a in enumerate(crowd) for b in crowd[i + 1:]) >= 0.6
