@@ -105,7 +105,14 @@ def finished(cfg: MissionConfig) -> dict[str, Any] | None:
         report = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    return report if report.get("config") == json.loads(json.dumps(cfg.as_dict())) else None
+    stored = report.get("config")
+    if not isinstance(stored, dict):
+        return None
+    wanted = json.loads(json.dumps(cfg.as_dict()))
+    defaults = json.loads(json.dumps(MissionConfig(out=cfg.out).as_dict()))
+    # A field the stored mission predates counts as equal when it has its default value now.
+    same = all(stored[k] == v if k in stored else v == defaults.get(k) for k, v in wanted.items())
+    return report if same else None
 
 
 def main(argv: list[str] | None = None) -> int:
