@@ -33,10 +33,11 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensor", choices=["ideal", "camera"],
                    help="ideal footprint scans (default) or rendered camera frames the robots classify")
     p.add_argument("--obstacle-model", type=Path,
-                   help="--sensor camera: the robots' obstacle model file (e.g. the shipped "
-                        "deploy/models/obstacles.msgpack); default: train one for this mission's floor and scene")
+                   help="--sensor camera: the robots' obstacle model file (default: the shipped "
+                        "deploy/models/obstacles.msgpack, trained on many scenes)")
     p.add_argument("--vision-training-frames", type=int, metavar="N",
-                   help="--sensor camera without --obstacle-model: labelled views to train on (default 600)")
+                   help="--sensor camera: instead of a model file, first train a model on N labelled views "
+                        "of this mission's own floor and scene (e.g. 600; default 0: the shipped model)")
     p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table)")
     p.add_argument("--baseline", type=int, metavar="N",
                    help="also run the same mission with N robots and show both in the summary")

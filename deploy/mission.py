@@ -44,7 +44,7 @@ from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
 from deploy.vision import environment_model
-from deploy.vision_data import load_model, save_model
+from deploy.vision_data import SHIPPED_MODEL, load_model, save_model
 from deploy.vision_metrics import ScoredWorld, score_frames
 from drivers.sim_driver import SimDriver
 from robot_core.behaviours import default_registry
@@ -113,11 +113,12 @@ class MissionConfig:
     sensor: str = "ideal"
     """What the robots sense: "ideal" footprint scans, or "camera" frames they classify (4.2.3)."""
     obstacle_model: Path | None = None
-    """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``; the shipped one is
-    ``deploy/models/obstacles.msgpack``). None: first train a model for this mission's own floor and scene."""
-    vision_training_frames: int = 600
-    """Labelled views of the mission's floor and scene the environment's model is trained on (when
-    ``obstacle_model`` is None), as the thesis trained on images of the robots' environment (4.2.3)."""
+    """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``). None: the shipped
+    one, ``deploy/models/obstacles.msgpack`` (trained once on many scenes), unless ``vision_training_frames``."""
+    vision_training_frames: int = 0
+    """With ``sensor = "camera"`` and no ``obstacle_model``: if > 0, first train a model on this many labelled
+    views of the mission's own floor and scene, as the thesis trained on images of the robots' environment
+    (4.2.3); 0: use the shipped model."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
@@ -147,11 +148,19 @@ class MissionConfig:
             raise ValueError(f"robot file {self.robot_file} does not exist")
         if self.sensor not in SENSORS:
             raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
-        if self.sensor == "camera" and self.obstacle_model is not None:
-            load_model(self.obstacle_model)  # a clear error now rather than a robot failing later
-        elif self.sensor == "camera" and self.vision_training_frames < MIN_TRAINING_FRAMES:
-            raise ValueError(f"vision_training_frames must be at least {MIN_TRAINING_FRAMES} to train a model for "
-                             f"the environment, got {self.vision_training_frames}")
+        if self.vision_training_frames != 0 and self.vision_training_frames < MIN_TRAINING_FRAMES:
+            raise ValueError(f"vision_training_frames must be 0 (the shipped model) or at least "
+                             f"{MIN_TRAINING_FRAMES} to train a model for the environment, "
+                             f"got {self.vision_training_frames}")
+        if self.vision_training_frames and self.obstacle_model is not None:
+            raise ValueError("give either obstacle_model or vision_training_frames, not both")
+        if self.sensor == "camera" and not self.vision_training_frames:
+            load_model(self.robots_model)  # a clear error now rather than a robot failing later
+
+    @property
+    def robots_model(self) -> Path:
+        """The model file the robots load when none is trained for the mission."""
+        return self.obstacle_model if self.obstacle_model is not None else SHIPPED_MODEL
 
     @property
     def economy(self) -> Economy:
@@ -260,8 +269,8 @@ def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
     """The model file the robots load ("" for the ideal sensor), and how it was trained if for this mission."""
     if cfg.sensor != "camera":
         return "", {}
-    if cfg.obstacle_model is not None:
-        return str(cfg.obstacle_model), {}
+    if not cfg.vision_training_frames:
+        return str(cfg.robots_model), {}
     trained = environment_model(cfg.floor, seed=cfg.seed, frames=cfg.vision_training_frames,
                                 robot_file=cfg.robot_file)
     path = cfg.out / "obstacles.msgpack"

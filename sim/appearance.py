@@ -9,6 +9,16 @@ with a height (walls taller than the view, furniture lower than the camera, so
 its top shows), furniture colours, and lighting that differs between rooms and
 drifts slowly with the tick.
 
+Colours come from three disjoint families (:data:`FLOOR_COLOURS`,
+:data:`WALL_COLOURS`, :data:`FURNITURE_COLOURS`): floors warm and clearly
+tinted, walls near-white or grey paints, furniture cool and darker. Each room,
+wall and piece of furniture draws its own colour, pattern and light, so scenes
+differ from seed to seed, but what is floor in one scene never has the hue and
+saturation of a wall or a cupboard in another. That is what the thesis's
+classifier assumes of real buildings: it is trained once for a robot platform
+on appearance alone (4.2.3), and free floor must look like free floor
+wherever the robot is; the light (brightness) is what varies most.
+
 Regions are the rooms of the floor plan: free space eroded until doorways
 (≤ 0.84 m) close, its connected pieces, and every cell given the nearest piece.
 Walls are the occupied cells connected to the border; every other occupied
@@ -37,6 +47,23 @@ NOISE_CELL_M = 0.01
 """One texel of the shared value-noise texture covers this much floor [m]."""
 TILES, PLANKS, CARPET = 0, 1, 2
 """Floor pattern kinds."""
+
+
+@dataclass(frozen=True)
+class ColourFamily:
+    """A range of HSV colours (hue [deg], wrapping through 360 when hi < lo; saturation and value in 0..1)."""
+
+    hue_deg: tuple[float, float]
+    saturation: tuple[float, float]
+    value: tuple[float, float]
+
+
+FLOOR_COLOURS = ColourFamily(hue_deg=(20.0, 55.0), saturation=(0.25, 0.55), value=(0.35, 0.75))
+"""Floors: wood, cork, terracotta, beige carpet and tiles: warm and clearly tinted."""
+WALL_COLOURS = ColourFamily(hue_deg=(80.0, 340.0), saturation=(0.0, 0.1), value=(0.55, 0.9))
+"""Walls: white, grey and pale cool paints, nearly untinted and never in the floors' hues."""
+FURNITURE_COLOURS = ColourFamily(hue_deg=(170.0, 270.0), saturation=(0.12, 0.35), value=(0.2, 0.6))
+"""Furniture: slate, blue-grey, teal: cool and darker."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,13 +115,10 @@ class Scene:
         region, n_regions = _rooms(floor)
         walls, furniture, n_furniture = _obstacles(floor)
 
-        floor_rgb = np.empty((n_regions, 3), np.float32)
-        wall_rgb = np.empty((n_regions, 3), np.float32)
-        for r in range(n_regions):
-            floor_rgb[r] = _muted(rng, value=(0.35, 0.75), saturation=(0.05, 0.3))
-            wall_rgb[r] = _muted(rng, value=(0.55, 0.9), saturation=(0.0, 0.2))
-        furniture_rgb = np.array([_muted(rng, value=(0.2, 0.6), saturation=(0.15, 0.35))
-                                  for _ in range(n_furniture)], np.float32).reshape(-1, 3)
+        floor_rgb = np.array([_muted(rng, FLOOR_COLOURS) for _ in range(n_regions)], np.float32).reshape(-1, 3)
+        wall_rgb = np.array([_muted(rng, WALL_COLOURS) for _ in range(n_regions)], np.float32).reshape(-1, 3)
+        furniture_rgb = np.array([_muted(rng, FURNITURE_COLOURS) for _ in range(n_furniture)],
+                                 np.float32).reshape(-1, 3)
         furniture_height = rng.uniform(*FURNITURE_HEIGHT_M, n_furniture).astype(np.float32)
 
         height = np.zeros(floor.occupied.shape, np.float32)
@@ -155,11 +179,11 @@ class Scene:
         return 1.0 + self.floor_contrast[region] * pattern
 
 
-def _muted(rng: np.random.Generator, *, value: tuple[float, float],
-           saturation: tuple[float, float]) -> np.ndarray:
-    """A random muted colour (0–255 floats): browns, greys, beiges, pale paints."""
-    hue_deg = rng.uniform(0.0, 360.0)
-    hsv = np.array([[[hue_deg, rng.uniform(*saturation), rng.uniform(*value)]]], np.float32)
+def _muted(rng: np.random.Generator, family: ColourFamily) -> np.ndarray:
+    """A random colour of ``family`` (0–255 floats)."""
+    lo, hi = family.hue_deg
+    hue_deg = rng.uniform(lo, hi if hi > lo else hi + 360.0) % 360.0
+    hsv = np.array([[[hue_deg, rng.uniform(*family.saturation), rng.uniform(*family.value)]]], np.float32)
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0].astype(np.float32) * 255.0
 
 

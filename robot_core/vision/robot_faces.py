@@ -38,7 +38,7 @@ PALETTE_SIZE = 12
 PALETTE_RGB = np.array([
     [round(255 * c) for c in colorsys.hsv_to_rgb(k / PALETTE_SIZE, 0.85, 0.65)] for k in range(PALETTE_SIZE)
 ], dtype=np.uint8)
-"""Twelve saturated hues 30° apart (RGB uint8); the floor and obstacle textures are muted (S ≤ 0.35).
+"""Twelve saturated hues 30° apart (RGB uint8); floor, wall and furniture colours are muted (S ≤ 0.55).
 Value 0.65, so that the brightest room light (×1.5) does not clip a channel and shift the hue."""
 ROBOT_SETS = 4
 """Robots with distinct colour sets: robot k wears hues k, k+4, k+8 (120° apart, never confused with each other)."""

@@ -1,10 +1,9 @@
 """`agora run --sensor camera`: the world renders, the robots classify and map (thesis 4.2.3).
 
-By default a camera mission first trains a model for its own floor and scene
-(the thesis's protocol: train on images of the environment, then run). The
-model that ships was trained that way for the default mission's environment
-(office floor, seed 0) on views of its own, so the mission's frames are
-held out from its training.
+By default the robots load the shipped model, trained once on many generated
+scenes (the thesis: trained once per robot platform); the missions here run on
+floors and seeds it never saw. ``vision_training_frames`` instead trains a model
+for the mission's own floor and scene first.
 """
 
 from __future__ import annotations
@@ -18,16 +17,18 @@ from deploy.vision_data import SHIPPED_MODEL, load_model
 
 pytestmark = pytest.mark.timeout(60)
 SEED = 3
+HELD_OUT_SEED = 907
+"""A seed no scene of the shipped model's training had."""
 
 
 async def test_robots_map_from_camera_frames_classified_with_a_model_of_their_environment(tmp_path):
-    cfg = MissionConfig(robots=2, steps=30, seed=SEED, sensor="camera", vision_training_frames=300,
+    cfg = MissionConfig(robots=2, steps=30, seed=SEED, sensor="camera", vision_training_frames=60,
                         out=tmp_path, record=False, metrics_every=15)
     report = (await run_mission(cfg)).report
     assert json.loads((tmp_path / "metrics.json").read_text())["classification"] == report["classification"]
     c = report["classification"]
     assert c["obstacle_model"] == str(tmp_path / "obstacles.msgpack") and (tmp_path / "obstacles.msgpack").exists()
-    assert c["environment_training"]["frames"] == 300
+    assert c["environment_training"]["frames"] == 60
     assert c["frames_scored"] == c["frames_classified"] >= 30          # every frame both robots took
     assert c["confident_correct_of_classified"] >= 0.90                # the requirement of issue 4
     assert c["confident_incorrect_of_classified"] < 0.03
@@ -37,21 +38,22 @@ async def test_robots_map_from_camera_frames_classified_with_a_model_of_their_en
     assert report["area_mapped"] > 0.005 and report["occupancy_agreement"] > 0.9
 
 
-async def test_the_shipped_model_maps_the_default_environment_accurately(tmp_path):
+async def test_the_shipped_model_maps_a_floor_and_seed_it_never_saw_accurately(tmp_path):
     model = load_model(SHIPPED_MODEL)
-    assert model.info["trained_on"] == ["office/0"]
-    cfg = MissionConfig(robots=2, steps=30, seed=0, sensor="camera", obstacle_model=SHIPPED_MODEL, out=tmp_path,
-                        record=False, metrics_every=15)
+    assert len(model.info["trained_on"]) >= 20 and f"office/{HELD_OUT_SEED}" not in model.info["trained_on"]
+    cfg = MissionConfig(robots=2, steps=30, seed=HELD_OUT_SEED, sensor="camera", out=tmp_path, record=False,
+                        metrics_every=15)                        # no model given: the shipped one
     report = (await run_mission(cfg)).report
     again = (await run_mission(cfg)).report                         # lockstep: same seed, same everything
     assert again["map_sha256"] == report["map_sha256"]
     assert again["classification"] == report["classification"]
     c = report["classification"]
     assert c["obstacle_model"] == str(SHIPPED_MODEL) and "environment_training" not in c
-    assert c["classified_cells"] > 0.3 * 30 * 2 * 23 * 19              # most cells of most frames classified
-    assert c["confident_correct_of_classified"] >= 0.90
+    assert c["frames_scored"] == c["frames_classified"] >= 30
+    assert c["classified_cells"] > 0.7 * 30 * 2 * 23 * 19              # most cells of most frames classified
+    assert c["confident_correct_of_classified"] >= 0.90                # the requirement of issue 4
     assert c["confident_incorrect_of_classified"] < 0.03
-    assert report["area_mapped"] > 0.005
+    assert report["area_mapped"] > 0.005 and report["occupancy_agreement"] > 0.9
 
 
 def test_camera_missions_refuse_bad_settings(tmp_path):
@@ -59,5 +61,7 @@ def test_camera_missions_refuse_bad_settings(tmp_path):
         MissionConfig(sensor="lidar", out=tmp_path)
     with pytest.raises(ValueError, match="cannot read obstacle model"):
         MissionConfig(sensor="camera", obstacle_model=tmp_path / "none.msgpack", out=tmp_path)
-    with pytest.raises(ValueError, match="vision_training_frames must be at least 10"):
+    with pytest.raises(ValueError, match="vision_training_frames must be 0 .* or at least 10"):
         MissionConfig(sensor="camera", vision_training_frames=3, out=tmp_path)
+    with pytest.raises(ValueError, match="either obstacle_model or vision_training_frames"):
+        MissionConfig(sensor="camera", vision_training_frames=100, obstacle_model=SHIPPED_MODEL, out=tmp_path)
