@@ -13,7 +13,10 @@ import json
 import pytest
 
 from deploy.mission import MissionConfig, run_mission
-from deploy.vision_data import SHIPPED_MODEL, load_model
+from deploy.vision import Outcomes
+from deploy.vision_data import SHIPPED_MODEL, load_model, simulated_frames, truth_of_frame
+from robot_core.vision.camera import CameraModel
+from robot_core.vision.classifier import classify
 
 pytestmark = pytest.mark.timeout(60)
 SEED = 3
@@ -54,6 +57,21 @@ async def test_the_shipped_model_maps_a_floor_and_seed_it_never_saw_accurately(t
     assert c["confident_correct_of_classified"] >= 0.90                # the requirement of issue 4
     assert c["confident_incorrect_of_classified"] < 0.03
     assert report["area_mapped"] > 0.005 and report["occupancy_agreement"] > 0.9
+
+
+@pytest.mark.parametrize("floor, seed", [("open", 905), ("office", 906)])
+def test_the_shipped_model_classifies_views_of_floors_it_never_saw(floor, seed):
+    model = load_model(SHIPPED_MODEL)
+    assert f"{floor}/{seed}" not in model.info["trained_on"] and not any(
+        key.startswith("open/") for key in model.info["trained_on"])    # no open floor at all in its training
+    outcomes = Outcomes.empty()
+    for _, frame in simulated_frames(floor, frames=16, seed=seed, camera=CameraModel(), radius_m=0.06):
+        truth, confident = truth_of_frame(frame.labels, model.grid)
+        outcomes.add(truth, confident, classify(model, frame.rgb).classes)
+    scored = sum(outcomes.counts.values())
+    assert outcomes.classified > 0.7 * scored
+    assert outcomes.share("Confident", "correct") >= 0.90 and outcomes.share("Confident", "incorrect") < 0.03
+    assert outcomes.counts[("Confident", "correct")] + outcomes.counts[("Confident", "incorrect")] > 16 * 23 * 19 / 2
 
 
 def test_camera_missions_refuse_bad_settings(tmp_path):

@@ -166,3 +166,27 @@ def test_lens_blur_softens_edges_and_keeps_the_labels() -> None:
     assert contrast(soft.rgb) < 0.6 * contrast(sharp.rgb)
     with pytest.raises(ValueError, match="blur_px"):
         Scene.create(OPEN, seed=0, blur_px=-1.0)
+
+
+def test_floors_differ_from_walls_and_furniture_in_colour_in_every_scene_yet_scenes_vary() -> None:
+    # Chromaticity (R, G over R + G + B) does not change with the light, so it is what a model
+    # trained on some scenes can carry to others (4.2.3): floors never share it with obstacles.
+    floors, obstacles = [], []
+    for seed in range(100, 120):
+        floor = generate_floor(np.random.default_rng(seed))
+        scene = Scene.create(floor, seed=seed)
+        floors.append(scene.floor_rgb)
+        obstacles.append(np.unique(scene.obstacle_rgb[floor.occupied].reshape(-1, 3), axis=0))
+    floor_rgb, obstacle_rgb = np.concatenate(floors), np.concatenate(obstacles)
+
+    def chroma(rgb: np.ndarray) -> np.ndarray:
+        return rgb[:, :2] / rgb.sum(axis=1, keepdims=True)
+
+    gap = np.abs(chroma(floor_rgb)[:, None] - chroma(obstacle_rgb)[None]).sum(axis=-1)
+    assert gap.min() > 0.03
+    # Yet every scene has floors of its own: colours spread, rooms of one scene differ, brightness overlaps walls'.
+    assert (chroma(floor_rgb).std(axis=0) > 0.015).all()
+    assert len({tuple(np.round(f[0], 1)) for f in floors}) == len(floors)
+    assert all(len(np.unique(f, axis=0)) == len(f) for f in floors)
+    assert (obstacle_rgb.mean(axis=1).min() < floor_rgb.mean(axis=1).max()
+            and obstacle_rgb.mean(axis=1).max() > floor_rgb.mean(axis=1).min())
