@@ -45,7 +45,8 @@ def save_model(model: ObstacleModel, path: str | Path) -> None:
 
 
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "obstacles.msgpack"
-"""The model that ships: trained with `agora vision` on 120 generated scenes (see the README)."""
+"""The model that ships and camera missions load by default: trained with `agora vision` on 40 generated office
+scenes (seeds 0-39, see the README)."""
 DATASET_FORMAT = "agora-vision-dataset"
 _CHARS = {(FREE, True): ".", (OBSTACLE, True): "#", (FREE, False): "-", (OBSTACLE, False): "+"}
 _PARSE = {".": (FREE, True), "#": (OBSTACLE, True), "-": (FREE, False), "+": (OBSTACLE, False),
