@@ -17,6 +17,9 @@ In lockstep an iteration runs on each ``clock/tick`` and ends with
 ``clock/done/{rid}``; running free it repeats every ``period_s``. A robot that
 cannot reach the aggregator keeps exploring alone: unacknowledged submissions
 are kept and resent until a receipt comes back.
+
+Map trading is in ``agents/robot_maps.py``, COLLABORATION mode (coalitions,
+loop closes) in ``agents/robot_collaboration.py``: mixins of this actor.
 """
 
 from __future__ import annotations
@@ -32,33 +35,27 @@ import numpy as np
 
 from agents.coalition_member import CoalitionMember
 from agents.robot_collaboration import Collaborating
+from agents.robot_maps import MapTrading
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus, BusError
 from drivers.base import Driver, DriverError, Readings
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
-from robot_core.cells import is_mapped
 from robot_core.control import BehaviourControl
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from robot_core.map_keeping import mark_disc_free, mark_disc_occupied, neighbourhood, overlay, submission_of
+from robot_core.map_keeping import mark_disc_free, overlay
 from robot_core.motion import Move, parse_robot_file
 from schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from schemas.common import Ack, ClockDone, ClockTick
 from schemas.compute import Economy, ProfitReply, ProfitRequest
 from schemas.mapping import (
     LocalMapSubmission,
-    MapAreaRequest,
-    MapPatch,
-    SubmissionReceipt,
-    SyncRequest,
-    SyncStatus,
     TeamRequest,
     TeamState,
     WideAreaGrid,
-    WideAreaRequest,
 )
 from robot_core.vision import model_file
 from robot_core.vision.camera import CameraModel
@@ -72,8 +69,6 @@ log = logging.getLogger(__name__)
 MAX_DECISIONS_PER_ITERATION = 3
 TRAVELLING = {"WIDE_AREA_EXPLORATION", "FOLLOW_PATH", "CLOSE_LOOP", "RECONNAISSANCE", "SUPERVISION"}
 """Behaviours that plan paths beyond the local map: the robot fetches its navigation map for them."""
-NAV_MAPS = 9
-"""Side of the navigation map FOLLOW_PATH plans over, in local-map grid steps (9 × 28 cells ≈ 5 m)."""
 CLASSIFIED_KEPT = 5000
 """Frames whose cell classes a robot keeps in memory (camera sensor only)."""
 
@@ -113,7 +108,7 @@ def _read_model(path: str) -> ObstacleModel:
     return model_file.loads(data, source=path)
 
 
-class RobotActor(Collaborating, Actor):
+class RobotActor(Collaborating, MapTrading, Actor):
     kind = "robot"
 
     def __init__(self, bus: Bus, driver: Driver, config: RobotConfig, *,
@@ -343,78 +338,6 @@ class RobotActor(Collaborating, Actor):
         overlay(base, g.origin_cells(self.local_map.index), previous.grid, g.origin_cells(previous.index))
         self.local_map.rebase(base, error_scale=self.config.economy.emax)
 
-    # ------------------------------------------------------------ map trading
-
-    def _submit_local_map(self) -> None:
-        """Queue the local map being left for sale (sent by _resend_unacked)."""
-        assert self.local_map is not None
-        submission = submission_of(self.local_map, rid=self.id, seq=self.seq, emax=self.config.economy.emax)
-        if submission is None:
-            return
-        self.submitted_fraction[self.seq] = float(is_mapped(self.local_map.grid).mean())
-        self.unacked[self.seq] = (-1, submission)
-        self.seq += 1
-
-    async def _resend_unacked(self) -> None:
-        for seq in sorted(self.unacked):
-            sent_tick, submission = self.unacked[seq]
-            if sent_tick >= 0 and self.tick - sent_tick < self.config.resend_after_ticks:
-                continue
-            try:
-                receipt = await self.bus.ask(keys.MAP_SUBMIT, submission, expected=SubmissionReceipt,
-                                             timeout_s=self.config.ask_timeout_s)
-            except BusError as exc:
-                log.info("%s: submission %d not delivered (%s); kept for resending", self.id, seq, exc)
-                return
-            self.unacked[seq] = (self.tick, submission)
-            self._take_receipt(receipt)
-
-    def _take_receipt(self, receipt: SubmissionReceipt) -> None:
-        if receipt.status == "staged" or receipt.seq not in self.unacked:
-            return
-        _, submission = self.unacked.pop(receipt.seq)
-        self.revenue += receipt.revenue
-        if receipt.cells_accepted > 0:
-            self.sold_maps.append((tuple(submission.index), self.submitted_fraction.get(receipt.seq, 0.0)))
-        # Revenue goes to the behaviour that earned it, less what others are owed (4.2.5).
-        allocation = {"LOCAL_AREA_EXPLORATION": receipt.revenue}
-        self.handlers.emit("profit_allocated", allocation, tuple(submission.index))
-        for name, amount in allocation.items():
-            self.revenue_by_behaviour[name] = self.revenue_by_behaviour.get(name, 0.0) + amount
-        if receipt.status == "refused" and submission.updated:
-            log.info("%s: update %d refused (%s); offering it as new data", self.id, receipt.seq, receipt.reason)
-            self._resubmit_plain(submission)
-        elif receipt.status == "refused":
-            log.warning("%s: submission %d refused: %s", self.id, receipt.seq, receipt.reason)
-
-    async def _refresh_wide_area(self) -> None:
-        try:
-            self.wide_area = await self.bus.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid=self.id),
-                                                expected=WideAreaGrid, timeout_s=self.config.ask_timeout_s)
-        except BusError as exc:
-            log.debug("%s: no wide-area grid (%s)", self.id, exc)
-
-    async def _navigation_map(self) -> LocalMap | None:
-        """The neighbourhood of the local map (NAV_MAPS local maps a side) from the aggregator,
-        with this robot's own unsold data on top: what FOLLOW_PATH plans over."""
-        assert self.geometry is not None and self.local_map is not None
-        wide, index = neighbourhood(self.geometry, tuple(self.local_map.index), maps=NAV_MAPS)
-        ox, oy = wide.origin_cells(index)
-        side = wide.local_cells
-        try:
-            patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=ox, iy0=oy, ix1=ox + side, iy1=oy + side),
-                                       expected=MapPatch, timeout_s=self.config.ask_timeout_s)
-        except BusError:
-            return None
-        cells = patch.cells.copy()
-        overlay(cells, (ox, oy), self.local_map.grid, self.geometry.origin_cells(self.local_map.index))
-        nav = LocalMap.from_base(wide, index, cells)
-        # Other robots are obstacles too, where they last reported themselves (a supervisor stands still).
-        for rid, state in self.team_states.items():
-            if rid != self.id:
-                mark_disc_occupied(nav, (state.pose.x_m, state.pose.y_m), radius_m=2 * self.motion.body_radius_m)
-        return nav
-
     async def _send_outbox(self, ctx: RobotContext) -> None:
         """What behaviours asked to tell others (they do no I/O themselves)."""
         for key, message in ctx.outbox:
@@ -424,34 +347,6 @@ class RobotActor(Collaborating, Actor):
             except BusError as exc:
                 log.info("%s: could not send %s (%s)", self.id, key, exc)
         ctx.outbox.clear()
-
-    async def _fetch_local_map(self, index: tuple[int, int]) -> LocalMap:
-        assert self.geometry is not None
-        g = self.geometry
-        ox, oy = g.origin_cells(index)
-        try:
-            patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=ox, iy0=oy, ix1=ox + g.local_cells,
-                                                                     iy1=oy + g.local_cells),
-                                       expected=MapPatch, timeout_s=self.config.ask_timeout_s)
-        except BusError as exc:
-            log.info("%s: no map from the aggregator (%s); starting this local map empty", self.id, exc)
-            return LocalMap.empty(g, index)
-        return LocalMap.from_base(g, index, patch.cells)
-
-    async def _sync(self) -> None:
-        assert self.local_map is not None and self.geometry is not None
-        try:
-            status = await self.bus.ask(keys.map_sync(self.id),
-                                        SyncRequest(rid=self.id, index=tuple(self.local_map.index)),
-                                        expected=SyncStatus, timeout_s=self.config.ask_timeout_s)
-        except BusError as exc:
-            log.debug("%s: sync failed (%s); exploring alone", self.id, exc)
-            return
-        for receipt in status.receipts:
-            self._take_receipt(receipt)
-        if status.stale:
-            fresh = await self._fetch_local_map(tuple(self.local_map.index))
-            self.local_map.rebase(fresh.base, error_scale=self.config.economy.emax)
 
     async def _team(self) -> list[tuple[str, float, float]]:
         try:
