@@ -63,6 +63,11 @@ SUMMARY_ROWS = [
     ("cells classified: confident correct / incorrect",
      lambda res, r: f"{r['classification']['confident_correct_of_classified']:.3f} / "
                     f"{r['classification']['confident_incorrect_of_classified']:.3f}" if "classification" in r else "-"),
+    ("coalitions formed / loop closes",
+     lambda res, r: f"{r['coalitions']['formed']} / {r['loop_closes']}" if "coalitions" in r else "-"),
+    ("scan error before / after adjustment [cm]",
+     lambda res, r: f"{100 * r['scan_error_before_adjustment_m']:.1f} / {100 * r['scan_error_adjusted_m']:.1f}"
+     if r.get("scans_adjusted") else "-"),
     ("wall time [s]", lambda res, r: f"{r['wall_s']:.1f}"),
     ("ticks per second", lambda res, r: f"{r['ticks_per_s']:.1f}"),
 ]

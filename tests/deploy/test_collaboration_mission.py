@@ -5,12 +5,14 @@ import asyncio
 
 from agents.recording import read_entity_paths
 from deploy.mission import MissionConfig, run_mission
+from deploy.run_command import summary_table
 
 
 def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):
     cfg = MissionConfig(robots=4, steps=200, emax=20.0, seed=0, record=True, log_scans=False, workers=0,
                         mode="collaboration", out=tmp_path)
-    report = asyncio.run(run_mission(cfg)).report
+    result = asyncio.run(run_mission(cfg))
+    report = result.report
     assert report["coalitions"]["formed"] >= 1
     assert report["loop_closes"] >= 1
     assert report["avg_error_reduction"] > 0.0  # the explorer's error after the close is below its error before
@@ -21,3 +23,6 @@ def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):
     assert any(p.startswith("coalitions/") and p.endswith("/links") for p in paths)
     assert {"loop_closes/0/map_before", "loop_closes/0/map_after"} <= paths
     assert any(p.endswith("/loop_close/after") for p in paths)
+    # The summary `agora run` prints says so too.
+    row = next(line for line in summary_table([result]).splitlines() if line.startswith("coalitions formed"))
+    assert row.split()[-3:] == [str(report["coalitions"]["formed"]), "/", str(report["loop_closes"])]
