@@ -177,8 +177,12 @@ class MapAggregator(Actor):
     async def _robot_liveliness(self, key: str, alive: bool) -> None:
         rid = keys.last_chunk(key)
         if alive:
+            changed = rid in self.gone
             self.gone.discard(rid)
             self.store.register(rid)
         else:
+            changed = rid not in self.gone
             self.gone.add(rid)
             log.info("robot %s is gone", rid)
+        if changed:
+            self.bus.publish(keys.TEAM_EVENTS, await self._team("", None))

@@ -46,6 +46,8 @@ MAP_BLOCKED = "map/blocked"
 MAP_SUMMARY = "map/summary"
 TEAM = "team"
 TEAM_REPORT = "team/report"
+TEAM_EVENTS = "team/events"
+"""The team state, published whenever a robot goes or comes back (liveliness)."""
 METRICS = "metrics"
 
 

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from agents.runtime import keys
-from agents.runtime.bus import Bus, BusError
+from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config
 from robot_core.cells import UNMAPPED
 from schemas.common import Ack
@@ -240,6 +240,15 @@ async def test_router_world_aggregator_worker_and_robot_in_separate_processes_gr
 async def test_a_killed_robot_is_marked_gone_by_the_aggregator(asyncio_debug: None) -> None:
     async with running_mesh("gone") as (guard, bus, live, states):
         await guard.within(states.until(lambda s: s.tick > 0), timeout_s=15.0, what="a first iteration")
+        marked: asyncio.Future[TeamState] = asyncio.get_running_loop().create_future()
+
+        def on_team(_key: str, team: TeamState) -> None:
+            if "r1" in team.gone and not marked.done():
+                marked.set_result(team)
+
+        bus.subscribe(keys.TEAM_EVENTS, on_team, expected=TeamState)
+        # This ask travels after the subscription on the same link: once it is answered, the
+        # router routes the aggregator's team events to us.
         team = await bus.ask(keys.TEAM, TeamRequest(), expected=TeamState, timeout_s=3.0)
         assert "r1" in [s.rid for s in team.robots] and "r1" not in team.gone, team
 
@@ -247,20 +256,9 @@ async def test_a_killed_robot_is_marked_gone_by_the_aggregator(asyncio_debug: No
         await guard.within(live.until(lambda alive: keys.alive("robot", "r1") not in alive), timeout_s=5.0,
                            what="the robot's token disappearing")
 
-        async def gone() -> TeamState:
-            while True:
-                try:
-                    team = await bus.ask(keys.TEAM, TeamRequest(), expected=TeamState, timeout_s=1.0)
-                except BusError:
-                    pass
-                else:
-                    if "r1" in team.gone:
-                        return team
-                # The aggregator learns of the token on its own session and publishes nothing
-                # when it does: ask again after a short pause.
-                await asyncio.sleep(0.05)
-
-        team = await guard.within(gone(), timeout_s=5.0, what="the aggregator marking r1 gone")
+        team = await guard.within(marked, timeout_s=5.0, what="the aggregator marking r1 gone")
         assert team.gone == ["r1"]
+        asked = await bus.ask(keys.TEAM, TeamRequest(), expected=TeamState, timeout_s=3.0)
+        assert asked.gone == ["r1"]
         await guard.stop("w1", "map-aggregator", "world", "router")
     assert not guard.tracebacks(), "\n".join(guard.tracebacks())
