@@ -71,7 +71,7 @@ class CoalitionMember:
     async def refresh(self, bus: Bus, *, considering: bool, timeout_s: float) -> None:
         """Read the committed coalitions; when ``considering``, the view counts as having seen the proposals."""
         try:
-            self.view = await bus.ask(keys.COALITION_VIEW, ViewRequest(rid=self.rid, considering=considering),
+            self.view = await bus.ask(keys.coalition_request(self.rid, "view"), ViewRequest(rid=self.rid, considering=considering),
                                       expected=OpenProposals,
                                       timeout_s=timeout_s)
         except BusError as exc:

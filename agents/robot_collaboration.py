@@ -120,12 +120,12 @@ class Collaborating:
             member.seq = max(member.seq, request.seq)
             if isinstance(request, Proposal):
                 self.proposal = (request.proposal_id, request.expiry_tick)
-                ctx.outbox.append((keys.COALITION_PROPOSE, request))
+                ctx.outbox.append((keys.coalition_request(self.id, "propose"), request))
             else:
                 member.bid_on.add(request.proposal_id)
-                ctx.outbox.append((keys.COALITION_BID, request))
+                ctx.outbox.append((keys.coalition_request(self.id, "bid"), request))
         if evaluation.leave and ctx.coalition is not None and self.idle_ticks >= LEAVE_AFTER_IDLE:
-            ctx.outbox.append((keys.COALITION_LEAVE, LeaveRequest(rid=self.id, seq=member.next_seq(),
+            ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
                                                                   coalition_id=ctx.coalition.coalition_id)))
         legs = self.memory.get("collaboration.travel_legs", 0)
         if evaluation.travel_to is not None and legs < MAX_TRAVEL_LEGS:
@@ -135,7 +135,7 @@ class Collaborating:
                                                         navigation_type="follow_path", leeway_m=0.5))
             return
         if evaluation.travel_to is not None and ctx.coalition is not None:
-            ctx.outbox.append((keys.COALITION_LEAVE, LeaveRequest(rid=self.id, seq=member.next_seq(),
+            ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
                                                                   coalition_id=ctx.coalition.coalition_id)))
         self.control.choose(ctx, [evaluation.adopt] if evaluation.adopt is not None else [])
 
@@ -163,7 +163,7 @@ class Collaborating:
         member.start_trail(-1, pose, cov)
         if member.coalition is not None:
             # Coalitions are short-lived (3.2.1): the loop is closed, both robots are free again.
-            ctx.outbox.append((keys.COALITION_LEAVE, LeaveRequest(
+            ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(
                 rid=self.id, seq=member.next_seq(), coalition_id=member.coalition.coalition_id)))
         last = member.loops[-1]
         self.bus.publish(keys.robot_loop_close(self.id), last)

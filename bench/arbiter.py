@@ -114,29 +114,29 @@ async def _cycles(robots: int, cycles: int) -> tuple[float, int]:
         tick, requests = 1, 0
         started = time.perf_counter()
         for seq in range(1, cycles + 1):
-            await asyncio.gather(*(by_rid[s].ask(keys.COALITION_PROPOSE, _proposal(s, seq, tick + 5),
+            await asyncio.gather(*(by_rid[s].ask(keys.coalition_request(s, "propose"), _proposal(s, seq, tick + 5),
                                                  expected=CoalitionReceipt) for s in supervisors))
             requests += len(supervisors)
             await by_rid[rids[0]].ask(keys.clock_commit(arbiter.id), CommitRequest(tick=tick), expected=Ack)
             tick += 1
 
             async def view_and_bid(rid: str, n: int, seq: int = seq) -> None:
-                seen = await by_rid[rid].ask(keys.COALITION_VIEW, ViewRequest(rid=rid), expected=OpenProposals)
+                seen = await by_rid[rid].ask(keys.coalition_request(rid, "view"), ViewRequest(rid=rid), expected=OpenProposals)
                 for k, p in enumerate(seen.proposals):
-                    await by_rid[rid].ask(keys.COALITION_BID,
+                    await by_rid[rid].ask(keys.coalition_request(rid, "bid"),
                                           Bid(bidder=rid, seq=seq * 1000 + k, proposal_id=p.proposal_id,
                                               value=0.5, expected_revenue=1.0 + n, error_cells2=2.0),
                                           expected=CoalitionReceipt)
 
             await asyncio.gather(*(view_and_bid(rid, n) for n, rid in enumerate(explorers)),
-                                 *(by_rid[s].ask(keys.COALITION_VIEW, ViewRequest(rid=s), expected=OpenProposals)
+                                 *(by_rid[s].ask(keys.coalition_request(s, "view"), ViewRequest(rid=s), expected=OpenProposals)
                                    for s in supervisors))  # every robot views: the auctions close at this barrier
             requests += len(explorers) * (1 + len(supervisors)) + len(supervisors)
             await by_rid[rids[0]].ask(keys.clock_commit(arbiter.id), CommitRequest(tick=tick), expected=Ack)
             tick += 1
             coalitions = arbiter.book.coalitions
             assert len(coalitions) == min(len(supervisors), len(explorers)), coalitions
-            await asyncio.gather(*(by_rid[c.supervisor].ask(keys.COALITION_LEAVE,
+            await asyncio.gather(*(by_rid[c.supervisor].ask(keys.coalition_request(c.supervisor, "leave"),
                                                             LeaveRequest(rid=c.supervisor, seq=seq * 1000 + 999,
                                                                          coalition_id=cid),
                                                             expected=CoalitionReceipt)

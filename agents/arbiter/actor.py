@@ -25,7 +25,15 @@ import logging
 import math
 from collections.abc import Iterable
 
-from agents.arbiter.book import CoalitionBook, Request, canonical_order, reference, request_key, requester
+from agents.arbiter.book import (
+    REQUESTER_FIELD,
+    CoalitionBook,
+    Request,
+    canonical_order,
+    reference,
+    request_key,
+    requester,
+)
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
@@ -74,10 +82,10 @@ class CoalitionArbiter(Actor):
         # The robots alive now are known before the first request is served (and before our token shows).
         for key in await b.alive(keys.alive_all("robot")):
             self.book.robot_alive(keys.last_chunk(key))
-        b.queryable(keys.COALITION_PROPOSE, self._request, expected=Proposal)
-        b.queryable(keys.COALITION_BID, self._request, expected=Bid)
-        b.queryable(keys.COALITION_LEAVE, self._request, expected=LeaveRequest)
-        b.queryable(keys.COALITION_VIEW, self._view, expected=ViewRequest)
+        b.queryable(keys.coalition_requests("propose"), self._request, expected=Proposal)
+        b.queryable(keys.coalition_requests("bid"), self._request, expected=Bid)
+        b.queryable(keys.coalition_requests("leave"), self._request, expected=LeaveRequest)
+        b.queryable(keys.coalition_requests("view"), self._view, expected=ViewRequest)
         b.queryable(keys.COALITION_SUMMARY, self._summary)
         if self.lockstep:
             b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
@@ -86,7 +94,18 @@ class CoalitionArbiter(Actor):
 
     # ------------------------------------------------------------ requests
 
-    async def _request(self, _key: str, request: Request) -> CoalitionReceipt | ErrorReply:
+    def _forged(self, key: str, rid: str, field: str) -> ErrorReply | None:
+        """A request on another robot's key (``coalitions/{rid}/...``) is refused."""
+        sender = key.split("/")[1] if key.count("/") >= 2 else ""
+        if sender == rid:
+            return None
+        self.book.refused["forged"] += 1
+        return ErrorReply(code="forged", message=f"a request for {rid!r} came on the key of {sender!r}", field=field)
+
+    async def _request(self, key: str, request: Request) -> CoalitionReceipt | ErrorReply:
+        forged = self._forged(key, requester(request), REQUESTER_FIELD[type(request)])
+        if forged is not None:
+            return forged
         previous = self.book.previous(request)
         if previous is not None:
             return previous  # a resend: the original receipt, nothing changes
@@ -105,8 +124,8 @@ class CoalitionArbiter(Actor):
         self.staged.append(request)
         return staged
 
-    async def _view(self, _key: str, request: ViewRequest) -> OpenProposals:
-        return self.book.view(request.rid, considering=request.considering)
+    async def _view(self, key: str, request: ViewRequest) -> OpenProposals | ErrorReply:
+        return self._forged(key, request.rid, "rid") or self.book.view(request.rid, considering=request.considering)
 
     async def _summary(self, _key: str, _request: object) -> ArbiterSummary:
         return self.summary()

@@ -58,6 +58,10 @@ def request_kind(request: Request) -> str:
     raise TypeError(f"{type(request).__name__} is not an arbiter request")
 
 
+REQUESTER_FIELD: dict[type, str] = {Proposal: "supervisor", Bid: "bidder", LeaveRequest: "rid"}
+"""The field of each request that names the robot making it."""
+
+
 def requester(request: Request) -> str:
     if isinstance(request, Proposal):
         return request.supervisor

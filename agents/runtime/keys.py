@@ -51,10 +51,23 @@ TEAM_EVENTS = "team/events"
 METRICS = "metrics"
 
 
-COALITION_PROPOSE = "coalitions/propose"
-COALITION_BID = "coalitions/bid"
-COALITION_LEAVE = "coalitions/leave"
-COALITION_VIEW = "coalitions/view"
+COALITION_REQUESTS = ("propose", "bid", "leave", "view")
+"""What a robot asks the Coalition Arbiter."""
+
+
+def coalition_request(rid: str, kind: str) -> str:
+    """Where robot ``rid`` sends a coalition request: its own key, so access control can keep
+    one robot from proposing, bidding or leaving in another's name."""
+    if kind not in COALITION_REQUESTS:
+        raise ValueError(f"coalition request {kind!r} is not one of {COALITION_REQUESTS}")
+    return f"coalitions/{rid}/{kind}"
+
+
+def coalition_requests(kind: str) -> str:
+    """Every robot's key for one kind of coalition request (what the arbiter serves)."""
+    return coalition_request("*", kind)
+
+
 COALITION_SUMMARY = "coalitions/summary"
 COALITION_EVENTS = "coalitions/events"
 

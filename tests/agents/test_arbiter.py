@@ -69,7 +69,7 @@ class Robot:
         return await self.bus.ask(suffix, msg, expected=expected, timeout_s=WAIT_S)
 
     async def view(self) -> OpenProposals:
-        return await self.ask(keys.COALITION_VIEW, ViewRequest(rid=self.rid), OpenProposals)
+        return await self.ask(keys.coalition_request(self.rid, "view"), ViewRequest(rid=self.rid), OpenProposals)
 
 
 @pytest.fixture
@@ -91,7 +91,7 @@ async def arbiters(open_bus: Callable[..., Bus], wait_routed) -> AsyncIterator[C
         await arbiter.wait_for_robots(rids, timeout_s=WAIT_S)
         await wait_routed(arbiter.bus, keys.COALITION_EVENTS, "subscriber")
         for rid in rids:
-            await wait_routed(robots[rid].bus, keys.COALITION_VIEW, "queryable")
+            await wait_routed(robots[rid].bus, keys.coalition_request(rid, "view"), "queryable")
         return arbiter, {rid: robots[rid] for rid in rids}
 
     try:
@@ -112,12 +112,12 @@ async def test_propose_view_bid_forms_a_coalition_both_robots_hear_of(arbiters):
     _, robots = await arbiters(lockstep=False)
     r1, r2 = robots["r1"], robots["r2"]
     tick = (await r1.view()).tick
-    receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 1000))
+    receipt = await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=tick + 1000))
     assert (receipt.status, receipt.ref) == ("accepted", "r1:1")
     seen = await r2.view()
     (offer,) = seen.proposals
     assert (offer.proposal_id, offer.pose.x_m, offer.supervisor_cost) == ("r1:1", 2.0, 3.0)
-    assert (await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1, value=0.6))).status == "accepted"
+    assert (await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1, value=0.6))).status == "accepted"
     # r2 was the only robot left to view: the auction closes on the arbiter's clock, long before expiry.
     for robot in (r1, r2):
         event = await robot.next_event()
@@ -133,16 +133,16 @@ async def test_a_robot_whose_token_goes_dissolves_its_coalition_and_the_partner_
     arbiter, robots = await arbiters(lockstep=False, rids=("r1", "r2", "r3"))
     r1, r2, r3 = robots["r1"], robots["r2"], robots["r3"]
     tick = (await r1.view()).tick
-    await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 1000))
+    await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=tick + 1000))
     await r3.view()
-    await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))  # bidding counts as viewing
+    await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1))  # bidding counts as viewing
     assert (await r1.next_event()).kind == "formed"
     assert (await r2.next_event()).kind == "formed"
     r2.bus.close()  # its liveliness token goes with its session
     event = await r1.next_event()
     assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r1:1", "robot_gone", "r2")
     assert (await r3.view()).coalitions == []
-    assert (await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 2, expiry=tick + 1000))).status == "accepted"
+    assert (await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 2, expiry=tick + 1000))).status == "accepted"
     assert "r2" not in arbiter.book.alive  # r1 is free to propose again
 
 
@@ -150,7 +150,7 @@ async def test_running_free_an_unviewed_auction_expires_on_the_arbiters_clock(ar
     _, robots = await arbiters(lockstep=False)
     r1 = robots["r1"]
     tick = (await r1.view()).tick
-    receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 6))
+    receipt = await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=tick + 6))
     event = await r1.next_event()  # r2 never looks: nobody bids
     assert (event.kind, event.coalition_id, event.reason, event.affected) == ("unfilled", "r1:1", "expired", ["r1"])
     assert event.tick == tick + 6 and receipt.tick < tick + 6
@@ -160,16 +160,16 @@ async def test_running_free_an_unviewed_auction_expires_on_the_arbiters_clock(ar
 async def test_lockstep_stages_requests_until_the_barrier(arbiters):
     arbiter, robots = await arbiters(lockstep=True)
     r1, r2 = robots["r1"], robots["r2"]
-    receipt = await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=5))
+    receipt = await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=5))
     assert (receipt.status, receipt.tick) == ("staged", 1)
     assert (await r2.view()).proposals == []  # reads during tick 1 see the end of tick 0
     with pytest.raises(RemoteError) as info:
-        await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
+        await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1))
     assert info.value.error.code == "unknown_proposal"
     await commit(r1, 1)
     seen = await r2.view()
     assert seen.tick == 2 and [p.proposal_id for p in seen.proposals] == ["r1:1"]
-    assert (await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 2))).status == "staged"
+    assert (await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 2))).status == "staged"
     assert arbiter.book.coalitions == {}
     await commit(r1, 2)
     event = await r2.next_event()
@@ -179,14 +179,14 @@ async def test_lockstep_stages_requests_until_the_barrier(arbiters):
 async def _auction_in_order(arbiters, order: list[tuple[str, str]]) -> tuple[CoalitionEvent, str]:
     """Tick 1: r1 proposes; tick 2: r2 and r3 view and bid in ``order``; the formed event and the book digest."""
     arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3"))
-    await robots["r1"].ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=9))
+    await robots["r1"].ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=9))
     await commit(robots["r1"], 1)
     fitness_m = {"r2": 1.0, "r3": 2.0}  # r3's coalition is the fitter one
     for rid, step in order:
         if step == "view":
             await robots[rid].view()
         else:
-            await robots[rid].ask(keys.COALITION_BID, bid(rid, "r1:1", 1, m=fitness_m[rid]))
+            await robots[rid].ask(keys.coalition_request(rid, "bid"), bid(rid, "r1:1", 1, m=fitness_m[rid]))
     await commit(robots["r1"], 2)
     event = await robots["r1"].next_event()
     digest = await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S)
@@ -220,35 +220,42 @@ def forged(msg: object, **fields: object) -> object:
 async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_bus):
     arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3", "r4"))
     r1, r2, r3 = robots["r1"], robots["r2"], robots["r3"]
-    await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=3))
+    await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=3))
     await commit(r1, 1)
-    await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
+    await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1))
     await commit(r1, 2)
     await commit(r1, 3)  # r1's auction expires: r1 and r2 form coalition r1:1
     assert (await r1.next_event()).kind == "formed"
-    await r3.ask(keys.COALITION_PROPOSE, proposal("r3", 1, expiry=9))
+    await r3.ask(keys.coalition_request("r3", "propose"), proposal("r3", 1, expiry=9))
     await commit(r1, 4)
     before = await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S)
     stranger = open_bus("stranger")  # holds no liveliness token
     cases = [
-        (keys.COALITION_BID, ViewRequest(rid="r2"), "malformed", "t"),
-        (keys.COALITION_BID, bid("r2", "r3:1", 2, value=1.5), "malformed", "value"),
-        (keys.COALITION_PROPOSE, forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[-1.0, 0.0], [0.0, 1.0]])),
-         "malformed", "Proposal"),
-        (keys.COALITION_PROPOSE, forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[1.0, 0.5], [0.0, 1.0]])),
-         "malformed", "cov_xy_m2"),
-        (keys.COALITION_VIEW, forged(ViewRequest(rid="r4"), rid="r4/x"), "malformed", "ViewRequest"),
-        (keys.COALITION_BID, bid("r9", "r3:1", 1), "not_alive", "bidder"),
-        (keys.COALITION_BID, bid("r3", "r3:1", 2), "own_proposal", "bidder"),
-        (keys.COALITION_BID, bid("r2", "r7:1", 2), "unknown_proposal", "proposal_id"),
-        (keys.COALITION_BID, bid("r4", "r1:1", 2), "expired", "proposal_id"),
-        (keys.COALITION_PROPOSE, proposal("r2", 2, expiry=20), "in_coalition", "supervisor"),
-        (keys.COALITION_PROPOSE, proposal("r1", 2, expiry=20), "in_coalition", "supervisor"),
-        (keys.COALITION_PROPOSE, proposal("r3", 2, expiry=20), "already_proposed", "supervisor"),
-        (keys.COALITION_PROPOSE, proposal("r4", 2, expiry=5), "expired", "expiry_tick"),
-        (keys.COALITION_PROPOSE, proposal("r4", 2, expiry=20, rule="english"), "unknown_rule", "allocation_rule"),
-        (keys.COALITION_LEAVE, LeaveRequest(rid="r3", seq=2, coalition_id="r1:1"), "not_member", "rid"),
-        (keys.COALITION_LEAVE, LeaveRequest(rid="r3", seq=2, coalition_id="r3:1"), "not_member", "coalition_id"),
+        (keys.coalition_request("r2", "bid"), ViewRequest(rid="r2"), "malformed", "t"),
+        (keys.coalition_request("r2", "bid"), bid("r2", "r3:1", 2, value=1.5), "malformed", "value"),
+        (keys.coalition_request("r4", "propose"),
+         forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[-1.0, 0.0], [0.0, 1.0]])), "malformed", "Proposal"),
+        (keys.coalition_request("r4", "propose"),
+         forged(proposal("r4", 1, expiry=9), cov_xy_m2=np.array([[1.0, 0.5], [0.0, 1.0]])), "malformed", "cov_xy_m2"),
+        (keys.coalition_request("r4", "view"), forged(ViewRequest(rid="r4"), rid="r4/x"), "malformed", "ViewRequest"),
+        (keys.coalition_request("r9", "bid"), bid("r9", "r3:1", 1), "not_alive", "bidder"),
+        (keys.coalition_request("r3", "bid"), bid("r3", "r3:1", 2), "own_proposal", "bidder"),
+        (keys.coalition_request("r2", "bid"), bid("r2", "r7:1", 2), "unknown_proposal", "proposal_id"),
+        (keys.coalition_request("r4", "bid"), bid("r4", "r1:1", 2), "expired", "proposal_id"),
+        (keys.coalition_request("r2", "propose"), proposal("r2", 2, expiry=20), "in_coalition", "supervisor"),
+        (keys.coalition_request("r1", "propose"), proposal("r1", 2, expiry=20), "in_coalition", "supervisor"),
+        (keys.coalition_request("r3", "propose"), proposal("r3", 2, expiry=20), "already_proposed", "supervisor"),
+        (keys.coalition_request("r4", "propose"), proposal("r4", 2, expiry=5), "expired", "expiry_tick"),
+        (keys.coalition_request("r4", "propose"), proposal("r4", 2, expiry=20, rule="english"), "unknown_rule",
+         "allocation_rule"),
+        (keys.coalition_request("r3", "leave"), LeaveRequest(rid="r3", seq=2, coalition_id="r1:1"), "not_member",
+         "rid"),
+        (keys.coalition_request("r3", "leave"), LeaveRequest(rid="r3", seq=2, coalition_id="r3:1"), "not_member",
+         "coalition_id"),
+        # A request in another robot's name, on the sender's own key: what access control would let through.
+        (keys.coalition_request("r4", "leave"), LeaveRequest(rid="r1", seq=7, coalition_id="r1:1"), "forged", "rid"),
+        (keys.coalition_request("r4", "bid"), bid("r2", "r3:1", 3), "forged", "bidder"),
+        (keys.coalition_request("r4", "view"), ViewRequest(rid="r2"), "forged", "rid"),
     ]
     for suffix, msg, code, field in cases:
         with pytest.raises(RemoteError) as info:
@@ -261,7 +268,7 @@ async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_b
         "r3:1"]
     summary = await r1.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
     assert summary.refused["malformed"] == 5 and summary.refused["not_alive"] == 1
-    assert summary.refused["not_member"] == 2 and summary.refused["expired"] == 2
+    assert summary.refused["not_member"] == 2 and summary.refused["expired"] == 2 and summary.refused["forged"] == 3
     assert (summary.proposals, summary.bids, summary.formed) == (2, 1, 1) and arbiter.late_refusals == 0
 
 
@@ -296,8 +303,8 @@ async def test_the_arbiter_daemon_forms_coalitions_and_stops_cleanly_on_sigint(z
         await asyncio.wait_for(seen.wait(), 40)  # its token goes up once it knows the live robots
         r1, r2 = robots["r1"], robots["r2"]
         tick = (await r1.view()).tick
-        await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=tick + 1000))
-        await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
+        await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=tick + 1000))
+        await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1))
         event = await r1.next_event()
         assert (event.kind, event.members) == ("formed", ["r2"])
         daemon.interrupt()
@@ -309,16 +316,16 @@ async def test_the_arbiter_daemon_forms_coalitions_and_stops_cleanly_on_sigint(z
 async def test_lockstep_applies_a_departure_and_conflicting_leaves_at_the_barrier(arbiters):
     arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3", "r4"))
     r1, r2, r3, r4 = (robots[r] for r in ("r1", "r2", "r3", "r4"))
-    await r1.ask(keys.COALITION_PROPOSE, proposal("r1", 1, expiry=2))
-    await r3.ask(keys.COALITION_PROPOSE, proposal("r3", 1, expiry=2))
+    await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=2))
+    await r3.ask(keys.coalition_request("r3", "propose"), proposal("r3", 1, expiry=2))
     await commit(r1, 1)
-    await r2.ask(keys.COALITION_BID, bid("r2", "r1:1", 1))
-    await r4.ask(keys.COALITION_BID, bid("r4", "r3:1", 1))
+    await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1))
+    await r4.ask(keys.coalition_request("r4", "bid"), bid("r4", "r3:1", 1))
     await commit(r1, 2)
     assert {(await r.next_event()).kind for r in (r1, r2, r3, r4)} == {"formed"}
     # Tick 3: both members of r1:1 leave it, and r4 goes away.
-    assert (await r2.ask(keys.COALITION_LEAVE, LeaveRequest(rid="r2", seq=2, coalition_id="r1:1"))).status == "staged"
-    assert (await r1.ask(keys.COALITION_LEAVE, LeaveRequest(rid="r1", seq=2, coalition_id="r1:1"))).status == "staged"
+    assert (await r2.ask(keys.coalition_request("r2", "leave"), LeaveRequest(rid="r2", seq=2, coalition_id="r1:1"))).status == "staged"
+    assert (await r1.ask(keys.coalition_request("r1", "leave"), LeaveRequest(rid="r1", seq=2, coalition_id="r1:1"))).status == "staged"
     r4.bus.close()
     await arbiter.wait_for_robots(["r4"], alive=False, timeout_s=WAIT_S)
     assert [c.coalition_id for c in (await r3.view()).coalitions] == ["r1:1", "r3:1"]  # until the barrier
