@@ -33,7 +33,7 @@ from robot_core.behaviours.base import (
     StackOp,
 )
 from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map
-from robot_core.behaviours.wide_area_exploration import straight_move_increment
+from robot_core.behaviours.supervision import trip
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap
@@ -43,7 +43,7 @@ from robot_core.motion import MotionParams, params_from_text
 from robot_core.planning.clearance import move_is_clear
 from robot_core.planning.route import passable_cells, reachable_from
 from robot_core.planning.select import plan_for
-from robot_core.planning.simple import max_forward_m, view_distance_m
+from robot_core.planning.simple import view_distance_m
 from robot_core.wire import pose_of
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
@@ -52,7 +52,6 @@ REACH_M = 0.7
 VIEW_LEEWAY_M = 0.06
 """How close the view centre must come to the supervisor."""
 MAX_ITERATIONS = 150
-ROTATIONS_PER_FORWARD = 0.5
 MIN_GAIN = 1e-6
 MIN_TRAIL_SCANS = 40
 """A loop is worth closing only after this many scans since the last known pose."""
@@ -146,12 +145,12 @@ class CloseLoop(Behaviour):
         cell_m = request.geometry[4]
         pose, sup = pose_of(request.pose), pose_of(request.supervisor_pose)
         heading = math.atan2(sup.y_m - pose.y_m, sup.x_m - pose.x_m)
-        distance = max(0.0, math.hypot(sup.x_m - pose.x_m, sup.y_m - pose.y_m) - view_distance_m(motion))
-        forwards = int(math.ceil(distance / max_forward_m(motion)))
-        moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD)) + 2  # and the final view plan
         cov = np.asarray(request.cov_xy_m2, dtype=np.float64)
+        forwards, moves, arrival_cov = trip(motion, cov, (pose.x_m, pose.y_m), (sup.x_m, sup.y_m),
+                                            stop_short_m=view_distance_m(motion))
+        moves += 2  # and the final view plan
         e0 = error_magnitude_cells2(cov, cell_m=cell_m)
-        e1 = error_magnitude_cells2(cov + forwards * straight_move_increment(motion, heading), cell_m=cell_m)
+        e1 = error_magnitude_cells2(arrival_cov, cell_m=cell_m)
         gain = adjustment_gain(request, correction_cov(request, heading))
         if gain <= MIN_GAIN:
             return ProfitReply(behaviour=self.name, utility=0.0)

@@ -76,10 +76,11 @@ class PartnerEstimate:
     """Mean error magnitude of its adjusted data."""
 
 
-def trip(motion: MotionParams, cov: np.ndarray, start: tuple[float, float], goal: tuple[float, float]
-         ) -> tuple[int, int, np.ndarray]:
-    """(forward moves, all moves, covariance on arrival) of a straight trip."""
-    distance = math.hypot(goal[0] - start[0], goal[1] - start[1])
+def trip(motion: MotionParams, cov: np.ndarray, start: tuple[float, float], goal: tuple[float, float], *,
+         stop_short_m: float = 0.0) -> tuple[int, int, np.ndarray]:
+    """(forward moves, all moves, covariance on arrival) of a straight trip towards ``goal``,
+    ending ``stop_short_m`` before it."""
+    distance = max(0.0, math.hypot(goal[0] - start[0], goal[1] - start[1]) - stop_short_m)
     forwards = int(math.ceil(distance / max_forward_m(motion)))
     moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
     heading = math.atan2(goal[1] - start[1], goal[0] - start[0])
