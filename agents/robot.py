@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -35,7 +36,7 @@ import numpy as np
 
 from agents.coalition_member import CoalitionMember
 from agents.robot_collaboration import Collaborating
-from agents.robot_maps import MapTrading
+from agents.robot_maps import BUMP_RADIUS_M, MapTrading
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus, BusError
@@ -46,7 +47,7 @@ from robot_core.control import BehaviourControl
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from robot_core.map_keeping import mark_disc_free, overlay
+from robot_core.map_keeping import mark_disc_free, overlay, with_bumps
 from robot_core.motion import Move, parse_robot_file
 from schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from schemas.common import Ack, ClockDone, ClockTick
@@ -71,6 +72,10 @@ TRAVELLING = {"WIDE_AREA_EXPLORATION", "FOLLOW_PATH", "CLOSE_LOOP", "RECONNAISSA
 """Behaviours that plan paths beyond the local map: the robot fetches its navigation map for them."""
 CLASSIFIED_KEPT = 5000
 """Frames whose cell classes a robot keeps in memory (camera sensor only)."""
+BUMPS_KEPT = 40
+"""Places the bumper found an obstacle that a robot remembers for planning."""
+ROBOT_BUMP_M = 0.3
+"""A bump this near another robot's reported position was that robot."""
 
 
 @dataclass(frozen=True)
@@ -148,6 +153,8 @@ class RobotActor(Collaborating, MapTrading, Actor):
         self.member: CoalitionMember | None = None
         """This robot's part in COLLABORATION mode; None in INDEPENDENT mode."""
         self.at_destination = False
+        self.bumps: deque[tuple[float, float]] = deque(maxlen=BUMPS_KEPT)
+        """Where the bumper found an obstacle its camera had not seen (the navigation map marks them)."""
         self.proposal: tuple[str, int] | None = None
         """This robot's open proposal (id, expiry tick)."""
         self.propose_after = 0
@@ -241,8 +248,10 @@ class RobotActor(Collaborating, MapTrading, Actor):
             if {e.name for e in self.control.stack} & TRAVELLING \
                     or self.control.needs_evaluation():
                 nav_map = await self._navigation_map()
+        decide_on = with_bumps(self.local_map, list(self.bumps), radius_m=BUMP_RADIUS_M) if self.bumps \
+            else self.local_map
         ctx = RobotContext(rid=self.id, tick=tick, pose=self.pose, cov_xy_m2=self.cov,
-                           error_cells2=self.error_cells2, battery=self.battery, local_map=self.local_map,
+                           error_cells2=self.error_cells2, battery=self.battery, local_map=decide_on,
                            motion=self.motion, robot_toml=self.config.robot_toml, economy=self.config.economy,
                            others_m=others, contact=readings.odometry.contact,
                            explored_threshold=self.config.explored_threshold, memory=self.memory,
@@ -267,9 +276,13 @@ class RobotActor(Collaborating, MapTrading, Actor):
             if move is not None or self.control.needs_evaluation():
                 break
         self.idle_ticks = self.idle_ticks + 1 if self.control.needs_evaluation() else 0
+        if ctx.at_destination and not self.at_destination and self.member is not None:
+            # A supervisor at its post sells what it saw on the way, so that partners can plan to it.
+            self._submit_local_map()
         self.at_destination = ctx.at_destination
         if ctx.loop_closes:
             self._close_loop(ctx, *ctx.loop_closes[-1])
+        self._leave_if_asked(ctx)
         for event in self.control.events[self._events_logged:]:
             log.debug("%s tick %d: %s %s %s", self.id, event.tick, event.kind, event.behaviour, event.message)
         self._events_logged = len(self.control.events)
@@ -286,7 +299,7 @@ class RobotActor(Collaborating, MapTrading, Actor):
             self.stopped_reason = "battery empty"
         elif self.error_cells2 > self.config.economy.emax and not self._may_close_loop():
             self.stopped_reason = "localisation error above emax: its data would be refused"
-        elif self.config.idle_limit and self.idle_ticks >= self.config.idle_limit:
+        elif self.config.idle_limit and self.idle_ticks >= self.config.idle_limit and not self._waiting_as_landmark():
             self.stopped_reason = f"nothing profitable for {self.idle_ticks} iterations"
 
     def _update_estimate(self, readings: Readings) -> None:
@@ -298,6 +311,14 @@ class RobotActor(Collaborating, MapTrading, Actor):
             move = Move.forward(odometry.burst_us)
         self.pose, self.cov = dead_reckon(self.pose, self.cov, move, readings.compass.theta_rad, self.motion,
                                           contact=odometry.contact)
+        if odometry.contact and odometry.kind == "forward" and self.geometry is not None:
+            ahead = self.motion.body_radius_m + self.geometry.cell_m
+            bump = (self.pose.x_m + ahead * math.cos(self.pose.theta_rad),
+                    self.pose.y_m + ahead * math.sin(self.pose.theta_rad))
+            # Another robot there moves on: only a bump where no robot stands is an obstacle.
+            if all(math.hypot(s.pose.x_m - bump[0], s.pose.y_m - bump[1]) > ROBOT_BUMP_M
+                   for rid, s in self.team_states.items() if rid != self.id):
+                self.bumps.append(bump)
 
     def _scan_of_frame(self, frame: CameraFrame) -> FootprintScan:
         """Camera frame → the same footprint scan the ideal sensor gives, through the classifier (4.2.3)."""

@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any
 
 from agents.runtime import keys
 from drivers.base import Readings
-from robot_core.behaviours.base import RobotContext
+from robot_core.behaviours.base import LEAVE_KEY, RobotContext
 from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS
-from robot_core.collaboration import RETRY_TICKS, evaluate_collaboration
+from robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, evaluate_collaboration
 from robot_core.geometry import in_square
 from schemas.coalition import LeaveRequest, Proposal
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
@@ -139,6 +139,22 @@ class Collaborating:
                                                                   coalition_id=ctx.coalition.coalition_id)))
         self.control.choose(ctx, [evaluation.adopt] if evaluation.adopt is not None else [])
 
+    def _leave_if_asked(self: RobotActor, ctx: RobotContext) -> None:
+        """A behaviour gave up on the coalition (a supervisor that stood too long, an explorer
+        that lost its supervisor): tell the arbiter, which frees the partners too."""
+        coalition = self.memory.pop(LEAVE_KEY, "")
+        member = self.member
+        if member is None or not coalition or member.coalition is None or member.coalition.coalition_id != coalition:
+            return
+        ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(
+            rid=self.id, seq=member.next_seq(), coalition_id=coalition)))
+
+    def _waiting_as_landmark(self: RobotActor) -> bool:
+        """An idle robot accurate enough to supervise keeps offering itself while a partner may still need it."""
+        if self.member is None or self.error_cells2 > MAX_PROPOSER_ERROR * self.config.economy.emax:
+            return False
+        return any(not state.stopped for rid, state in self.team_states.items() if rid != self.id)
+
     def _may_close_loop(self: RobotActor) -> bool:
         """An explorer above emax goes on: its loop close will bring the error back."""
         member = self.member
@@ -161,6 +177,7 @@ class Collaborating:
         self.seq += len(updates)
         self.pose, self.cov, self.local_map = pose, cov, current
         member.start_trail(-1, pose, cov)
+        self.bumps.clear()  # placed in the frame the correction just left
         if member.coalition is not None:
             # Coalitions are short-lived (3.2.1): the loop is closed, both robots are free again.
             ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(

@@ -3,8 +3,10 @@
 It sells the local map the robot leaves (kept until a receipt comes back, and
 resent), books the revenue to the behaviours that earned it, fetches the local
 map it enters, asks whether its local map is stale, and builds the navigation
-map FOLLOW_PATH plans over. A robot that cannot reach the aggregator keeps
-exploring alone: nothing here raises for a missing aggregator.
+map FOLLOW_PATH plans over (in a coalition, with the ground driven since the
+last known pose marked free: the way back to the supervisor). A robot that
+cannot reach the aggregator keeps exploring alone: nothing here raises for a
+missing aggregator.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from robot_core.cells import is_mapped
 from robot_core.local_map import LocalMap
 from robot_core.map_keeping import (
     mark_disc_occupied,
+    mark_path_free,
     neighbourhood,
     overlay,
     submission_of,
@@ -35,7 +38,12 @@ from schemas.mapping import (
 if TYPE_CHECKING:
     from agents.robot import RobotActor
 
+BUMP_RADIUS_M = 0.04
+"""Radius of the obstacle a bump marks on the maps a robot plans on."""
+
 log = logging.getLogger(__name__)
+TRAIL_MARGIN_M = 0.15
+"""Unmapped ground this far beyond the body along the trail counts as free for the way back."""
 NAV_MAPS = 9
 """Side of the navigation map FOLLOW_PATH plans over, in local-map grid steps (9 × 28 cells ≈ 5 m)."""
 
@@ -107,6 +115,12 @@ class MapTrading:
         cells = patch.cells.copy()
         overlay(cells, (ox, oy), self.local_map.grid, self.geometry.origin_cells(self.local_map.index))
         nav = LocalMap.from_base(wide, index, cells)
+        if self.member is not None and self.member.trail:
+            # The way back to the supervisor: the ground driven since the last known pose.
+            mark_path_free(nav, [(p.pose.x_m, p.pose.y_m) for p in self.member.trail],
+                           radius_m=self.motion.body_radius_m + self.geometry.cell_m, margin_m=TRAIL_MARGIN_M)
+        for bump in self.bumps:
+            mark_disc_occupied(nav, bump, radius_m=BUMP_RADIUS_M)
         # Other robots are obstacles too, where they last reported themselves (a supervisor stands still).
         for rid, state in self.team_states.items():
             if rid != self.id:

@@ -29,11 +29,12 @@ PROPOSAL_TICKS = 4
 """How long a proposal stays open (arbiter ticks)."""
 RETRY_TICKS = 25
 """After an unfilled proposal, wait this long before proposing again."""
-MAX_PROPOSER_ERROR = 0.25
+MAX_PROPOSER_ERROR = 0.5
 """A robot proposes only while its error is below this fraction of emax: a landmark must be accurate."""
 BID_RANGE = (0.05, 0.95)
-JOIN_REACH = 1.0
-"""Robots bid on supervision areas they are in (a square of this many area sides around the centre)."""
+JOIN_REACH = 2.0
+"""Robots bid on supervision areas near them (a square of this many area sides around the centre):
+the trip there is part of what the bid weighs."""
 
 
 @dataclass(frozen=True)

@@ -76,7 +76,7 @@ class BehaviourControl:
 
     def process(self, ctx: RobotContext) -> None:
         """checkState of the top behaviour, then success / failure / necessary behaviours."""
-        if ctx.contact and len(self.stack) > 1:
+        if ctx.contact and len(self.stack) > 1 and not self._instances[self.top.name].handles_contact:
             behaviour = self._instances[self.top.name]
             self._finish(ctx, behaviour.handle_failure(ctx, self.top), "failure", "contact")
             ctx.contact = False  # one bump ends one behaviour, not each one adopted after it this iteration

@@ -3,6 +3,9 @@
 A low-level behaviour: pushed above whatever the robot is doing when another
 robot's estimated position is within ``DANGER_M`` and in front of it; the robot
 rotates away until nobody is ahead, then pops back to the behaviour below.
+An explorer's own supervisor standing at its post is not a risk but its
+landmark: the planners keep off it (it is an obstacle on the navigation map),
+and turning away from it each time the path leads past would only undo them.
 """
 
 from __future__ import annotations
@@ -23,7 +26,11 @@ MAX_TURNS = 8
 def nearest_ahead(ctx: RobotContext) -> tuple[float, float] | None:
     """(distance, bearing) of the nearest robot within DANGER_M ahead, or None."""
     best = None
-    for _, x, y in ctx.others_m:
+    state = ctx.supervisor_state
+    landmark = state.rid if ctx.role == "explorer" and state is not None and state.is_at_destination else ""
+    for rid, x, y in ctx.others_m:
+        if rid == landmark:
+            continue
         distance = math.hypot(x - ctx.pose.x_m, y - ctx.pose.y_m)
         bearing = wrap_angle(math.atan2(y - ctx.pose.y_m, x - ctx.pose.x_m) - ctx.pose.theta_rad)
         if distance < DANGER_M and abs(bearing) < AHEAD_RAD and (best is None or distance < best[0]):

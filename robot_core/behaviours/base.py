@@ -61,6 +61,8 @@ class Check:
 
 
 CONTINUE = Check(Outcome.CONTINUE)
+LEAVE_KEY = "collaboration.leave"
+"""Memory key where a behaviour names the coalition it asks the robot to leave (3.2.1)."""
 
 
 @dataclass
@@ -200,6 +202,8 @@ class Behaviour:
     level: ClassVar[Literal["high", "low"]] = "high"
     profit_centric: ClassVar[bool] = False
     """True if adopted for profit (it answers calculate_profit)."""
+    handles_contact: ClassVar[bool] = False
+    """True if a bump does not end it: it sees ``ctx.contact`` in check_state and replans itself."""
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
         """The serialisable input of this behaviour's calculate_profit."""

@@ -25,6 +25,7 @@ import numpy as np
 
 from robot_core.behaviours.base import (
     CONTINUE,
+    LEAVE_KEY,
     Behaviour,
     Check,
     Outcome,
@@ -59,6 +60,9 @@ MAX_FAILED_LEGS = 3
 """FOLLOW_PATH may fail this often (the map changed under the plan) before the robot searches instead."""
 MIN_PROGRESS_M = 0.05
 """A leg of FOLLOW_PATH must bring the robot this much nearer the supervisor, or it searches."""
+MAX_FAILURES = 2
+"""After this many failed loop closes in one coalition the explorer leaves it."""
+FAILED_KEY = "close_loop.failures"
 
 
 def trail_of(request: ProfitRequest) -> tuple[list[Pose], list[np.ndarray], np.ndarray] | None:
@@ -179,6 +183,8 @@ class CloseLoop(Behaviour):
         supervisor = entry.data.get("supervisor", "")
         if ctx.coalition is None or ctx.coalition.supervisor != supervisor:
             return Check(Outcome.FAILURE, "the coalition ended")
+        if ctx.loop_closes or ctx.trail_poses is None or len(ctx.trail_poses) < MIN_TRAIL_SCANS:
+            return Check(Outcome.SUCCESS, "the loop is closed already")
         for sighting in ctx.sightings:
             if sighting.rid == supervisor:
                 ctx.loop_closes.append((supervisor, sighting))
@@ -224,7 +230,7 @@ class CloseLoop(Behaviour):
 
         def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
             return (math.hypot(end[0] - target[0], end[1] - target[1]) >= keep_off_m
-                    and move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m))
+                    and move_is_clear(planning_map(ctx), start, end, radius_m=ctx.motion.body_radius_m))
 
         plan = plan_for("accurate", ctx.pose, target, ctx.motion, leeway_m=VIEW_LEEWAY_M, is_clear=is_clear)
         if plan is None or not plan.moves:
@@ -233,5 +239,10 @@ class CloseLoop(Behaviour):
         return plan.moves[0]
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
-        ctx.memory["close_loop.failed_tick"] = ctx.tick
+        coalition = ctx.coalition.coalition_id if ctx.coalition is not None else ""
+        failures = ctx.memory.setdefault(FAILED_KEY, {})
+        failures[coalition] = failures.get(coalition, 0) + 1
+        if coalition and failures[coalition] >= MAX_FAILURES:
+            # Lost: the supervisor cannot be found again. Free both robots (3.2.1, leave requests).
+            ctx.memory[LEAVE_KEY] = coalition
         return StackOp.POP

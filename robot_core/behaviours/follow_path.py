@@ -14,7 +14,8 @@ It succeeds within the leeway of the goal, or, for a goal outside the local
 map, on reaching the local map's known-free place closest to it (the calling
 behaviour decides what next, e.g. move on to the next local map). It fails when
 a goal inside the local map cannot be reached on known free terrain, after
-MAX_ITERATIONS, or when the bumper fires twice.
+MAX_ITERATIONS, or when the bumper has fired MAX_CONTACTS times (each bump marks
+an obstacle on the map it plans on, so it first tries around it).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from robot_core.planning.simple import max_forward_m
 
 MAX_ITERATIONS = 60
 """Give up after this many iterations."""
-MAX_CONTACTS = 2
+MAX_CONTACTS = 3
 """Give up when the bumper has fired this many times."""
 FORWARD_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
 """Shares of the wanted distance tried, longest first, when a forward move is not clear
@@ -80,6 +81,7 @@ class FollowPath(Behaviour):
     name = "FOLLOW_PATH"
     level = "low"
     profit_centric = False
+    handles_contact = True  # a bump marks an obstacle on the planning map: replan around it
 
     def triggered(self, ctx: RobotContext) -> bool:
         return False  # only ever pushed by another behaviour's REQUIRE
@@ -94,7 +96,7 @@ class FollowPath(Behaviour):
         if ctx.contact:
             entry.data["contacts"] = entry.data.get("contacts", 0) + 1
         if entry.data.get("contacts", 0) >= MAX_CONTACTS:
-            return Check(Outcome.FAILURE, "bumper contact twice")
+            return Check(Outcome.FAILURE, f"bumper contact {MAX_CONTACTS} times")
         distance = math.hypot(goal[0] - ctx.pose.x_m, goal[1] - ctx.pose.y_m)
         if distance <= entry.navigation.leeway_m:
             return Check(Outcome.SUCCESS, f"at the goal ({distance:.3f} m)")
@@ -186,7 +188,7 @@ class FollowPath(Behaviour):
             tried.add(burst)
             move = Move.forward(burst)
             end = ctx.motion.expected_pose(ctx.pose, move)
-            if move_is_clear(ctx.local_map, start, (end.x_m, end.y_m), radius_m=ctx.motion.body_radius_m):
+            if move_is_clear(planning_map(ctx), start, (end.x_m, end.y_m), radius_m=ctx.motion.body_radius_m):
                 return move
         return None
 

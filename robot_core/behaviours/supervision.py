@@ -26,6 +26,7 @@ import numpy as np
 
 from robot_core.behaviours.base import (
     CONTINUE,
+    LEAVE_KEY,
     Behaviour,
     Check,
     Outcome,
@@ -51,12 +52,13 @@ from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 INITIAL_SHARE = 0.5
 """The share of the partner's close-loop revenue a supervisor assumes it will win (5.2.2)."""
-SEARCH_RADIUS_MAPS = 2
+SEARCH_RADIUS_MAPS = 4
+"""Supervision areas are centred on local maps within this many grid steps (as wide-area targets are)."""
 MAPS_TO_EXPLORE = 3
 MAX_TARGETS_PER_MAP = 12
 ROTATIONS_PER_FORWARD = 0.5
 ARRIVED_M = 0.15
-MAX_COALITION_TICKS = 400
+MAX_COALITION_TICKS = 800
 """A supervisor leaves a coalition that has lasted this long."""
 
 
@@ -248,5 +250,5 @@ class Supervision(Behaviour):
                      navigation=entry.navigation)
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
-        ctx.memory["collaboration.leave"] = entry.data.get("coalition", "")
+        ctx.memory[LEAVE_KEY] = entry.data.get("coalition", "")
         return StackOp.POP

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import textwrap
 
@@ -23,7 +24,10 @@ from robot_core.control import BehaviourControl
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap
 from robot_core.motion import Move
-from schemas.compute import Economy
+from schemas.coalition import Coalition, CoalitionRegion
+from schemas.common import PoseData
+from schemas.compute import Economy, NavigationData
+from schemas.robot import RobotState
 from tests.robot_core.common import FREE, GEOMETRY, MOTION, OCC, ROBOT_TOML
 
 
@@ -222,3 +226,31 @@ def test_a_bump_fails_the_current_behaviour():
     control.process(ctx_for(known_disc(), CENTRE, contact=True))
     assert control.top.name == "AVAILABLE"
     assert control.events[-2].kind == "failure" and control.events[-2].message == "contact"
+
+
+def test_an_explorer_does_not_turn_away_from_its_own_standing_supervisor():
+    coalition = Coalition(coalition_id="r2:1", supervisor="r2", members=["r1"], shares={"r1": 0.5},
+                          region=CoalitionRegion(centre_x_m=CENTRE.x_m, centre_y_m=CENTRE.y_m), formed_tick=0)
+    ahead = [("r2", CENTRE.x_m + 0.2, CENTRE.y_m + 0.05)]
+    standing = RobotState(rid="r2", tick=1, pose=PoseData(*ahead[0][1:], 0.0), cov_xy_m2=np.zeros((2, 2)),
+                          error_cells2=0.0, behaviour="SUPERVISION", is_at_destination=True, coalition="r2:1")
+    control = BehaviourControl(default_registry(discover=False), ["LOCAL_AREA_EXPLORATION", "AVOID_COLLISION"])
+    ctx = ctx_for(known_disc(), CENTRE, others=ahead)
+    ctx.coalition, ctx.supervisor_state = coalition, standing
+    control.process(ctx)
+    assert control.top.name == "AVAILABLE"  # the landmark it is to find: the planners keep off it
+    on_its_way = dataclasses.replace(standing, is_at_destination=False)
+    ctx = ctx_for(known_disc(), CENTRE, others=ahead)
+    ctx.coalition, ctx.supervisor_state = coalition, on_its_way
+    control.process(ctx)
+    assert control.top.name == "AVOID_COLLISION"  # a supervisor still driving is a robot like any other
+
+
+def test_a_bump_does_not_end_follow_path_which_plans_around_it():
+    control = _control("QUITTER", "FOLLOW_PATH")
+    ctx = ctx_for(known_disc(), CENTRE)
+    goal = NavigationData(target_point=(CENTRE.x_m + 0.3, CENTRE.y_m), navigation_type="follow_path", leeway_m=0.05)
+    control.push(ctx, "FOLLOW_PATH", "a test trip", navigation=goal)
+    control.process(ctx_for(known_disc(), CENTRE, tick=2, contact=True))
+    assert control.top.name == "FOLLOW_PATH"
+    assert not any(e.kind == "failure" for e in control.events)

@@ -8,14 +8,17 @@ import math
 
 import numpy as np
 
+from robot_core.behaviours.base import LEAVE_KEY, RobotContext
+from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
 from robot_core.behaviours.close_loop import CloseLoop, viewing_spot
 from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
 from robot_core.behaviours.supervision import Supervision
 from robot_core.cells import encode_cells
 from robot_core.collaboration import bids_for, evaluate_collaboration, proposal_for
+from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
-from schemas.coalition import CoalitionRegion, OpenProposals, Proposal
+from schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal
 from schemas.common import PoseData
 from schemas.compute import Economy, ProfitReply, ProfitRequest
 
@@ -122,10 +125,11 @@ def proposal_near(x_m: float, y_m: float, *, seq: int = 1) -> Proposal:
                     supervisor_cost=40.0)
 
 
-def test_robots_bid_on_proposals_whose_area_they_are_in_and_only_once():
+def test_robots_bid_on_proposals_near_them_and_only_once():
     view = OpenProposals(tick=2, proposals=[proposal_near(5.3, 5.3, seq=1), proposal_near(1.0, 9.0, seq=2)],
                          coalitions=[])
-    worried = request("WIDE_AREA_EXPLORATION", sigma_m=0.06)
+    # (1, 9) is more than JOIN_REACH supervision-area sides from x = 9.9 m: too far to be a landmark.
+    worried = request("WIDE_AREA_EXPLORATION", x_m=9.9, y_m=5.0, sigma_m=0.06)
     bids = bids_for(worried, view, reserve_utility=0.0, seq=7, already=set())
     assert [b.proposal_id for b in bids] == ["r2:1"]
     assert 0.05 <= bids[0].value <= 0.95 and bids[0].bidder == "r1" and bids[0].seq == 7
@@ -166,3 +170,19 @@ def test_an_explorer_with_nothing_left_in_its_area_leaves_and_a_supervisor_evalu
     assert supervising.adopt is None and supervising.requests == []
 
 
+
+
+def test_an_explorer_that_loses_its_supervisor_twice_asks_to_leave_the_coalition():
+    coalition = Coalition(coalition_id="r2:1", supervisor="r2", members=["r1"], shares={"r1": 0.5},
+                          region=CoalitionRegion(centre_x_m=5.0, centre_y_m=5.0), formed_tick=0)
+    local = LocalMap.empty(GEOMETRY, GEOMETRY.index_for(5.0, 5.0))
+    ctx = RobotContext(rid="r1", tick=10, pose=Pose(5.0, 5.0, 0.0), cov_xy_m2=np.zeros((2, 2)), error_cells2=0.0,
+                       battery=1.0, local_map=local, motion=MOTION, robot_toml=ROBOT_TOML, economy=ECONOMY,
+                       coalition=coalition)
+    behaviour = CloseLoop()
+    entry = behaviour.adopt(ctx, None)
+    for failed in range(1, CLOSE_LOOP_MAX_FAILURES):
+        behaviour.handle_failure(ctx, entry)
+        assert LEAVE_KEY not in ctx.memory
+    behaviour.handle_failure(ctx, entry)
+    assert ctx.memory[LEAVE_KEY] == "r2:1"

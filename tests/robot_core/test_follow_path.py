@@ -22,7 +22,7 @@ from robot_core.behaviours.base import (
     RobotContext,
     StackEntry,
 )
-from robot_core.behaviours.follow_path import MAX_ITERATIONS, FollowPath
+from robot_core.behaviours.follow_path import MAX_CONTACTS, MAX_ITERATIONS, FollowPath
 from robot_core.bresenham import line_cells
 from robot_core.cells import UNMAPPED, is_free, is_occupied
 from robot_core.control import BehaviourControl
@@ -229,13 +229,16 @@ def test_a_goal_outside_the_local_map_succeeds_at_the_closest_known_free_place()
     assert_drove_on_free_cells(local, poses)
 
 
-def test_fails_on_a_second_bumper_contact_and_without_a_goal():
+def test_survives_bumper_contacts_until_the_last_allowed_and_fails_without_a_goal():
     local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art(OPEN))
     behaviour = FollowPath()
+    assert behaviour.handles_contact  # the behaviour control leaves the bumps to it
     entry = entry_for(at(11, 7))
     pose = Pose(*at(2, 7), 0.0)
-    assert behaviour.check_state(ctx_for(local, pose, tick=1, contact=True), entry).outcome is Outcome.CONTINUE
-    assert behaviour.check_state(ctx_for(local, pose, tick=2, contact=True), entry).outcome is Outcome.FAILURE
+    for tick in range(1, MAX_CONTACTS):
+        assert behaviour.check_state(ctx_for(local, pose, tick=tick, contact=True), entry).outcome is Outcome.CONTINUE
+    failed = behaviour.check_state(ctx_for(local, pose, tick=MAX_CONTACTS, contact=True), entry)
+    assert failed.outcome is Outcome.FAILURE and "bumper" in failed.message
     no_goal = FollowPath().adopt(ctx_for(local, pose, tick=0), None)
     assert behaviour.check_state(ctx_for(local, pose, tick=1), no_goal).outcome is Outcome.FAILURE
     assert not behaviour.triggered(ctx_for(local, pose, tick=1))

@@ -1,12 +1,13 @@
-"""How a robot keeps its maps: overlap merging, known ground, wider maps, what it sells."""
+"""How a robot keeps its maps: overlap merging, known ground, wider maps, what it sells, and
+the copies it plans on (the ground it drove over, the obstacles it bumped into)."""
 
 import numpy as np
 
 from robot_core import rle
-from robot_core.cells import UNMAPPED, encode_cells, is_free
+from robot_core.cells import UNMAPPED, encode_cells, is_free, is_occupied
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from robot_core.map_keeping import mark_disc_free, neighbourhood, overlay, submission_of
+from robot_core.map_keeping import mark_disc_free, mark_path_free, neighbourhood, overlay, submission_of, with_bumps
 
 GEOMETRY = MapGeometry(env_cells=504)
 FREE = int(encode_cells(False, 1.0, error_scale=40.0))
@@ -57,3 +58,36 @@ def test_only_scans_within_emax_are_sold():
     only_bad = LocalMap.empty(GEOMETRY, (5, 5))
     only_bad.integrate(bad, error_scale=40.0)
     assert submission_of(only_bad, rid="r1", seq=0, emax=40.0) is None
+
+
+def _local_with(cells: dict[tuple[int, int], int]) -> LocalMap:
+    grid = np.full((84, 84), UNMAPPED, dtype=np.uint8)
+    for (lx, ly), value in cells.items():
+        grid[ly, lx] = value
+    return LocalMap.from_base(GEOMETRY, (5, 5), grid)
+
+
+def _at(local: LocalMap, lx: int, ly: int) -> tuple[float, float]:
+    ox, oy = GEOMETRY.origin_cells(local.index)
+    return ((ox + lx + 0.5) * 0.02, (oy + ly + 0.5) * 0.02)
+
+
+def test_the_ground_driven_over_is_free_for_planning_but_not_for_sale():
+    occupied = int(encode_cells(True, 1.0, error_scale=40.0))
+    # A wall cell under the path (the map's error put it there), one just beside the body, one far off.
+    local = _local_with({(40, 20): occupied, (40, 28): occupied, (40, 50): occupied})
+    path = [_at(local, 20, 20), _at(local, 60, 20)]
+    mark_path_free(local, path, radius_m=0.08, margin_m=0.1)
+    assert is_free(local.grid[20, 20:61]).all()  # along the path, the wall cell under it included
+    assert is_free(local.grid[20 + 4, 40]) and is_free(local.grid[20 + 8, 30])  # body, then unmapped margin
+    assert local.grid[28, 40] == occupied  # a wall seen beside the body stays: only unmapped ground is assumed
+    assert local.grid[50, 40] == occupied and local.grid[60, 20] == UNMAPPED  # beyond the margin: as it was
+    assert not is_free(local.base[20, 30])  # what the robot would sell is untouched
+
+
+def test_bumps_are_obstacles_on_a_copy_to_decide_on():
+    local = LocalMap.from_base(GEOMETRY, (5, 5), np.full((84, 84), FREE, dtype=np.uint8))
+    bump = _at(local, 42, 42)
+    view = with_bumps(local, [bump], radius_m=0.04)
+    assert is_occupied(view.cell_value_at(*bump)) and not is_occupied(view.cell_value_at(bump[0] + 0.1, bump[1]))
+    assert is_free(local.cell_value_at(*bump))  # the robot's own map keeps what the camera saw
