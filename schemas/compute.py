@@ -73,8 +73,11 @@ class ProfitRequest:
                                             shape=(None, None), default=None)
     wide_blocked: np.ndarray | None = spec("(n,n) [j, i] areas reported unreachable", dtype="|b1",
                                            shape=(None, None), default=None)
-    revenue_share: float = spec("share of this local map's revenue owed to a wide-area target (expenditure s)",
-                                lo=0.0, hi=1.0, default=0.0)
+    revenue_share: float = spec("share of a local-area target's revenue owed to a wide-area target "
+                                "(expenditure s)", lo=0.0, hi=1.0, default=0.0)
+    share_area: tuple[float, float, float] | None = spec(
+        "the wide-area target's area (centre x, y and side [m]): only local-area targets whose centre lies in "
+        "it owe revenue_share; None: every target does", default=None)
     planner: str = spec("planner that drives to the chosen target (NavigationData.navigation_type): 'simple', "
                         "'accurate' or 'hill_climbing' (4.2.4)", default="simple")
     estimate_planner: str = spec("planner whose plan values each target in calculate_profit (the thesis's "

@@ -10,6 +10,9 @@ the camera's view centre onto it, and rates it:
 - probability of success: 1 if this robot is the nearest to the target,
   otherwise the ratio of the nearest other robot's distance to its own (each
   robot assumes the nearest robot will take the target);
+- expenditure: the share ks of the gross owed to the wide-area target whose
+  area (its local map) holds the target's centre, while that exploration
+  session is open (4.2.5); targets outside the area owe nothing;
 - resources: ke·(e′ − e) + kb·(battery used) + kt·(iterations).
 
 The target with the best utility wins. The function is pure over its
@@ -50,7 +53,9 @@ FAILED_MEMORY_TICKS = 60
 MEMORY_KEY = "local_area_exploration.failed"
 TARGET_LOG_KEY = "local_area_exploration.targets"
 SESSION_KEY = "wide_area_exploration.session"
-"""Where WIDE_AREA_EXPLORATION keeps its open session: {index, ks, tick}."""
+"""Where WIDE_AREA_EXPLORATION keeps its exploration session (4.2.5): {index, ks, tick, area, open}; while it is
+open, local-area targets whose centre lies in ``area`` (the wide-area target's local map, centre x, y and side
+[m]) owe it the share ks of their revenue."""
 
 
 def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], poses: tuple[Pose, ...],
@@ -78,6 +83,13 @@ def success_probability(target_m: tuple[float, float], pose: Pose, others_m: lis
     if nearest >= own:
         return 1.0
     return nearest / max(own, 1e-9)
+
+
+def owed_share(request: ProfitRequest, target_m: tuple[float, float]) -> float:
+    """The share of a target's revenue owed to the wide-area target whose area holds it (4.2.5)."""
+    if request.share_area is None or in_square(target_m, request.share_area):
+        return request.revenue_share
+    return 0.0
 
 
 def utility_bound(pose: Pose, target_m: tuple[float, float], motion: MotionParams, economy: Economy, *,
@@ -133,15 +145,16 @@ class LocalAreaExploration(Behaviour):
                 target_m = geometry.target_centre_m(local.index, (ti, tj))
                 if request.region is not None and not in_square(target_m, request.region):
                     continue  # an explorer in a coalition explores its supervision area (5.2.2)
-                bound = utility_bound(pose, target_m, motion, economy, e0=e0, share=request.revenue_share,
+                share = owed_share(request, target_m)
+                bound = utility_bound(pose, target_m, motion, economy, e0=e0, share=share,
                                       leeway_m=request.view_leeway_m,
                                       view_cells=view_cells_max)
-                candidates.append((-bound, tj, ti, target_m))
+                candidates.append((-bound, tj, ti, target_m, share))
         # Branch and bound: best bound first; stop once no remaining target could beat the best.
         candidates.sort()
         best: tuple[float, ProfitReply] | None = None
         evaluated = 0
-        for negative_bound, tj, ti, target_m in candidates:
+        for negative_bound, tj, ti, target_m, share in candidates:
             if best is not None and -negative_bound <= best[0]:
                 break
             evaluated += 1
@@ -160,7 +173,7 @@ class LocalAreaExploration(Behaviour):
             ticks = len(plan.moves) + 1
             gross = map_revenue(new_cells, e1, km=economy.km, emax=economy.emax)
             profit = profit_data(
-                gross=gross, expenditure=request.revenue_share * gross,
+                gross=gross, expenditure=share * gross,
                 probability=success_probability(target_m, pose, list(request.others_m)),
                 delta_error_cells2=e1 - e0,
                 delta_battery=battery_fraction(plan.moves, motion, idle_steps=ticks),
@@ -268,9 +281,12 @@ class LocalAreaExploration(Behaviour):
         for key in [k for k, tick in failed.items() if ctx.tick - tick > FAILED_MEMORY_TICKS]:
             del failed[key]
         session = ctx.memory.get(SESSION_KEY)
-        share = session["ks"] if session and tuple(session["index"]) == tuple(ctx.local_map.index) else 0.0
+        if session and session.get("open", True):
+            share, area = float(session["ks"]), session.get("area")
+        else:
+            share, area = 0.0, None
         return dataclasses.replace(ctx.profit_request(self.name), excluded_targets=sorted(failed),
-                                   revenue_share=share)
+                                   revenue_share=share, share_area=None if area is None else tuple(area))
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         self._log_target(ctx, entry, "failure")

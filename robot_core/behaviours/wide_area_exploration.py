@@ -11,8 +11,9 @@ revenue, which those local-area targets will owe it (revenue sharing).
 Once adopted, the behaviour pushes FOLLOW_PATH towards the target area and
 re-checks en route (explored by another robot meanwhile; a path much longer
 than planned). On arrival it opens an exploration session: local-area targets
-in that local map attribute ks of their revenue to it, through the behaviour
-control's profit-allocated and local-map-changed handlers. A target that
+whose centre lies in that local map attribute ks of their revenue to it, until
+another session replaces it or the robot leaves the area, through the
+behaviour control's profit-allocated and local-map-changed handlers. A target that
 cannot be reached is reported to the aggregator, which keeps one bit per area.
 """
 
@@ -226,28 +227,40 @@ class WideAreaExploration(Behaviour):
                      navigation=entry.navigation)
 
     def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
-        """Open the exploration session: local-area targets here owe ks of their revenue (4.2.5)."""
-        index, ks = tuple(entry.target or ()), ctx.economy.ks
-        ctx.memory[SESSION_KEY] = {"index": index, "ks": ks, "tick": ctx.tick}
-        paying: set[tuple[int, int]] = ctx.memory.setdefault(PAYING_KEY, set())
-        if index in paying:
-            return StackOp.POP  # this area's revenue is already being shared: once is the agreement
-        paying.add(index)
+        """Open the exploration session: local-area targets in the target area owe ks of their revenue (4.2.5).
+
+        The session covers the targets whose centre lies in the wide-area target's local map, however the
+        robot's own local map re-centres while it explores there. It ends when another session replaces it,
+        or when the robot's local map no longer overlaps the area (handleLocalMapChanged): it has left.
+        """
+        assert entry.target is not None
+        index, ks = tuple(entry.target), ctx.economy.ks
+        geometry = ctx.local_map.geometry
+        centre = centre_of(geometry, index)
+        session = {"index": index, "ks": ks, "tick": ctx.tick, "open": True,
+                   "area": (centre[0], centre[1], geometry.local_cells * geometry.cell_m)}
+        ctx.memory[SESSION_KEY] = session
+
+        def current() -> bool:
+            return ctx.memory.get(SESSION_KEY) is session
 
         def on_profit_allocated(allocation: dict[str, float], local_index: tuple[int, int]) -> bool:
-            if tuple(local_index) != index:
-                return False
-            share = ks * allocation.get("LOCAL_AREA_EXPLORATION", 0.0)
-            allocation["LOCAL_AREA_EXPLORATION"] = allocation.get("LOCAL_AREA_EXPLORATION", 0.0) - share
-            allocation[self.name] = allocation.get(self.name, 0.0) + share
-            paying.discard(index)
-            return True  # paid once: the handler is done
+            if not current():
+                return True  # replaced by a newer session: done
+            if not session["open"] and tuple(local_index) != session.get("left_from"):
+                return False  # closed: only the map it was left from is still to be paid for
+            share = ks * area_overlap(geometry, tuple(local_index), index) * allocation.get(LAE, 0.0)
+            if share > 0.0:
+                allocation[LAE] = allocation.get(LAE, 0.0) - share
+                allocation[self.name] = allocation.get(self.name, 0.0) + share
+            return not session["open"]  # the last payment of a closed session ends the handler
 
         def on_local_map_changed(old: tuple[int, int], new: tuple[int, int]) -> bool:
-            if tuple(old) != index:
-                return False
-            if ctx.memory.get(SESSION_KEY, {}).get("index") == index:
-                del ctx.memory[SESSION_KEY]  # new local-area targets owe nothing; the last payment is pending
+            if not current() or not session["open"]:
+                return True
+            if area_overlap(geometry, tuple(new), index) > 0.0:
+                return False  # still exploring in (or next to) the area
+            session["open"], session["left_from"] = False, tuple(old)
             return True
 
         ctx.handlers.register("profit_allocated", on_profit_allocated)
@@ -263,8 +276,15 @@ class WideAreaExploration(Behaviour):
 
 
 STATS_KEY = "wide_area_exploration.targets"
-PAYING_KEY = "wide_area_exploration.paying"
-"""Local maps whose next payment already owes this behaviour its share."""
+LAE = "LOCAL_AREA_EXPLORATION"
+
+
+def area_overlap(geometry: MapGeometry, submitted: tuple[int, int], area: tuple[int, int]) -> float:
+    """Fraction of local map ``submitted`` that lies in local map ``area`` (what of its revenue the area earned)."""
+    side = geometry.local_cells
+    dx = max(0, side - abs(submitted[0] - area[0]) * geometry.step_cells)
+    dy = max(0, side - abs(submitted[1] - area[1]) * geometry.step_cells)
+    return dx * dy / (side * side)
 
 
 def centre_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float]:

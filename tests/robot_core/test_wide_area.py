@@ -248,17 +248,20 @@ def _session(target: tuple[int, int] = (9, 7), *, economy: Economy = SHARING) ->
     return ctx
 
 
-def test_revenue_earned_in_the_session_map_is_shared_once_with_wide_area_exploration():
+def test_revenue_of_maps_overlapping_the_session_area_is_shared_by_their_overlap():
     ctx = _session((9, 7))
     assert ctx.memory[SESSION_KEY]["index"] == (9, 7)
     elsewhere = {LAE: 100.0}
     ctx.handlers.emit("profit_allocated", elsewhere, (5, 5))
     assert elsewhere == {LAE: 100.0}
-    assert ctx.handlers.count("profit_allocated") == 1
     here = {LAE: 100.0}
     ctx.handlers.emit("profit_allocated", here, (9, 7))
     assert here[WAE] == pytest.approx(25.0) and here[LAE] == pytest.approx(75.0)
-    assert ctx.handlers.count("profit_allocated") == 0, "paid: the handler removed itself"
+    # The robot's local map re-centred one step east: two thirds of that map lie in the area.
+    beside = {LAE: 90.0}
+    ctx.handlers.emit("profit_allocated", beside, (10, 7))
+    assert beside[WAE] == pytest.approx(0.25 * 90.0 * 2 / 3) and sum(beside.values()) == pytest.approx(90.0)
+    assert ctx.handlers.count("profit_allocated") == 1, "the session is still open: its handler stays"
 
 
 def known_disc(radius_cells: int = 24) -> np.ndarray:
@@ -269,7 +272,32 @@ def known_disc(radius_cells: int = 24) -> np.ndarray:
     return grid
 
 
-def test_local_area_targets_owe_ks_while_the_session_is_open_and_nothing_after_leaving():
+def unmapped_third(side: str) -> np.ndarray:
+    """A local map mapped free but for its middle-row block in the western or eastern third."""
+    grid = np.full((84, 84), FREE, dtype=np.uint8)
+    columns = slice(0, 28) if side == "west" else slice(56, 84)
+    grid[28:56, columns] = UNMAPPED
+    return grid
+
+
+@pytest.mark.parametrize("side, owed", [("west", 0.25), ("east", 0.0)])
+def test_a_target_in_the_session_area_owes_ks_after_the_local_map_moved_on_and_one_outside_owes_nothing(
+        side: str, owed: float):
+    ctx = _session((9, 7))
+    # The robot explored on east: its local map is now (10, 7), whose western two thirds lie in (9, 7).
+    ctx.handlers.emit("local_map_changed", (9, 7), (10, 7))
+    x, y = map_centre_m((10, 7))
+    ctx.pose, ctx.local_map = Pose(x, y, 0.0), LocalMap.from_base(GEOMETRY, (10, 7), unmapped_third(side))
+    lae = LocalAreaExploration()
+    reply = lae.calculate_profit(lae.profit_request(ctx))
+    assert reply.utility > 0
+    target_x_m = reply.navigation.target_point[0]
+    area_east_edge_m = (9 * 28 + 84) * 0.02
+    assert (target_x_m < area_east_edge_m) == (side == "west")
+    assert reply.profit.profit_to_attribute == pytest.approx(owed * reply.profit.gross_profit)
+
+
+def test_the_session_ends_once_the_local_map_leaves_the_area_and_the_map_it_left_is_still_paid_for():
     ctx = _session((9, 7))
     ctx.local_map = LocalMap.from_base(GEOMETRY, (9, 7), known_disc())
     lae = LocalAreaExploration()
@@ -279,16 +307,34 @@ def test_local_area_targets_owe_ks_while_the_session_is_open_and_nothing_after_l
     assert reply.utility > 0
     assert reply.profit.profit_to_attribute == pytest.approx(0.25 * reply.profit.gross_profit)
 
-    ctx.handlers.emit("local_map_changed", (5, 5), (5, 6))  # some other map: the session stays
-    assert SESSION_KEY in ctx.memory
     ctx.handlers.emit("local_map_changed", (9, 7), (10, 7))
-    assert SESSION_KEY not in ctx.memory and ctx.handlers.count("local_map_changed") == 0
-    # Back in the same map later: the session is over, its targets owe nothing.
+    ctx.handlers.emit("local_map_changed", (10, 7), (11, 7))  # a third of (11, 7) is still in the area
+    assert ctx.memory[SESSION_KEY]["open"]
+    ctx.handlers.emit("local_map_changed", (11, 7), (12, 7))  # no overlap: the robot has left
+    assert not ctx.memory[SESSION_KEY]["open"] and ctx.handlers.count("local_map_changed") == 0
+    # Back in the same area later: the session is over, its targets owe nothing.
     assert lae.profit_request(ctx).revenue_share == 0.0
-    # The map just left is still paid for once (its submission's receipt comes after the change).
-    allocation = {LAE: 100.0}
-    ctx.handlers.emit("profit_allocated", allocation, (9, 7))
-    assert allocation[WAE] == pytest.approx(25.0)
+    # The map it left from is still paid for (its submission's receipt comes after the change), then no more.
+    allocation = {LAE: 90.0}
+    ctx.handlers.emit("profit_allocated", allocation, (11, 7))
+    assert allocation[WAE] == pytest.approx(0.25 * 90.0 / 3)
+    assert ctx.handlers.count("profit_allocated") == 0
+    later = {LAE: 100.0}
+    ctx.handlers.emit("profit_allocated", later, (9, 7))
+    assert later == {LAE: 100.0}
+
+
+def test_a_newer_session_replaces_the_older_one():
+    ctx = _session((9, 7))
+    WideAreaExploration().handle_success(ctx, StackEntry(name=WAE, adopted_tick=5, target=(3, 3)))
+    assert ctx.memory[SESSION_KEY]["index"] == (3, 3)
+    old_area = {LAE: 100.0}
+    ctx.handlers.emit("profit_allocated", old_area, (9, 7))
+    assert old_area == {LAE: 100.0}, "the replaced session is owed nothing more"
+    new_area = {LAE: 100.0}
+    ctx.handlers.emit("profit_allocated", new_area, (3, 3))
+    assert new_area[WAE] == pytest.approx(25.0)
+    assert ctx.handlers.count("profit_allocated") == 1
 
 
 def test_a_map_reached_in_two_legs_owes_wide_area_exploration_ks_only_once():
