@@ -192,21 +192,23 @@ class WideAreaExploration(Behaviour):
         entry = super().adopt(ctx, reply)
         entry.data["planned_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
         entry.data["moves_at_adoption"] = ctx.moves
-        if entry.target is not None:
-            ctx.memory.setdefault(STATS_KEY, []).append(tuple(entry.target))
         return entry
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        """En route (4.2.5): arrived once inside the target area; give up a trip that cannot get there."""
         assert entry.target is not None
         target = tuple(entry.target)
         if tuple(ctx.local_map.index) == target:
             return Check(Outcome.SUCCESS, f"arrived in local map {target}")
+        if in_square((ctx.pose.x_m, ctx.pose.y_m), area_of(ctx.local_map.geometry, target)):
+            # Its local-area targets are now in the robot's own local map (which overlaps it by 2/3 or more).
+            return Check(Outcome.SUCCESS, f"inside the area of local map {target}")
         moved = ctx.moves > entry.data.get("moves_at_adoption", ctx.moves)
         if entry.data.get("legs", 0) and ctx.memory.get(FAILURES_KEY, 0) > entry.data["failures_at_leg"]:
             if not moved:
                 entry.data["unreachable"] = True
                 return Check(Outcome.FAILURE, "no path to the target area")
-            return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
+            return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
         if ctx.wide_area is not None:
             i, j = target
             stats = parse_exploration_stats(ctx.robot_toml)
@@ -216,10 +218,8 @@ class WideAreaExploration(Behaviour):
         if used > OVERRUN * max(entry.data.get("planned_moves", 1), 4):
             return Check(Outcome.FAILURE, f"the trip took {used} moves, planned {entry.data.get('planned_moves')}")
         if entry.data.get("legs", 0) and ctx.moves == entry.data.get("moves_at_last_leg"):
-            # FOLLOW_PATH ended at the edge of known terrain without moving.
-            if moved:
-                return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
-            return Check(Outcome.FAILURE, "already at the edge of known terrain towards the target")
+            # FOLLOW_PATH ended at the edge of known terrain without moving, short of the area.
+            return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
         entry.data["legs"] = entry.data.get("legs", 0) + 1
         entry.data["moves_at_last_leg"] = ctx.moves
         entry.data["failures_at_leg"] = ctx.memory.get(FAILURES_KEY, 0)
@@ -235,10 +235,9 @@ class WideAreaExploration(Behaviour):
         """
         assert entry.target is not None
         index, ks = tuple(entry.target), ctx.economy.ks
+        ctx.memory.setdefault(STATS_KEY, []).append(index)
         geometry = ctx.local_map.geometry
-        centre = centre_of(geometry, index)
-        session = {"index": index, "ks": ks, "tick": ctx.tick, "open": True,
-                   "area": (centre[0], centre[1], geometry.local_cells * geometry.cell_m)}
+        session = {"index": index, "ks": ks, "tick": ctx.tick, "open": True, "area": area_of(geometry, index)}
         ctx.memory[SESSION_KEY] = session
 
         def current() -> bool:
@@ -276,6 +275,7 @@ class WideAreaExploration(Behaviour):
 
 
 STATS_KEY = "wide_area_exploration.targets"
+"""The wide-area targets the robot got to (a session opened), in order: table 4.4's "N wide-area targets"."""
 LAE = "LOCAL_AREA_EXPLORATION"
 
 
@@ -292,3 +292,9 @@ def centre_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, flo
     ix0, iy0 = geometry.origin_cells(index)
     half = geometry.local_cells / 2
     return ((ix0 + half) * geometry.cell_m, (iy0 + half) * geometry.cell_m)
+
+
+def area_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float, float]:
+    """The square a local map covers: centre x, y and side [m]."""
+    x_m, y_m = centre_of(geometry, index)
+    return (x_m, y_m, geometry.local_cells * geometry.cell_m)

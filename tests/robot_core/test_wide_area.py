@@ -24,6 +24,7 @@ from robot_core.behaviours.local_area_exploration import (
     LocalAreaExploration,
 )
 from robot_core.behaviours.wide_area_exploration import (
+    STATS_KEY,
     WideAreaExploration,
     estimate_area,
 )
@@ -337,37 +338,37 @@ def test_a_newer_session_replaces_the_older_one():
     assert ctx.handlers.count("profit_allocated") == 1
 
 
-def test_a_map_reached_in_two_legs_owes_wide_area_exploration_ks_only_once():
+def test_a_trip_stopping_short_of_the_area_fails_and_is_not_retried_soon_one_inside_the_area_succeeds():
     behaviour = WideAreaExploration()
     handlers, memory, economy = Handlers(), {}, SHARING
 
-    def robot(index: tuple[int, int], moves: int) -> RobotContext:
-        ctx = ctx_at(index, economy=economy, memory=memory, handlers=handlers)
+    def robot(index: tuple[int, int], moves: int, tick: int) -> RobotContext:
+        ctx = ctx_at(index, economy=economy, memory=memory, handlers=handlers, tick=tick,
+                     wide=wide_grid(SURROUNDINGS))
         ctx.moves = moves
         return ctx
 
     def adopt(ctx: RobotContext) -> StackEntry:
         entry = behaviour.adopt(ctx, None)
-        entry.target, entry.data["planned_moves"] = (9, 7), 6
+        entry.target, entry.data["planned_moves"] = (10, 7), 9
         assert behaviour.check_state(ctx, entry).outcome is Outcome.REQUIRE  # FOLLOW_PATH pushed
         return entry
 
-    # First trip: FOLLOW_PATH moves the robot into (8, 7), then ends at the edge of known terrain.
-    entry, edge = adopt(robot((7, 7), 0)), robot((8, 7), 4)
+    # FOLLOW_PATH takes the robot into (8, 7), then ends at the edge of known terrain, short of (10, 7)'s area.
+    entry, edge = adopt(robot((7, 7), 0, 1)), robot((8, 7), 4, 5)
     assert behaviour.check_state(edge, entry).outcome is Outcome.REQUIRE
     check = behaviour.check_state(edge, entry)
-    assert check.outcome is Outcome.SUCCESS and "edge" in check.message
-    behaviour.handle_success(edge, entry)
-    # Back in (7, 7) later, the robot goes for (9, 7) again and this time gets there.
-    entry, arrived = adopt(robot((7, 7), 10)), robot((9, 7), 16)
-    assert behaviour.check_state(arrived, entry).outcome is Outcome.SUCCESS
-    behaviour.handle_success(arrived, entry)
-    # It explores (9, 7), leaves, and the aggregator pays 100 for the map.
-    handlers.emit("local_map_changed", (9, 7), (10, 7))
-    allocation = {LAE: 100.0}
-    handlers.emit("profit_allocated", allocation, (9, 7))
-    assert allocation[WAE] == pytest.approx(25.0)
-    assert allocation[LAE] == pytest.approx(75.0)
+    assert check.outcome is Outcome.FAILURE and "short of the target area" in check.message
+    behaviour.handle_failure(edge, entry)
+    assert edge.outbox == [], "the robot moved towards it: not proven unreachable, nothing reported"
+    assert SESSION_KEY not in memory and memory.get(STATS_KEY, []) == []
+    assert behaviour.profit_request(robot((8, 7), 4, 6)).wide_blocked[7, 10], "not offered again for a while"
+    # Later the robot goes for (10, 7) again and gets inside its area, one map short of its centre block.
+    entry, inside = adopt(robot((7, 7), 10, 300)), robot((9, 7), 16, 306)
+    check = behaviour.check_state(inside, entry)
+    assert check.outcome is Outcome.SUCCESS and "inside the area" in check.message
+    behaviour.handle_success(inside, entry)
+    assert memory[SESSION_KEY]["index"] == (10, 7) and memory[STATS_KEY] == [(10, 7)]
 
 
 def test_an_unreachable_target_is_reported_and_then_treated_as_blocked():
