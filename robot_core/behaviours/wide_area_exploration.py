@@ -39,13 +39,16 @@ from robot_core.wire import pose_of
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.mapping import BlockedReport
 
-MIN_DISTANCE_MAPS = 2
-"""Nearer local maps overlap the robot's own by two thirds or more: local-area exploration covers them."""
+MIN_DISTANCE_MAPS = 3
+"""Nearer local maps overlap the robot's own (by a third or more per axis): local-area exploration reaches
+their targets as its local map re-centres. A wide-area target is another area, beyond them (4.3: adopted
+"when a robot has explored its immediate vicinity, including the adjacent local map areas")."""
 SEARCH_RADIUS_MAPS = 4
 """Only local maps within this many grid steps are considered (computation stays bounded)."""
 MAX_ESTIMATE_STEPS = 60
-ROTATIONS_PER_FORWARD = 0.5
-"""Rough rotations needed per forward move along a route."""
+ROTATIONS_PER_FORWARD = 0.9
+"""Rotations needed per forward move along a route: FOLLOW_PATH made 155 rotations to 176 forward moves in a
+one-robot mission on the office floor (seed 0, ks 0.3)."""
 OVERRUN = 3.0
 """Give up when the trip takes this many times the planned moves."""
 FAILED_KEY = "wide_area_exploration.failed"
