@@ -39,10 +39,8 @@ from robot_core.wire import pose_of
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.mapping import BlockedReport
 
-MIN_DISTANCE_MAPS = 3
-"""Nearer local maps overlap the robot's own (by a third or more per axis): local-area exploration reaches
-their targets as its local map re-centres. A wide-area target is another area, beyond them (4.3: adopted
-"when a robot has explored its immediate vicinity, including the adjacent local map areas")."""
+MIN_DISTANCE_MAPS = 2
+"""Nearer local maps overlap the robot's own by two thirds or more: local-area exploration covers them."""
 SEARCH_RADIUS_MAPS = 4
 """Only local maps within this many grid steps are considered (computation stays bounded)."""
 MAX_ESTIMATE_STEPS = 60

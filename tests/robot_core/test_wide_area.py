@@ -49,20 +49,19 @@ WAE, LAE = "WIDE_AREA_EXPLORATION", "LOCAL_AREA_EXPLORATION"
 ECONOMY = Economy()  # ks = 0.1
 SHARING = Economy(ks=0.25)
 
-# Around the robot: the local maps up to two steps away mapped, except one unexplored
-# neighbour to the east (8, 7); those overlap the robot's own map, so they are local-area
-# exploration's. The wide-area targets are the unexplored maps three steps out.
+# Around the robot: its own map and its neighbours mapped, except one unexplored
+# neighbour to the east (8, 7), which is too close to be a wide-area target.
 SURROUNDINGS = """
 ????????????????
 ????????????????
 ????????????????
 ????????????????
 ????????????????
-?????.....??????
-?????.....??????
-?????..R?.??????
-?????.....??????
-?????.....??????
+????????????????
+??????...???????
+??????.R????????
+??????...???????
+????????????????
 ????????????????
 ????????????????
 ????????????????
@@ -138,10 +137,10 @@ def with_blocked(wide: WideAreaGrid, index: tuple[int, int]) -> WideAreaGrid:
 # ---------------------------------------------------------------- choosing a target
 
 
-def test_an_unexplored_map_three_steps_away_is_chosen_and_navigated_to_by_follow_path():
+def test_an_unexplored_map_two_steps_away_is_chosen_and_navigated_to_by_follow_path():
     reply = choose(wide_grid(SURROUNDINGS))
     assert reply.utility > 0 and reply.target is not None
-    assert steps(reply.target, HERE) >= 3, "nearer maps overlap the robot's own: local-area exploration's job"
+    assert steps(reply.target, HERE) >= 2, "nearer maps are local-area exploration's job"
     assert wide_grid(SURROUNDINGS).mapped_fraction[reply.target[1], reply.target[0]] == 0.0
     assert reply.extra["area_revenue"] > 0
     assert reply.profit.gross_profit == pytest.approx(Economy().ks * reply.extra["area_revenue"])
@@ -169,23 +168,21 @@ def test_blocked_areas_are_never_chosen():
         chosen.append(reply.target)
         wide = with_blocked(wide, reply.target)
     assert len(set(chosen)) == len(chosen)
-    # Every map three steps out that a mapped map leads to. The corners of that ring are not: a diagonal
-    # step needs both maps beside it mapped. The unexplored neighbour (8, 7) is too close.
-    ring = {(i, j) for i in range(4, 11) for j in range(4, 11) if steps((i, j), HERE) == 3}
-    corners = {(4, 4), (4, 10), (10, 4), (10, 10)}
-    assert set(chosen) == ring - corners
+    # Every map two steps out that a mapped neighbour leads to. The corners of that ring, and (9, 7)
+    # behind the unexplored (8, 7), are not: a diagonal step needs both maps beside it mapped.
+    assert set(chosen) == {(6, 5), (7, 5), (8, 5), (5, 6), (5, 7), (5, 8), (6, 9), (7, 9), (8, 9), (9, 6), (9, 8)}
 
 
 def test_the_blocked_bit_in_the_aggregators_grid_excludes_the_target():
     blocked = SURROUNDINGS.strip().splitlines()
-    # Block the whole three-step ring except (8, 10), to the south.
+    # Block the whole two-step ring except (8, 9), to the south.
     rows = [list(row) for row in blocked]
-    for i in range(4, 11):
-        for j in range(4, 11):
-            if steps((i, j), HERE) == 3 and (i, j) != (8, 10):
+    for i in range(5, 10):
+        for j in range(5, 10):
+            if steps((i, j), HERE) == 2 and (i, j) != (8, 9):
                 rows[j][i] = "X"
     reply = choose(wide_grid("\n".join("".join(r) for r in rows)))
-    assert reply.target == (8, 10)
+    assert reply.target == (8, 9)
 
 
 def test_explored_maps_are_never_chosen():
