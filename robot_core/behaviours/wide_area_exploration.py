@@ -50,6 +50,9 @@ one-robot mission on the office floor (seed 0, ks 0.3)."""
 OVERRUN = 3.0
 """Give up when the trip takes this many times the planned moves."""
 FAILED_KEY = "wide_area_exploration.failed"
+"""Targets not offered again for FAILED_MEMORY_TICKS, with the tick: trips that failed, and areas reached (the
+robot was brought there; exploring there is local-area exploration's now, and a robot that left such an area
+unexplored should not be sent back to it at once)."""
 FAILED_MEMORY_TICKS = 200
 
 
@@ -237,6 +240,7 @@ class WideAreaExploration(Behaviour):
         assert entry.target is not None
         index, ks = tuple(entry.target), ctx.economy.ks
         ctx.memory.setdefault(STATS_KEY, []).append(index)
+        ctx.memory.setdefault(FAILED_KEY, {})[index] = ctx.tick  # reached: not a wide-area target for a while
         geometry = ctx.local_map.geometry
         session = {"index": index, "ks": ks, "tick": ctx.tick, "open": True, "area": area_of(geometry, index)}
         ctx.memory[SESSION_KEY] = session

@@ -24,6 +24,7 @@ from robot_core.behaviours.local_area_exploration import (
     LocalAreaExploration,
 )
 from robot_core.behaviours.wide_area_exploration import (
+    FAILED_MEMORY_TICKS,
     STATS_KEY,
     WideAreaExploration,
     estimate_area,
@@ -369,6 +370,20 @@ def test_a_trip_stopping_short_of_the_area_fails_and_is_not_retried_soon_one_ins
     assert check.outcome is Outcome.SUCCESS and "inside the area" in check.message
     behaviour.handle_success(inside, entry)
     assert memory[SESSION_KEY]["index"] == (10, 7) and memory[STATS_KEY] == [(10, 7)]
+
+
+def test_an_area_reached_is_not_offered_again_for_a_while():
+    behaviour = WideAreaExploration()
+    wide = wide_grid(SURROUNDINGS)
+    ctx = ctx_at(wide=wide, tick=10)
+    first = behaviour.calculate_profit(behaviour.profit_request(ctx))
+    arrived = ctx_at(first.target, memory=ctx.memory, handlers=ctx.handlers, tick=20)
+    behaviour.handle_success(arrived, StackEntry(name=WAE, adopted_tick=10, target=first.target))
+    # Back where it started soon after, the robot is sent somewhere else, not back to the area it left.
+    soon = behaviour.calculate_profit(behaviour.profit_request(ctx_at(wide=wide, memory=ctx.memory, tick=30)))
+    assert soon.utility > 0 and soon.target != first.target
+    later = ctx_at(wide=wide, memory=ctx.memory, tick=21 + FAILED_MEMORY_TICKS)
+    assert behaviour.calculate_profit(behaviour.profit_request(later)).target == first.target
 
 
 def test_an_unreachable_target_is_reported_and_then_treated_as_blocked():
