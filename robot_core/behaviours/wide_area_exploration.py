@@ -11,8 +11,9 @@ revenue, which those local-area targets will owe it (revenue sharing).
 Once adopted, the behaviour pushes FOLLOW_PATH towards the target area and
 re-checks en route (explored by another robot meanwhile; a path much longer
 than planned). On arrival it opens an exploration session: local-area targets
-in that local map attribute ks of their revenue to it, through the behaviour
-control's profit-allocated and local-map-changed handlers. A target that
+whose centre lies in that local map attribute ks of their revenue to it, until
+another session replaces it or the robot leaves the area, through the
+behaviour control's profit-allocated and local-map-changed handlers. A target that
 cannot be reached is reported to the aggregator, which keeps one bit per area.
 """
 
@@ -43,11 +44,15 @@ MIN_DISTANCE_MAPS = 2
 SEARCH_RADIUS_MAPS = 4
 """Only local maps within this many grid steps are considered (computation stays bounded)."""
 MAX_ESTIMATE_STEPS = 60
-ROTATIONS_PER_FORWARD = 0.5
-"""Rough rotations needed per forward move along a route."""
+ROTATIONS_PER_FORWARD = 0.9
+"""Rotations needed per forward move along a route: FOLLOW_PATH made 155 rotations to 176 forward moves in a
+one-robot mission on the office floor (seed 0, ks 0.3)."""
 OVERRUN = 3.0
 """Give up when the trip takes this many times the planned moves."""
 FAILED_KEY = "wide_area_exploration.failed"
+"""Targets not offered again for FAILED_MEMORY_TICKS, with the tick: trips that failed, and areas reached (the
+robot was brought there; exploring there is local-area exploration's now, and a robot that left such an area
+unexplored should not be sent back to it at once)."""
 FAILED_MEMORY_TICKS = 200
 
 
@@ -191,21 +196,23 @@ class WideAreaExploration(Behaviour):
         entry = super().adopt(ctx, reply)
         entry.data["planned_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
         entry.data["moves_at_adoption"] = ctx.moves
-        if entry.target is not None:
-            ctx.memory.setdefault(STATS_KEY, []).append(tuple(entry.target))
         return entry
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        """En route (4.2.5): arrived once inside the target area; give up a trip that cannot get there."""
         assert entry.target is not None
         target = tuple(entry.target)
         if tuple(ctx.local_map.index) == target:
             return Check(Outcome.SUCCESS, f"arrived in local map {target}")
+        if in_square((ctx.pose.x_m, ctx.pose.y_m), area_of(ctx.local_map.geometry, target)):
+            # Its local-area targets are now in the robot's own local map (which overlaps it by 2/3 or more).
+            return Check(Outcome.SUCCESS, f"inside the area of local map {target}")
         moved = ctx.moves > entry.data.get("moves_at_adoption", ctx.moves)
         if entry.data.get("legs", 0) and ctx.memory.get(FAILURES_KEY, 0) > entry.data["failures_at_leg"]:
             if not moved:
                 entry.data["unreachable"] = True
                 return Check(Outcome.FAILURE, "no path to the target area")
-            return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
+            return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
         if ctx.wide_area is not None:
             i, j = target
             stats = parse_exploration_stats(ctx.robot_toml)
@@ -215,10 +222,8 @@ class WideAreaExploration(Behaviour):
         if used > OVERRUN * max(entry.data.get("planned_moves", 1), 4):
             return Check(Outcome.FAILURE, f"the trip took {used} moves, planned {entry.data.get('planned_moves')}")
         if entry.data.get("legs", 0) and ctx.moves == entry.data.get("moves_at_last_leg"):
-            # FOLLOW_PATH ended at the edge of known terrain without moving.
-            if moved:
-                return Check(Outcome.SUCCESS, "at the edge of known terrain towards the target")
-            return Check(Outcome.FAILURE, "already at the edge of known terrain towards the target")
+            # FOLLOW_PATH ended at the edge of known terrain without moving, short of the area.
+            return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
         entry.data["legs"] = entry.data.get("legs", 0) + 1
         entry.data["moves_at_last_leg"] = ctx.moves
         entry.data["failures_at_leg"] = ctx.memory.get(FAILURES_KEY, 0)
@@ -226,28 +231,40 @@ class WideAreaExploration(Behaviour):
                      navigation=entry.navigation)
 
     def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
-        """Open the exploration session: local-area targets here owe ks of their revenue (4.2.5)."""
-        index, ks = tuple(entry.target or ()), ctx.economy.ks
-        ctx.memory[SESSION_KEY] = {"index": index, "ks": ks, "tick": ctx.tick}
-        paying: set[tuple[int, int]] = ctx.memory.setdefault(PAYING_KEY, set())
-        if index in paying:
-            return StackOp.POP  # this area's revenue is already being shared: once is the agreement
-        paying.add(index)
+        """Open the exploration session: local-area targets in the target area owe ks of their revenue (4.2.5).
+
+        The session covers the targets whose centre lies in the wide-area target's local map, however the
+        robot's own local map re-centres while it explores there. It ends when another session replaces it,
+        or when the robot's local map no longer overlaps the area (handleLocalMapChanged): it has left.
+        """
+        assert entry.target is not None
+        index, ks = tuple(entry.target), ctx.economy.ks
+        ctx.memory.setdefault(STATS_KEY, []).append(index)
+        ctx.memory.setdefault(FAILED_KEY, {})[index] = ctx.tick  # reached: not a wide-area target for a while
+        geometry = ctx.local_map.geometry
+        session = {"index": index, "ks": ks, "tick": ctx.tick, "open": True, "area": area_of(geometry, index)}
+        ctx.memory[SESSION_KEY] = session
+
+        def current() -> bool:
+            return ctx.memory.get(SESSION_KEY) is session
 
         def on_profit_allocated(allocation: dict[str, float], local_index: tuple[int, int]) -> bool:
-            if tuple(local_index) != index:
-                return False
-            share = ks * allocation.get("LOCAL_AREA_EXPLORATION", 0.0)
-            allocation["LOCAL_AREA_EXPLORATION"] = allocation.get("LOCAL_AREA_EXPLORATION", 0.0) - share
-            allocation[self.name] = allocation.get(self.name, 0.0) + share
-            paying.discard(index)
-            return True  # paid once: the handler is done
+            if not current():
+                return True  # replaced by a newer session: done
+            if not session["open"] and tuple(local_index) != session.get("left_from"):
+                return False  # closed: only the map it was left from is still to be paid for
+            share = ks * area_overlap(geometry, tuple(local_index), index) * allocation.get(LAE, 0.0)
+            if share > 0.0:
+                allocation[LAE] = allocation.get(LAE, 0.0) - share
+                allocation[self.name] = allocation.get(self.name, 0.0) + share
+            return not session["open"]  # the last payment of a closed session ends the handler
 
         def on_local_map_changed(old: tuple[int, int], new: tuple[int, int]) -> bool:
-            if tuple(old) != index:
-                return False
-            if ctx.memory.get(SESSION_KEY, {}).get("index") == index:
-                del ctx.memory[SESSION_KEY]  # new local-area targets owe nothing; the last payment is pending
+            if not current() or not session["open"]:
+                return True
+            if area_overlap(geometry, tuple(new), index) > 0.0:
+                return False  # still exploring in (or next to) the area
+            session["open"], session["left_from"] = False, tuple(old)
             return True
 
         ctx.handlers.register("profit_allocated", on_profit_allocated)
@@ -263,8 +280,16 @@ class WideAreaExploration(Behaviour):
 
 
 STATS_KEY = "wide_area_exploration.targets"
-PAYING_KEY = "wide_area_exploration.paying"
-"""Local maps whose next payment already owes this behaviour its share."""
+"""The wide-area targets the robot got to (a session opened), in order: table 4.4's "N wide-area targets"."""
+LAE = "LOCAL_AREA_EXPLORATION"
+
+
+def area_overlap(geometry: MapGeometry, submitted: tuple[int, int], area: tuple[int, int]) -> float:
+    """Fraction of local map ``submitted`` that lies in local map ``area`` (what of its revenue the area earned)."""
+    side = geometry.local_cells
+    dx = max(0, side - abs(submitted[0] - area[0]) * geometry.step_cells)
+    dy = max(0, side - abs(submitted[1] - area[1]) * geometry.step_cells)
+    return dx * dy / (side * side)
 
 
 def centre_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float]:
@@ -272,3 +297,9 @@ def centre_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, flo
     ix0, iy0 = geometry.origin_cells(index)
     half = geometry.local_cells / 2
     return ((ix0 + half) * geometry.cell_m, (iy0 + half) * geometry.cell_m)
+
+
+def area_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float, float]:
+    """The square a local map covers: centre x, y and side [m]."""
+    x_m, y_m = centre_of(geometry, index)
+    return (x_m, y_m, geometry.local_cells * geometry.cell_m)
