@@ -38,10 +38,9 @@ from schemas.mapping import (
 if TYPE_CHECKING:
     from agents.robot import RobotActor
 
+log = logging.getLogger(__name__)
 BUMP_RADIUS_M = 0.04
 """Radius of the obstacle a bump marks on the maps a robot plans on."""
-
-log = logging.getLogger(__name__)
 TRAIL_MARGIN_M = 0.15
 """Unmapped ground this far beyond the body along the trail counts as free for the way back."""
 NAV_MAPS = 9
