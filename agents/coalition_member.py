@@ -121,8 +121,10 @@ class CoalitionMember:
         """
         relative = Pose(sighting.x_m, sighting.y_m, sighting.theta_rad)
         sup_pose = Pose(supervisor.pose.x_m, supervisor.pose.y_m, supervisor.pose.theta_rad)
+        # The vision detector gives each sighting its own covariance (5.2.1); the ideal sensor's use the robot file's.
+        relative_cov = self.relative_cov_m2 if sighting.cov_xy_m2 is None else np.asarray(sighting.cov_xy_m2)
         new_pose, new_cov = corrected_pose(sup_pose, np.asarray(supervisor.cov_xy_m2), relative,
-                                           self.relative_cov_m2, heading_rad=pose.theta_rad)
+                                           relative_cov, heading_rad=pose.theta_rad)
         poses = [p.pose for p in self.trail]
         covs = [p.cov_xy_m2 for p in self.trail]
         adjusted = adjust_path(poses, covs, new_pose, new_cov, step_cov_m2=self.step_cov_m2)

@@ -25,6 +25,7 @@ loop closes) in ``agents/robot_collaboration.py``: mixins of this actor.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import time
@@ -58,7 +59,9 @@ from schemas.mapping import (
     TeamState,
     WideAreaGrid,
 )
-from robot_core.vision import model_file
+from agents.robot_vision import RobotFinder
+from robot_core.vision import model_file, robot_model_file
+from robot_core.vision.robot_detection import RobotModels
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.classifier import ObstacleModel
 from robot_core.vision.to_scan import FrameToScan
@@ -103,6 +106,9 @@ class RobotConfig:
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
     obstacle_model: str = ""
     """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
+    robot_model: str = ""
+    """Robot-recognition model file (``agora vision robots-train``): with camera frames in COLLABORATION mode the
+    robot finds its supervisor in its frames itself (5.2.1); empty: it uses the sightings the driver reports."""
 
 
 def _read_model(path: str) -> ObstacleModel:
@@ -111,6 +117,14 @@ def _read_model(path: str) -> ObstacleModel:
     except OSError as exc:
         raise model_file.ModelFileError(f"cannot read obstacle model {path}: {exc.strerror}") from exc
     return model_file.loads(data, source=path)
+
+
+def _read_robot_model(path: str) -> RobotModels:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise model_file.ModelFileError(f"cannot read robot model {path}: {exc.strerror}") from exc
+    return robot_model_file.loads(data, source=path)
 
 
 class RobotActor(Collaborating, MapTrading, Actor):
@@ -161,6 +175,8 @@ class RobotActor(Collaborating, MapTrading, Actor):
         self.vision: FrameToScan | None = None
         self.classified: deque[CellClasses] = deque(maxlen=CLASSIFIED_KEPT)
         """The latest frames' cell classes, as published (for scoring outside the robot)."""
+        self.finder: RobotFinder | None = None
+        """The vision detector of other robots (camera frames, COLLABORATION mode, ``robot_model``)."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -168,6 +184,9 @@ class RobotActor(Collaborating, MapTrading, Actor):
         if self.config.obstacle_model:
             self.vision = FrameToScan.create(_read_model(self.config.obstacle_model),
                                              CameraModel.from_motion(self.motion))
+        if self.config.robot_model and self.config.mode == "collaboration":
+            self.finder = RobotFinder(_read_robot_model(self.config.robot_model), CameraModel.from_motion(self.motion),
+                                      self.motion)
         pose, env_cells, cell_m = await self.driver.start()
         self.pose = pose
         self.geometry = MapGeometry(env_cells=env_cells, cell_m=cell_m)
@@ -241,6 +260,7 @@ class RobotActor(Collaborating, MapTrading, Actor):
         await self._resend_unacked()
         self._integrate(readings)
         others = await self._team()
+        readings = self._robots_in_view(readings)
         coalition_fields = await self._coalition_context(tick, readings)
         nav_map = None
         if "WIDE_AREA_EXPLORATION" in self.config.behaviours:
@@ -333,6 +353,19 @@ class RobotActor(Collaborating, MapTrading, Actor):
         self.bus.publish(keys.robot_sensor(self.id, "cells"), cells)
         self.bus.publish(keys.robot_sensor(self.id, "footprint"), scan)
         return scan
+
+    def _robots_in_view(self, readings: Readings) -> Readings:
+        """With the vision detector, the sightings are what it finds of the supervisor in the frame (5.2.1)."""
+        if self.finder is None or readings.frame is None:
+            return readings
+        looking_for = []
+        if self.member is not None:
+            supervisor = self.member.supervisor_state(self.team_states)
+            if supervisor is not None:
+                looking_for.append(supervisor)
+        seen = self.finder.sightings(readings.frame.rgb, pose=self.pose, cov_xy_m2=self.cov,
+                                     looking_for=looking_for) if looking_for else []
+        return dataclasses.replace(readings, sightings=seen)
 
     def _integrate(self, readings: Readings) -> None:
         assert self.local_map is not None

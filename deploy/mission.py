@@ -43,6 +43,7 @@ from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from agents.runtime.zenoh_config import client_config, router_config
 from agents.worker import Worker
+from deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
 from deploy.vision import environment_model
 from deploy.vision_data import SHIPPED_MODEL, load_model, save_model
 from deploy.vision_metrics import ScoredWorld, score_frames
@@ -119,12 +120,20 @@ class MissionConfig:
     """With ``sensor = "camera"`` and no ``obstacle_model``: if > 0, first train a model on this many labelled
     views of the mission's own floor and scene, as the thesis trained on images of the robots' environment
     (4.2.3); 0: use the shipped model."""
+    robot_model: Path | None = None
+    """With ``sensor = "camera"`` in collaboration mode: the robot-recognition model file the explorers find
+    their supervisor in their frames with (``agora vision robots-train``, 5.2.1). None: the shipped one,
+    ``deploy/models/robots.msgpack``."""
+    robot_detection: bool = True
+    """With ``sensor = "camera"`` in collaboration mode: False runs no detector, so no robot sees another
+    (for measuring what detection costs)."""
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         self.behaviours = tuple(self.behaviours)
         self.robot_file = Path(self.robot_file)
         self.obstacle_model = None if self.obstacle_model in (None, "") else Path(self.obstacle_model)
+        self.robot_model = None if self.robot_model in (None, "") else Path(self.robot_model)
         if self.robots < 1:
             raise ValueError(f"robots must be at least 1, got {self.robots}")
         if self.steps < 1:
@@ -156,6 +165,18 @@ class MissionConfig:
             raise ValueError("give either obstacle_model or vision_training_frames, not both")
         if self.sensor == "camera" and not self.vision_training_frames:
             load_model(self.robots_model)  # a clear error now rather than a robot failing later
+        if self.detects_robots:
+            load_robot_model(self.robot_model_file)
+
+    @property
+    def detects_robots(self) -> bool:
+        """Do the robots find each other in their frames (camera, collaboration, detection on)?"""
+        return self.sensor == "camera" and self.mode == "collaboration" and self.robot_detection
+
+    @property
+    def robot_model_file(self) -> Path:
+        """The robot-recognition model the robots load when they detect robots."""
+        return self.robot_model if self.robot_model is not None else SHIPPED_ROBOT_MODEL
 
     @property
     def robots_model(self) -> Path:
@@ -286,6 +307,17 @@ def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
                        "held_out": trained.calibration.as_dict() if trained.calibration else {}}
 
 
+def detection_report(cfg: MissionConfig, world: WorldState, robots: list[RobotActor]) -> dict[str, Any]:
+    """metrics.json's ``robot_detection``: where the robots' sightings of each other came from (5.2.1)."""
+    finders = [r.finder for r in robots if r.finder is not None]
+    return {"robot_model": str(cfg.robot_model_file) if cfg.detects_robots else "",
+            "world_sightings": world.sightings_given,
+            "truly_in_view": sum(world.in_view.values()),
+            "frames_searched": sum(f.searched for f in finders),
+            "frames_skipped": sum(f.skipped for f in finders),
+            "detections": sum(sum(f.found.values()) for f in finders)}
+
+
 def classification_report(world: ScoredWorld, robots: list[RobotActor]) -> dict[str, Any]:
     """metrics.json's ``classification``: fig. 4.7's counts for the robots' frames, scored against the truth."""
     outcomes, frames = score_frames(world, [c for r in robots for c in r.classified])
@@ -388,7 +420,9 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                                  estimate_planner=cfg.estimate_planner or cfg.planner,
                                                  idle_limit=cfg.idle_limit, behaviours=behaviours,
                                                  view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
-                                                 obstacle_model=obstacle_model)))
+                                                 obstacle_model=obstacle_model,
+                                                 robot_model=str(cfg.robot_model_file) if cfg.detects_robots
+                                                 else "")))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
@@ -410,6 +444,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
             report["classification"]["obstacle_model"] = obstacle_model
             if vision_training:
                 report["classification"]["environment_training"] = vision_training
+        if collaborating:
+            report["robot_detection"] = detection_report(cfg, world_state, robots)
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         write_map_png(cfg.out / "map.png", outcome)

@@ -3,6 +3,7 @@
     agora vision dataset --floor office --frames N --seed S --out DIR
     agora vision train DIR --out MODEL
     agora vision test MODEL DIR [--sheet PNG]
+    agora vision robots-train OUT [--views N] [--scenes K] [--seed S]   (5.2.1: the robot-recognition model)
 
 A dataset is a folder of frames, each an RGB image ``NAME.png`` (any size the
 model is trained for; the simulator's are 176 x 143) with a labels file
@@ -50,6 +51,7 @@ from deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     truth_of_frame,
     write_dataset,
 )
+from deploy.robot_model import save_robot_model, train_shipped
 from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.classifier import (
@@ -302,11 +304,31 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sheet", type=Path, help="contact sheet PNG (default: DATASET_classified.png beside the dataset)")
     s.add_argument("--sheet-frames", type=int, default=24)
     s.add_argument("--confidence", type=float, help="override the model's confidence margin")
+    r = sub.add_parser("robots-train", help="train the robot-recognition model (5.2.1) on simulated views")
+    r.add_argument("out", type=Path, help="model file to write (the shipped one: deploy/models/robots.msgpack)")
+    r.add_argument("--views", type=int, default=60, help="labelled views per robot (r1..r4)")
+    r.add_argument("--scenes", type=int, default=4, help="generated office scenes the views are spread over")
+    r.add_argument("--seed", type=int, default=0, help="scene and view seed")
+    r.add_argument("--robot-file", type=Path, default=default_robot_file(), help="robot file with the [camera]")
     return parser
+
+
+def _robots_train(args: argparse.Namespace) -> int:
+    models, info = train_shipped(views=args.views, scenes=args.scenes, seed=args.seed, robot_file=args.robot_file)
+    e = models.edges
+    print(f"{len(models.colours.colours)} marker colours; calibrated edge errors [px]: bottom "
+          f"{e.bottom_point_px:.3f} per point + {e.bottom_systematic_px:.3f}, vertical {e.vertical_point_px:.3f} "
+          f"per point + {e.vertical_systematic_px:.3f}; covariance scale {models.cov_scale:.3f}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    size = save_robot_model(models, args.out, info=info)
+    print(f"wrote {args.out} ({size} bytes, trained in {info['train_s']} s)")
+    return 0
 
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
+    if args.action == "robots-train":
+        return _robots_train(args)
     if args.action == "dataset":
         n = write_dataset(args.out, floor=args.floor, frames=args.frames, seed=args.seed, robot_file=args.robot_file,
                           progress=_progress_printer("dataset"))

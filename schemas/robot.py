@@ -74,6 +74,9 @@ class RobotSighting:
     x_m: float = spec("its position ahead of the observer [m]")
     y_m: float = spec("its position to the observer's left [m]")
     theta_rad: float = spec("its heading relative to the observer's [rad]", lo=-7.0, hi=7.0)
+    cov_xy_m2: np.ndarray | None = spec("2x2 covariance of (x, y) in the observer's frame [m^2], when the "
+                                        "observation gives one (the vision detector); None: the robot file's "
+                                        "[relative_localisation]", dtype="<f8", shape=(2, 2), default=None)
 
 
 @message

@@ -49,6 +49,13 @@ def line_of_sight(floor: Floor, a: Pose, b: Pose, *, stop_short_m: float) -> boo
     return not bool(floor.occupied[iy, ix].any())
 
 
+def visible(floor: Floor, observer: Pose, others: Mapping[str, Pose], *, motion: MotionParams) -> list[str]:
+    """The other robots truly in the observer's view, in robot-id order (no noise drawn)."""
+    return [rid for rid in sorted(others)
+            if in_view(relative_pose(observer, others[rid]), motion)
+            and line_of_sight(floor, observer, others[rid], stop_short_m=motion.body_radius_m)]
+
+
 def sightings(floor: Floor, observer: Pose, others: Mapping[str, Pose], *, motion: MotionParams,
               relative_cov_m2: np.ndarray, rng: np.random.Generator) -> list[RobotSighting]:
     """The other robots the observer's camera shows, in robot-id order, with noise."""

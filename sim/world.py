@@ -4,8 +4,10 @@ It holds the floor, every robot's true pose and the calibrated motion model.
 Drivers ask it to spawn a robot (initial poses are known), to capture (the
 ideal footprint sensor, or with ``sensor="camera"`` a rendered camera frame
 showing the floor and the other robots, plus a compass reading and the odometry
-of the last move) and to move. In lockstep, a move requested during tick k is staged and executed
-at the barrier in robot-id order, so captures during tick k all see the poses
+of the last move; with the ideal sensor also the other robots in view, as noisy
+relative observations — a camera's robots find each other in the frames) and to
+move. In lockstep, a move requested during tick k is staged and executed at the
+barrier in robot-id order, so captures during tick k all see the poses
 committed at the end of tick k−1. Running free, moves execute at once.
 
 Noise comes from one generator per robot, seeded from the mission seed and the
@@ -37,7 +39,7 @@ from sim.appearance import Scene
 from sim.camera import render_frame
 from sim.floors import Floor, start_poses
 from sim.footprint import footprint_reading
-from sim.sightings import sightings
+from sim.sightings import sightings, visible
 from sim.motion import compass_reading, resolve_contact, sample_move
 
 log = logging.getLogger(__name__)
@@ -80,7 +82,13 @@ class WorldState:
     robots: dict[str, TrueRobot] = field(default_factory=dict)
     scan_poses: dict[int, Pose] = field(default_factory=dict)
     relative_cov_m2: np.ndarray | None = None
-    """Noise of robots' relative observations of each other (5.2.1); None: report no sightings."""
+    """Noise of robots' relative observations of each other (5.2.1); None: report no sightings. Only the
+    ideal sensor reports them: with the camera, robots find each other in their frames themselves."""
+    sightings_given: int = 0
+    """Sightings handed out with captures so far."""
+    in_view: dict[tuple[str, str], int] = field(default_factory=dict)
+    """Camera sensor: (observer, observed) → captures in which the observed robot truly was in view (what the
+    ideal sensor would have reported), to score the robots' detector against."""
     sensor: str = "ideal"
     """'ideal' (footprint scans) or 'camera' (rendered frames)."""
     scene: Scene | None = None
@@ -129,10 +137,15 @@ class WorldState:
         compass = compass_reading(robot.pose.theta_rad, robot.rng, sigma_rad=m.compass_sigma_rad)
         last = robot.last_move
         seen = []
-        if self.relative_cov_m2 is not None:
+        if self.relative_cov_m2 is not None and frame is not None:
+            for other in visible(self.floor, robot.pose, {o: r.pose for o, r in self.robots.items() if o != rid},
+                                 motion=m):
+                self.in_view[(rid, other)] = self.in_view.get((rid, other), 0) + 1
+        if self.relative_cov_m2 is not None and frame is None:
             others = {other: r.pose for other, r in self.robots.items() if other != rid}
             seen = sightings(self.floor, robot.pose, others, motion=m, relative_cov_m2=self.relative_cov_m2,
                              rng=robot.sight_rng)
+            self.sightings_given += len(seen)
         return CaptureReply(
             scan=scan,
             frame=frame,
