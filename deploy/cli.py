@@ -35,6 +35,9 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--obstacle-model", type=Path,
                    help="--sensor camera: the robots' obstacle model file (default: the shipped "
                         "deploy/models/obstacles.msgpack, trained on many scenes)")
+    p.add_argument("--robot-model", type=Path,
+                   help="--sensor camera --mode collaboration: the robot-recognition model explorers find their "
+                        "supervisor in their frames with (default: the shipped deploy/models/robots.msgpack)")
     p.add_argument("--vision-training-frames", type=int, metavar="N",
                    help="--sensor camera: instead of a model file, first train a model on N labelled views "
                         "of this mission's own floor and scene (e.g. 600; default 0: the shipped model)")
