@@ -39,6 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy.robot_model import save_robot_model, train_shipped
 from deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     SHIPPED_MODEL,
     LabelledFrame,
@@ -51,7 +52,6 @@ from deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     truth_of_frame,
     write_dataset,
 )
-from deploy.robot_model import save_robot_model, train_shipped
 from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.vision.camera import CameraModel
 from robot_core.vision.classifier import (
