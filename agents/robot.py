@@ -363,8 +363,9 @@ class RobotActor(Collaborating, MapTrading, Actor):
             supervisor = self.member.supervisor_state(self.team_states)
             if supervisor is not None:
                 looking_for.append(supervisor)
-        seen = self.finder.sightings(readings.frame.rgb, pose=self.pose, cov_xy_m2=self.cov,
-                                     looking_for=looking_for) if looking_for else []
+        frame = readings.frame
+        seen = self.finder.sightings(frame.rgb, pose=self.pose, cov_xy_m2=self.cov, looking_for=looking_for,
+                                     scan_id=frame.scan_id) if looking_for else []
         return dataclasses.replace(readings, sightings=seen)
 
     def _integrate(self, readings: Readings) -> None:

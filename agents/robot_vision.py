@@ -14,6 +14,7 @@ used to cut down the search space". A detection becomes a
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +26,8 @@ from robot_core.vision.camera import CameraModel
 from robot_core.vision.robot_detection import RobotModels, detect_robot
 from schemas.robot import RobotSighting, RobotState
 
+DETECTIONS_KEPT = 5000
+"""Detections a robot keeps in memory."""
 SIGMA_MARGIN = 3.0
 """The supervisor counts as possibly in view when it is within this many σ of the estimates' error of the view."""
 
@@ -42,6 +45,10 @@ class RobotFinder:
     """Frames not searched: the robot looked for could not be in view by the estimates."""
     found: dict[str, int] = field(default_factory=dict)
     """Detections per robot seen."""
+    detections: deque[tuple[int, RobotSighting]] = field(default_factory=lambda: deque(maxlen=DETECTIONS_KEPT))
+    """The latest detections with the scan id of their frame (for scoring outside the robot)."""
+    looked: deque[tuple[int, str]] = field(default_factory=lambda: deque(maxlen=DETECTIONS_KEPT))
+    """The latest (scan id, robot) the detector looked for, found or not."""
 
     def may_show(self, relative: Pose, margin_m: float) -> bool:
         """Could a robot at ``relative`` (observer frame, estimated, ± ``margin_m``) be in the frame?"""
@@ -55,10 +62,10 @@ class RobotFinder:
         return bearing <= 0.5 * self.motion.camera_fov_rad + math.atan2(radius + margin_m, max(distance, 1e-6))
 
     def sightings(self, rgb: np.ndarray, *, pose: Pose, cov_xy_m2: np.ndarray,
-                  looking_for: list[RobotState]) -> list[RobotSighting]:
+                  looking_for: list[RobotState], scan_id: int = -1) -> list[RobotSighting]:
         """The robots of ``looking_for`` (their reported states) the frame shows, in robot-id order.
 
-        pose, cov_xy_m2: the observer's own estimate (world frame).
+        pose, cov_xy_m2: the observer's own estimate (world frame); scan_id: the frame's.
         """
         candidates = []
         for state in sorted(looking_for, key=lambda s: s.rid):
@@ -73,6 +80,7 @@ class RobotFinder:
         self.searched += 1
         seen = []
         for rid, relative in candidates:
+            self.looked.append((scan_id, rid))
             observation = detect_robot(rgb, camera=self.camera, models=self.models, rid=rid,
                                        observed_heading_hint_rad=relative.theta_rad)
             if observation is None:
@@ -81,4 +89,5 @@ class RobotFinder:
             q = observation.pose_robot
             seen.append(RobotSighting(rid=rid, x_m=q.x_m, y_m=q.y_m, theta_rad=wrap_angle(q.theta_rad),
                                       cov_xy_m2=np.array(observation.cov[:2, :2], dtype=np.float64)))
+            self.detections.append((scan_id, seen[-1]))
         return seen

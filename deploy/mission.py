@@ -13,6 +13,7 @@ import asyncio
 import dataclasses
 import json
 import logging
+import math
 import socket
 import time
 import tomllib
@@ -52,6 +53,7 @@ from robot_core.behaviours import default_registry
 from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
 from robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
 from robot_core.cells import UNMAPPED
+from robot_core.geometry import wrap_angle
 from robot_core.local_map import MapGeometry
 from robot_core.loop_params import parse_relative_cov
 from robot_core.motion import default_robot_file, parse_robot_file
@@ -310,12 +312,26 @@ def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
 def detection_report(cfg: MissionConfig, world: WorldState, robots: list[RobotActor]) -> dict[str, Any]:
     """metrics.json's ``robot_detection``: where the robots' sightings of each other came from (5.2.1)."""
     finders = [r.finder for r in robots if r.finder is not None]
+    errors_m, heading_errors_rad, not_in_view = [], [], 0
+    for finder in finders:
+        for scan_id, seen in finder.detections:
+            truth = world.true_relative.get((scan_id, seen.rid))
+            if truth is None:
+                not_in_view += 1
+                continue
+            errors_m.append(math.hypot(seen.x_m - truth.x_m, seen.y_m - truth.y_m))
+            heading_errors_rad.append(abs(wrap_angle(seen.theta_rad - truth.theta_rad)))
     return {"robot_model": str(cfg.robot_model_file) if cfg.detects_robots else "",
             "world_sightings": world.sightings_given,
             "truly_in_view": sum(world.in_view.values()),
             "frames_searched": sum(f.searched for f in finders),
             "frames_skipped": sum(f.skipped for f in finders),
-            "detections": sum(sum(f.found.values()) for f in finders)}
+            "detections": sum(sum(f.found.values()) for f in finders),
+            "detections_not_truly_in_view": not_in_view,
+            "searched_truly_in_view": sum((key in world.true_relative) for f in finders for key in f.looked),
+            "position_error_m_max": max(errors_m, default=0.0),
+            "position_error_m_mean": float(np.mean(errors_m)) if errors_m else 0.0,
+            "heading_error_rad_max": max(heading_errors_rad, default=0.0)}
 
 
 def classification_report(world: ScoredWorld, robots: list[RobotActor]) -> dict[str, Any]:

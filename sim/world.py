@@ -28,6 +28,7 @@ from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
 from robot_core.geometry import Pose
+from robot_core.loop_closing import relative_pose
 from robot_core.motion import MotionParams, Move
 from schemas.common import Ack, CommitRequest, ErrorReply
 from robot_core.vision.camera import CameraModel
@@ -89,6 +90,9 @@ class WorldState:
     in_view: dict[tuple[str, str], int] = field(default_factory=dict)
     """Camera sensor: (observer, observed) → captures in which the observed robot truly was in view (what the
     ideal sensor would have reported), to score the robots' detector against."""
+    true_relative: dict[tuple[int, str], Pose] = field(default_factory=dict)
+    """Camera sensor: (scan id, observed) → the observed robot's true pose in the observer's frame, for every
+    robot truly in view of a capture."""
     sensor: str = "ideal"
     """'ideal' (footprint scans) or 'camera' (rendered frames)."""
     scene: Scene | None = None
@@ -141,6 +145,7 @@ class WorldState:
             for other in visible(self.floor, robot.pose, {o: r.pose for o, r in self.robots.items() if o != rid},
                                  motion=m):
                 self.in_view[(rid, other)] = self.in_view.get((rid, other), 0) + 1
+                self.true_relative[(scan_id, other)] = relative_pose(robot.pose, self.robots[other].pose)
         if self.relative_cov_m2 is not None and frame is None:
             others = {other: r.pose for other, r in self.robots.items() if other != rid}
             seen = sightings(self.floor, robot.pose, others, motion=m, relative_cov_m2=self.relative_cov_m2,

@@ -45,7 +45,9 @@ def test_the_supervisor_in_view_is_found_where_it_stands(finder: RobotFinder) ->
     # The explorer's estimate is a little off, and the supervisor reports its pose with a little error.
     estimate = Pose(me.x_m + 0.02, me.y_m - 0.01, me.theta_rad + 0.03)
     reported = Pose(supervisor.x_m - 0.01, supervisor.y_m, supervisor.theta_rad + 0.05)
-    (seen,) = finder.sightings(frame.rgb, pose=estimate, cov_xy_m2=SMALL_COV, looking_for=[_state("r1", reported)])
+    (seen,) = finder.sightings(frame.rgb, pose=estimate, cov_xy_m2=SMALL_COV, looking_for=[_state("r1", reported)],
+                               scan_id=42)
+    assert list(finder.detections) == [(42, seen)]
     assert seen.rid == "r1"
     assert math.hypot(seen.x_m - 0.36, seen.y_m - 0.03) < 0.03        # the true relative position, not the estimate's
     assert abs(seen.theta_rad - 1.0) < 0.1

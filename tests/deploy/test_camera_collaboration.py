@@ -19,7 +19,10 @@ async def test_explorers_find_their_supervisor_in_camera_frames_and_close_their_
     assert d["robot_model"] == str(SHIPPED_ROBOT_MODEL)
     assert d["world_sightings"] == 0                       # nothing but the detector reports robots
     assert d["truly_in_view"] >= 1                          # a supervisor did come into an explorer's view
-    assert 1 <= d["detections"] <= d["truly_in_view"]        # and the detector saw it, inventing none
+    assert 1 <= d["detections"] <= d["truly_in_view"]        # and the detector saw it,
+    assert d["detections_not_truly_in_view"] == 0             # inventing none,
+    assert d["searched_truly_in_view"] >= d["detections"]
+    assert d["position_error_m_max"] < 0.05 and d["heading_error_rad_max"] < 0.2   # where it truly stood
     assert d["frames_skipped"] > 5 * d["frames_searched"]   # frames the supervisor cannot be in are not searched
     assert report["coalitions"]["formed"] >= 1
     assert 1 <= report["loop_closes"] <= d["detections"]     # every loop close came from a detection

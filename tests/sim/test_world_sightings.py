@@ -5,6 +5,7 @@ scoring, the robots that truly were in view."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from robot_core.loop_params import parse_relative_cov
 from robot_core.motion import default_robot_file, load_robot_file
@@ -36,6 +37,9 @@ def test_with_the_camera_the_world_reports_no_sightings_but_draws_the_robot():
     reply = world.capture("r1", 1)
     assert reply.sightings == [] and reply.frame is not None
     assert world.sightings_given == 0 and world.in_view == {("r1", "r2"): 1}
+    ((scan_id, rid), truth), = world.true_relative.items()             # the truth to score detections with
+    assert scan_id == reply.frame.scan_id and rid == "r2"
+    assert truth.x_m == pytest.approx(0.35) and truth.theta_rad == pytest.approx(0.5)
     # The frame shows r2: the same capture without it differs where r2 stands.
     alone = _world("camera")
     alone.robots["r2"].pose = alone.robots["r1"].pose.moved(forward_m=-2.0)
