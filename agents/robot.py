@@ -111,20 +111,20 @@ class RobotConfig:
     robot finds its supervisor in its frames itself (5.2.1); empty: it uses the sightings the driver reports."""
 
 
-def _read_model(path: str) -> ObstacleModel:
+def _read_file(path: str, what: str) -> bytes:
+    """A model file's bytes, or a ModelFileError saying which file could not be read."""
     try:
-        data = Path(path).read_bytes()
+        return Path(path).read_bytes()
     except OSError as exc:
-        raise model_file.ModelFileError(f"cannot read obstacle model {path}: {exc.strerror}") from exc
-    return model_file.loads(data, source=path)
+        raise model_file.ModelFileError(f"cannot read {what} {path}: {exc.strerror}") from exc
+
+
+def _read_model(path: str) -> ObstacleModel:
+    return model_file.loads(_read_file(path, "obstacle model"), source=path)
 
 
 def _read_robot_model(path: str) -> RobotModels:
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise model_file.ModelFileError(f"cannot read robot model {path}: {exc.strerror}") from exc
-    return robot_model_file.loads(data, source=path)
+    return robot_model_file.loads(_read_file(path, "robot model"), source=path)
 
 
 class RobotActor(Collaborating, MapTrading, Actor):
