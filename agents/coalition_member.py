@@ -22,7 +22,8 @@ from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap
 from robot_core.loop_closing import (
     adjust_path,
-    corrected_pose,
+    LandmarkView,
+    corrected_pose_from_views,
     redraw_local_maps,
     updated_submission,
 )
@@ -112,19 +113,22 @@ class CoalitionMember:
 
     # ------------------------------------------------------------ closing the loop (5.2.3)
 
-    def close_loop(self, *, tick: int, sighting: RobotSighting, supervisor: RobotState, pose: Pose, cov: np.ndarray,
-                   current: LocalMap, seq: int) -> tuple[Pose, np.ndarray, LocalMap, list[LocalMapSubmission]]:
-        """Correct the pose from the sighting, adjust the trail and redraw its maps.
+    def close_loop(self, *, tick: int, views: list[tuple[RobotSighting, Pose]], supervisor: RobotState, pose: Pose,
+                   cov: np.ndarray, current: LocalMap, seq: int
+                   ) -> tuple[Pose, np.ndarray, LocalMap, list[LocalMapSubmission]]:
+        """Correct the pose from the views of the supervisor, adjust the trail and redraw its maps.
 
+        views: each sighting of the supervisor with the robot's estimated pose when it was taken.
         Returns the corrected pose and covariance, the redrawn current local map and
         the updated submissions for the maps already sold (sequence numbers from ``seq``).
         """
-        relative = Pose(sighting.x_m, sighting.y_m, sighting.theta_rad)
-        sup_pose = Pose(supervisor.pose.x_m, supervisor.pose.y_m, supervisor.pose.theta_rad)
         # The vision detector gives each sighting its own covariance (5.2.1); the ideal sensor's use the robot file's.
-        relative_cov = self.relative_cov_m2 if sighting.cov_xy_m2 is None else np.asarray(sighting.cov_xy_m2)
-        new_pose, new_cov = corrected_pose(sup_pose, np.asarray(supervisor.cov_xy_m2), relative,
-                                           relative_cov, heading_rad=pose.theta_rad)
+        landmark_views = [LandmarkView(relative=Pose(s.x_m, s.y_m, s.theta_rad), pose=at,
+                                       relative_cov_m2=self.relative_cov_m2 if s.cov_xy_m2 is None
+                                       else np.asarray(s.cov_xy_m2)) for s, at in views]
+        sup_pose = Pose(supervisor.pose.x_m, supervisor.pose.y_m, supervisor.pose.theta_rad)
+        new_pose, new_cov = corrected_pose_from_views(sup_pose, np.asarray(supervisor.cov_xy_m2), landmark_views,
+                                                      now=pose)
         poses = [p.pose for p in self.trail]
         covs = [p.cov_xy_m2 for p in self.trail]
         adjusted = adjust_path(poses, covs, new_pose, new_cov, step_cov_m2=self.step_cov_m2)

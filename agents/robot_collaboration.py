@@ -17,9 +17,9 @@ from typing import TYPE_CHECKING, Any
 from agents.runtime import keys
 from drivers.base import Readings
 from robot_core.behaviours.base import LEAVE_KEY, RobotContext
-from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS
+from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS, worth_closing
 from robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, evaluate_collaboration
-from robot_core.geometry import in_square
+from robot_core.geometry import Pose, in_square
 from schemas.coalition import LeaveRequest, Proposal
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting
@@ -74,8 +74,10 @@ class Collaborating:
             # A landmark in view is used whenever it shows, once the path since the last one is long
             # enough to be worth adjusting; CLOSE_LOOP is what goes looking for it.
             state = ctx.supervisor_state
-            if state is not None and state.is_at_destination and len(self.member.trail) >= MIN_TRAIL_SCANS:
-                ctx.loop_closes.append((supervisor, seen[0]))
+            if (state is not None and state.is_at_destination and len(self.member.trail) >= MIN_TRAIL_SCANS
+                    and worth_closing(self.cov, state.cov_xy_m2, self.config.robot_toml,
+                                      heading_rad=self.pose.theta_rad, cell_m=self.member.cell_m)):
+                self.control.push(ctx, "CLOSE_LOOP", "the supervisor is in view")
         current = ctx.coalition.coalition_id if ctx.coalition else None
         previous = self.memory.get("collaboration.coalition")
         if current == previous:
@@ -161,14 +163,15 @@ class Collaborating:
         return (member is not None and member.coalition is not None and member.coalition.supervisor != self.id
                 and self.error_cells2 <= ERROR_LIMIT_IN_COALITION * self.config.economy.emax)
 
-    def _close_loop(self: RobotActor, ctx: RobotContext, supervisor: str, sighting: RobotSighting) -> None:
+    def _close_loop(self: RobotActor, ctx: RobotContext, supervisor: str,
+                    views: list[tuple[RobotSighting, Pose]]) -> None:
         """CLOSE_LOOP saw the supervisor: correct, adjust, redraw and resubmit (5.2.3)."""
         member = self.member
         state = self.team_states.get(supervisor)
         if member is None or state is None or self.local_map is None:
             return
         tick = ctx.tick
-        pose, cov, current, updates = member.close_loop(tick=tick, sighting=sighting, supervisor=state,
+        pose, cov, current, updates = member.close_loop(tick=tick, views=views, supervisor=state,
                                                         pose=self.pose, cov=self.cov, current=self.local_map,
                                                         seq=self.seq)
         for submission in updates:

@@ -115,6 +115,44 @@ def corrected_pose(supervisor_pose: Pose, supervisor_cov_m2: np.ndarray, relativ
     return pose, 0.5 * (cov + cov.T)
 
 
+@dataclass(frozen=True)
+class LandmarkView:
+    """One relative observation of the landmark robot, and where the explorer believed it
+    stood when it took it (its heading the compass reading of that moment)."""
+
+    relative: Pose
+    """The landmark as seen (``relative_pose`` convention)."""
+    relative_cov_m2: np.ndarray
+    """2x2 covariance of ``relative`` in the explorer's frame [m²]."""
+    pose: Pose
+    """The explorer's dead-reckoned pose at the view."""
+
+
+def corrected_pose_from_views(supervisor_pose: Pose, supervisor_cov_m2: np.ndarray, views: list[LandmarkView],
+                              now: Pose) -> tuple[Pose, np.ndarray]:
+    """The explorer's pose now from several views of one standing supervisor (5.2.1, 5.2.3).
+
+    Each view places the explorer relative to the supervisor (``corrected_pose`` without the
+    supervisor's own error); a view taken before the explorer last moved is carried to ``now``
+    by the dead-reckoned displacement since (a move or two: millimetres of error, neglected).
+    The views' noise is independent, so they are combined by information; the supervisor's
+    error is common to all of them and is added once: ``C_s + (Σ (R C_i Rᵀ)⁻¹)⁻¹``.
+    One view gives exactly ``corrected_pose``. The heading is ``now``'s (the compass).
+    """
+    if not views:
+        raise ValueError("at least one view of the supervisor is needed")
+    cov_s = _cov(supervisor_cov_m2, "supervisor_cov_m2")
+    zero = np.zeros((2, 2))
+    mean, cov = None, None
+    for view in views:
+        placed, placed_cov = corrected_pose(supervisor_pose, zero, view.relative, view.relative_cov_m2,
+                                            heading_rad=view.pose.theta_rad)
+        here = np.array([placed.x_m + now.x_m - view.pose.x_m, placed.y_m + now.y_m - view.pose.y_m])
+        mean, cov = (here, placed_cov) if mean is None else fuse(mean, cov, here, placed_cov)
+    total = cov_s + cov
+    return Pose(float(mean[0]), float(mean[1]), wrap_angle(now.theta_rad)), 0.5 * (total + total.T)
+
+
 # ------------------------------------------------------------ adjusting a path (5.2.3)
 
 def fuse(mean_a: np.ndarray, cov_a: np.ndarray, mean_b: np.ndarray, cov_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

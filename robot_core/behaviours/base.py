@@ -149,8 +149,9 @@ class RobotContext:
     """(N,2,2) their location covariances [m^2]."""
     trail_cells: np.ndarray | None = None
     """(N,) cells each of those scans mapped."""
-    loop_closes: list[tuple[str, RobotSighting]] = field(default_factory=list)
-    """(supervisor, sighting) the robot is to close its loop on after deciding (CLOSE_LOOP, 5.2.3)."""
+    loop_closes: list[tuple[str, list[tuple[RobotSighting, Pose]]]] = field(default_factory=list)
+    """(supervisor, views) the robot is to close its loop on after deciding (CLOSE_LOOP, 5.2.3); each
+    view a sighting of the supervisor and the robot's estimated pose when it was taken."""
     at_destination: bool = False
     """Set by a behaviour standing at its destination (RobotState.is_at_destination)."""
 

@@ -10,8 +10,9 @@ resources are those of the trip back into view of the supervisor.
 
 Once adopted it drives (FOLLOW_PATH) to within reach of the supervisor, then
 plans with the accurate planner to put the centre of its view on the
-supervisor. When the camera shows the supervisor it asks the robot to close
-the loop (``ctx.loop_closes``): the robot corrects its pose, adjusts and
+supervisor. When the camera shows the supervisor it stands still for up to
+``VIEWS_PER_CLOSE`` views, then asks the robot to close the loop on all of them
+(``ctx.loop_closes``): the robot corrects its pose, adjusts and
 redraws its path and resubmits the maps as updated. When the supervisor is not
 where it should be, RECONNAISSANCE searches for it; if that fails too, the
 loop close fails.
@@ -60,9 +61,14 @@ MAX_FAILED_LEGS = 3
 """FOLLOW_PATH may fail this often (the map changed under the plan) before the robot searches instead."""
 MIN_PROGRESS_M = 0.05
 """A leg of FOLLOW_PATH must bring the robot this much nearer the supervisor, or it searches."""
+VIEWS_PER_CLOSE = 5
+"""Views of the supervisor an explorer takes, standing still, before it corrects its pose: their
+noise is independent, so five views cut the relative-localisation error by about √5 (5.2.1)."""
 MAX_FAILURES = 2
 """After this many failed loop closes in one coalition the explorer leaves it."""
 FAILED_KEY = "close_loop.failures"
+WORTH_CLOSING = 0.5
+"""A loop close must bring the explorer's error to at most this fraction of what it is."""
 
 
 def trail_of(request: ProfitRequest) -> tuple[list[Pose], list[np.ndarray], np.ndarray] | None:
@@ -101,6 +107,20 @@ def correction_cov(request: ProfitRequest, heading_rad: float) -> np.ndarray:
     sup = np.asarray(request.supervisor_cov_xy_m2, dtype=np.float64)
     rot = rotation(heading_rad)
     return sup + rot @ rel @ rot.T
+
+
+def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_toml: str, *,
+                  heading_rad: float, cell_m: float) -> bool:
+    """Whether closing the loop on this supervisor now would at least halve the explorer's error.
+
+    The correction's error is the supervisor's plus the views' (``VIEWS_PER_CLOSE`` of them).
+    A supervisor nearly as uncertain as the explorer would only move its error onto the
+    explorer's path, so a landmark that merely shows up is used only when it is much better.
+    """
+    rel = parse_loop_params(robot_toml).relative_cov_m2 / VIEWS_PER_CLOSE
+    rot = rotation(heading_rad)
+    after = error_magnitude_cells2(np.asarray(supervisor_cov_m2) + rot @ rel @ rot.T, cell_m=cell_m)
+    return after <= WORTH_CLOSING * error_magnitude_cells2(own_cov_m2, cell_m=cell_m)
 
 
 def viewing_spot(area: LocalMap, supervisor_m: tuple[float, float], robot_m: tuple[float, float],
@@ -185,10 +205,22 @@ class CloseLoop(Behaviour):
             return Check(Outcome.FAILURE, "the coalition ended")
         if ctx.loop_closes or ctx.trail_poses is None or len(ctx.trail_poses) < MIN_TRAIL_SCANS:
             return Check(Outcome.SUCCESS, "the loop is closed already")
-        for sighting in ctx.sightings:
-            if sighting.rid == supervisor:
-                ctx.loop_closes.append((supervisor, sighting))
-                return Check(Outcome.SUCCESS, f"saw supervisor {supervisor}")
+        views = entry.data.setdefault("views", [])
+        seen = next((s for s in ctx.sightings if s.rid == supervisor), None)
+        if seen is not None and entry.data.get("view_tick") != ctx.tick:
+            entry.data["view_tick"] = ctx.tick
+            views.append((seen, ctx.pose))
+        if views and (seen is None or len(views) >= VIEWS_PER_CLOSE):
+            # Enough views, or the supervisor went out of view: close on what was seen.
+            state = ctx.supervisor_state
+            if state is None or not worth_closing(ctx.cov_xy_m2, state.cov_xy_m2, ctx.robot_toml,
+                                                  heading_rad=ctx.pose.theta_rad,
+                                                  cell_m=ctx.local_map.geometry.cell_m):
+                return Check(Outcome.FAILURE, f"supervisor {supervisor} is not accurate enough to close on")
+            ctx.loop_closes.append((supervisor, list(views)))
+            return Check(Outcome.SUCCESS, f"saw supervisor {supervisor} ({len(views)} views)")
+        if views:
+            return CONTINUE  # standing still for the next view (next_move)
         target = self._supervisor_xy(ctx)
         if target is None:
             return Check(Outcome.FAILURE, "the supervisor is not reporting")
@@ -223,7 +255,7 @@ class CloseLoop(Behaviour):
 
     def next_move(self, ctx: RobotContext, entry: StackEntry):
         target = self._supervisor_xy(ctx)
-        if target is None:
+        if target is None or entry.data.get("views"):
             return None
 
         keep_off_m = 2.2 * ctx.motion.body_radius_m  # the supervisor is not in the map: do not drive into it

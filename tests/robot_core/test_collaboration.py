@@ -7,10 +7,11 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 
-from robot_core.behaviours.base import LEAVE_KEY, RobotContext
+from robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
-from robot_core.behaviours.close_loop import CloseLoop, viewing_spot
+from robot_core.behaviours.close_loop import VIEWS_PER_CLOSE, CloseLoop, viewing_spot, worth_closing
 from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
 from robot_core.behaviours.supervision import Supervision
 from robot_core.cells import encode_cells
@@ -21,6 +22,7 @@ from robot_core.motion import default_robot_file, parse_robot_file
 from schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal
 from schemas.common import PoseData
 from schemas.compute import Economy, ProfitReply, ProfitRequest
+from schemas.robot import RobotSighting, RobotState
 
 ROBOT_TOML = default_robot_file().read_text()
 MOTION = parse_robot_file(ROBOT_TOML)
@@ -186,3 +188,61 @@ def test_an_explorer_that_loses_its_supervisor_twice_asks_to_leave_the_coalition
         assert LEAVE_KEY not in ctx.memory
     behaviour.handle_failure(ctx, entry)
     assert ctx.memory[LEAVE_KEY] == "r2:1"
+
+
+def _explorer_seeing(tick: int, sightings: list) -> RobotContext:
+    coalition = Coalition(coalition_id="r2:1", supervisor="r2", members=["r1"], shares={"r1": 0.5},
+                          region=CoalitionRegion(centre_x_m=5.0, centre_y_m=5.0), formed_tick=0)
+    return RobotContext(rid="r1", tick=tick, pose=Pose(5.0, 5.0, 0.01 * tick), cov_xy_m2=np.eye(2) * 1e-3,
+                        error_cells2=2.5, battery=1.0, local_map=LocalMap.empty(GEOMETRY, GEOMETRY.index_for(5.0, 5.0)),
+                        motion=MOTION, robot_toml=ROBOT_TOML, economy=ECONOMY, coalition=coalition,
+                        sightings=sightings, supervisor_state=RobotState(
+                            rid="r2", tick=tick, pose=PoseData(5.3, 5.0, 0.0), cov_xy_m2=np.eye(2) * 1e-5,
+                            error_cells2=0.025, behaviour="SUPERVISION", is_at_destination=True), **trail(60))
+
+
+def test_an_explorer_stands_still_for_several_views_of_its_supervisor_then_closes_on_all():
+    behaviour = CloseLoop()
+    entry = behaviour.adopt(_explorer_seeing(0, []), None)
+    for tick in range(1, VIEWS_PER_CLOSE):
+        ctx = _explorer_seeing(tick, [RobotSighting(rid="r2", x_m=0.3 + 0.001 * tick, y_m=0.0, theta_rad=0.0)])
+        for _ in range(3):  # the robot may look again within an iteration: one view per iteration
+            assert behaviour.check_state(ctx, entry).outcome is Outcome.CONTINUE
+        assert behaviour.next_move(ctx, entry) is None  # standing still
+        assert ctx.loop_closes == []
+    ctx = _explorer_seeing(VIEWS_PER_CLOSE, [RobotSighting(rid="r2", x_m=0.3, y_m=0.0, theta_rad=0.0)])
+    assert behaviour.check_state(ctx, entry).outcome is Outcome.SUCCESS
+    (supervisor, views), = ctx.loop_closes
+    assert supervisor == "r2" and len(views) == VIEWS_PER_CLOSE
+    assert [pose.theta_rad for _, pose in views] == pytest.approx([0.01 * t for t in range(1, VIEWS_PER_CLOSE + 1)])
+
+
+def test_a_supervisor_that_leaves_the_view_is_closed_on_with_the_views_taken():
+    behaviour = CloseLoop()
+    entry = behaviour.adopt(_explorer_seeing(0, []), None)
+    ctx = _explorer_seeing(1, [RobotSighting(rid="r2", x_m=0.3, y_m=0.0, theta_rad=0.0),
+                               RobotSighting(rid="r3", x_m=0.4, y_m=0.1, theta_rad=0.0)])
+    assert behaviour.check_state(ctx, entry).outcome is Outcome.CONTINUE
+    ctx = _explorer_seeing(2, [RobotSighting(rid="r3", x_m=0.4, y_m=0.1, theta_rad=0.0)])  # only another robot
+    assert behaviour.check_state(ctx, entry).outcome is Outcome.SUCCESS
+    (supervisor, views), = ctx.loop_closes
+    assert supervisor == "r2" and [s.rid for s, _ in views] == ["r2"]
+
+
+def test_a_loop_is_closed_only_on_a_supervisor_much_more_accurate_than_the_explorer():
+    explorer = np.eye(2) * 0.06 ** 2  # 9 cells^2
+    assert worth_closing(explorer, np.eye(2) * 0.01 ** 2, ROBOT_TOML, heading_rad=0.3, cell_m=0.02)
+    assert not worth_closing(explorer, np.eye(2) * 0.05 ** 2, ROBOT_TOML, heading_rad=0.3, cell_m=0.02)
+    # Seen, but no better than the explorer: CLOSE_LOOP fails rather than spread the supervisor's error.
+    behaviour = CloseLoop()
+    entry = behaviour.adopt(_explorer_seeing(0, []), None)
+    seen = [RobotSighting(rid="r2", x_m=0.3, y_m=0.0, theta_rad=0.0)]
+    poor = RobotState(rid="r2", tick=0, pose=PoseData(5.3, 5.0, 0.0), cov_xy_m2=np.eye(2) * 0.05 ** 2, error_cells2=6.25,
+                      behaviour="SUPERVISION", is_at_destination=True)
+    for tick in range(1, VIEWS_PER_CLOSE):
+        assert behaviour.check_state(dataclasses.replace(_explorer_seeing(tick, seen), supervisor_state=poor),
+                                     entry).outcome is Outcome.CONTINUE
+    ctx = dataclasses.replace(_explorer_seeing(VIEWS_PER_CLOSE, seen), supervisor_state=poor,
+                              cov_xy_m2=np.eye(2) * 0.03 ** 2)
+    assert behaviour.check_state(ctx, entry).outcome is Outcome.FAILURE
+    assert ctx.loop_closes == []

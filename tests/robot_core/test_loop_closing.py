@@ -13,8 +13,10 @@ from robot_core.cells import UNMAPPED
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
 from robot_core.loop_closing import (
+    LandmarkView,
     adjust_path,
     corrected_pose,
+    corrected_pose_from_views,
     noisy_relative_observation,
     redraw_local_maps,
     relative_pose,
@@ -77,6 +79,50 @@ def test_noisy_observations_have_the_thesis_covariance_and_repeat_with_the_seed(
     # 5.2.1: [[457.87, 112.83], [112.83, 536.48]] mm^2.
     assert np.cov(samples, rowvar=False) * 1e6 == pytest.approx(np.array([[457.874, 112.8287],
                                                                           [112.8287, 536.4766]]), rel=0.1, abs=15)
+
+
+def test_one_view_corrects_exactly_as_a_single_observation():
+    explorer, supervisor = Pose(1.2, 3.4, 2.0), Pose(1.5, 3.1, -0.7)
+    seen = noisy_relative_observation(relative_pose(explorer, supervisor), LOOP.relative_cov_m2,
+                                      np.random.default_rng(3))
+    believed = Pose(1.25, 3.35, 2.01)
+    one = corrected_pose(supervisor, SUPERVISOR_COV, seen, LOOP.relative_cov_m2, heading_rad=believed.theta_rad)
+    views = corrected_pose_from_views(supervisor, SUPERVISOR_COV, [LandmarkView(seen, LOOP.relative_cov_m2, believed)],
+                                      now=believed)
+    assert views[0].as_tuple() == pytest.approx(one[0].as_tuple(), abs=1e-12)
+    assert views[1] == pytest.approx(one[1], abs=1e-15)
+
+
+def test_five_views_cut_the_observation_error_but_not_the_supervisors():
+    rng = np.random.default_rng(0)
+    explorer, supervisor = Pose(2.0, 1.0, 0.3), Pose(2.35, 1.1, 1.0)
+    truth = relative_pose(explorer, supervisor)
+    errors = {1: [], 5: []}
+    for _ in range(1500):
+        seen = [noisy_relative_observation(truth, LOOP.relative_cov_m2, rng) for _ in range(5)]
+        for n in errors:
+            pose, cov = corrected_pose_from_views(supervisor, SUPERVISOR_COV,
+                                                  [LandmarkView(s, LOOP.relative_cov_m2, explorer) for s in seen[:n]],
+                                                  now=explorer)
+            errors[n].append(math.hypot(pose.x_m - explorer.x_m, pose.y_m - explorer.y_m))
+    # The views' noise averages out by about sqrt(5) (an exact supervisor here).
+    assert np.mean(errors[5]) / np.mean(errors[1]) == pytest.approx(1 / math.sqrt(5), rel=0.1)
+    # The covariance: the supervisor's once, the observations' divided among the views.
+    _, cov = corrected_pose_from_views(supervisor, SUPERVISOR_COV,
+                                       [LandmarkView(truth, LOOP.relative_cov_m2, explorer)] * 5, now=explorer)
+    rot = np.array([[math.cos(0.3), -math.sin(0.3)], [math.sin(0.3), math.cos(0.3)]])
+    assert cov == pytest.approx(SUPERVISOR_COV + rot @ LOOP.relative_cov_m2 @ rot.T / 5, rel=1e-9)
+
+
+def test_a_view_taken_before_a_move_is_carried_along_by_dead_reckoning():
+    supervisor = Pose(1.0, 1.0, 0.0)
+    before, after = Pose(0.6, 1.0, 0.0), Pose(0.65, 1.02, 0.0)  # the truth and the estimate agree here
+    early = LandmarkView(relative_pose(before, supervisor), np.zeros((2, 2)), before)
+    late = LandmarkView(relative_pose(after, supervisor), np.zeros((2, 2)), after)
+    pose, _ = corrected_pose_from_views(supervisor, np.zeros((2, 2)), [early, late], now=after)
+    assert (pose.x_m, pose.y_m) == pytest.approx((0.65, 1.02), abs=1e-12)
+    with pytest.raises(ValueError, match="at least one view"):
+        corrected_pose_from_views(supervisor, np.zeros((2, 2)), [], now=after)
 
 
 # ------------------------------------------------------------ adjusting a path
