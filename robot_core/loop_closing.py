@@ -115,6 +115,11 @@ def corrected_pose(supervisor_pose: Pose, supervisor_cov_m2: np.ndarray, relativ
     return pose, 0.5 * (cov + cov.T)
 
 
+VIEWS_PER_CLOSE = 5
+"""Views of the supervisor an explorer takes, standing still, before it corrects its pose: their
+noise is independent, so five views cut the relative-localisation error by about √5 (5.2.1)."""
+
+
 @dataclass(frozen=True)
 class LandmarkView:
     """One relative observation of the landmark robot, and where the explorer believed it

@@ -39,7 +39,7 @@ from robot_core.behaviours.supervision import trip
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap
-from robot_core.loop_closing import adjust_path, rotation
+from robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, rotation
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, params_from_text
 from robot_core.planning.clearance import move_is_clear
@@ -61,9 +61,6 @@ MAX_FAILED_LEGS = 3
 """FOLLOW_PATH may fail this often (the map changed under the plan) before the robot searches instead."""
 MIN_PROGRESS_M = 0.05
 """A leg of FOLLOW_PATH must bring the robot this much nearer the supervisor, or it searches."""
-VIEWS_PER_CLOSE = 5
-"""Views of the supervisor an explorer takes, standing still, before it corrects its pose: their
-noise is independent, so five views cut the relative-localisation error by about √5 (5.2.1)."""
 MAX_FAILURES = 2
 """After this many failed loop closes in one coalition the explorer leaves it."""
 FAILED_KEY = "close_loop.failures"
@@ -101,12 +98,12 @@ def adjustment_gain(request: ProfitRequest, corrected_cov_m2: np.ndarray) -> flo
     return gain
 
 
-def correction_cov(request: ProfitRequest, heading_rad: float) -> np.ndarray:
-    """Covariance of the pose a sighting of the supervisor gives: C_s + R C_rel Rᵀ."""
-    rel = parse_loop_params(request.robot_toml).relative_cov_m2
-    sup = np.asarray(request.supervisor_cov_xy_m2, dtype=np.float64)
+def correction_cov(supervisor_cov_m2: np.ndarray, robot_toml: str, heading_rad: float) -> np.ndarray:
+    """Covariance of the pose ``VIEWS_PER_CLOSE`` views of the supervisor give:
+    C_s + R C_rel Rᵀ / VIEWS_PER_CLOSE (``loop_closing.corrected_pose_from_views``)."""
+    rel = parse_loop_params(robot_toml).relative_cov_m2 / VIEWS_PER_CLOSE
     rot = rotation(heading_rad)
-    return sup + rot @ rel @ rot.T
+    return np.asarray(supervisor_cov_m2, dtype=np.float64) + rot @ rel @ rot.T
 
 
 def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_toml: str, *,
@@ -117,9 +114,7 @@ def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_t
     A supervisor nearly as uncertain as the explorer would only move its error onto the
     explorer's path, so a landmark that merely shows up is used only when it is much better.
     """
-    rel = parse_loop_params(robot_toml).relative_cov_m2 / VIEWS_PER_CLOSE
-    rot = rotation(heading_rad)
-    after = error_magnitude_cells2(np.asarray(supervisor_cov_m2) + rot @ rel @ rot.T, cell_m=cell_m)
+    after = error_magnitude_cells2(correction_cov(supervisor_cov_m2, robot_toml, heading_rad), cell_m=cell_m)
     return after <= WORTH_CLOSING * error_magnitude_cells2(own_cov_m2, cell_m=cell_m)
 
 
@@ -175,7 +170,7 @@ class CloseLoop(Behaviour):
         moves += 2  # and the final view plan
         e0 = error_magnitude_cells2(cov, cell_m=cell_m)
         e1 = error_magnitude_cells2(arrival_cov, cell_m=cell_m)
-        gain = adjustment_gain(request, correction_cov(request, heading))
+        gain = adjustment_gain(request, correction_cov(request.supervisor_cov_xy_m2, request.robot_toml, heading))
         if gain <= MIN_GAIN:
             return ProfitReply(behaviour=self.name, utility=0.0)
         energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j

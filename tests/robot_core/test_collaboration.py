@@ -11,7 +11,8 @@ import pytest
 
 from robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
-from robot_core.behaviours.close_loop import VIEWS_PER_CLOSE, CloseLoop, viewing_spot, worth_closing
+from robot_core.behaviours.close_loop import CloseLoop, viewing_spot, worth_closing
+from robot_core.loop_closing import VIEWS_PER_CLOSE
 from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
 from robot_core.behaviours.supervision import Supervision
 from robot_core.cells import encode_cells
