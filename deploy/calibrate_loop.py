@@ -27,8 +27,10 @@ import numpy as np
 from robot_core.estimation import dead_reckon
 from robot_core.geometry import CELL_M, Pose
 from robot_core.loop_closing import (
+    VIEWS_PER_CLOSE,
+    LandmarkView,
     adjust_path,
-    corrected_pose,
+    corrected_pose_from_views,
     noisy_relative_observation,
     relative_pose,
     spread_exact,
@@ -97,12 +99,20 @@ class Evaluation:
     end_error_m: list[float]
 
 
+def noisy_views(true_relative: Pose, relative_cov_m2: np.ndarray, at: Pose, rng: np.random.Generator, *,
+                views: int = VIEWS_PER_CLOSE) -> list[LandmarkView]:
+    """What an explorer standing at ``at`` (its estimate) sees of a supervisor at ``true_relative``
+    in ``views`` frames, as CLOSE_LOOP takes them: independent draws of the noisy relative sensor."""
+    return [LandmarkView(noisy_relative_observation(true_relative, relative_cov_m2, rng), relative_cov_m2, at)
+            for _ in range(views)]
+
+
 def evaluate(paths: list[SimulatedPath], *, step_cov_m2: np.ndarray, relative_cov_m2: np.ndarray,
              supervisor_cov_m2: np.ndarray, rng: np.random.Generator,
              sight_m: tuple[float, float] = (0.3, 0.0)) -> Evaluation:
     """Close every path on a supervisor ``sight_m`` ahead of the explorer's true end pose,
-    whose own estimate is off by noise with ``supervisor_cov_m2``, seen through the noisy
-    relative sensor; report the mean true offsets per path."""
+    whose own estimate is off by noise with ``supervisor_cov_m2``, seen in ``VIEWS_PER_CLOSE``
+    frames through the noisy relative sensor; report the mean true offsets per path."""
     dr, exact, adjusted, end = [], [], [], []
     sup_chol = np.linalg.cholesky(supervisor_cov_m2)
     for path in paths:
@@ -111,9 +121,8 @@ def evaluate(paths: list[SimulatedPath], *, step_cov_m2: np.ndarray, relative_co
         noise = sup_chol @ rng.standard_normal(2)
         supervisor_estimate = Pose(supervisor_true.x_m + float(noise[0]), supervisor_true.y_m + float(noise[1]),
                                    supervisor_true.theta_rad)
-        observed = noisy_relative_observation(relative_pose(last, supervisor_true), relative_cov_m2, rng)
-        pose, cov = corrected_pose(supervisor_estimate, supervisor_cov_m2, observed, relative_cov_m2,
-                                   heading_rad=path.estimated[-1].theta_rad)
+        views = noisy_views(relative_pose(last, supervisor_true), relative_cov_m2, path.estimated[-1], rng)
+        pose, cov = corrected_pose_from_views(supervisor_estimate, supervisor_cov_m2, views, now=path.estimated[-1])
         result = adjust_path(path.estimated, path.covs_m2, pose, cov, step_cov_m2=step_cov_m2)
         dr.append(mean_offset_m(path.estimated, path.true))
         exact.append(mean_offset_m(spread_exact(path.estimated, last), path.true))

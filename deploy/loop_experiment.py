@@ -20,13 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.aggregator.store import MapStore
-from deploy.calibrate_loop import simulate_path
+from deploy.calibrate_loop import noisy_views, simulate_path
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap, MapGeometry, SensorReading
 from robot_core.loop_closing import (
     adjust_path,
-    corrected_pose,
-    noisy_relative_observation,
+    corrected_pose_from_views,
     redraw_local_maps,
     relative_pose,
     updated_submission,
@@ -101,9 +100,9 @@ def close_a_loop(seed: int, *, moves: int = 350, emax: float = 40.0, supervisor_
     noise = supervisor_error_m * rng.standard_normal(2)
     supervisor = Pose(supervisor_true.x_m + float(noise[0]), supervisor_true.y_m + float(noise[1]),
                       supervisor_true.theta_rad)
-    seen = noisy_relative_observation(relative_pose(path.true[-1], supervisor_true), loop.relative_cov_m2, rng)
-    pose, cov = corrected_pose(supervisor, np.eye(2) * supervisor_error_m ** 2, seen, loop.relative_cov_m2,
-                               heading_rad=path.estimated[-1].theta_rad)
+    views = noisy_views(relative_pose(path.true[-1], supervisor_true), loop.relative_cov_m2, path.estimated[-1], rng)
+    pose, cov = corrected_pose_from_views(supervisor, np.eye(2) * supervisor_error_m ** 2, views,
+                                          now=path.estimated[-1])
     adjusted = adjust_path(path.estimated, path.covs_m2, pose, cov, step_cov_m2=loop.step_cov_m2)
     redrawn = redraw_local_maps(sold, adjusted.by_scan(list(range(len(path.estimated)))), error_scale=emax)
     receipts = []
