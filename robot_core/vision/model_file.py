@@ -64,19 +64,37 @@ def _array(name: str, entry: Any) -> np.ndarray:
         raise ModelFileError(f"model array {name!r} is malformed: {exc}") from exc
 
 
-def loads(data: bytes, *, source: str = "model") -> ObstacleModel:
+def open_document(data: bytes, *, source: str, kind: str, format_name: str, versions: tuple[int, ...],
+                  retrain: str) -> dict[str, Any]:
+    """The msgpack document of a model file whose format and version this agora reads.
+
+    kind: what the file should be ("obstacle model"), for the messages; retrain: the
+    command that writes a current one. Raises ModelFileError saying why not.
+    """
     try:
-        doc = msgpack.unpackb(data, raw=False)
-    except (msgpack.exceptions.ExtraData, msgpack.exceptions.FormatError, ValueError) as exc:
-        raise ModelFileError(f"{source}: not an obstacle model file ({exc})") from exc
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ModelFileError(f"{source}: not an obstacle model file (format {doc.get('format') if isinstance(doc, dict) else None!r}, "
-                             f"expected {FORMAT!r})")
+        doc = msgpack.unpackb(data, raw=False, strict_map_key=False)
+    except (msgpack.exceptions.ExtraData, msgpack.exceptions.FormatError, msgpack.exceptions.StackError,
+            ValueError, TypeError) as exc:
+        raise ModelFileError(f"{source}: not {_article(kind)} {kind} file ({exc})") from exc
+    found = doc.get("format") if isinstance(doc, dict) else None
+    if found != format_name:
+        raise ModelFileError(f"{source}: not {_article(kind)} {kind} file (format {found!r}, "
+                             f"expected {format_name!r})")
     version = doc.get("version")
-    if version not in SUPPORTED_VERSIONS:
-        raise ModelFileError(f"{source}: obstacle model format version {version!r} is not supported "
-                             f"(this agora reads version {', '.join(map(str, SUPPORTED_VERSIONS))}); "
-                             "retrain it with `agora vision train`")
+    if version not in versions:
+        raise ModelFileError(f"{source}: {kind} format version {version!r} is not supported "
+                             f"(this agora reads version {', '.join(map(str, versions))}); "
+                             f"retrain it with `{retrain}`")
+    return doc
+
+
+def _article(noun: str) -> str:
+    return "an" if noun[:1] in "aeiou" else "a"
+
+
+def loads(data: bytes, *, source: str = "model") -> ObstacleModel:
+    doc = open_document(data, source=source, kind="obstacle model", format_name=FORMAT,
+                        versions=SUPPORTED_VERSIONS, retrain="agora vision train")
     try:
         grid = CellGrid(**doc["grid"])
         params = ClassifierParams(**doc["params"])

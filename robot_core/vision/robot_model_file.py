@@ -25,7 +25,7 @@ import msgpack
 import numpy as np
 
 from robot_core.vision.colour_model import ColourModels, Gaussian
-from robot_core.vision.model_file import ModelFileError
+from robot_core.vision.model_file import ModelFileError, open_document
 from robot_core.vision.robot_detection import RobotModels
 from robot_core.vision.robot_edges import EdgeErrors
 from robot_core.vision.robot_faces import RobotBox
@@ -76,19 +76,8 @@ def _positive(name: str, value: Any) -> float:
 
 def loads_with_info(data: bytes, *, source: str = "robot model") -> tuple[RobotModels, dict[str, Any]]:
     """The models of a file and its ``info``; ModelFileError says why a file cannot be used."""
-    try:
-        doc = msgpack.unpackb(data, raw=False, strict_map_key=False)
-    except (msgpack.exceptions.ExtraData, msgpack.exceptions.FormatError, msgpack.exceptions.StackError,
-            ValueError, TypeError) as exc:
-        raise ModelFileError(f"{source}: not a robot model file ({exc})") from exc
-    found = doc.get("format") if isinstance(doc, dict) else None
-    if found != FORMAT:
-        raise ModelFileError(f"{source}: not a robot model file (format {found!r}, expected {FORMAT!r})")
-    version = doc.get("version")
-    if version not in SUPPORTED_VERSIONS:
-        raise ModelFileError(f"{source}: robot model format version {version!r} is not supported "
-                             f"(this agora reads version {', '.join(map(str, SUPPORTED_VERSIONS))}); "
-                             "retrain it with `agora vision robots-train`")
+    doc = open_document(data, source=source, kind="robot model", format_name=FORMAT,
+                        versions=SUPPORTED_VERSIONS, retrain="agora vision robots-train")
     try:
         colours = doc["colours"]
         cells = {int(c): _gaussian(c, e) for c, e in colours["cells"].items()}
