@@ -72,7 +72,8 @@ class Collaborating:
         seen = [s for s in ctx.sightings if s.rid == supervisor]
         if seen and not self.control.unwind_to(ctx, "CLOSE_LOOP", "the supervisor is in view"):
             # A landmark in view is used whenever it shows, once the path since the last one is long
-            # enough to be worth adjusting; CLOSE_LOOP is what goes looking for it.
+            # enough to be worth adjusting and the landmark accurate enough: CLOSE_LOOP, pushed here,
+            # takes its views (it is also what goes looking for it).
             state = ctx.supervisor_state
             if (state is not None and state.is_at_destination and len(self.member.trail) >= MIN_TRAIL_SCANS
                     and worth_closing(self.cov, state.cov_xy_m2, self.config.robot_toml,

@@ -208,9 +208,10 @@ class CloseLoop(Behaviour):
         if views and (seen is None or len(views) >= VIEWS_PER_CLOSE):
             # Enough views, or the supervisor went out of view: close on what was seen.
             state = ctx.supervisor_state
-            if state is None or not worth_closing(ctx.cov_xy_m2, state.cov_xy_m2, ctx.robot_toml,
-                                                  heading_rad=ctx.pose.theta_rad,
-                                                  cell_m=ctx.local_map.geometry.cell_m):
+            if state is None:
+                return Check(Outcome.FAILURE, "the supervisor is not reporting")
+            if not worth_closing(ctx.cov_xy_m2, state.cov_xy_m2, ctx.robot_toml, heading_rad=ctx.pose.theta_rad,
+                                 cell_m=ctx.local_map.geometry.cell_m):
                 return Check(Outcome.FAILURE, f"supervisor {supervisor} is not accurate enough to close on")
             ctx.loop_closes.append((supervisor, list(views)))
             return Check(Outcome.SUCCESS, f"saw supervisor {supervisor} ({len(views)} views)")
