@@ -203,19 +203,19 @@ class MotionParams:
         a forward/lateral covariance, so this is a small-angle approximation: a
         lateral offset l at distance d is a direction error l/d, so
 
-            Cdd = var_fwd,   Cdθ = covar_fwd_lat / d,
-            Cθθ = var_lat / d² + var_orient,
+            Cdd = var_fwd,   Cdθ = covar_fwd_lat / d,   Cθθ = var_lat / d²,
 
         with d = max(|mean fwd|, min_distance_m). Then J C Jᵀ reproduces the
-        calibrated forward and lateral variances, plus d²·var_orient across the
-        path for the heading drift during the move. For rotations, whose d is a
-        millimetre or so, the clamp keeps Cθθ finite; the heading variance of
-        the pose itself (var_orient) is the caller's to add.
+        calibrated forward and lateral variances. The calibration measured where
+        each move ended, so a heading drift during the move is in var_lat already;
+        the heading it leaves (var_orient) moves nothing, as the compass reads the
+        next heading afresh. For rotations, whose d is a millimetre or so, the
+        clamp keeps Cθθ finite; the compass's noise is the caller's to add.
         """
         d_m = max(abs(cal.delta_fwd_m), min_distance_m)
         c_dd = cal.var_fwd_m2
         c_dt = cal.covar_fwd_lat_m2 / d_m
-        c_tt = cal.var_lat_m2 / (d_m * d_m) + cal.var_orient_rad2
+        c_tt = cal.var_lat_m2 / (d_m * d_m)
         return np.array([[c_dd, c_dt], [c_dt, c_tt]], dtype=np.float64)
 
 

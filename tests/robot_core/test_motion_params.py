@@ -89,9 +89,8 @@ def test_d_theta_covariance_reproduces_the_calibrated_spread(params: MotionParam
     assert np.all(np.linalg.eigvalsh(c_move) > 0)
     j = move_jacobian(distance_m=cal.delta_fwd_m, heading_rad=0.0)
     c_xy = j @ c_move @ j.T
-    d = cal.delta_fwd_m
     assert c_xy[0, 0] == pytest.approx(cal.var_fwd_m2)
-    assert c_xy[1, 1] == pytest.approx(cal.var_lat_m2 + d * d * cal.var_orient_rad2)
+    assert c_xy[1, 1] == pytest.approx(cal.var_lat_m2)
     assert c_xy[0, 1] == pytest.approx(cal.covar_fwd_lat_m2)
     # A rotation barely translates: the clamp keeps the direction variance finite.
     assert np.all(np.isfinite(params.move_covariance_d_theta(params.rotation_left)))
