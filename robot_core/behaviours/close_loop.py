@@ -8,9 +8,10 @@ adjusted errors come from ``loop_closing.adjust_path`` with the correction the
 supervisor's pose and the relative-localisation covariance would give. The
 resources are those of the trip back into view of the supervisor.
 
-Once adopted it drives (FOLLOW_PATH) to within reach of the supervisor, then
+Once adopted it drives (FOLLOW_PATH) to within reach of the supervisor and
+to a spot with a clear line of sight to it (no wall mapped between), then
 plans with the accurate planner to put the centre of its view on the
-supervisor. When the camera shows the supervisor it stands still for up to
+supervisor, or at least turns to face it. When the camera shows the supervisor it stands still for up to
 ``VIEWS_PER_CLOSE`` views, then asks the robot to close the loop on all of them
 (``ctx.loop_closes``): the robot corrects its pose, adjusts and
 redraws its path and resubmits the maps as updated. When the supervisor is not
@@ -36,16 +37,18 @@ from robot_core.behaviours.base import (
 )
 from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map
 from robot_core.behaviours.supervision import trip
+from robot_core.bresenham import line_cells
+from robot_core.cells import is_free, is_occupied
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap
 from robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, rotation
 from robot_core.loop_params import parse_loop_params
-from robot_core.motion import MotionParams, params_from_text
+from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
 from robot_core.planning.route import passable_cells, reachable_from
 from robot_core.planning.select import plan_for
-from robot_core.planning.simple import view_distance_m
+from robot_core.planning.simple import rotation_steps, view_distance_m
 from robot_core.wire import pose_of
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
@@ -64,6 +67,10 @@ MIN_PROGRESS_M = 0.05
 MAX_FAILURES = 2
 """After this many failed loop closes in one coalition the explorer leaves it."""
 FAILED_KEY = "close_loop.failures"
+SPOT_LEEWAY_M = 0.06
+"""How near a viewing spot FOLLOW_PATH must bring an explorer that is already near its supervisor."""
+SUPERVISOR_KEEP_OFF = 2.2
+"""The supervisor is not in the explorer's map: keep this many body radii off its reported position."""
 WORTH_CLOSING = 0.5
 """A loop close must bring the explorer's error to at most this fraction of what it is."""
 
@@ -119,11 +126,13 @@ def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_t
 
 
 def viewing_spot(area: LocalMap, supervisor_m: tuple[float, float], robot_m: tuple[float, float],
-                 motion: MotionParams) -> tuple[float, float] | None:
-    """The known-free place nearest the robot from which the supervisor is within camera range.
+                 motion: MotionParams, *, sight: LocalMap | None = None) -> tuple[float, float] | None:
+    """The known-free place nearest the robot from which the supervisor is within camera range and sight.
 
     Cells of ``area`` between the camera's near and far range of the supervisor that
-    the robot can drive to over known free ground; None if the map holds none.
+    the robot can drive to over known free ground, with no wall mapped between them and
+    the supervisor on ``sight`` (default ``area``: a map without other robots drawn in as
+    obstacles); None if the map holds none.
     """
     g = area.geometry
     ix0, iy0 = g.origin_cells(area.index)
@@ -145,8 +154,41 @@ def viewing_spot(area: LocalMap, supervisor_m: tuple[float, float], robot_m: tup
     if not usable.any():
         return None
     to_robot = np.hypot(x_m - robot_m[0], y_m - robot_m[1])
-    best = int(np.argmin(np.where(usable, to_robot, np.inf)))
-    return (float(x_m[best]), float(y_m[best]))
+    order = np.argsort(np.where(usable, to_robot, np.inf), kind="stable")[:int(usable.sum())]
+    sight = area if sight is None else sight
+    for known in (True, False):  # a sight line known to be free; else one with no wall mapped on it
+        for best in order:
+            spot = (float(x_m[best]), float(y_m[best]))
+            if sight_line(sight, spot, supervisor_m, motion, known=known):
+                return spot
+    return None
+
+
+def sight_line(area: LocalMap, robot_m: tuple[float, float], supervisor_m: tuple[float, float],
+               motion: MotionParams, *, known: bool = True) -> bool:
+    """Whether ``area`` shows free ground all the way from the robot to the supervisor's body
+    (``known``), or at least no wall mapped between them."""
+    g = area.geometry
+    ix0, iy0 = g.origin_cells(area.index)
+    start, end = g.cell_of(*robot_m), g.cell_of(*supervisor_m)
+    body = int(math.ceil(motion.body_radius_m / g.cell_m)) + 1
+    return in_sight(area.grid, (start[0] - ix0, start[1] - iy0), (end[0] - ix0, end[1] - iy0),
+                    stop_short_cells=body, known=known)
+
+
+def in_sight(grid: np.ndarray, start: tuple[int, int], end: tuple[int, int], *, stop_short_cells: int,
+             known: bool) -> bool:
+    """Whether the line from ``start`` to ``end`` (grid cells), short of ``end``'s last ``stop_short_cells``,
+    is mapped free (``known``) or at least not mapped occupied: what a wall between the two would hide.
+    Cells off the grid count as unmapped."""
+    line = line_cells(start[0], start[1], end[0], end[1])
+    line = line[:max(len(line) - stop_short_cells, 0)]
+    height, width = grid.shape
+    inside = (line[:, 0] >= 0) & (line[:, 0] < width) & (line[:, 1] >= 0) & (line[:, 1] < height)
+    cells = grid[line[inside, 1], line[inside, 0]]
+    if known:
+        return bool(inside.all() and is_free(cells).all())
+    return not bool(is_occupied(cells).any())
 
 
 class CloseLoop(Behaviour):
@@ -224,22 +266,29 @@ class CloseLoop(Behaviour):
             return Check(Outcome.FAILURE, "reconnaissance did not find the supervisor")
         if ctx.tick - entry.adopted_tick > MAX_ITERATIONS:
             return Check(Outcome.FAILURE, "too many iterations")
-        distance = math.hypot(target[0] - ctx.pose.x_m, target[1] - ctx.pose.y_m)
-        if distance > REACH_M:
+        here = (ctx.pose.x_m, ctx.pose.y_m)
+        distance = math.hypot(target[0] - here[0], target[1] - here[1])
+        area = planning_map(ctx)  # other robots are drawn in as obstacles there: sight lines use the local map
+        if distance > REACH_M or not sight_line(ctx.local_map, here, target, ctx.motion):
+            # Far, or near with no known-free line of sight (a wall may stand between): drive to a viewing spot.
             failures = ctx.memory.get(FAILURES_KEY, 0)
             if entry.data.get("legs", 0) and failures > entry.data.get("failures_at_leg", failures):
                 entry.data["failed_legs"] = entry.data.get("failed_legs", 0) + 1
                 if entry.data["failed_legs"] >= MAX_FAILED_LEGS:
                     return self._search(entry, target, "no path to the supervisor")
-            elif distance > entry.data.get("distance_at_leg", math.inf) - MIN_PROGRESS_M:
-                return self._search(entry, target, "no nearer to the supervisor")
+            elif "goal_at_leg" in entry.data:
+                previous = entry.data["goal_at_leg"]
+                if math.hypot(previous[0] - here[0], previous[1] - here[1]) > \
+                        entry.data["distance_at_leg"] - MIN_PROGRESS_M:
+                    return self._search(entry, target, "no nearer to a place in sight of the supervisor")
+            goal = viewing_spot(area, target, here, ctx.motion, sight=ctx.local_map) or target
             entry.data["legs"] = entry.data.get("legs", 0) + 1
             entry.data["failures_at_leg"] = failures
-            entry.data["distance_at_leg"] = distance
-            goal = viewing_spot(planning_map(ctx), target, (ctx.pose.x_m, ctx.pose.y_m), ctx.motion) or target
+            entry.data["goal_at_leg"] = goal
+            entry.data["distance_at_leg"] = math.hypot(goal[0] - here[0], goal[1] - here[1])
             return Check(Outcome.REQUIRE, "drive towards the supervisor", require="FOLLOW_PATH",
                          navigation=NavigationData(target_point=goal, navigation_type="follow_path",
-                                                   leeway_m=0.15))
+                                                   leeway_m=SPOT_LEEWAY_M if distance <= REACH_M else 0.15))
         if entry.data.get("in_view"):
             return self._search(entry, target, "the supervisor is not where it should be")
         return CONTINUE
@@ -254,17 +303,21 @@ class CloseLoop(Behaviour):
         if target is None or entry.data.get("views"):
             return None
 
-        keep_off_m = 2.2 * ctx.motion.body_radius_m  # the supervisor is not in the map: do not drive into it
+        keep_off_m = SUPERVISOR_KEEP_OFF * ctx.motion.body_radius_m  # not in the map: do not drive into it
 
         def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
             return (math.hypot(end[0] - target[0], end[1] - target[1]) >= keep_off_m
                     and move_is_clear(planning_map(ctx), start, end, radius_m=ctx.motion.body_radius_m))
 
         plan = plan_for("accurate", ctx.pose, target, ctx.motion, leeway_m=VIEW_LEEWAY_M, is_clear=is_clear)
-        if plan is None or not plan.moves:
-            entry.data["in_view"] = True  # it should show now, or cannot be brought into view from here
-            return None
-        return plan.moves[0]
+        if plan is not None and plan.moves:
+            return plan.moves[0]
+        # No plan puts the view centre on the supervisor from here (too near, say): at least face it.
+        steps = rotation_steps(ctx.pose, target, ctx.motion)
+        if steps:
+            return Move.rotate(1 if steps > 0 else -1)
+        entry.data["in_view"] = True  # it should show now, or cannot be brought into view from here
+        return None
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         coalition = ctx.coalition.coalition_id if ctx.coalition is not None else ""

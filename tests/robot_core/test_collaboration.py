@@ -11,7 +11,7 @@ import pytest
 
 from robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
-from robot_core.behaviours.close_loop import CloseLoop, viewing_spot, worth_closing
+from robot_core.behaviours.close_loop import CloseLoop, sight_line, viewing_spot, worth_closing
 from robot_core.loop_closing import VIEWS_PER_CLOSE
 from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
 from robot_core.behaviours.supervision import Supervision
@@ -91,6 +91,74 @@ def test_a_viewing_spot_is_known_free_ground_within_camera_range_of_the_supervis
     assert spot[0] > supervisor[0]  # on the robot's side
     unknown = LocalMap.empty(GEOMETRY, (6, 6))
     assert viewing_spot(unknown, supervisor, robot, MOTION) is None
+
+
+def _free_map_with_wall(*, wall_dx_m: float, half_length_m: float) -> tuple[LocalMap, tuple[float, float]]:
+    """A free local map, the supervisor at its centre and a wall across x = supervisor + wall_dx_m."""
+    free = int(encode_cells(False, 0.0, error_scale=20.0))
+    wall = int(encode_cells(True, 0.0, error_scale=20.0))
+    grid = np.full((84, 84), free, np.uint8)
+    column = 42 + round(wall_dx_m / GEOMETRY.cell_m)
+    half = round(half_length_m / GEOMETRY.cell_m)
+    grid[42 - half:42 + half + 1, column:column + 3] = wall
+    ox, oy = GEOMETRY.origin_cells((6, 6))
+    return LocalMap.from_base(GEOMETRY, (6, 6), grid), ((ox + 42.5) * GEOMETRY.cell_m, (oy + 42.5) * GEOMETRY.cell_m)
+
+
+def test_a_viewing_spot_sees_the_supervisor_past_no_wall():
+    local, supervisor = _free_map_with_wall(wall_dx_m=0.12, half_length_m=0.5)
+    robot = (supervisor[0] + 0.6, supervisor[1])
+    assert not sight_line(local, robot, supervisor, MOTION)
+    spot = viewing_spot(local, supervisor, robot, MOTION)
+    assert spot is not None and sight_line(local, spot, supervisor, MOTION)
+    distance = math.hypot(spot[0] - supervisor[0], spot[1] - supervisor[1])
+    assert MOTION.camera_near_m <= distance <= MOTION.camera_far_m
+    # Straight across the wall would be nearer; the spot is round its end or on the supervisor's side.
+    assert spot[0] < supervisor[0] + 0.12 or abs(spot[1] - supervisor[1]) > 0.5
+
+
+def _explorer_near(pose: Pose, local: LocalMap, supervisor: tuple[float, float]) -> RobotContext:
+    ctx = _explorer_seeing(1, [])
+    state = dataclasses.replace(ctx.supervisor_state, pose=PoseData(*supervisor, 0.0))
+    return dataclasses.replace(ctx, pose=pose, local_map=local, supervisor_state=state)
+
+
+def test_an_explorer_near_its_supervisor_behind_a_wall_drives_to_a_spot_in_sight():
+    local, supervisor = _free_map_with_wall(wall_dx_m=0.12, half_length_m=0.5)
+    ctx = _explorer_near(Pose(supervisor[0] + 0.3, supervisor[1], math.pi), local, supervisor)
+    behaviour = CloseLoop()
+    check = behaviour.check_state(ctx, behaviour.adopt(ctx, None))
+    assert (check.outcome, check.require) == (Outcome.REQUIRE, "FOLLOW_PATH")
+    assert sight_line(local, check.navigation.target_point, supervisor, MOTION)
+    # With no wall, the same explorer plans its view of the supervisor itself.
+    open_map, _ = _free_map_with_wall(wall_dx_m=0.12, half_length_m=0.0)
+    open_map.grid[:] = open_map.grid[0, 0]
+    ctx = _explorer_near(Pose(supervisor[0] + 0.3, supervisor[1], math.pi), open_map, supervisor)
+    assert behaviour.check_state(ctx, behaviour.adopt(ctx, None)).outcome is Outcome.CONTINUE
+
+
+def test_an_explorer_that_cannot_plan_a_view_of_its_supervisor_turns_to_face_it():
+    # Only a small disc around the explorer and the line to the supervisor are free: no room to manoeuvre.
+    local, supervisor = _free_map_with_wall(wall_dx_m=0.12, half_length_m=0.0)
+    unknown = LocalMap.empty(GEOMETRY, (6, 6))
+    grid = unknown.grid.copy()
+    robot = (supervisor[0] + 0.25, supervisor[1])
+    ox, oy = GEOMETRY.origin_cells((6, 6))
+    ys, xs = np.mgrid[0:84, 0:84]
+    x_m, y_m = (xs + ox + 0.5) * GEOMETRY.cell_m, (ys + oy + 0.5) * GEOMETRY.cell_m
+    near = np.hypot(x_m - robot[0], y_m - robot[1]) <= 0.07
+    between = (np.abs(y_m - supervisor[1]) <= 0.03) & (x_m >= supervisor[0]) & (x_m <= robot[0])
+    grid[near | between] = local.grid[0, 0]
+    cramped = LocalMap.from_base(GEOMETRY, (6, 6), grid)
+    ctx = _explorer_near(Pose(*robot, math.pi / 2), cramped, supervisor)  # facing +y, the supervisor at -x
+    behaviour = CloseLoop()
+    entry = behaviour.adopt(ctx, None)
+    assert behaviour.check_state(ctx, entry).outcome is Outcome.CONTINUE
+    move = behaviour.next_move(ctx, entry)
+    assert move is not None and (move.kind, move.direction) == ("rotate", 1)  # left, towards -x
+    assert not entry.data.get("in_view")
+    facing = dataclasses.replace(ctx, pose=Pose(*robot, math.pi))
+    assert behaviour.next_move(facing, entry) is None and entry.data["in_view"]  # faces it: look
 
 
 # ------------------------------------------------------------ RECONNAISSANCE (5.2.3)
