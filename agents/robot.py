@@ -281,9 +281,11 @@ class RobotActor(Collaborating, MapTrading, Actor):
                            handlers=self.handlers, nav_map=nav_map, **coalition_fields)
         self._follow_coalition(ctx)
         move = None
+        evaluated = False
         for _ in range(MAX_DECISIONS_PER_ITERATION):
             self.control.process(ctx)
             if self.control.needs_evaluation():
+                evaluated = True
                 requests = self._profit_requests(ctx)
                 replies = [await self._evaluate(request) for request in requests]
                 if self.member is None:
@@ -295,6 +297,8 @@ class RobotActor(Collaborating, MapTrading, Actor):
             # rather than waste the iteration standing still.
             if move is not None or self.control.needs_evaluation():
                 break
+        if self.member is not None and not evaluated:
+            self._bid_while_busy(ctx)
         self.idle_ticks = self.idle_ticks + 1 if self.control.needs_evaluation() else 0
         if ctx.at_destination and not self.at_destination and self.member is not None:
             # A supervisor at its post sells what it saw on the way, so that partners can plan to it.

@@ -5,7 +5,8 @@ follows them (a supervisor pushes SUPERVISION; an explorer that just joined
 re-considers everything), gives its behaviours the coalition, the supervisor's
 reported state, what the camera showed and the trail a loop close adjusts,
 evaluates behaviours as fig. 5.5 does (the independent reserve first, then a
-proposal or a bid), and closes its loop when CLOSE_LOOP saw the supervisor.
+proposal and a bid), and closes its loop when CLOSE_LOOP saw the supervisor.
+A free robot busy with a behaviour still bids on new proposals.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ from agents.runtime import keys
 from drivers.base import Readings
 from robot_core.behaviours.base import LEAVE_KEY, RobotContext
 from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS, worth_closing
-from robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, evaluate_collaboration
+from robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, bids_for, evaluate_collaboration
 from robot_core.geometry import Pose, in_square
-from schemas.coalition import LeaveRequest, Proposal
+from schemas.coalition import Bid, LeaveRequest, Proposal
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting
 
@@ -29,6 +30,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 COLLABORATION_BEHAVIOURS = ("SUPERVISION", "CLOSE_LOOP", "RECONNAISSANCE")
+WIDE_REQUESTS = ("SUPERVISION", "WIDE_AREA_EXPLORATION")
+"""Behaviours whose profit requests carry the wide-area grid that proposals and bids are estimated on."""
 MAX_TRAVEL_LEGS = 20
 """An explorer that cannot reach its supervision area in this many FOLLOW_PATH legs leaves the coalition."""
 LEAVE_AFTER_IDLE = 5
@@ -45,9 +48,10 @@ class Collaborating:
         member = self.member
         if member is None:
             return {}
-        # Only a robot about to evaluate its behaviours considers the open proposals (fig. 5.5).
-        await member.refresh(self.bus, considering=self.control.needs_evaluation(),
-                             timeout_s=self.config.ask_timeout_s)
+        # A robot about to evaluate its behaviours considers the open proposals (fig. 5.5); so does a
+        # free robot busy with one, which may bid while it goes on (``_bid_while_busy``).
+        considering = self.control.needs_evaluation() or member.coalition is None
+        await member.refresh(self.bus, considering=considering, timeout_s=self.config.ask_timeout_s)
         if self.proposal is not None:
             pid, expiry = self.proposal
             view = member.view
@@ -108,7 +112,7 @@ class Collaborating:
         """Fig. 5.5: the reserve, then a proposal or a bid; an explorer may leave its coalition."""
         member = self.member
         assert member is not None
-        wide = next((r for r in requests if r.behaviour in ("SUPERVISION", "WIDE_AREA_EXPLORATION")), None)
+        wide = next((r for r in requests if r.behaviour in WIDE_REQUESTS), None)
         may_propose = self.proposal is None and ctx.tick >= self.propose_after
         outside = None
         if ctx.role == "explorer" and ctx.coalition is not None:
@@ -119,14 +123,7 @@ class Collaborating:
         evaluation = evaluate_collaboration(
             role=ctx.role, replies=replies, request=wide, view=member.view, tick=ctx.tick, seq=member.seq + 1,
             may_propose=may_propose, bid_on=member.bid_on, outside_region=outside)
-        for request in evaluation.requests:
-            member.seq = max(member.seq, request.seq)
-            if isinstance(request, Proposal):
-                self.proposal = (request.proposal_id, request.expiry_tick)
-                ctx.outbox.append((keys.coalition_request(self.id, "propose"), request))
-            else:
-                member.bid_on.add(request.proposal_id)
-                ctx.outbox.append((keys.coalition_request(self.id, "bid"), request))
+        self._send_requests(ctx, evaluation.requests)
         if evaluation.leave and ctx.coalition is not None and self.idle_ticks >= LEAVE_AFTER_IDLE:
             ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
                                                                   coalition_id=ctx.coalition.coalition_id)))
@@ -141,6 +138,33 @@ class Collaborating:
             ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
                                                                   coalition_id=ctx.coalition.coalition_id)))
         self.control.choose(ctx, [evaluation.adopt] if evaluation.adopt is not None else [])
+
+    def _bid_while_busy(self: RobotActor, ctx: RobotContext) -> None:
+        """A free robot that did not evaluate its behaviours this iteration still bids on new proposals.
+
+        Proposals stay open a few ticks, and a trip can take many more: without this, a robot whose
+        error grows on a long trip would never see the landmark that could take it back.
+        """
+        member = self.member
+        if member is None or member.view is None or ctx.coalition is not None:
+            return
+        if not any(p.supervisor != self.id and p.proposal_id not in member.bid_on for p in member.view.proposals):
+            return  # nothing new to bid on: spare building the requests
+        wide = next((r for r in self._profit_requests(ctx) if r.behaviour in WIDE_REQUESTS), None)
+        if wide is not None:
+            self._send_requests(ctx, bids_for(wide, member.view, seq=member.seq + 1, already=member.bid_on)[:1])
+
+    def _send_requests(self: RobotActor, ctx: RobotContext, requests: list[Proposal | Bid]) -> None:
+        member = self.member
+        assert member is not None
+        for request in requests:
+            member.seq = max(member.seq, request.seq)
+            if isinstance(request, Proposal):
+                self.proposal = (request.proposal_id, request.expiry_tick)
+                ctx.outbox.append((keys.coalition_request(self.id, "propose"), request))
+            else:
+                member.bid_on.add(request.proposal_id)
+                ctx.outbox.append((keys.coalition_request(self.id, "bid"), request))
 
     def _leave_if_asked(self: RobotActor, ctx: RobotContext) -> None:
         """A behaviour gave up on the coalition (a supervisor that stood too long, an explorer

@@ -3,8 +3,9 @@
 The independent behaviours are evaluated first; the best of them is the
 reserve. A robot not in a coalition then makes a proposal when SUPERVISION
 promises more than the reserve (it keeps to the reserve while the auction
-runs), and bids on other robots' open proposals that promise it more than the
-reserve. Every bidder computes its bid the same way, rs / re: the resources
+runs), and bids on other robots' open proposals that promise it more than
+exploring the same area alone. It may do both: the arbiter allocates one
+coalition per robot and purges the rest (fig. 3.2). Every bidder computes its bid the same way, rs / re: the resources
 the supervisor states it will spend over those the bidder expects to spend
 exploring the area, so the arbiter allocates robots by suitability rather than
 by bidding skill. The functions are pure: they return the requests; the robot
@@ -91,8 +92,7 @@ def join_estimate(request: ProfitRequest, proposal: Proposal, *, seq: int) -> Jo
     return JoinEstimate(utility=net / resources, alone_utility=(partner.revenue - partner.gain) / resources, bid=bid)
 
 
-def bids_for(request: ProfitRequest, view: OpenProposals, *, reserve_utility: float, seq: int,
-             already: set[str]) -> list[Bid]:
+def bids_for(request: ProfitRequest, view: OpenProposals, *, seq: int, already: set[str]) -> list[Bid]:
     """Bids on the open proposals worth joining (considerProposals), best first.
 
     isProposalMoreProfitableThanIndependentBehaviour compares like with like: the
@@ -160,6 +160,8 @@ def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: Pr
         proposal = proposal_for(request, supervision, seq=seq, tick=tick)
         if proposal is not None:
             requests.append(proposal)
-    if request is not None and view is not None and not requests:
-        requests += bids_for(request, view, reserve_utility=reserve_utility, seq=seq, already=bid_on)[:1]
+    if request is not None and view is not None:
+        # A proposer may bid on another's proposal too: the arbiter allocates the fitter of the two
+        # coalitions and purges the other (fig. 3.2), so two robots proposing at once do not block each other.
+        requests += bids_for(request, view, seq=seq + len(requests), already=bid_on)[:1]
     return Evaluation(adopt=reserve, requests=requests)

@@ -201,10 +201,10 @@ def test_robots_bid_on_proposals_near_them_and_only_once():
                          coalitions=[])
     # (1, 9) is more than JOIN_REACH supervision-area sides from x = 9.9 m: too far to be a landmark.
     worried = request("WIDE_AREA_EXPLORATION", x_m=9.9, y_m=5.0, sigma_m=0.06)
-    bids = bids_for(worried, view, reserve_utility=0.0, seq=7, already=set())
+    bids = bids_for(worried, view, seq=7, already=set())
     assert [b.proposal_id for b in bids] == ["r2:1"]
     assert 0.05 <= bids[0].value <= 0.95 and bids[0].bidder == "r1" and bids[0].seq == 7
-    assert bids_for(worried, view, reserve_utility=0.0, seq=8, already={"r2:1"}) == []
+    assert bids_for(worried, view, seq=8, already={"r2:1"}) == []
 
 
 def test_fig_5_5_proposes_when_supervision_beats_the_reserve_and_keeps_the_reserve_meanwhile():
@@ -219,6 +219,21 @@ def test_fig_5_5_proposes_when_supervision_beats_the_reserve_and_keeps_the_reser
     waiting = evaluate_collaboration(role="", replies=[lae, supervision], request=wide, view=None, tick=5, seq=1,
                                      may_propose=False, bid_on=set())
     assert waiting.requests == [] and waiting.adopt is lae
+
+
+def test_a_robot_that_proposes_also_bids_on_a_proposal_already_open():
+    # Both robots proposed at once last tick: each also bids on the other's, and the arbiter allocates
+    # the fitter coalition and purges the other, rather than both auctions expiring unfilled.
+    wide = request("WIDE_AREA_EXPLORATION", x_m=5.6, y_m=5.0, sigma_m=0.06)
+    lae = ProfitReply(behaviour="LOCAL_AREA_EXPLORATION", utility=3.0)
+    supervision = Supervision().calculate_profit(request("SUPERVISION", x_m=5.6, y_m=5.0))
+    view = OpenProposals(tick=5, proposals=[proposal_near(5.3, 5.3, seq=1)], coalitions=[])
+    result = evaluate_collaboration(role="", replies=[lae, supervision], request=wide, view=view, tick=5, seq=1,
+                                    may_propose=True, bid_on=set())
+    proposal, bid = result.requests
+    assert isinstance(proposal, Proposal) and bid.proposal_id == "r2:1" and bid.bidder == "r1"
+    assert bid.seq > proposal.seq  # every request its own seq
+    assert result.adopt is lae
 
 
 def test_an_inaccurate_robot_makes_no_proposal_a_landmark_must_be_accurate():
