@@ -11,10 +11,10 @@ resources are those of the trip back into view of the supervisor.
 Once adopted it drives (FOLLOW_PATH) to within reach of the supervisor and
 to a spot with a clear line of sight to it (no wall mapped between), then
 plans with the accurate planner to put the centre of its view on the
-supervisor, or at least turns to face it. When the camera shows the supervisor it stands still for up to
-``VIEWS_PER_CLOSE`` views, then asks the robot to close the loop on all of them
-(``ctx.loop_closes``): the robot corrects its pose, adjusts and
-redraws its path and resubmits the maps as updated. When the supervisor is not
+supervisor, or at least turns to face it. When the camera shows the supervisor
+it stands still for up to ``VIEWS_PER_CLOSE`` views, then asks the robot to
+close the loop on all of them (``ctx.loop_closes``): the robot corrects its
+pose, adjusts and redraws its path and resubmits the maps as updated. When the supervisor is not
 where it should be, RECONNAISSANCE searches for it; if that fails too, the
 loop close fails.
 """
