@@ -120,6 +120,14 @@ VIEWS_PER_CLOSE = 5
 noise is independent, so five views cut the relative-localisation error by about √5 (5.2.1)."""
 
 
+def correction_cov(supervisor_cov_m2: np.ndarray, relative_cov_m2: np.ndarray, heading_rad: float) -> np.ndarray:
+    """Covariance of the pose ``VIEWS_PER_CLOSE`` views of the supervisor give, the explorer facing
+    ``heading_rad``: C_s + R C_rel Rᵀ / VIEWS_PER_CLOSE (what ``corrected_pose_from_views`` returns)."""
+    rot = rotation(heading_rad)
+    rel = np.asarray(relative_cov_m2, dtype=np.float64) / VIEWS_PER_CLOSE
+    return np.asarray(supervisor_cov_m2, dtype=np.float64) + rot @ rel @ rot.T
+
+
 @dataclass(frozen=True)
 class LandmarkView:
     """One relative observation of the landmark robot, and where the explorer believed it

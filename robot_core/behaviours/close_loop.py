@@ -42,7 +42,7 @@ from robot_core.cells import is_free, is_occupied
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap
-from robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, rotation
+from robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, correction_cov
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
@@ -105,14 +105,6 @@ def adjustment_gain(request: ProfitRequest, corrected_cov_m2: np.ndarray) -> flo
     return gain
 
 
-def correction_cov(supervisor_cov_m2: np.ndarray, robot_toml: str, heading_rad: float) -> np.ndarray:
-    """Covariance of the pose ``VIEWS_PER_CLOSE`` views of the supervisor give:
-    C_s + R C_rel Rᵀ / VIEWS_PER_CLOSE (``loop_closing.corrected_pose_from_views``)."""
-    rel = parse_loop_params(robot_toml).relative_cov_m2 / VIEWS_PER_CLOSE
-    rot = rotation(heading_rad)
-    return np.asarray(supervisor_cov_m2, dtype=np.float64) + rot @ rel @ rot.T
-
-
 def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_toml: str, *,
                   heading_rad: float, cell_m: float) -> bool:
     """Whether closing the loop on this supervisor now would at least halve the explorer's error.
@@ -121,7 +113,8 @@ def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_t
     A supervisor nearly as uncertain as the explorer would only move its error onto the
     explorer's path, so a landmark that merely shows up is used only when it is much better.
     """
-    after = error_magnitude_cells2(correction_cov(supervisor_cov_m2, robot_toml, heading_rad), cell_m=cell_m)
+    relative = parse_loop_params(robot_toml).relative_cov_m2
+    after = error_magnitude_cells2(correction_cov(supervisor_cov_m2, relative, heading_rad), cell_m=cell_m)
     return after <= WORTH_CLOSING * error_magnitude_cells2(own_cov_m2, cell_m=cell_m)
 
 
@@ -212,7 +205,8 @@ class CloseLoop(Behaviour):
         moves += 2  # and the final view plan
         e0 = error_magnitude_cells2(cov, cell_m=cell_m)
         e1 = error_magnitude_cells2(arrival_cov, cell_m=cell_m)
-        gain = adjustment_gain(request, correction_cov(request.supervisor_cov_xy_m2, request.robot_toml, heading))
+        relative = parse_loop_params(request.robot_toml).relative_cov_m2
+        gain = adjustment_gain(request, correction_cov(request.supervisor_cov_xy_m2, relative, heading))
         if gain <= MIN_GAIN:
             return ProfitReply(behaviour=self.name, utility=0.0)
         energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j

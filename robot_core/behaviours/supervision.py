@@ -44,7 +44,7 @@ from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.exploration_stats import parse_exploration_stats
 from robot_core.geometry import error_magnitude_cells2
 from robot_core.local_map import MapGeometry
-from robot_core.loop_closing import VIEWS_PER_CLOSE
+from robot_core.loop_closing import correction_cov
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, params_from_text
 from robot_core.planning.simple import max_forward_m
@@ -133,7 +133,8 @@ def partner_estimate(request: ProfitRequest, centre: tuple[int, int], *, start_c
             p += cells / cells_per_map
     side_m = 1.5 * geometry.step_cells * geometry.cell_m
     moves += side_m / max_forward_m(motion) * (1 + ROTATIONS_PER_FORWARD)  # back to the supervisor
-    end_cov = supervisor_cov + loop.relative_cov_m2 / VIEWS_PER_CLOSE
+    # The partner's heading when it comes back is not known: the observer's frame is the world's.
+    end_cov = correction_cov(supervisor_cov, loop.relative_cov_m2, 0.0)
     revenue = gain = error_sum = cells_sum = 0.0
     for cells, e_dr, made in targets:
         e_adj = min(e_dr, error_magnitude_cells2(end_cov + (moves - made) * loop.step_cov_m2,
