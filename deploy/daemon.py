@@ -11,15 +11,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import signal
 import sys
-import threading
 
 import numpy as np
 import zenoh
 
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
+from agents.runtime.signals import on_stop_signal, until_stop_signal
 from agents.runtime.zenoh_config import config_from_args
 
 log = logging.getLogger(__name__)
@@ -93,12 +92,6 @@ AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "coalition-arbite
                "robot": _robot, "recorder": _recorder}
 
 
-def _install_stop(stop: callable) -> None:
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop)
-
-
 async def run_agent(args: argparse.Namespace) -> int:
     """Run one actor until a signal or a failure; 0 on a clean stop."""
     bus = Bus.open(config_from_args(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
@@ -107,7 +100,7 @@ async def run_agent(args: argparse.Namespace) -> int:
     except BaseException:
         bus.close()
         raise
-    _install_stop(actor.stop)
+    on_stop_signal(actor.stop)
     task = asyncio.get_running_loop().create_task(actor.run())
     started = asyncio.get_running_loop().create_task(actor.started.wait())
     try:
@@ -134,10 +127,7 @@ def run_router(args: argparse.Namespace) -> int:
     """A router-mode session (there is no separate router package); stops on SIGINT/SIGTERM."""
     conf = config_from_args(args)
     conf.insert_json5("mode", '"router"')
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     with zenoh.open(conf) as session:
-        print(f"agora router {session.zid()}: running", file=sys.stderr, flush=True)
-        stop.wait()
+        asyncio.run(until_stop_signal(lambda: print(f"agora router {session.zid()}: running", file=sys.stderr,
+                                                    flush=True)))
     return 0

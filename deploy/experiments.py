@@ -14,11 +14,12 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
+from agents.runtime.signals import interruptible
 from deploy.mission import MissionConfig, run_mission
 
 
 def _run_one(cfg: MissionConfig) -> dict[str, Any]:
-    result = asyncio.run(run_mission(cfg))
+    result = asyncio.run(interruptible(run_mission(cfg)))
     report = dict(result.report)
     report["_robot_memories"] = result.robot_logs
     return report

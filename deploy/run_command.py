@@ -5,13 +5,10 @@ from __future__ import annotations
 import argparse
 import asyncio
 import dataclasses
-import signal
 import sys
-import threading
 import time
-from collections.abc import Coroutine
-from typing import Any
 
+from agents.runtime.signals import interruptible, until_stop_signal
 from deploy.mission import (
     MissionConfig,
     MissionResult,
@@ -118,28 +115,6 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
-async def interruptible(mission: Coroutine[Any, Any, MissionResult]) -> MissionResult:
-    """Run a mission; SIGINT or SIGTERM cancels it, and its actors and sessions are closed on the way out."""
-    loop = asyncio.get_running_loop()
-    task = loop.create_task(mission)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, task.cancel)
-    try:
-        return await task
-    except asyncio.CancelledError:
-        raise KeyboardInterrupt from None
-    finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.remove_signal_handler(sig)
-
-
 def wait_for_signal(announcement: str) -> None:
-    """Print ``announcement`` and block until SIGINT or SIGTERM (handlers first, so none is missed)."""
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    print(announcement, file=sys.stderr, flush=True)
-    try:
-        stop.wait()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    """Print ``announcement`` and block until SIGINT or SIGTERM."""
+    asyncio.run(until_stop_signal(lambda: print(announcement, file=sys.stderr, flush=True)))

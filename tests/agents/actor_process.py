@@ -8,8 +8,9 @@ once the actor has started. Then, by mode:
   (default)             run until SIGINT, which stops the actor  -> exit 0
   --fail                a told work item raises after "go"       -> exit 1 (the actor's failure)
   --raise-main          the main coroutine raises after "go"     -> exit 1 (uncaught exception)
-  --keyboard-interrupt  no SIGINT handler: Ctrl-C reaches asyncio.run as
-                        KeyboardInterrupt and cancels the actor  -> exit 130
+  --interruptible       the actor's task runs under signals.interruptible, as
+                        `agora run` and sweep missions do: SIGINT cancels it
+                        and raises KeyboardInterrupt             -> exit 130
 
 Only ``Actor.run`` closes the session here, on purpose: the tests check that
 the runtime does so on every path, so this script adds no safety net of its own.
@@ -33,6 +34,7 @@ import sys
 
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
+from agents.runtime.signals import interruptible
 from agents.runtime.zenoh_config import client_config
 from schemas.common import Ack
 
@@ -79,7 +81,7 @@ async def main(endpoint: str, *, mission: str, actor_id: str, mode: str) -> int:
         actor.tell(_fail)
     elif mode == "raise-main":
         raise RuntimeError("main coroutine failed on purpose after the actor started")
-    await run
+    await (interruptible(run) if mode == "interruptible" else run)
     if actor.failure is not None:
         print(f"actor failed: {actor.failure!r}", file=sys.stderr, flush=True)
         return EXIT_FAILED
@@ -94,7 +96,7 @@ def cli(argv: list[str] | None = None) -> int:
     modes = parser.add_mutually_exclusive_group()
     modes.add_argument("--fail", dest="mode", action="store_const", const="fail")
     modes.add_argument("--raise-main", dest="mode", action="store_const", const="raise-main")
-    modes.add_argument("--keyboard-interrupt", dest="mode", action="store_const", const="keyboard-interrupt")
+    modes.add_argument("--interruptible", dest="mode", action="store_const", const="interruptible")
     parser.set_defaults(mode="run")
     args = parser.parse_args(argv)
     try:

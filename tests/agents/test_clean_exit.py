@@ -22,6 +22,7 @@ import pytest
 
 from agents.runtime.bus import Bus
 from schemas.common import Ack
+from tests.deploy.procs import zenoh_thread
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -155,15 +156,31 @@ async def test_sigint_stops_the_actor_cleanly_and_its_token_goes(spawn: Callable
     assert "Traceback" not in child.stderr
 
 
-async def test_an_uncaught_keyboard_interrupt_still_closes_the_session(spawn: Callable[..., Child],
-                                                                        open_bus: OpenBus) -> None:
-    child, watch = await _start_and_see(spawn, open_bus, "--keyboard-interrupt")
+async def test_an_interrupted_actor_still_closes_the_session(spawn: Callable[..., Child],
+                                                            open_bus: OpenBus) -> None:
+    # SIGINT cancels the actor's task (signals.interruptible, as in `agora run`): its finally closes the bus.
+    child, watch = await _start_and_see(spawn, open_bus, "--interruptible")
 
     child.proc.send_signal(signal.SIGINT)
 
     code, _ = await child.wait_exit()
     child.assert_session_closed()
     assert code == 130, child.stderr
+    await watch.wait_for(False)
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc to find Zenoh's threads")
+@pytest.mark.parametrize(("flags", "expected_code"), [((), 0), (("--interruptible",), 130)])
+async def test_a_sigint_the_kernel_hands_to_a_zenoh_thread_still_stops_the_process(
+        spawn: Callable[..., Child], open_bus: OpenBus, flags: tuple[str, ...], expected_code: int) -> None:
+    # Python runs signal handlers on the main thread only; asleep in epoll, it must be woken (signals.py).
+    child, watch = await _start_and_see(spawn, open_bus, *flags)
+
+    os.kill(zenoh_thread(child.proc.pid), signal.SIGINT)
+
+    code, _ = await child.wait_exit()
+    child.assert_session_closed()
+    assert code == expected_code, child.stderr
     await watch.wait_for(False)
 
 

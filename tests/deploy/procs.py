@@ -32,6 +32,21 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
+def zenoh_thread(pid: int) -> int:
+    """The id of one of Zenoh's runtime threads in process ``pid`` (Linux: named net-0, rx-0, ...).
+
+    ``os.kill(tid, sig)`` sends a signal to the whole process but has the kernel hand it to that thread:
+    what a Ctrl-C may do at any time when the process's main thread is busy.
+    """
+    tasks = Path(f"/proc/{pid}/task")
+    for task in sorted(tasks.iterdir()):
+        name = (task / "comm").read_text(encoding="utf-8").strip()
+        if name.split("-")[0] in ("net", "rx", "tx", "app", "acc"):
+            return int(task.name)
+    raise AssertionError(f"no Zenoh runtime thread in process {pid}: "
+                         f"{[(t / 'comm').read_text().strip() for t in tasks.iterdir()]}")
+
+
 class DaemonExited(Exception):
     """The process ended before printing the line a test waited for."""
 

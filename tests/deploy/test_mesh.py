@@ -33,7 +33,7 @@ from robot_core.cells import UNMAPPED
 from schemas.common import Ack
 from schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamRequest, TeamState
 from schemas.robot import RobotState
-from tests.deploy.procs import Daemon, Mesh
+from tests.deploy.procs import Daemon, Mesh, zenoh_thread
 
 T = TypeVar("T")
 
@@ -262,3 +262,15 @@ async def test_a_killed_robot_is_marked_gone_by_the_aggregator(asyncio_debug: No
         assert asked.gone == ["r1"]
         await guard.stop("w1", "map-aggregator", "world", "router")
     assert not guard.tracebacks(), "\n".join(guard.tracebacks())
+
+
+@pytest.mark.timeout(START_S + EXIT_S + 15)
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux /proc to find Zenoh's threads")
+def test_the_router_stops_on_a_sigint_the_kernel_hands_to_one_of_its_zenoh_threads() -> None:
+    with Mesh(f"mesh-router-{os.getpid()}") as mesh:
+        router = mesh.start_router()
+        router.wait_line("agora router ", timeout_s=START_S)
+
+        os.kill(zenoh_thread(router.pid), signal.SIGINT)
+
+        assert router.wait_exit(timeout_s=EXIT_S) == 0, router.report()
