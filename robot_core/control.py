@@ -80,6 +80,14 @@ class BehaviourControl:
             behaviour = self._instances[self.top.name]
             self._finish(ctx, behaviour.handle_failure(ctx, self.top), "failure", "contact")
             ctx.contact = False  # one bump ends one behaviour, not each one adopted after it this iteration
+        try:
+            self._check_stack(ctx)
+        finally:
+            # A behaviour that handles bumps has seen this one in its check_state: a second pass in the same
+            # iteration (after a re-evaluation) must neither count it again nor fail the behaviour below.
+            ctx.contact = False
+
+    def _check_stack(self, ctx: RobotContext) -> None:
         while len(self.stack) > 1:
             entry = self.top
             behaviour = self._instances[entry.name]

@@ -254,3 +254,19 @@ def test_a_bump_does_not_end_follow_path_which_plans_around_it():
     control.process(ctx_for(known_disc(), CENTRE, tick=2, contact=True))
     assert control.top.name == "FOLLOW_PATH"
     assert not any(e.kind == "failure" for e in control.events)
+
+
+def test_one_bump_is_dealt_with_once_however_often_the_stack_is_checked_in_that_iteration():
+    # The robot checks the stack again after a re-evaluation in the same iteration: the bump FOLLOW_PATH
+    # already planned around must not fail the behaviour that pushed it, nor count twice.
+    control = _control("QUITTER", "FOLLOW_PATH")
+    ctx = ctx_for(known_disc(), CENTRE)
+    control.choose(ctx, [control.evaluate_locally(q) for q in control.profit_requests(ctx)])
+    goal = NavigationData(target_point=(CENTRE.x_m + 0.3, CENTRE.y_m), navigation_type="follow_path", leeway_m=0.05)
+    control.push(ctx, "FOLLOW_PATH", "a test trip", navigation=goal)
+    bumped = ctx_for(known_disc(), CENTRE, tick=2, contact=True)
+    control.process(bumped)
+    control.process(bumped)
+    assert [e.name for e in control.stack] == ["AVAILABLE", "QUITTER", "FOLLOW_PATH"]
+    assert control.top.data["contacts"] == 1
+    assert not any(e.kind == "failure" for e in control.events)
