@@ -128,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
         logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
         try:
             return PASSTHROUGH[argv[0]]()(argv[1:])
+        except KeyboardInterrupt:
+            print(f"agora {argv[0]}: interrupted", file=sys.stderr)
+            return 130
         except ValueError as exc:
             print(f"agora {argv[0]}: {exc}", file=sys.stderr)
             return 2

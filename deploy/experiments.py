@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing
+import os
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -18,8 +19,19 @@ from agents.runtime.signals import interruptible
 from deploy.mission import MissionConfig, run_mission
 
 
+EXIT_INTERRUPTED = 130
+
+
 def _run_one(cfg: MissionConfig) -> dict[str, Any]:
-    result = asyncio.run(interruptible(run_mission(cfg)))
+    try:
+        result = asyncio.run(interruptible(run_mission(cfg)))
+    except KeyboardInterrupt:
+        if multiprocessing.parent_process() is not None:
+            # A pool worker hit by Ctrl-C (the terminal signals the whole process group): the mission's actors
+            # and sessions are closed by now. Leave, rather than start the next mission queued for this worker.
+            sys.stderr.flush()
+            os._exit(EXIT_INTERRUPTED)
+        raise
     report = dict(result.report)
     report["_robot_memories"] = result.robot_logs
     return report
@@ -51,12 +63,17 @@ def run_missions(configs: list[MissionConfig], *, processes: int = 2,
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
         futures = {pool.submit(run, cfg): i for i, cfg in enumerate(configs)}
-        for done, future in enumerate(as_completed(futures), start=1):
-            i = futures[future]
-            report = future.result()
-            if progress:
-                progress(done, len(configs), configs[i], report)
-            yield i, report
+        try:
+            for done, future in enumerate(as_completed(futures), start=1):
+                i = futures[future]
+                report = future.result()
+                if progress:
+                    progress(done, len(configs), configs[i], report)
+                yield i, report
+        except BaseException:
+            # Interrupted (or the caller stopped early): missions not started yet are dropped instead of run.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
 
 
 class Progress:

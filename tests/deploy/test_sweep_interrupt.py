@@ -1,0 +1,82 @@
+"""Ctrl-C on a real ``agora sweep``: it stops at once, queued missions are not run, and it says how to go on.
+
+The sweep runs in its own process group, as a terminal's foreground job does, and
+the test sends SIGINT to the whole group, as Ctrl-C would, once the first missions
+have started (their folders appear).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.deploy.procs import REPO
+
+pytestmark = pytest.mark.timeout(90)
+
+CAMPAIGN = """
+[campaign]
+name = "long"
+processes = 2
+
+[defaults]
+steps = 5000
+emax = 1000.0
+floor = "office"
+
+[[sweep]]
+name = "long missions"
+seeds = [0, 1, 2, 3, 4, 5]
+"""
+STARTED_S = 45.0
+EXIT_S = 15.0
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_ctrl_c_stops_a_sweep_without_running_its_queued_missions(tmp_path: Path) -> None:
+    campaign = tmp_path / "long.toml"
+    campaign.write_text(textwrap.dedent(CAMPAIGN))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sweep", str(campaign), "--out", str(out)],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + STARTED_S
+        while not (out / "missions").is_dir() or len(list((out / "missions").iterdir())) < 2:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no two missions started"
+            time.sleep(0.2)
+
+        os.killpg(proc.pid, signal.SIGINT)
+
+        try:
+            code = proc.wait(EXIT_S)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the sweep still runs {EXIT_S} s after Ctrl-C")
+        _, stderr = proc.communicate()
+        assert code == 130, stderr
+        assert "interrupted with 0 of 6 missions done" in stderr and "--resume" in stderr
+        assert "Traceback" not in stderr
+        assert len(list((out / "missions").iterdir())) == 2  # the four queued missions never started
+        deadline = time.monotonic() + EXIT_S
+        while _group_alive(proc.pid):  # the workers went with it
+            assert time.monotonic() < deadline, "a worker outlived the sweep"
+            time.sleep(0.1)
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
