@@ -14,6 +14,7 @@ import logging
 import sys
 from pathlib import Path
 
+from agents.runtime.signals import EXIT_INTERRUPTED
 from agents.runtime.zenoh_config import add_zenoh_args
 
 
@@ -130,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             return PASSTHROUGH[argv[0]]()(argv[1:])
         except KeyboardInterrupt:
             print(f"agora {argv[0]}: interrupted", file=sys.stderr)
-            return 130
+            return EXIT_INTERRUPTED
         except ValueError as exc:
             print(f"agora {argv[0]}: {exc}", file=sys.stderr)
             return 2
@@ -152,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             return run_router(args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except ValueError as exc:
         print(f"agora: {exc}", file=sys.stderr)
         return 2

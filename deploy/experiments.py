@@ -15,11 +15,8 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
-from agents.runtime.signals import interruptible
+from agents.runtime.signals import EXIT_INTERRUPTED, interruptible
 from deploy.mission import MissionConfig, run_mission
-
-
-EXIT_INTERRUPTED = 130
 
 
 def _run_one(cfg: MissionConfig) -> dict[str, Any]:

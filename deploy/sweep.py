@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from deploy.experiments import EXIT_INTERRUPTED, Progress, run_missions
+from agents.runtime.signals import EXIT_INTERRUPTED
+from deploy.experiments import Progress, run_missions
 from deploy.mission import MissionConfig
 
 COLUMNS = [  # (report key, column title, format)
@@ -151,10 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     failed: list[str] = []
     ran = ((todo[j], report) for j, report in run_missions(
         [configs[i] for i in todo], processes=processes, progress=Progress(lambda c: label[id(c)]), keep_going=True))
-    finished_now = 0
+    missions_done = 0
     try:
         for i, report in itertools.chain(done.items(), ran):
-            finished_now += 1
+            missions_done += 1
             s_index, combo, seed = owners[i]
             robots = configs[i].robots
             if "error" in report:
@@ -167,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                        "area_per_robot": report["area_mapped"] / robots, "map_sha256": report["map_sha256"],
                        "stop_reason": report["stop_reason"], "wall_s": report["wall_s"]}
     except KeyboardInterrupt:
-        print(f"agora sweep: interrupted with {finished_now} of {len(configs)} missions done; "
+        print(f"agora sweep: interrupted with {missions_done} of {len(configs)} missions done; "
               f"'agora sweep {args.campaign} --out {out} --resume' carries on", file=sys.stderr)
         return EXIT_INTERRUPTED
     fieldnames = list(dict.fromkeys(k for row in rows for k in row))

@@ -25,6 +25,8 @@ from typing import TypeVar
 
 T = TypeVar("T")
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+EXIT_INTERRUPTED = 130
+"""The exit status of a command stopped by SIGINT or SIGTERM (128 + SIGINT, as shells report Ctrl-C)."""
 
 
 def on_stop_signal(callback: Callable[[], object]) -> Callable[[], None]:

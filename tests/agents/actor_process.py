@@ -34,13 +34,12 @@ import sys
 
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
-from agents.runtime.signals import interruptible
+from agents.runtime.signals import EXIT_INTERRUPTED, interruptible
 from agents.runtime.zenoh_config import client_config
 from schemas.common import Ack
 
 EXIT_CLEAN = 0
 EXIT_FAILED = 1
-EXIT_INTERRUPTED = 130
 
 
 class ProbeActor(Actor):

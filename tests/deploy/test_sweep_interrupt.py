@@ -55,6 +55,7 @@ def test_ctrl_c_stops_a_sweep_without_running_its_queued_missions(tmp_path: Path
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
+        # Polled, with deadlines: another process's folders and process group give nothing to wait on.
         deadline = time.monotonic() + STARTED_S
         while not (out / "missions").is_dir() or len(list((out / "missions").iterdir())) < 2:
             assert proc.poll() is None, proc.communicate()
