@@ -5,11 +5,11 @@ reserve. A robot not in a coalition then makes a proposal when SUPERVISION
 promises more than the reserve (it keeps to the reserve while the auction
 runs), and bids on other robots' open proposals that promise it more than
 exploring the same area alone. It may do both: the arbiter allocates one
-coalition per robot and purges the rest (fig. 3.2). Every bidder computes its bid the same way, rs / re: the resources
-the supervisor states it will spend over those the bidder expects to spend
-exploring the area, so the arbiter allocates robots by suitability rather than
-by bidding skill. The functions are pure: they return the requests; the robot
-sends them.
+coalition per robot and purges the rest (fig. 3.2). Every bidder computes its
+bid the same way, rs / re: the resources the supervisor states it will spend
+over those the bidder expects to spend exploring the area, so the arbiter
+allocates robots by suitability rather than by bidding skill. The functions
+are pure: they return the requests; the robot sends them.
 """
 
 from __future__ import annotations
