@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
-from robot_core.cells import is_mapped, is_occupied
+from robot_core.cells import is_mapped
 from robot_core.estimation import move_covariance
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2, in_square, propagate_covariance
@@ -198,8 +198,8 @@ class LocalAreaExploration(Behaviour):
 
     # ------------------------------------------------------------ execution
 
-    def _target_fraction(self, ctx: RobotContext, entry: StackEntry) -> tuple[float, bool]:
-        """Mapped fraction of the target and whether an obstacle was seen in it."""
+    def _target_fraction(self, ctx: RobotContext, entry: StackEntry) -> float:
+        """Mapped fraction of the target."""
         geometry = ctx.local_map.geometry
         assert entry.target is not None and entry.local_index is not None
         ix0, iy0 = geometry.target_origin_cells(entry.local_index, entry.target)
@@ -208,25 +208,29 @@ class LocalAreaExploration(Behaviour):
         lx, ly = ix0 - mx0, iy0 - my0
         side = geometry.local_cells
         if lx < 0 or ly < 0 or lx + t > side or ly + t > side:
-            return 0.0, False  # the target left the local map: judged by the view test below
-        block = ctx.local_map.grid[ly:ly + t, lx:lx + t]
-        return float(is_mapped(block).mean()), bool(is_occupied(block).any())
+            return 0.0  # the target left the local map: judged by the view test below
+        return float(is_mapped(ctx.local_map.grid[ly:ly + t, lx:lx + t]).mean())
 
     def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
         entry = super().adopt(ctx, reply)
         if entry.target is not None:
-            entry.data["fraction_at_adoption"] = self._target_fraction(ctx, entry)[0]
+            entry.data["fraction_at_adoption"] = self._target_fraction(ctx, entry)
         entry.data["local_map_mapped"] = float(is_mapped(ctx.local_map.grid).mean())
         entry.data["cells_at_adoption"] = int(np.count_nonzero(is_mapped(ctx.local_map.grid)))
         entry.data["estimated_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
         entry.data["expected_cells"] = float(reply.extra.get("expected_cells", 0.0)) if reply else 0.0
         return entry
 
+    @staticmethod
+    def _cells_gained(ctx: RobotContext, entry: StackEntry) -> int | None:
+        """Cells mapped in the local map since adoption; None once the robot is in another local map."""
+        if tuple(ctx.local_map.index) != tuple(entry.local_index or ()):
+            return None
+        return int(np.count_nonzero(is_mapped(ctx.local_map.grid))) - entry.data.get("cells_at_adoption", 0)
+
     def _log_target(self, ctx: RobotContext, entry: StackEntry, outcome: str) -> None:
         """One record per target for the planner report and the wide-area statistics (4.2.4, 4.2.5)."""
-        same_map = tuple(ctx.local_map.index) == tuple(entry.local_index or ())
-        gained = (int(np.count_nonzero(is_mapped(ctx.local_map.grid))) - entry.data.get("cells_at_adoption", 0)
-                  if same_map else None)
+        gained = self._cells_gained(ctx, entry)
         ctx.memory.setdefault(TARGET_LOG_KEY, []).append({
             "tick": ctx.tick, "outcome": outcome, "planner": entry.navigation.navigation_type,
             "estimated_moves": entry.data.get("estimated_moves", 0), "actual_moves": entry.data.get("moves", 0),
@@ -240,12 +244,16 @@ class LocalAreaExploration(Behaviour):
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         if entry.target is None or entry.navigation.target_point is None:
             return Check(Outcome.FAILURE, "no target")
-        fraction, blocked = self._target_fraction(ctx, entry)
+        fraction = self._target_fraction(ctx, entry)
         if fraction >= ctx.explored_threshold:
             return Check(Outcome.SUCCESS, f"target mapped {fraction:.2f}")
         if entry.data.get("viewed"):
-            # One view from the planned pose is what was paid for: done, or blocked.
-            if blocked or fraction > entry.data.get("fraction_at_adoption", 0.0):
+            # One view from the planned pose is what was paid for: done if it mapped anything. A view
+            # that mapped nothing fails, so the target is not offered again at once: a wall nearer than
+            # the camera's near range hides the whole footprint and never shows up in the map, and a
+            # success here would send the robot back to the same view.
+            gained = self._cells_gained(ctx, entry)
+            if fraction > entry.data.get("fraction_at_adoption", 0.0) or (gained or 0) > 0:
                 return Check(Outcome.SUCCESS, f"viewed, target mapped {fraction:.2f}")
             return Check(Outcome.FAILURE, "viewed but nothing new was mapped")
         if ctx.tick - entry.adopted_tick > MAX_ITERATIONS:

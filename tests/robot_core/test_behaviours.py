@@ -207,6 +207,24 @@ def test_a_failed_target_is_not_offered_again_for_a_while():
     assert behaviour.calculate_profit(behaviour.profit_request(later)).target == first.target
 
 
+def test_a_view_that_maps_nothing_fails_its_target_even_where_the_target_holds_a_wall():
+    """A wall nearer than the camera's near range hides the whole footprint and never gets mapped:
+    such a view must not count as done, or the robot is sent back to the same view forever."""
+    behaviour = LocalAreaExploration()
+    ctx = ctx_for(known_disc(), CENTRE)
+    reply = behaviour.calculate_profit(behaviour.profit_request(ctx))
+    ix0, iy0 = GEOMETRY.target_origin_cells((1, 1), reply.target)
+    mx0, my0 = GEOMETRY.origin_cells((1, 1))
+    ctx.local_map.grid[iy0 - my0, ix0 - mx0] = OCC  # the target holds a wall
+    entry = behaviour.adopt(ctx, reply)
+    entry.data["viewed"] = True
+    check = behaviour.check_state(ctx, entry)
+    assert check.outcome is Outcome.FAILURE and "nothing new" in check.message
+    unmapped = np.argwhere(ctx.local_map.grid == UNMAPPED)[:20]
+    ctx.local_map.grid[unmapped[:, 0], unmapped[:, 1]] = FREE  # this time the view mapped something
+    assert behaviour.check_state(ctx, entry).outcome is Outcome.SUCCESS
+
+
 def test_avoid_collision_turns_away_from_a_robot_ahead_and_then_yields():
     control = BehaviourControl(default_registry(discover=False), ["LOCAL_AREA_EXPLORATION", "AVOID_COLLISION"])
     ahead = [("r2", CENTRE.x_m + 0.2, CENTRE.y_m + 0.05)]
