@@ -7,7 +7,8 @@ position and turns fully at each point on them. The first circle's radius is
 about the camera's range and the points on a circle are about twice that apart,
 so the search covers the ground around the supervisor; later circles grow by
 the same step. It succeeds as soon as the camera shows the supervisor, and
-fails when every point has been visited.
+fails when every point has been visited. A bump does not end the search: the
+robot gives up the point it was at or making for and goes on to the next.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ def rotations_per_turn(motion: MotionParams) -> int:
 class Reconnaissance(Behaviour):
     name = "RECONNAISSANCE"
     level = "low"
+    handles_contact = True  # a bump skips a search point; the search covers the area around the supervisor
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         target = entry.navigation.target_point
@@ -70,6 +72,8 @@ class Reconnaissance(Behaviour):
             entry.data["points"] = search_points((float(target[0]), float(target[1])),
                                                  (ctx.pose.x_m, ctx.pose.y_m), ctx.motion)
             entry.data["point"], entry.data["turned"] = 0, 0
+        elif ctx.contact:
+            self._next_point(entry)
         points = entry.data["points"]
         while entry.data["point"] < len(points):
             if entry.data["turned"] >= rotations_per_turn(ctx.motion):

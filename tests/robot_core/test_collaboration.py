@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from robot_core.behaviours import default_registry
 from robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
 from robot_core.behaviours.close_loop import CloseLoop, sight_line, viewing_spot, worth_closing
@@ -17,12 +18,13 @@ from robot_core.behaviours.reconnaissance import rotations_per_turn, search_poin
 from robot_core.behaviours.supervision import Supervision
 from robot_core.cells import encode_cells
 from robot_core.collaboration import bids_for, evaluate_collaboration, proposal_for
+from robot_core.control import BehaviourControl
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
 from schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal
 from schemas.common import PoseData
-from schemas.compute import Economy, ProfitReply, ProfitRequest
+from schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting, RobotState
 
 ROBOT_TOML = default_robot_file().read_text()
@@ -173,6 +175,19 @@ def test_reconnaissance_searches_circles_a_camera_range_apart_starting_nearest_t
             round(math.dist(a, centre), 6) == round(math.dist(b, centre), 6)]
     assert max(gaps) <= 2 * MOTION.camera_far_m + 1e-9
     assert rotations_per_turn(MOTION) * abs(MOTION.rotation_left.delta_orient_rad) >= 2 * math.pi
+
+
+def test_a_bump_while_searching_skips_to_the_next_search_point_rather_than_ending_the_search():
+    control = BehaviourControl(default_registry(), ["RECONNAISSANCE", "FOLLOW_PATH"])
+    ctx = _explorer_seeing(1, [])
+    control.push(ctx, "RECONNAISSANCE", "the supervisor is not in view",
+                 navigation=NavigationData(target_point=(5.3, 5.0), navigation_type="follow_path"))
+    search = control.top
+    search.data.update(points=search_points((5.3, 5.0), (5.0, 5.0), MOTION), point=0, turned=2)  # turning
+    bumped = dataclasses.replace(_explorer_seeing(2, []), contact=True)
+    control.process(bumped)
+    assert control.has("RECONNAISSANCE") and search.data["point"] == 1
+    assert control.top.name == "FOLLOW_PATH"  # on its way to the next point
 
 
 # ------------------------------------------------------------ SUPERVISION (fig. 5.6) and fig. 5.5
