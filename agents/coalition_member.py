@@ -35,6 +35,8 @@ from schemas.robot import LoopCloseReport, RobotSighting, RobotState
 log = logging.getLogger(__name__)
 MAX_PATH_POINTS = 200
 """Points of a loop close's path kept for the recorder."""
+LEFT_AREA_TICKS = 100
+"""An explorer does not bid on a supervision area it left with nothing to do for this many iterations."""
 
 
 @dataclass
@@ -59,6 +61,8 @@ class CoalitionMember:
     seq: int = 0
     """Counter of this robot's arbiter requests."""
     bid_on: set[str] = field(default_factory=set)
+    left_areas: dict[tuple[float, float], int] = field(default_factory=dict)
+    """Supervision-area centres this robot left as an explorer with nothing to do there, and when."""
     loops: list[LoopCloseReport] = field(default_factory=list)
     """What each loop close did, for the metrics and the recorder."""
 
@@ -84,6 +88,16 @@ class CoalitionMember:
     def next_seq(self) -> int:
         self.seq += 1
         return self.seq
+
+    def left_area(self, centre_m: tuple[float, float], tick: int) -> None:
+        """This robot found nothing to do in the supervision area around ``centre_m`` and left it."""
+        self.left_areas[(float(centre_m[0]), float(centre_m[1]))] = tick
+
+    def areas_to_avoid(self, tick: int) -> list[tuple[float, float]]:
+        """Centres of the areas left recently: a new coalition there would find nothing to do either."""
+        for centre in [c for c, left in self.left_areas.items() if tick - left > LEFT_AREA_TICKS]:
+            del self.left_areas[centre]
+        return sorted(self.left_areas)
 
     def supervisor_state(self, team: dict[str, RobotState]) -> RobotState | None:
         if self.coalition is None or self.coalition.supervisor == self.rid:

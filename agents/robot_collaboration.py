@@ -122,9 +122,11 @@ class Collaborating:
                 outside = (region.centre_x_m, region.centre_y_m)
         evaluation = evaluate_collaboration(
             role=ctx.role, replies=replies, request=wide, view=member.view, tick=ctx.tick, seq=member.seq + 1,
-            may_propose=may_propose, bid_on=member.bid_on, outside_region=outside)
+            may_propose=may_propose, bid_on=member.bid_on, outside_region=outside,
+            avoid=member.areas_to_avoid(ctx.tick))
         self._send_requests(ctx, evaluation.requests)
         if evaluation.leave and ctx.coalition is not None and self.idle_ticks >= LEAVE_AFTER_IDLE:
+            member.left_area((ctx.coalition.region.centre_x_m, ctx.coalition.region.centre_y_m), ctx.tick)
             ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
                                                                   coalition_id=ctx.coalition.coalition_id)))
         legs = self.memory.get("collaboration.travel_legs", 0)
@@ -135,6 +137,7 @@ class Collaborating:
                                                         navigation_type="follow_path", leeway_m=0.5))
             return
         if evaluation.travel_to is not None and ctx.coalition is not None:
+            member.left_area(evaluation.travel_to, ctx.tick)  # out of reach: nothing to do there either
             ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
                                                                   coalition_id=ctx.coalition.coalition_id)))
         self.control.choose(ctx, [evaluation.adopt] if evaluation.adopt is not None else [])
@@ -152,7 +155,8 @@ class Collaborating:
             return  # nothing new to bid on: spare building the requests
         wide = next((r for r in self._profit_requests(ctx) if r.behaviour in WIDE_REQUESTS), None)
         if wide is not None:
-            self._send_requests(ctx, bids_for(wide, member.view, seq=member.seq + 1, already=member.bid_on)[:1])
+            self._send_requests(ctx, bids_for(wide, member.view, seq=member.seq + 1, already=member.bid_on,
+                                              avoid=member.areas_to_avoid(ctx.tick))[:1])
 
     def _send_requests(self: RobotActor, ctx: RobotContext, requests: list[Proposal | Bid]) -> None:
         member = self.member

@@ -14,6 +14,8 @@ are pure: they return the requests; the robot sends them.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,12 +94,15 @@ def join_estimate(request: ProfitRequest, proposal: Proposal, *, seq: int) -> Jo
     return JoinEstimate(utility=net / resources, alone_utility=(partner.revenue - partner.gain) / resources, bid=bid)
 
 
-def bids_for(request: ProfitRequest, view: OpenProposals, *, seq: int, already: set[str]) -> list[Bid]:
+def bids_for(request: ProfitRequest, view: OpenProposals, *, seq: int, already: set[str],
+             avoid: Sequence[tuple[float, float]] = ()) -> list[Bid]:
     """Bids on the open proposals worth joining (considerProposals), best first.
 
     isProposalMoreProfitableThanIndependentBehaviour compares like with like: the
     coalition against exploring the same area alone (the reserve's next target is a
     few moves, the coalition a whole area), and it must also pay at all.
+    avoid: centres of supervision areas this robot left lately with nothing to do
+    there; the aggregator's mapped fractions still promise work, the robot knows better.
     """
     estimates = []
     here = (request.pose.x_m, request.pose.y_m)
@@ -106,6 +111,8 @@ def bids_for(request: ProfitRequest, view: OpenProposals, *, seq: int, already: 
         if proposal.supervisor == request.rid or proposal.proposal_id in already or proposal.expiry_tick < view.tick:
             continue
         region = proposal.region
+        if any(math.hypot(region.centre_x_m - x, region.centre_y_m - y) < cell_m for x, y in avoid):
+            continue
         reach = (region.centre_x_m, region.centre_y_m, JOIN_REACH * region.side_cells * cell_m)
         if not in_square(here, reach):
             continue  # partners come from around the supervision area: a landmark is only useful nearby
@@ -134,7 +141,8 @@ class Evaluation:
 
 def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: ProfitRequest | None,
                            view: OpenProposals | None, tick: int, seq: int, may_propose: bool,
-                           bid_on: set[str], outside_region: tuple[float, float] | None = None) -> Evaluation:
+                           bid_on: set[str], outside_region: tuple[float, float] | None = None,
+                           avoid: Sequence[tuple[float, float]] = ()) -> Evaluation:
     """evaluateBehaviours in COLLABORATION mode (fig. 5.5).
 
     replies: every profit-centric behaviour's reply this iteration.
@@ -142,6 +150,7 @@ def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: Pr
     may_propose: no proposal of this robot is open and its retry time has passed.
     bid_on: proposals this robot has bid on already.
     outside_region: an explorer outside its supervision area: the area's centre.
+    avoid: supervision areas not to bid on (``bids_for``).
     """
     independent = [r for r in replies if r.behaviour != "SUPERVISION" and r.utility > 0.0]
     reserve = max(independent, key=lambda r: r.utility, default=None)
@@ -163,5 +172,5 @@ def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: Pr
     if request is not None and view is not None:
         # A proposer may bid on another's proposal too: the arbiter allocates the fitter of the two
         # coalitions and purges the other (fig. 3.2), so two robots proposing at once do not block each other.
-        requests += bids_for(request, view, seq=seq + len(requests), already=bid_on)[:1]
+        requests += bids_for(request, view, seq=seq + len(requests), already=bid_on, avoid=avoid)[:1]
     return Evaluation(adopt=reserve, requests=requests)

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from agents.coalition_member import LEFT_AREA_TICKS, CoalitionMember
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
@@ -220,6 +221,20 @@ def test_robots_bid_on_proposals_near_them_and_only_once():
     assert [b.proposal_id for b in bids] == ["r2:1"]
     assert 0.05 <= bids[0].value <= 0.95 and bids[0].bidder == "r1" and bids[0].seq == 7
     assert bids_for(worried, view, seq=8, already={"r2:1"}) == []
+
+
+def test_a_robot_does_not_bid_on_an_area_it_left_lately_with_nothing_to_do_there():
+    member = CoalitionMember(rid="r1", robot_toml=ROBOT_TOML, emax=20.0, cell_m=GEOMETRY.cell_m)
+    member.left_area((5.3, 5.3), tick=2)
+    view = OpenProposals(tick=5, proposals=[proposal_near(5.3, 5.3, seq=1), proposal_near(6.3, 5.3, seq=2)],
+                         coalitions=[])
+    worried = request("WIDE_AREA_EXPLORATION", x_m=5.6, y_m=5.0, sigma_m=0.06)
+    assert "r2:1" in [b.proposal_id for b in bids_for(worried, view, seq=1, already=set())]
+    avoided = bids_for(worried, view, seq=1, already=set(), avoid=member.areas_to_avoid(5))
+    assert "r2:1" not in [b.proposal_id for b in avoided] and avoided  # the area next door is still worth it
+    later = member.areas_to_avoid(2 + LEFT_AREA_TICKS + 1)
+    assert later == [] and "r2:1" in [b.proposal_id for b in bids_for(worried, view, seq=1, already=set(),
+                                                                       avoid=later)]
 
 
 def test_fig_5_5_proposes_when_supervision_beats_the_reserve_and_keeps_the_reserve_meanwhile():
