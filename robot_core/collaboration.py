@@ -75,8 +75,10 @@ def join_estimate(request: ProfitRequest, proposal: Proposal, *, seq: int) -> Jo
     centre = geometry.index_for(*centre_xy)
     cov0 = np.asarray(request.cov_xy_m2, dtype=np.float64)
     forwards, moves, cov1 = trip(motion, cov0, (pose.x_m, pose.y_m), centre_xy)
-    partner = partner_estimate(request, tuple(centre), start_cov=cov1,
-                               supervisor_cov=np.asarray(proposal.cov_xy_m2, dtype=np.float64))
+    # The landmark is the supervisor once at the area's centre (fig. 5.6: errorAtDest), not where it proposed.
+    _, _, supervisor_cov = trip(motion, np.asarray(proposal.cov_xy_m2, dtype=np.float64),
+                                (proposal.pose.x_m, proposal.pose.y_m), centre_xy)
+    partner = partner_estimate(request, tuple(centre), start_cov=cov1, supervisor_cov=supervisor_cov)
     if partner.gain <= 0.0:
         return None
     total_moves = moves + partner.moves

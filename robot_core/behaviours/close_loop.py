@@ -205,6 +205,10 @@ class CloseLoop(Behaviour):
         moves += 2  # and the final view plan
         e0 = error_magnitude_cells2(cov, cell_m=cell_m)
         e1 = error_magnitude_cells2(arrival_cov, cell_m=cell_m)
+        if not worth_closing(arrival_cov, request.supervisor_cov_xy_m2, request.robot_toml, heading_rad=heading,
+                             cell_m=cell_m):
+            # Back at the supervisor the close would be refused (check_state): explore on until it is worth it.
+            return ProfitReply(behaviour=self.name, utility=0.0)
         relative = parse_loop_params(request.robot_toml).relative_cov_m2
         gain = adjustment_gain(request, correction_cov(request.supervisor_cov_xy_m2, relative, heading))
         if gain <= MIN_GAIN:

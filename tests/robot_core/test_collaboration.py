@@ -18,7 +18,7 @@ from robot_core.loop_closing import VIEWS_PER_CLOSE
 from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
 from robot_core.behaviours.supervision import Supervision
 from robot_core.cells import encode_cells
-from robot_core.collaboration import bids_for, evaluate_collaboration, proposal_for
+from robot_core.collaboration import bids_for, evaluate_collaboration, join_estimate, proposal_for
 from robot_core.control import BehaviourControl
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry
@@ -73,6 +73,15 @@ def test_no_loop_to_close_without_a_supervisor_standing_ready_or_without_a_path(
     assert CloseLoop().calculate_profit(dataclasses.replace(explorer_request(160), supervisor_ready=False)).utility == 0
     assert CloseLoop().calculate_profit(dataclasses.replace(explorer_request(160), supervisor="")).utility == 0
     assert CloseLoop().calculate_profit(explorer_request(10)).utility == 0  # explore first
+
+
+def test_no_trip_back_to_a_supervisor_too_inaccurate_to_halve_the_explorers_error():
+    # A supervisor nearly as uncertain as the explorer: the close would be refused on arrival
+    # (``worth_closing``), so driving back is worth nothing now.
+    worth = explorer_request(160)
+    vague = dataclasses.replace(worth, supervisor_cov_xy_m2=np.asarray(worth.cov_xy_m2) * 0.8)
+    assert CloseLoop().calculate_profit(worth).utility > 0.0
+    assert CloseLoop().calculate_profit(vague).utility == 0.0
 
 
 def test_the_share_owed_to_the_supervisor_lowers_the_explorers_utility():
@@ -249,6 +258,15 @@ def test_fig_5_5_proposes_when_supervision_beats_the_reserve_and_keeps_the_reser
     waiting = evaluate_collaboration(role="", replies=[lae, supervision], request=wide, view=None, tick=5, seq=1,
                                      may_propose=False, bid_on=set())
     assert waiting.requests == [] and waiting.adopt is lae
+
+
+def test_a_bidder_values_the_landmark_as_it_will_be_after_its_trip_to_the_area():
+    worried = request("WIDE_AREA_EXPLORATION", x_m=5.6, y_m=5.0, sigma_m=0.06)
+    there = proposal_near(5.3, 5.3)
+    far = dataclasses.replace(there, pose=PoseData(2.3, 5.3, 0.0))  # 3 m to drive, its error growing
+    near_estimate, far_estimate = join_estimate(worried, there, seq=1), join_estimate(worried, far, seq=1)
+    assert near_estimate is not None
+    assert far_estimate is None or far_estimate.utility < near_estimate.utility
 
 
 def test_a_robot_that_proposes_also_bids_on_a_proposal_already_open():
