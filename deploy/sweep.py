@@ -15,6 +15,7 @@ import csv
 import dataclasses
 import itertools
 import json
+import signal
 import sys
 import tomllib
 from dataclasses import dataclass, field
@@ -116,6 +117,10 @@ def finished(cfg: MissionConfig) -> dict[str, Any] | None:
     return report if same else None
 
 
+def _raise_interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
     parser.add_argument("campaign", type=Path, help="campaign TOML file")
@@ -153,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     ran = ((todo[j], report) for j, report in run_missions(
         [configs[i] for i in todo], processes=processes, progress=Progress(lambda c: label[id(c)]), keep_going=True))
     missions_done = 0
+    # ``kill`` on the sweep (SIGTERM to this process alone) stops it as Ctrl-C does: queued missions are
+    # dropped and the workers' running missions closed (``run_missions``).
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         for i, report in itertools.chain(done.items(), ran):
             missions_done += 1
@@ -171,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"agora sweep: interrupted with {missions_done} of {len(configs)} missions done; "
               f"'agora sweep {args.campaign} --out {out} --resume' carries on", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     fieldnames = list(dict.fromkeys(k for row in rows for k in row))
     with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=fieldnames)

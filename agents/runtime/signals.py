@@ -43,9 +43,18 @@ def on_stop_signal(callback: Callable[[], object]) -> Callable[[], None]:
 
 
 async def interruptible(work: Awaitable[T]) -> T:
-    """Await ``work``; SIGINT or SIGTERM cancels it (its ``finally`` blocks run) and raises KeyboardInterrupt."""
+    """Await ``work``; SIGINT or SIGTERM cancels it (its ``finally`` blocks run) and raises KeyboardInterrupt.
+
+    Only the first signal cancels: a second one (Ctrl-C pressed again, or a sweep's parent passing on
+    the stop to a worker the terminal signalled already) must not cut the closing of sessions short.
+    """
     task = asyncio.ensure_future(work)
-    remove = on_stop_signal(task.cancel)
+
+    def cancel_once() -> None:
+        if not task.cancelling():
+            task.cancel()
+
+    remove = on_stop_signal(cancel_once)
     try:
         return await task
     except asyncio.CancelledError:

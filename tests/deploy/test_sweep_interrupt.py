@@ -1,8 +1,10 @@
-"""Ctrl-C on a real ``agora sweep``: it stops at once, queued missions are not run, and it says how to go on.
+"""Ctrl-C or ``kill`` on a real ``agora sweep``: it stops at once, queued missions are not run, and it says
+how to go on.
 
-The sweep runs in its own process group, as a terminal's foreground job does, and
-the test sends SIGINT to the whole group, as Ctrl-C would, once the first missions
-have started (their folders appear).
+The sweep runs in its own process group, as a terminal's foreground job does. Once the
+first missions have started (their folders appear) the test sends SIGINT to the whole
+group, as Ctrl-C would, or SIGTERM to the sweep's own process only, as ``kill PID`` does;
+then the sweep must pass the stop on to its workers itself.
 """
 
 from __future__ import annotations
@@ -47,7 +49,16 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
-def test_ctrl_c_stops_a_sweep_without_running_its_queued_missions(tmp_path: Path) -> None:
+def _ctrl_c(pid: int) -> None:
+    os.killpg(pid, signal.SIGINT)
+
+
+def _kill(pid: int) -> None:
+    os.kill(pid, signal.SIGTERM)
+
+
+@pytest.mark.parametrize("stop", [_ctrl_c, _kill], ids=["ctrl-c", "kill"])
+def test_a_stopped_sweep_ends_at_once_without_running_its_queued_missions(tmp_path: Path, stop) -> None:
     campaign = tmp_path / "long.toml"
     campaign.write_text(textwrap.dedent(CAMPAIGN))
     out = tmp_path / "out"
@@ -62,12 +73,12 @@ def test_ctrl_c_stops_a_sweep_without_running_its_queued_missions(tmp_path: Path
             assert time.monotonic() < deadline, "no two missions started"
             time.sleep(0.2)
 
-        os.killpg(proc.pid, signal.SIGINT)
+        stop(proc.pid)
 
         try:
             code = proc.wait(EXIT_S)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"the sweep still runs {EXIT_S} s after Ctrl-C")
+            pytest.fail(f"the sweep still runs {EXIT_S} s after being stopped")
         _, stderr = proc.communicate()
         assert code == 130, stderr
         assert "interrupted with 0 of 6 missions done" in stderr and "--resume" in stderr
