@@ -122,7 +122,13 @@ def plan_local(local_map: LocalMap, start_m: Point, toward_m: Point, *, radius_m
         raise ValueError(f"start {start_m} is outside local map {local_map.index}")
     coarse = _coarsen(passable_cells(local_map, radius_m=radius_m), step_cells)
     start = (min(lx // step_cells, coarse.shape[1] - 1), min(ly // step_cells, coarse.shape[0] - 1))
-    coarse[start[1], start[0]] = True  # the robot is there
+    # The robot is there: known free ground under its body is passable whatever the clearance around a wall or
+    # another robot's keep-off disc says, so a robot that has come within that clearance can plan its way out.
+    by, bx = np.mgrid[0:coarse.shape[0], 0:coarse.shape[1]]
+    under = np.hypot((bx + 0.5) * step_cells - (lx + 0.5), (by + 0.5) * step_cells - (ly + 0.5)) \
+        <= radius_m / geometry.cell_m
+    coarse |= under & _coarsen(is_free(local_map.grid), step_cells)
+    coarse[start[1], start[0]] = True
 
     # Block centres in world metres.
     block_m = step_cells * geometry.cell_m

@@ -324,6 +324,18 @@ def test_local_path_heads_for_the_closest_reachable_free_cell_to_an_outside_goal
     assert local_path(local, plan.best_m, outside, radius_m=RADIUS_M) is None
 
 
+def test_a_robot_that_came_within_the_clearance_of_an_obstacle_can_still_plan_its_way_off_it():
+    # Another robot's keep-off disc, or a wall, 3 cm from the robot's centre: nearer than its body radius
+    # plus the clearance the planner keeps, so the cells around it are not passable.
+    local = local_map_from_art("\n".join(["." * 7 + "#" + "." * 6] * 14))
+    wall_west_m = char_centre_m(7, 7)[0] - 0.5 * BLOCK * GEOMETRY.cell_m
+    start = (wall_west_m - 0.03, char_centre_m(7, 7)[1])
+    away = (start[0] - 0.5, start[1])
+    plan = plan_local(local, start, away, radius_m=RADIUS_M)
+    assert plan.waypoints_m is not None and plan.best_distance_m < 0.05
+    assert all(x < wall_west_m - RADIUS_M for x, _ in plan.waypoints_m[1:])  # off it, then clear of it
+
+
 def test_local_path_is_none_when_nothing_free_is_reachable():
     local = LocalMap.from_base(GEOMETRY, (1, 1), np.full((84, 84), UNMAPPED, dtype=np.uint8))
     centre = char_centre_m(7, 7)
