@@ -122,19 +122,22 @@ def plan_local(local_map: LocalMap, start_m: Point, toward_m: Point, *, radius_m
         raise ValueError(f"start {start_m} is outside local map {local_map.index}")
     coarse = _coarsen(passable_cells(local_map, radius_m=radius_m), step_cells)
     start = (min(lx // step_cells, coarse.shape[1] - 1), min(ly // step_cells, coarse.shape[0] - 1))
-    # The robot is there: known free ground under its body is passable whatever the clearance around a wall or
-    # another robot's keep-off disc says, so a robot that has come within that clearance can plan its way out.
-    by, bx = np.mgrid[0:coarse.shape[0], 0:coarse.shape[1]]
-    under = np.hypot((bx + 0.5) * step_cells - (lx + 0.5), (by + 0.5) * step_cells - (ly + 0.5)) \
-        <= radius_m / geometry.cell_m
-    coarse |= under & _coarsen(is_free(local_map.grid), step_cells)
-    coarse[start[1], start[0]] = True
+    coarse[start[1], start[0]] = True  # the robot is there
+    reach = reachable_from(coarse, start)
+    if np.count_nonzero(reach) == 1:
+        # Stuck within the clearance kept around a wall or another robot's keep-off disc: the known free ground
+        # under its body is passable too, so that it can plan its way out. Only then: a robot with room to move
+        # that bridged two areas with its body would plan one way from the bridge and the other way off it.
+        rows, cols = np.mgrid[0:coarse.shape[0], 0:coarse.shape[1]]
+        under = np.hypot((cols + 0.5) * step_cells - (lx + 0.5), (rows + 0.5) * step_cells - (ly + 0.5)) \
+            <= radius_m / geometry.cell_m
+        coarse |= under & _coarsen(is_free(local_map.grid), step_cells)
+        reach = reachable_from(coarse, start)
 
     # Block centres in world metres.
     block_m = step_cells * geometry.cell_m
     centres_x = (ix0 * geometry.cell_m) + (np.arange(coarse.shape[1]) + 0.5) * block_m
     centres_y = (iy0 * geometry.cell_m) + (np.arange(coarse.shape[0]) + 0.5) * block_m
-    reach = reachable_from(coarse, start)
     distance = np.hypot(centres_x[None, :] - toward_m[0], centres_y[:, None] - toward_m[1])
     distance = np.where(reach, distance, np.inf)
     flat = int(np.argmin(distance))  # ties: lowest iy, then ix
