@@ -70,9 +70,8 @@ def run_missions(configs: list[MissionConfig], *, processes: int = 2,
         except BaseException:
             # Interrupted (or the caller stopped early): missions not started yet are dropped instead of run,
             # and running ones are stopped. Ctrl-C signalled the workers already (the terminal signals the
-            # whole process group); ``kill`` on this process alone did not. The executor keeps its worker
-            # processes private, hence ``_processes``.
-            for process in list(pool._processes.values()):  # noqa: SLF001
+            # whole process group); ``kill`` on this process alone did not.
+            for process in list(pool._processes.values()):  # noqa: SLF001 - the executor keeps them private
                 if process.is_alive():
                     process.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
