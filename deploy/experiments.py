@@ -13,6 +13,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from agents.runtime.signals import EXIT_INTERRUPTED, interruptible
@@ -60,20 +61,28 @@ def run_missions(configs: list[MissionConfig], *, processes: int = 2,
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
         futures = {pool.submit(run, cfg): i for i, cfg in enumerate(configs)}
+        workers = list(pool._processes.values())  # noqa: SLF001 - the executor keeps them private
         try:
-            for done, future in enumerate(as_completed(futures), start=1):
-                i = futures[future]
-                report = future.result()
-                if progress:
-                    progress(done, len(configs), configs[i], report)
-                yield i, report
+            try:
+                for done, future in enumerate(as_completed(futures), start=1):
+                    i = futures[future]
+                    report = future.result()
+                    if progress:
+                        progress(done, len(configs), configs[i], report)
+                    yield i, report
+            except BrokenProcessPool:
+                # A worker stopped by Ctrl-C leaves (``_run_one``); if that is seen before this process's own
+                # KeyboardInterrupt (the signal may land on another of its threads), it is the same interrupt.
+                if any(worker.exitcode == EXIT_INTERRUPTED for worker in workers):
+                    raise KeyboardInterrupt from None
+                raise
         except BaseException:
             # Interrupted (or the caller stopped early): missions not started yet are dropped instead of run,
             # and running ones are stopped. Ctrl-C signalled the workers already (the terminal signals the
             # whole process group); ``kill`` on this process alone did not.
-            for process in list(pool._processes.values()):  # noqa: SLF001 - the executor keeps them private
-                if process.is_alive():
-                    process.terminate()
+            for worker in workers:
+                if worker.is_alive():
+                    worker.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
             raise
 
