@@ -49,6 +49,10 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
+def _sigint_as_in_a_terminal() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _ctrl_c(pid: int) -> None:
     os.killpg(pid, signal.SIGINT)
 
@@ -62,9 +66,11 @@ def test_a_stopped_sweep_ends_at_once_without_running_its_queued_missions(tmp_pa
     campaign = tmp_path / "long.toml"
     campaign.write_text(textwrap.dedent(CAMPAIGN))
     out = tmp_path / "out"
+    # As in a terminal's foreground job, SIGINT is not ignored (a job started in the background inherits it
+    # ignored, and then only the workers' missions would hear Ctrl-C).
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sweep", str(campaign), "--out", str(out)],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_sigint_as_in_a_terminal)
     try:
         # Polled, with deadlines: another process's folders and process group give nothing to wait on.
         deadline = time.monotonic() + STARTED_S
