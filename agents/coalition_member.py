@@ -47,6 +47,19 @@ class TrailPoint:
     cells: int
 
 
+@dataclass(frozen=True)
+class ClosedTrail:
+    """The trail one loop close adjusted, for the mission's metrics (table 5.2, fig. 5.18)."""
+
+    scan_ids: list[int]
+    """Scan of each pose, the first the known pose the trail started from (-1: no scan)."""
+    dead_reckoned_m: list[tuple[float, float]]
+    adjusted_m: list[tuple[float, float]]
+    from_exact_start: bool
+    """The trail started at a pose known exactly (the mission's start), as the thesis's
+    table 5.2 sequences did; a trail after a loop close starts at the corrected pose."""
+
+
 @dataclass
 class CoalitionMember:
     rid: str
@@ -65,6 +78,8 @@ class CoalitionMember:
     """Supervision-area centres this robot left as an explorer with nothing to do there, and when."""
     loops: list[LoopCloseReport] = field(default_factory=list)
     """What each loop close did, for the metrics and the recorder."""
+    closed_trails: list[ClosedTrail] = field(default_factory=list)
+    """The trail of each loop close in ``loops``, whole."""
 
     def __post_init__(self) -> None:
         params = parse_loop_params(self.robot_toml)
@@ -165,6 +180,9 @@ class CoalitionMember:
         before = error_magnitude_cells2(cov, cell_m=self.cell_m)
         after = error_magnitude_cells2(new_cov, cell_m=self.cell_m)
         every = max(1, len(poses) // MAX_PATH_POINTS)
+        self.closed_trails.append(ClosedTrail(
+            scan_ids=[p.scan_id for p in self.trail], dead_reckoned_m=[(p.x_m, p.y_m) for p in poses],
+            adjusted_m=[(p.x_m, p.y_m) for p in adjusted.poses], from_exact_start=not np.any(covs[0])))
         self.loops.append(LoopCloseReport(
             rid=self.rid, tick=tick, supervisor=supervisor.rid, error_before_cells2=before, error_after_cells2=after,
             scans=len(self.trail), maps=len(updates),

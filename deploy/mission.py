@@ -61,7 +61,7 @@ from robot_core.planning.select import planner_for
 from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
 from sim.floors import floor_from_spec
-from sim.metrics import path_overlap
+from sim.metrics import loop_close_path_errors, path_overlap
 from sim.world import SENSORS, WorldActor, WorldState
 
 log = logging.getLogger(__name__)
@@ -257,6 +257,8 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
         if loops else 0.0,
         "scan_error_before_adjustment_m": m.get("scan_error_before_adjustment_m", 0.0),
         "scan_error_adjusted_m": m.get("scan_error_adjusted_m", 0.0),
+        **loop_close_path_errors([t for r in robots if r.member is not None for t in r.member.closed_trails],
+                                 outcome.truth.scan_poses),
         "occupancy_agreement": m["occupancy_agreement"],
         "mapped_cells": int(m["mapped_cells"]),
         "moves": sum(moves.values()),

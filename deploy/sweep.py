@@ -43,6 +43,10 @@ COLUMNS = [  # (report key, column title, format)
     ("avg_error_reduction", "avg error reduction", "{:.2f}"),
     ("scan_error_before_adjustment_m", "scan error before adj. [m]", "{:.3f}"),
     ("scan_error_adjusted_m", "scan error adjusted [m]", "{:.3f}"),
+    ("known_start_dead_reckoning_m", "known-start paths: dead reckoning [m]", "{:.3f}"),
+    ("known_start_exact_end_m", "known-start paths: end known exactly [m]", "{:.3f}"),
+    ("end_dead_reckoning_m", "path end before close [m]", "{:.3f}"),
+    ("end_corrected_m", "path end after close [m]", "{:.3f}"),
 ]
 
 

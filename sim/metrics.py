@@ -7,6 +7,10 @@
   estimated pose of the scans the aggregator accepted [cells];
 - ``scan_position_error``: the same in metres over any scans, e.g. the scans a
   loop close adjusted, before and after (5.2.3, table 5.6, fig. 5.18);
+- ``loop_close_path_errors``: the same over the paths loop closes adjusted, split
+  as the thesis's table 5.2 measured it (paths from a known start, the end
+  offset taken as known exactly and spread uniformly) and into how far off the
+  landmark put the path's end;
 - ``occupancy_agreement``: fraction of mapped cells whose occupied/free state
   matches the ground truth.
 """
@@ -20,6 +24,8 @@ from typing import Protocol
 import numpy as np
 
 from robot_core.cells import decode_error, is_mapped, is_occupied
+from robot_core.geometry import Pose
+from robot_core.loop_closing import spread_exact
 from schemas.common import PoseData
 from schemas.mapping import MapSummary, ScanRecord
 from schemas.sim import WorldTruth
@@ -70,6 +76,52 @@ def loop_closing_metrics(summary: MapSummary, truth: WorldTruth) -> dict[str, fl
     return {"scans_adjusted": float(len(after)),
             "scan_error_before_adjustment_m": scan_position_error(truth.scan_poses, before),
             "scan_error_adjusted_m": scan_position_error(truth.scan_poses, after)}
+
+
+class _Trail(Protocol):
+    scan_ids: list[int]
+    dead_reckoned_m: list[tuple[float, float]]
+    adjusted_m: list[tuple[float, float]]
+    from_exact_start: bool
+
+
+def loop_close_path_errors(trails: list[_Trail], scan_poses_true: Mapping[int, _Located]) -> dict[str, float]:
+    """True position errors along the paths loop closes adjusted [m].
+
+    - ``known_start_dead_reckoning_m`` / ``known_start_exact_end_m``: over the paths that
+      started at a pose known exactly, the mean error of the dead-reckoned poses and of
+      the poses the thesis's table 5.2 computed (the true end offset spread uniformly over
+      the moves, ``spread_exact``): the thesis's 17.99 → 9.65 cm;
+    - ``end_dead_reckoning_m`` / ``end_corrected_m``: over every close, the mean error of
+      the path's last pose before and after the landmark corrected it: how much of the
+      error a loop close can take away at best.
+    Poses without a true scan pose (the start of a path) are left out; 0.0 when none.
+    """
+    def off(p: tuple[float, float], sid: int) -> float:
+        t = scan_poses_true[sid]
+        return math.hypot(p[0] - t.x_m, p[1] - t.y_m)
+
+    dr, exact, end_dr, end_after = [], [], [], []
+    for trail in trails:
+        end = trail.scan_ids[-1]
+        if end not in scan_poses_true:
+            continue
+        end_dr.append(off(trail.dead_reckoned_m[-1], end))
+        end_after.append(off(trail.adjusted_m[-1], end))
+        if not trail.from_exact_start:
+            continue
+        t = scan_poses_true[end]
+        spread = spread_exact([Pose(x, y, 0.0) for x, y in trail.dead_reckoned_m], Pose(t.x_m, t.y_m, 0.0))
+        for sid, p, q in zip(trail.scan_ids, trail.dead_reckoned_m, spread):
+            if sid in scan_poses_true:
+                dr.append(off(p, sid))
+                exact.append(off((q.x_m, q.y_m), sid))
+
+    def mean(values: list[float]) -> float:
+        return float(np.mean(values)) if values else 0.0
+
+    return {"known_start_dead_reckoning_m": mean(dr), "known_start_exact_end_m": mean(exact),
+            "end_dead_reckoning_m": mean(end_dr), "end_corrected_m": mean(end_after)}
 
 
 def path_overlap(visited: dict[str, list[int]]) -> float:

@@ -43,3 +43,25 @@ def test_the_mission_metrics_compare_adjusted_scans_with_their_first_estimates()
     metrics = loop_closing_metrics(summary, truth)
     assert metrics == pytest.approx({"scans_adjusted": 2.0, "scan_error_before_adjustment_m": 0.25,
                                      "scan_error_adjusted_m": 0.025})
+
+
+def test_loop_close_paths_are_measured_as_table_5_2_did_and_at_their_corrected_end():
+    from agents.coalition_member import ClosedTrail
+    from sim.metrics import loop_close_path_errors
+
+    on_x_axis = {k: PoseData(x_m=0.1 * k, y_m=0.0, theta_rad=0.0) for k in range(1, 5)}
+    # From the exact start (no scan there), dead reckoning drifts 1 cm per move to the left;
+    # the landmark puts the end 0.5 cm off.
+    first = ClosedTrail(scan_ids=[-1, 1, 2, 3, 4], dead_reckoned_m=[(0.1 * k, 0.01 * k) for k in range(5)],
+                        adjusted_m=[(0.1 * k, 0.005 * k / 4) for k in range(5)], from_exact_start=True)
+    # A later path starts at a corrected pose: it counts for the end only.
+    later = ClosedTrail(scan_ids=[4, 3], dead_reckoned_m=[(0.4, 0.0), (0.3, 0.03)],
+                        adjusted_m=[(0.4, 0.0), (0.3, 0.0)], from_exact_start=False)
+    errors = loop_close_path_errors([first, later], on_x_axis)
+    assert errors["known_start_dead_reckoning_m"] == pytest.approx((0.01 + 0.02 + 0.03 + 0.04) / 4)
+    # Drift that grows uniformly is removed completely by spreading the true end offset.
+    assert errors["known_start_exact_end_m"] == pytest.approx(0.0, abs=1e-12)
+    assert errors["end_dead_reckoning_m"] == pytest.approx((0.04 + 0.03) / 2)
+    assert errors["end_corrected_m"] == pytest.approx((0.005 + 0.0) / 2)
+    assert loop_close_path_errors([], on_x_axis) == {"known_start_dead_reckoning_m": 0.0, "known_start_exact_end_m": 0.0,
+                                                    "end_dead_reckoning_m": 0.0, "end_corrected_m": 0.0}
