@@ -273,7 +273,7 @@ class RobotActor(Collaborating, MapTrading, Actor):
         ctx = RobotContext(rid=self.id, tick=tick, pose=self.pose, cov_xy_m2=self.cov,
                            error_cells2=self.error_cells2, battery=self.battery, local_map=decide_on,
                            motion=self.motion, robot_toml=self.config.robot_toml, economy=self.config.economy,
-                           others_m=others, contact=readings.odometry.contact,
+                           others_m=others, standing=self._standing(), contact=readings.odometry.contact,
                            explored_threshold=self.config.explored_threshold, memory=self.memory,
                            planner=self.config.planner, estimate_planner=self.config.estimate_planner,
                            view_leeway_m=self.config.view_leeway_m,
@@ -406,6 +406,11 @@ class RobotActor(Collaborating, MapTrading, Actor):
             except BusError as exc:
                 log.info("%s: could not send %s (%s)", self.id, key, exc)
         ctx.outbox.clear()
+
+    def _standing(self) -> frozenset[str]:
+        """The other robots that stand still: stopped for good, or a supervisor at its post."""
+        return frozenset(rid for rid, s in self.team_states.items()
+                         if rid != self.id and (s.stopped or s.is_at_destination))
 
     async def _team(self) -> list[tuple[str, float, float]]:
         try:

@@ -7,6 +7,11 @@ decides whether to pop or to clear the stack back to AVAILABLE. When the robot
 is AVAILABLE it evaluates every profit-centric behaviour and adopts the one
 with the best utility, if any is positive.
 
+A behaviour that triggered low-level behaviours keep interrupting makes no
+headway (a path that leads past a robot into the danger zone again each time
+the robot has turned away from it): after ``MAX_INTERRUPTIONS`` it fails, so
+that the robot gives up what it was doing and chooses again.
+
 The control layer holds no behaviour-specific logic.
 """
 
@@ -19,6 +24,8 @@ from robot_core.motion import Move
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 AVAILABLE = "AVAILABLE"
+MAX_INTERRUPTIONS = 10
+"""Interruptions by triggered low-level behaviours after which a behaviour fails as blocked."""
 
 
 @dataclass
@@ -112,6 +119,13 @@ class BehaviourControl:
         for name in self.enabled:
             behaviour = self._instances[name]
             if behaviour.level == "low" and name not in on_stack and behaviour.triggered(ctx):
+                below = self.top
+                if len(self.stack) > 1:
+                    below.interruptions += 1
+                    if below.interruptions > MAX_INTERRUPTIONS:
+                        self._finish(ctx, self._instances[below.name].handle_failure(ctx, below), "failure",
+                                     f"interrupted by {name} {MAX_INTERRUPTIONS} times: blocked")
+                        break
                 self.stack.append(behaviour.adopt(ctx, None))
                 self._log(ctx, "push", name)
                 break

@@ -3,9 +3,12 @@
 A low-level behaviour: pushed above whatever the robot is doing when another
 robot's estimated position is within ``DANGER_M`` and in front of it; the robot
 rotates away until nobody is ahead, then pops back to the behaviour below.
-An explorer's own supervisor standing at its post is not a risk but its
-landmark: the planners keep off it (it is an obstacle on the navigation map),
-and turning away from it each time the path leads past would only undo them.
+Only a robot that moves is a collision risk. One that stands still (stopped
+for good, or a supervisor at its post, for its explorer the landmark) is an
+obstacle on the navigation map that the planners keep off, and turning away
+from it each time the path leads past would only undo them: a robot stopped
+beside a doorway had the next one turning to and fro in front of it for its
+whole battery.
 """
 
 from __future__ import annotations
@@ -26,10 +29,8 @@ MAX_TURNS = 8
 def nearest_ahead(ctx: RobotContext) -> tuple[float, float] | None:
     """(distance, bearing) of the nearest robot within DANGER_M ahead, or None."""
     best = None
-    state = ctx.supervisor_state
-    landmark = state.rid if ctx.role == "explorer" and state is not None and state.is_at_destination else ""
     for rid, x, y in ctx.others_m:
-        if rid == landmark:
+        if rid in ctx.standing:
             continue
         distance = math.hypot(x - ctx.pose.x_m, y - ctx.pose.y_m)
         bearing = wrap_angle(math.atan2(y - ctx.pose.y_m, x - ctx.pose.x_m) - ctx.pose.theta_rad)

@@ -76,6 +76,8 @@ class StackEntry:
     target: tuple[int, int] | None = None
     local_index: tuple[int, int] | None = None
     data: dict[str, Any] = field(default_factory=dict)
+    interruptions: int = 0
+    """Times a triggered low-level behaviour was pushed above this one (the control counts them)."""
 
 
 class Handlers:
@@ -116,6 +118,8 @@ class RobotContext:
     robot_toml: str
     economy: Economy
     others_m: list[tuple[str, float, float]] = field(default_factory=list)
+    standing: frozenset[str] = frozenset()
+    """Other robots that stand still: stopped for good, or a supervisor at its post (5.2.2)."""
     contact: bool = False
     explored_threshold: float = 0.9
     planner: str = "simple"

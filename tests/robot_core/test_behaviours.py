@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import textwrap
 
@@ -20,22 +19,21 @@ from robot_core.behaviours.base import (
 )
 from robot_core.behaviours.local_area_exploration import LocalAreaExploration
 from robot_core.cells import UNMAPPED
-from robot_core.control import BehaviourControl
+from robot_core.control import MAX_INTERRUPTIONS, BehaviourControl
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap
 from robot_core.motion import Move
-from schemas.coalition import Coalition, CoalitionRegion
-from schemas.common import PoseData
 from schemas.compute import Economy, NavigationData
-from schemas.robot import RobotState
 from tests.robot_core.common import FREE, GEOMETRY, MOTION, OCC, ROBOT_TOML
 
 
-def ctx_for(grid: np.ndarray, pose: Pose, *, tick: int = 1, others=(), contact=False, memory=None) -> RobotContext:
+def ctx_for(grid: np.ndarray, pose: Pose, *, tick: int = 1, others=(), standing=frozenset(), contact=False,
+            memory=None) -> RobotContext:
     local = LocalMap.from_base(GEOMETRY, (1, 1), grid)
     return RobotContext(rid="r1", tick=tick, pose=pose, cov_xy_m2=np.zeros((2, 2)), error_cells2=0.0, battery=1.0,
                         local_map=local, motion=MOTION, robot_toml=ROBOT_TOML, economy=Economy(),
-                        others_m=list(others), contact=contact, memory={} if memory is None else memory)
+                        others_m=list(others), standing=standing, contact=contact,
+                        memory={} if memory is None else memory)
 
 
 def known_disc(radius_cells: int = 24) -> np.ndarray:
@@ -134,6 +132,22 @@ def test_low_level_behaviour_is_pushed_above_and_pop_resumes_the_high_level_one(
     memory["trigger"], memory["probe_done"] = False, True
     control.process(ctx)
     assert [e.name for e in control.stack] == ["AVAILABLE", "QUITTER"]
+
+
+def test_a_behaviour_that_low_level_behaviours_keep_interrupting_fails_as_blocked():
+    """A path leading into the danger zone again each time the robot turned away: a livelock
+    unless the behaviour below gives up."""
+    control = _control("QUITTER", "PROBE")
+    memory: dict = {"trigger": True, "probe_done": True}  # PROBE finishes at once and triggers again
+    ctx = ctx_for(known_disc(), CENTRE, memory=memory)
+    control.choose(ctx, [control.evaluate_locally(q) for q in control.profit_requests(ctx)])
+    for _ in range(MAX_INTERRUPTIONS):
+        control.process(ctx)
+        assert [e.name for e in control.stack] == ["AVAILABLE", "QUITTER", "PROBE"]
+    control.process(ctx)
+    assert [e.name for e in control.stack] == ["AVAILABLE"]
+    failure = next(e for e in control.events if e.kind == "failure")
+    assert failure.behaviour == "QUITTER" and failure.message == f"interrupted by PROBE {MAX_INTERRUPTIONS} times: blocked"
 
 
 def test_a_failure_can_clear_the_whole_stack_back_to_available():
@@ -246,22 +260,15 @@ def test_a_bump_fails_the_current_behaviour():
     assert control.events[-2].kind == "failure" and control.events[-2].message == "contact"
 
 
-def test_an_explorer_does_not_turn_away_from_its_own_standing_supervisor():
-    coalition = Coalition(coalition_id="r2:1", supervisor="r2", members=["r1"], shares={"r1": 0.5},
-                          region=CoalitionRegion(centre_x_m=CENTRE.x_m, centre_y_m=CENTRE.y_m), formed_tick=0)
+def test_nobody_turns_away_from_a_robot_that_stands_still():
+    """A robot stopped for good, or a supervisor at its post, is an obstacle the planners keep off
+    (the navigation map draws it): turning away each time the path leads past it only undoes them."""
     ahead = [("r2", CENTRE.x_m + 0.2, CENTRE.y_m + 0.05)]
-    standing = RobotState(rid="r2", tick=1, pose=PoseData(*ahead[0][1:], 0.0), cov_xy_m2=np.zeros((2, 2)),
-                          error_cells2=0.0, behaviour="SUPERVISION", is_at_destination=True, coalition="r2:1")
     control = BehaviourControl(default_registry(discover=False), ["LOCAL_AREA_EXPLORATION", "AVOID_COLLISION"])
-    ctx = ctx_for(known_disc(), CENTRE, others=ahead)
-    ctx.coalition, ctx.supervisor_state = coalition, standing
-    control.process(ctx)
-    assert control.top.name == "AVAILABLE"  # the landmark it is to find: the planners keep off it
-    on_its_way = dataclasses.replace(standing, is_at_destination=False)
-    ctx = ctx_for(known_disc(), CENTRE, others=ahead)
-    ctx.coalition, ctx.supervisor_state = coalition, on_its_way
-    control.process(ctx)
-    assert control.top.name == "AVOID_COLLISION"  # a supervisor still driving is a robot like any other
+    control.process(ctx_for(known_disc(), CENTRE, others=ahead, standing=frozenset({"r2"})))
+    assert control.top.name == "AVAILABLE"
+    control.process(ctx_for(known_disc(), CENTRE, others=ahead, standing=frozenset({"r3"})))
+    assert control.top.name == "AVOID_COLLISION"  # a robot that drives is a collision risk
 
 
 def test_a_bump_does_not_end_follow_path_which_plans_around_it():
