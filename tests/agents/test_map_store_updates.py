@@ -229,7 +229,7 @@ def test_the_journal_replays_updates_to_the_same_map(tmp_path):
     assert replayed.receipts == live.receipts
 
 
-async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_path):
+async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_path, wait_routed):
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     router = zenoh.open(router_config(endpoint))
     robot = Bus.open(client_config(endpoint), mission="u")
@@ -240,6 +240,8 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
                               lockstep=False, journal=Journal(path))
         task = asyncio.get_running_loop().create_task(actor.run())
         await asyncio.wait_for(actor.started.wait(), 10)
+        await wait_routed(robot, keys.MAP_SUBMIT, "queryable")  # the router has told the robot of it
+        await wait_routed(robot, keys.MAP_SUMMARY, "queryable")
         return actor, task
 
     try:
@@ -264,7 +266,7 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
         router.close()
 
 
-async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_replaces_it():
+async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_replaces_it(wait_routed):
     """Arrival order within a tick does not matter: the barrier commits by (robot, seq)."""
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     router = zenoh.open(router_config(endpoint))
@@ -273,6 +275,7 @@ async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_re
     task = asyncio.get_running_loop().create_task(actor.run())
     try:
         await asyncio.wait_for(actor.started.wait(), 10)
+        await wait_routed(robot, keys.MAP_SUBMIT, "queryable")
         for s in (SEQUENCE[3], SEQUENCE[2], SEQUENCE[1], SEQUENCE[0]):  # reversed
             staged = await robot.ask(keys.MAP_SUBMIT, s, expected=SubmissionReceipt, timeout_s=5)
             assert staged.status == "staged"
