@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from agents.aggregator.store import MapStore
+from agents.coalition_member import ClosedTrail
 from robot_core.geometry import Pose
 from robot_core.local_map import MapGeometry
 from robot_core.rle import compress
@@ -13,7 +14,7 @@ from schemas.common import PoseData
 from schemas.compute import Economy
 from schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord
 from schemas.sim import WorldTruth
-from sim.metrics import loop_closing_metrics, scan_position_error
+from sim.metrics import loop_close_path_errors, loop_closing_metrics, scan_position_error
 
 
 def test_scan_position_error_is_the_mean_distance_over_shared_scans():
@@ -46,9 +47,6 @@ def test_the_mission_metrics_compare_adjusted_scans_with_their_first_estimates()
 
 
 def test_loop_close_paths_are_measured_as_table_5_2_did_and_at_their_corrected_end():
-    from agents.coalition_member import ClosedTrail
-    from sim.metrics import loop_close_path_errors
-
     on_x_axis = {k: PoseData(x_m=0.1 * k, y_m=0.0, theta_rad=0.0) for k in range(1, 5)}
     # From the exact start (no scan there), dead reckoning drifts 1 cm per move to the left;
     # the landmark puts the end 0.5 cm off.
