@@ -44,6 +44,7 @@ COLUMNS = [  # (report key, column title, format)
     ("scan_error_before_adjustment_m", "scan error before adj. [m]", "{:.3f}"),
     ("scan_error_adjusted_m", "scan error adjusted [m]", "{:.3f}"),
     ("known_start_dead_reckoning_m", "known-start paths: dead reckoning [m]", "{:.3f}"),
+    ("known_start_adjusted_m", "known-start paths: adjusted [m]", "{:.3f}"),
     ("known_start_exact_end_m", "known-start paths: end known exactly [m]", "{:.3f}"),
     ("end_dead_reckoning_m", "path end before close [m]", "{:.3f}"),
     ("end_corrected_m", "path end after close [m]", "{:.3f}"),

@@ -88,10 +88,13 @@ class _Trail(Protocol):
 def loop_close_path_errors(trails: list[_Trail], scan_poses_true: Mapping[int, _Located]) -> dict[str, float]:
     """True position errors along the paths loop closes adjusted [m].
 
-    - ``known_start_dead_reckoning_m`` / ``known_start_exact_end_m``: over the paths that
-      started at a pose known exactly, the mean error of the dead-reckoned poses and of
-      the poses the thesis's table 5.2 computed (the true end offset spread uniformly over
-      the moves, ``spread_exact``): the thesis's 17.99 → 9.65 cm;
+    - ``known_start_dead_reckoning_m`` / ``known_start_adjusted_m``: over the paths that
+      started at a pose known exactly, as the thesis's table 5.2 sequences did, the mean
+      error of the dead-reckoned poses and of the poses the loop close adjusted them to:
+      the thesis's 17.99 → 9.65 cm;
+    - ``known_start_exact_end_m``: the same paths with the true end offset spread uniformly
+      over the moves (``spread_exact``), the assumption the thesis learnt the adjustment
+      error under: what the spread alone leaves, the landmark's own error taken away;
     - ``end_dead_reckoning_m`` / ``end_corrected_m``: over every close, the mean error of
       the path's last pose before and after the landmark corrected it: how much of the
       error a loop close can take away at best.
@@ -101,7 +104,7 @@ def loop_close_path_errors(trails: list[_Trail], scan_poses_true: Mapping[int, _
         t = scan_poses_true[sid]
         return math.hypot(p[0] - t.x_m, p[1] - t.y_m)
 
-    dr, exact, end_dr, end_after = [], [], [], []
+    dr, adjusted, exact, end_dr, end_after = [], [], [], [], []
     for trail in trails:
         end = trail.scan_ids[-1]
         if end not in scan_poses_true:
@@ -112,15 +115,17 @@ def loop_close_path_errors(trails: list[_Trail], scan_poses_true: Mapping[int, _
             continue
         t = scan_poses_true[end]
         spread = spread_exact([Pose(x, y, 0.0) for x, y in trail.dead_reckoned_m], Pose(t.x_m, t.y_m, 0.0))
-        for sid, p, q in zip(trail.scan_ids, trail.dead_reckoned_m, spread):
+        for sid, p, a, q in zip(trail.scan_ids, trail.dead_reckoned_m, trail.adjusted_m, spread):
             if sid in scan_poses_true:
                 dr.append(off(p, sid))
+                adjusted.append(off(a, sid))
                 exact.append(off((q.x_m, q.y_m), sid))
 
     def mean(values: list[float]) -> float:
         return float(np.mean(values)) if values else 0.0
 
-    return {"known_start_dead_reckoning_m": mean(dr), "known_start_exact_end_m": mean(exact),
+    return {"known_start_dead_reckoning_m": mean(dr), "known_start_adjusted_m": mean(adjusted),
+            "known_start_exact_end_m": mean(exact),
             "end_dead_reckoning_m": mean(end_dr), "end_corrected_m": mean(end_after)}
 
 

@@ -20,8 +20,10 @@ def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):
     assert report["avg_error_reduction"] > 0.0  # the explorer's error after the close is below its error before
     assert report["scans_adjusted"] > 0  # updated submissions replaced preliminary data at the aggregator
     assert report["local_maps_refused"] == 0
-    # The first close adjusts a path from the exactly known start: table 5.2's measure of it spreads the
-    # true end offset and beats dead reckoning, and the landmark put the path's end nearer the truth.
+    # The first close adjusts a path from the exactly known start (table 5.2's sequences): the adjusted
+    # poses beat dead reckoning, so does spreading the true end offset, and the landmark put the path's
+    # end nearer the truth.
+    assert 0.0 < report["known_start_adjusted_m"] < report["known_start_dead_reckoning_m"]
     assert 0.0 < report["known_start_exact_end_m"] < report["known_start_dead_reckoning_m"]
     assert 0.0 < report["end_corrected_m"] < report["end_dead_reckoning_m"]
     # The recording shows coalitions (areas, supervisor-explorer links) and the loop close (fig. 5.8).

@@ -57,9 +57,11 @@ def test_loop_close_paths_are_measured_as_table_5_2_did_and_at_their_corrected_e
                         adjusted_m=[(0.4, 0.0), (0.3, 0.0)], from_exact_start=False)
     errors = loop_close_path_errors([first, later], on_x_axis)
     assert errors["known_start_dead_reckoning_m"] == pytest.approx((0.01 + 0.02 + 0.03 + 0.04) / 4)
+    assert errors["known_start_adjusted_m"] == pytest.approx(0.005 * (1 + 2 + 3 + 4) / 4 / 4)
     # Drift that grows uniformly is removed completely by spreading the true end offset.
     assert errors["known_start_exact_end_m"] == pytest.approx(0.0, abs=1e-12)
     assert errors["end_dead_reckoning_m"] == pytest.approx((0.04 + 0.03) / 2)
     assert errors["end_corrected_m"] == pytest.approx((0.005 + 0.0) / 2)
-    assert loop_close_path_errors([], on_x_axis) == {"known_start_dead_reckoning_m": 0.0, "known_start_exact_end_m": 0.0,
-                                                    "end_dead_reckoning_m": 0.0, "end_corrected_m": 0.0}
+    assert loop_close_path_errors([], on_x_axis) == {"known_start_dead_reckoning_m": 0.0, "known_start_adjusted_m": 0.0,
+                                                    "known_start_exact_end_m": 0.0, "end_dead_reckoning_m": 0.0,
+                                                    "end_corrected_m": 0.0}
