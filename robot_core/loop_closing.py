@@ -4,12 +4,9 @@ An explorer that sees a supervisor whose pose is known corrects its own
 location (``corrected_pose``). The thesis then assumes that the offset between
 estimate and truth found at the end of the path "has been accumulated
 uniformly over the moves made by the robot from an initial known position":
-the offset after n moves, o_n, is spread so that the pose after move i moves by
-(i / n)·o_n — linearly in **moves**, not in arc length, as the thesis does (a
-rotation step counts as a move: it adds odometry error too). A path holds one
-pose per scan, and a robot scans whenever it waits (a supervisor stands for
-hundreds of iterations): a pose at the location of the one before it follows
-no move and takes the share of the move before (``move_shares``).
+the offset after n moves, o_n, is spread so that pose i of the path moves by
+(i / n)·o_n — linearly in **path index** (moves), not in arc length, as the
+thesis does (a rotation step counts as a move: it adds odometry error too).
 
 Each adjusted location carries a covariance: the correction's covariance at
 the end, growing by one calibrated "adjustment step" covariance (the robot
@@ -188,20 +185,6 @@ def fuse(mean_a: np.ndarray, cov_a: np.ndarray, mean_b: np.ndarray, cov_b: np.nd
     return mean, 0.5 * (cov + cov.T)
 
 
-def move_shares(poses: list[Pose]) -> np.ndarray:
-    """The share of a path's moves made by each pose: i/n after the i-th of n moves (5.2.3).
-
-    A pose at exactly the location of the one before it follows no move (dead reckoning
-    leaves the location alone when the robot does not move, ``estimation.dead_reckon``),
-    so it takes the share of the pose before. A path without a move has all shares 0.
-    """
-    moved = np.zeros(len(poses), dtype=np.float64)
-    for i in range(1, len(poses)):
-        moved[i] = (poses[i].x_m, poses[i].y_m) != (poses[i - 1].x_m, poses[i - 1].y_m)
-    done = np.cumsum(moved)
-    return done / done[-1] if len(poses) and done[-1] > 0 else done
-
-
 @dataclass(frozen=True)
 class AdjustedPath:
     """A path after closing the loop: one adjusted pose and covariance per input pose."""
@@ -237,11 +220,10 @@ def adjust_path(poses: list[Pose], covs_m2: list[np.ndarray], corrected: Pose, c
     step_cov_m2: 2x2 covariance of the adjustment error added per move back along the
         path, in the frame of the heading during that move (x along it) [m²]; the
         robot file's ``[loop_closing]`` (``parse_loop_params``).
-    Pose i moves by share_i·(corrected − poses[-1]), share_i the fraction of the path's
-    moves made by then (``move_shares``: linear in moves); its adjusted covariance is
-    corrected_cov + Σ over the moves after it of R S Rᵀ, and it is fused with its
-    dead-reckoned estimate by information. The end takes the correction as given;
-    headings are kept.
+    Pose i moves by (i/n)·(corrected − poses[-1]) (linear in path index); its
+    adjusted covariance is corrected_cov + Σ over the moves after it of R S Rᵀ, and
+    it is fused with its dead-reckoned estimate by information. The end takes the
+    correction as given; headings are kept.
     """
     if not poses:
         raise ValueError("poses must hold at least the last known pose")
@@ -255,14 +237,12 @@ def adjust_path(poses: list[Pose], covs_m2: list[np.ndarray], corrected: Pose, c
         return AdjustedPath(poses=[Pose(corrected.x_m, corrected.y_m, poses[0].theta_rad)], covs_m2=[end_cov],
                             shift_m=[(corrected.x_m - poses[0].x_m, corrected.y_m - poses[0].y_m)])
     offset = np.array([corrected.x_m - poses[-1].x_m, corrected.y_m - poses[-1].y_m])
-    shares = move_shares(poses)
     # Adjusted covariance of pose i: the correction's, plus one step per move after i.
     adjusted_covs = [end_cov] * (n + 1)
     running = end_cov
     for i in range(n - 1, -1, -1):
-        if shares[i + 1] != shares[i]:
-            rot = rotation(poses[i].theta_rad)  # the heading held during move i -> i+1
-            running = running + rot @ step @ rot.T
+        rot = rotation(poses[i].theta_rad)  # the heading held during move i -> i+1
+        running = running + rot @ step @ rot.T
         adjusted_covs[i] = running
     out_poses: list[Pose] = []
     out_covs: list[np.ndarray] = []
@@ -272,7 +252,7 @@ def adjust_path(poses: list[Pose], covs_m2: list[np.ndarray], corrected: Pose, c
         if i == n:
             mean, cov = np.array([corrected.x_m, corrected.y_m]), end_cov
         else:
-            mean, cov = fuse(estimate + shares[i] * offset, adjusted_covs[i], estimate, covs[i])
+            mean, cov = fuse(estimate + (i / n) * offset, adjusted_covs[i], estimate, covs[i])
         out_poses.append(Pose(float(mean[0]), float(mean[1]), pose.theta_rad))
         out_covs.append(cov)
         shifts.append((float(mean[0] - pose.x_m), float(mean[1] - pose.y_m)))
@@ -281,15 +261,12 @@ def adjust_path(poses: list[Pose], covs_m2: list[np.ndarray], corrected: Pose, c
 
 def spread_exact(poses: list[Pose], true_end: Pose) -> list[Pose]:
     """The thesis's naive training assumption (5.2.3): the end offset is known exactly and
-    the pose after move i of n moves by (i/n) of it (``move_shares``), without any fusion.
-    Used to learn ``step_cov_m2``."""
+    pose i moves by (i/n) of it, without any fusion. Used to learn ``step_cov_m2``."""
     n = len(poses) - 1
     if n <= 0:
         return [Pose(true_end.x_m, true_end.y_m, poses[0].theta_rad)] if poses else []
     dx, dy = true_end.x_m - poses[-1].x_m, true_end.y_m - poses[-1].y_m
-    shares = move_shares(poses)
-    shares[-1] = 1.0  # the end is known, moved or not
-    return [Pose(p.x_m + dx * w, p.y_m + dy * w, p.theta_rad) for w, p in zip(shares, poses)]
+    return [Pose(p.x_m + dx * i / n, p.y_m + dy * i / n, p.theta_rad) for i, p in enumerate(poses)]
 
 
 def step_errors(adjusted: list[Pose], true: list[Pose]) -> np.ndarray:

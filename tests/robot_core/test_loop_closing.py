@@ -172,30 +172,12 @@ def test_a_zero_correction_changes_nothing():
     assert np.allclose(result.shift_m, 0.0, atol=1e-12)
 
 
-def test_the_correction_is_spread_linearly_in_moves():
+def test_the_correction_is_spread_linearly_in_path_index():
     poses = [Pose(0.1 * i, 0.0, 0.0) for i in range(5)]
     doubtful = [np.eye(2) * 1e6] * 5  # dead reckoning nearly worthless: the spread shows alone
     result = adjust_path(poses, doubtful, Pose(0.4, 0.2, 0.0), np.eye(2) * 1e-9, step_cov_m2=np.eye(2) * 1e-9)
     assert [s[1] for s in result.shift_m] == pytest.approx([0.0, 0.05, 0.1, 0.15, 0.2], abs=1e-6)
     assert [s[0] for s in result.shift_m] == pytest.approx([0.0] * 5, abs=1e-6)
-
-
-def test_scans_taken_standing_share_the_correction_of_the_move_before():
-    # Two moves, then the robot stands for three scans (a supervisor at its post does for
-    # hundreds), then two more moves: the error grew over four moves, not over seven scans.
-    xs = [0.0, 0.1, 0.2, 0.2, 0.2, 0.2, 0.3, 0.4]
-    poses = [Pose(x, 0.0, 0.1 * i) for i, x in enumerate(xs)]  # the compass heading changes standing too
-    doubtful = [np.eye(2) * 1e6] * len(poses)
-    result = adjust_path(poses, doubtful, Pose(0.4, 0.2, 0.0), np.eye(2) * 1e-9, step_cov_m2=np.eye(2) * 1e-6)
-    assert [s[1] for s in result.shift_m] == pytest.approx([0.0, 0.05, 0.1, 0.1, 0.1, 0.1, 0.15, 0.2], abs=1e-6)
-    # Standing adds no adjustment error: the standing poses are as sure as the one they repeat.
-    standing = result.covs_m2[2:6]
-    for cov in standing[1:]:
-        assert cov == pytest.approx(standing[0], rel=1e-9)
-    assert result.covs_m2[1][0, 0] > standing[0][0, 0] > result.covs_m2[6][0, 0]
-    # The thesis's exact-end spread of table 5.2 counts moves the same way.
-    exact = spread_exact(poses, Pose(0.4, 0.2, 0.0))
-    assert [q.y_m for q in exact] == pytest.approx([0.0, 0.05, 0.1, 0.1, 0.1, 0.1, 0.15, 0.2], abs=1e-12)
 
 
 def test_adjustment_is_deterministic_for_a_seed():
