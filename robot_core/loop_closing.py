@@ -5,8 +5,11 @@ location (``corrected_pose``). The thesis then assumes that the offset between
 estimate and truth found at the end of the path "has been accumulated
 uniformly over the moves made by the robot from an initial known position":
 the offset after n moves, o_n, is spread so that pose i of the path moves by
-(i / n)·o_n — linearly in **path index** (moves), not in arc length, as the
-thesis does (a rotation step counts as a move: it adds odometry error too).
+(i / n)·o_n — linearly in **path index**, not in arc length (a rotation step
+counts as a move: it adds odometry error too). A path holds one pose per scan
+and a robot scans every iteration, so iterations spent standing (a supervisor
+at its post) count as steps too; spreading over the moves alone made no
+difference to the missions' adjusted error (README, Collaboration mode).
 
 Each adjusted location carries a covariance: the correction's covariance at
 the end, growing by one calibrated "adjustment step" covariance (the robot

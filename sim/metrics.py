@@ -93,8 +93,8 @@ def loop_close_path_errors(trails: list[_Trail], scan_poses_true: Mapping[int, _
       error of the dead-reckoned poses and of the poses the loop close adjusted them to:
       the thesis's 17.99 → 9.65 cm;
     - ``known_start_exact_end_m``: the same paths with the true end offset spread uniformly
-      over the moves (``spread_exact``), the assumption the thesis learnt the adjustment
-      error under: what the spread alone leaves, the landmark's own error taken away;
+      along them (``spread_exact``), the assumption the thesis learnt the adjustment error
+      under: what the spread alone leaves, the landmark's own error taken away;
     - ``end_dead_reckoning_m`` / ``end_corrected_m``: over every close, the mean error of
       the path's last pose before and after the landmark corrected it: how much of the
       error a loop close can take away at best.
