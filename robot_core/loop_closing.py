@@ -9,7 +9,7 @@ the offset after n moves, o_n, is spread so that pose i of the path moves by
 counts as a move: it adds odometry error too). A path holds one pose per scan
 and a robot scans every iteration, so iterations spent standing (a supervisor
 at its post) count as steps too; spreading over the moves alone made no
-difference to the missions' adjusted error (README, Collaboration mode).
+difference to the missions' adjusted error (README, Chapter 5 campaign).
 
 Each adjusted location carries a covariance: the correction's covariance at
 the end, growing by one calibrated "adjustment step" covariance (the robot
