@@ -126,6 +126,10 @@ def _raise_interrupt(_signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
     parser.add_argument("campaign", type=Path, help="campaign TOML file")
@@ -155,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     processes = args.processes or int(campaign.get("processes", 2))
     done = {i: report for i, cfg in enumerate(configs) if args.resume and (report := finished(cfg)) is not None}
     todo = [i for i in range(len(configs)) if i not in done]
-    print(f"agora sweep: {len(configs)} missions in {len(sweeps)} sweeps, {processes} at a time"
+    print(f"agora sweep: {_count(len(configs), 'mission')} in {_count(len(sweeps), 'sweep')}, {processes} at a time"
           + (f"; {len(done)} done already" if done else ""), file=sys.stderr)
     rows: list[dict[str, Any]] = [{} for _ in configs]
     label = {id(c): f"{sweeps[owners[i][0]].name}: {owners[i][1]} seed={owners[i][2]}" for i, c in enumerate(configs)}
