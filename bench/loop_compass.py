@@ -28,6 +28,10 @@ MOVES = (100, 200, 400)
 SUPERVISOR_ERROR_CELLS2 = 1.0
 
 
+def _ratio(value: float, baseline: float) -> float:
+    return value / baseline if baseline > 0 else math.inf
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paths", type=int, default=400)
@@ -56,9 +60,8 @@ def main() -> None:
                               supervisor_cov_m2=supervisor_cov, rng=rng)
             dr, exact, adjusted, end = (100.0 * float(np.mean(v)) for v in (
                 result.dead_reckoning_m, result.exact_spread_m, result.adjusted_m, result.end_error_m))
-            ratio = (lambda v: v / dr if dr > 0 else math.inf)
-            print(f"{name:18s} {moves:5d} {dr:15.2f} {exact:10.2f} {ratio(exact):6.2f} "
-                  f"{adjusted:14.2f} {ratio(adjusted):6.2f} {end:9.2f}")
+            print(f"{name:18s} {moves:5d} {dr:15.2f} {exact:10.2f} {_ratio(exact, dr):6.2f} "
+                  f"{adjusted:14.2f} {_ratio(adjusted, dr):6.2f} {end:9.2f}")
 
 
 if __name__ == "__main__":
