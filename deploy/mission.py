@@ -419,7 +419,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         committers = ["world", "map-aggregator"]
         arbiter: CoalitionArbiter | None = None
         if cfg.mode == "collaboration":
-            arbiter = CoalitionArbiter(bus("coalition-arbiter"), economy=cfg.economy, lockstep=True)
+            arbiter = CoalitionArbiter(bus("coalition-arbiter"), economy=cfg.economy, lockstep=True,
+                                       cell_m=floor.cell_m)
             services.append(arbiter)
             committers.append(arbiter.id)
         if own_recording:

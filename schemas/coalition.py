@@ -185,7 +185,7 @@ class CoalitionEvent:
     members: list[str] = spec("explorers after the change, sorted")
     region: CoalitionRegion = spec("the supervision area")
     reason: str = spec("why: 'allocated', 'supervisor_left', 'explorer_left', 'robot_gone', "
-                       "'joined_another', 'expired', 'all_viewed'")
+                       "'joined_another', 'expired', 'all_viewed', 'crowded' (another coalition's area)")
     cause: str = spec("robot whose action or disappearance caused it ('' if none)", default="")
     affected: list[str] = spec("robots to alert, sorted", default_factory=list)
     shares: dict[str, float] = spec("per explorer: the share owed to the supervisor", default_factory=dict)
@@ -203,6 +203,8 @@ class ArbiterSummary:
     formed: int = spec("coalitions formed", lo=0)
     dissolved: int = spec("coalitions dissolved", lo=0)
     unfilled: int = spec("auctions closed without a coalition", lo=0)
+    crowded: int = spec("of those, auctions whose pairs another coalition's area crowded out",
+                        lo=0, default=0)
     refused: dict[str, int] = spec("refused requests by error code", default_factory=dict)
     open_proposals: int = spec("proposals open now", lo=0, default=0)
     coalitions: int = spec("coalitions now", lo=0, default=0)

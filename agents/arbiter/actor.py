@@ -37,6 +37,7 @@ from agents.arbiter.book import (
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
+from robot_core.geometry import CELL_M
 from schemas.coalition import (
     ArbiterSummary,
     Bid,
@@ -57,7 +58,7 @@ class CoalitionArbiter(Actor):
     kind = "coalition-arbiter"
 
     def __init__(self, bus: Bus, *, economy: Economy, lockstep: bool, actor_id: str = "coalition-arbiter",
-                 tick_period_s: float = 0.5, view_grace_s: float = 0.5) -> None:
+                 tick_period_s: float = 0.5, view_grace_s: float = 0.5, cell_m: float = CELL_M) -> None:
         super().__init__(bus, actor_id)
         if tick_period_s <= 0 or view_grace_s < 0:
             raise ValueError(f"tick_period_s must be positive and view_grace_s not negative, got {tick_period_s} "
@@ -68,7 +69,7 @@ class CoalitionArbiter(Actor):
         # Running free: an auction everyone has viewed stays open view_grace_s longer for the last bids.
         grace_ticks = 0 if lockstep else max(1, math.ceil(view_grace_s / tick_period_s - 1e-9))
         self.book = CoalitionBook(km=economy.km, ks=economy.ks, emax=economy.emax, tick=1 if lockstep else 0,
-                                  view_grace_ticks=grace_ticks)
+                                  view_grace_ticks=grace_ticks, cell_m=cell_m)
         self.staged: list[Request] = []
         self.staged_gone: set[str] = set()
         self.late_refusals = 0

@@ -10,6 +10,13 @@ the fitness km·m + ks·(1 − es/emax) (3.2.1), ties going to the higher bid
 fig. 3.2, every other bid, proposal, potential coalition and existing coalition
 of the two robots, and the robots affected are named in the events.
 
+Beyond the thesis, a new coalition may not crowd another: a potential
+coalition whose supervision area is centred within half a side of an area that
+a coalition explores (after the purge of its two robots), along both axes, is
+skipped, and an auction left unfilled that way closes as ``crowded``. Without
+that rule, eight robots formed four coalitions on nearly the same 5 m square,
+and half the team stood while the other half explored the same ground.
+
 Beyond fig. 3.2, which pairs one explorer with a supervisor, a proposal may take
 ``max_explorers`` > 1: the supervisor's own auction then keeps allocating its
 next-best bidders in the same pass, and an explorer that leaves (or joins
@@ -30,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot_core.geometry import CELL_M
 from schemas.coalition import (
     ALLOCATION_RULES,
     ArbiterSummary,
@@ -37,6 +45,7 @@ from schemas.coalition import (
     Coalition,
     CoalitionEvent,
     CoalitionReceipt,
+    CoalitionRegion,
     LeaveRequest,
     OpenProposals,
     Proposal,
@@ -89,6 +98,16 @@ def reference(request: Request) -> str:
     return request.coalition_id
 
 
+CROWDING_SHIFT = 0.5
+"""Two supervision areas crowd each other when their centres are closer than this many (mean) sides on both axes."""
+
+
+def crowds(a: CoalitionRegion, b: CoalitionRegion, *, cell_m: float = CELL_M) -> bool:
+    """Whether areas ``a`` and ``b`` overlap so much that two coalitions in them would explore the same ground."""
+    reach = CROWDING_SHIFT * 0.5 * (a.side_cells + b.side_cells) * cell_m
+    return abs(a.centre_x_m - b.centre_x_m) < reach and abs(a.centre_y_m - b.centre_y_m) < reach
+
+
 @dataclass
 class _Auction:
     """An open proposal: who has viewed it (and at which tick), the sealed bids by bidder."""
@@ -107,16 +126,21 @@ class CoalitionBook:
     view is this many ticks old (0 in lockstep, where views and bids of tick k
     both reach the barrier of k; 1 running free, so a robot that views near the
     end of a tick still gets its bid in).
+    ``cell_m``: the map's cell size, which turns an area's side into metres.
     """
 
-    def __init__(self, *, km: float, ks: float, emax: float, tick: int = 0, view_grace_ticks: int = 0) -> None:
+    def __init__(self, *, km: float, ks: float, emax: float, tick: int = 0, view_grace_ticks: int = 0,
+                 cell_m: float = CELL_M) -> None:
         if emax <= 0:
             raise ValueError(f"emax must be positive, got {emax}")
         if view_grace_ticks < 0:
             raise ValueError(f"view_grace_ticks must be 0 or more, got {view_grace_ticks}")
+        if not cell_m > 0:
+            raise ValueError(f"cell_m must be positive, got {cell_m}")
         self.km = km
         self.ks = ks
         self.emax = emax
+        self.cell_m = cell_m
         self.tick = tick
         self.view_grace_ticks = view_grace_ticks
         self.alive: set[str] = set()
@@ -150,6 +174,16 @@ class CoalitionBook:
         return OpenProposals(tick=self.tick, proposals=[self.auctions[p].proposal for p in sorted(self.auctions)],
                              coalitions=[self.coalitions[c] for c in sorted(self.coalitions)])
 
+    def crowded_by(self, region: CoalitionRegion, *, purged: Iterable[str] = ()) -> Coalition | None:
+        """The first coalition whose area ``region`` crowds, once the coalitions of ``purged`` robots are gone."""
+        purged = set(purged)
+        for cid in sorted(self.coalitions):
+            c = self.coalitions[cid]
+            survives = c.supervisor not in purged and not set(c.members) <= purged
+            if survives and crowds(region, c.region, cell_m=self.cell_m):
+                return c
+        return None
+
     def previous(self, request: Request) -> CoalitionReceipt | None:
         """The receipt of this very request if it was applied before (a resend)."""
         return self.receipts.get(request_key(request))
@@ -157,7 +191,7 @@ class CoalitionBook:
     def summary(self) -> ArbiterSummary:
         return ArbiterSummary(tick=self.tick, proposals=self.counts["propose"], bids=self.counts["bid"],
                               formed=self.counts["formed"], dissolved=self.counts["dissolved"],
-                              unfilled=self.counts["unfilled"], refused=dict(sorted(self.refused.items())),
+                              unfilled=self.counts["unfilled"], crowded=self.counts["crowded"], refused=dict(sorted(self.refused.items())),
                               open_proposals=len(self.auctions), coalitions=len(self.coalitions))
 
     def digest(self) -> str:
@@ -305,10 +339,14 @@ class CoalitionBook:
                        key=lambda pb: (-self.fitness(pb[1]), -pb[1].value, pb[0], pb[1].bidder))
         events: list[CoalitionEvent] = []
         filled: set[str] = set()
+        crowded: set[str] = set()
         while queue:
             pid, bid = queue.pop(0)
             proposal = auctions[pid].proposal
             supervisor, explorer = proposal.supervisor, bid.bidder
+            if pid not in self.coalitions and self.crowded_by(proposal.region, purged={supervisor, explorer}):
+                crowded.add(pid)
+                continue
             events += self._purge(explorer, reason="joined_another", keep="")
             events += self._purge(supervisor, reason="joined_another", keep=pid)
             coalition = self.coalitions.get(pid)
@@ -335,8 +373,12 @@ class CoalitionBook:
         for pid in sorted(set(auctions) - filled):
             a = auctions[pid]
             self.counts["unfilled"] += 1
+            reason = closing[pid]
+            if pid in crowded:
+                self.counts["crowded"] += 1
+                reason = "crowded"
             events.append(CoalitionEvent(kind="unfilled", coalition_id=pid, supervisor=a.proposal.supervisor,
-                                         members=[], region=a.proposal.region, reason=closing[pid],
+                                         members=[], region=a.proposal.region, reason=reason,
                                          affected=sorted({a.proposal.supervisor, *a.bids}), tick=tick))
         return events
 

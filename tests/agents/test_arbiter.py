@@ -37,10 +37,11 @@ pytestmark = [pytest.mark.timeout(30), pytest.mark.usefixtures("asyncio_debug")]
 WAIT_S = 10.0
 
 
-def proposal(sup: str, seq: int, *, expiry: int, rule: str = "first_price_sealed_bid") -> Proposal:
+def proposal(sup: str, seq: int, *, expiry: int, rule: str = "first_price_sealed_bid",
+             at: tuple[float, float] = (2.52, 2.52)) -> Proposal:
     return Proposal(supervisor=sup, seq=seq, pose=PoseData(x_m=2.0, y_m=3.0, theta_rad=0.25),
                     cov_xy_m2=np.diag([1e-4, 2e-4]), error_cells2=2.5,
-                    region=CoalitionRegion(centre_x_m=2.52, centre_y_m=2.52), expiry_tick=expiry,
+                    region=CoalitionRegion(centre_x_m=at[0], centre_y_m=at[1]), expiry_tick=expiry,
                     supervisor_cost=3.0, allocation_rule=rule)
 
 
@@ -317,7 +318,7 @@ async def test_lockstep_applies_a_departure_and_conflicting_leaves_at_the_barrie
     arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3", "r4"))
     r1, r2, r3, r4 = (robots[r] for r in ("r1", "r2", "r3", "r4"))
     await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=2))
-    await r3.ask(keys.coalition_request("r3", "propose"), proposal("r3", 1, expiry=2))
+    await r3.ask(keys.coalition_request("r3", "propose"), proposal("r3", 1, expiry=2, at=(8.0, 2.52)))
     await commit(r1, 1)
     await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1))
     await r4.ask(keys.coalition_request("r4", "bid"), bid("r4", "r3:1", 1))

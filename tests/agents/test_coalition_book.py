@@ -12,11 +12,15 @@ from schemas.common import ErrorReply, PoseData
 pytestmark = pytest.mark.timeout(10)
 
 
+ELSEWHERE = (8.0, 2.5)
+"""An area centre far enough from the default (2.5, 2.5) m that two coalitions do not crowd each other."""
+
+
 def proposal(sup: str, seq: int = 0, *, expiry: int = 50, rule: str = "first_price_sealed_bid",
-             max_explorers: int = 1) -> Proposal:
+             max_explorers: int = 1, at: tuple[float, float] = (2.5, 2.5)) -> Proposal:
     return Proposal(supervisor=sup, seq=seq, pose=PoseData(x_m=2.0, y_m=3.0, theta_rad=0.5),
                     cov_xy_m2=np.diag([1e-4, 2e-4]), error_cells2=3.0,
-                    region=CoalitionRegion(centre_x_m=2.5, centre_y_m=2.5), expiry_tick=expiry,
+                    region=CoalitionRegion(centre_x_m=at[0], centre_y_m=at[1]), expiry_tick=expiry,
                     supervisor_cost=4.0, allocation_rule=rule, max_explorers=max_explorers)
 
 
@@ -86,7 +90,7 @@ def test_first_price_equal_fitness_goes_to_the_higher_bid_at_its_own_price():
 def test_a_robot_wins_only_its_best_coalition_and_the_next_bidder_gets_the_other():
     book = make_book("r1 r2 r3 r4")
     ok(book.apply(proposal("r1", expiry=1)))
-    ok(book.apply(proposal("r4", expiry=1)))
+    ok(book.apply(proposal("r4", expiry=1, at=ELSEWHERE)))
     ok(book.apply(bid("r2", "r1:0", seq=1, m=3.0)))
     ok(book.apply(bid("r2", "r4:0", seq=2, m=2.0)))
     ok(book.apply(bid("r3", "r4:0", m=1.0)))
@@ -144,6 +148,73 @@ def test_an_explorers_own_proposal_is_withdrawn_and_its_bidders_told():
         ("unfilled", "r2:0", "joined_another", ["r2", "r3"]), ("formed", "r1:0", "allocated", ["r1", "r2"])]
     reply = refused(book, bid("r3", "r2:0", seq=2), "expired")
     assert "joined_another" in reply.message
+
+
+# ---------------------------------------------------------------- crowding (beyond the thesis)
+
+
+def unfilled(events: list) -> dict[str, str]:
+    return {e.coalition_id: e.reason for e in events if e.kind == "unfilled"}
+
+
+@pytest.mark.parametrize("at, crowded", [((3.5, 2.0), True), ((2.5, 4.9), True),
+                                         ((5.1, 2.5), False), ((2.5, 5.1), False), ((5.1, 5.1), False)])
+def test_no_coalition_forms_on_an_area_that_another_coalition_explores(at, crowded):
+    # Areas are 252 cells (5.04 m) on a side: centres closer than 2.52 m on both axes crowd each other.
+    book = make_book("r1 r2 r3 r4")
+    ok(book.apply(proposal("r1", expiry=1)))
+    ok(book.apply(bid("r2", "r1:0")))
+    book.end_tick(0)
+    assert formed(book.end_tick(1)) == {"r1:0": ["r2"]}
+    ok(book.apply(proposal("r3", seq=1, expiry=3, at=at)))
+    ok(book.apply(bid("r4", "r3:1")))
+    events = book.end_tick(2) + book.end_tick(3)
+    if crowded:
+        assert unfilled(events) == {"r3:1": "crowded"} and book.coalition_of("r4") is None
+        assert (book.summary().crowded, book.summary().unfilled) == (1, 1)
+    else:
+        assert formed(events) == {"r3:1": ["r4"]} and book.summary().crowded == 0
+
+
+def test_of_two_auctions_on_one_area_the_fitter_forms_and_the_other_bidder_stays_free():
+    book = make_book("r1 r2 r3 r4 r5")
+    ok(book.apply(proposal("r1", expiry=1)))
+    ok(book.apply(proposal("r3", expiry=1, at=(3.0, 3.0))))
+    ok(book.apply(bid("r2", "r1:0", m=1.0)))
+    ok(book.apply(bid("r4", "r3:0", m=2.0)))
+    book.end_tick(0)
+    events = book.end_tick(1)
+    assert formed(events) == {"r3:0": ["r4"]} and unfilled(events) == {"r1:0": "crowded"}
+    # r2 is free to take a coalition elsewhere.
+    ok(book.apply(proposal("r5", seq=1, expiry=3, at=ELSEWHERE)))
+    ok(book.apply(bid("r2", "r5:1", seq=1)))
+    assert formed(book.end_tick(2) + book.end_tick(3)) == {"r5:1": ["r2"]}
+
+
+def test_an_area_is_free_again_once_its_coalition_dissolves():
+    book = make_book("r1 r2 r3 r4")
+    ok(book.apply(proposal("r1", expiry=1)))
+    ok(book.apply(bid("r2", "r1:0")))
+    book.end_tick(0)
+    book.end_tick(1)
+    ok(book.apply(LeaveRequest(rid="r1", seq=1, coalition_id="r1:0")))
+    ok(book.apply(proposal("r3", seq=1, expiry=3)))
+    ok(book.apply(bid("r4", "r3:1")))
+    assert formed(book.end_tick(2) + book.end_tick(3)) == {"r3:1": ["r4"]}
+
+
+def test_an_explorer_may_move_to_a_new_coalition_on_the_area_it_leaves():
+    # r2 is r1's only explorer: joining r3 purges r1:0, so r1:0 does not crowd r3's area.
+    book = make_book("r1 r2 r3")
+    ok(book.apply(proposal("r1", expiry=1)))
+    ok(book.apply(bid("r2", "r1:0")))
+    book.end_tick(0)
+    book.end_tick(1)
+    ok(book.apply(proposal("r3", seq=1, expiry=3)))
+    ok(book.apply(bid("r2", "r3:1", seq=1)))
+    events = book.end_tick(2) + book.end_tick(3)
+    assert formed(events) == {"r3:1": ["r2"]}
+    assert [(e.kind, e.coalition_id) for e in events if e.kind == "dissolved"] == [("dissolved", "r1:0")]
 
 
 # ---------------------------------------------------------------- closing
@@ -290,7 +361,7 @@ def test_staging_refuses_what_an_earlier_request_of_the_same_tick_rules_out():
 
 
 def test_the_allocation_does_not_depend_on_the_order_bids_arrived_in():
-    proposals = [proposal("r1", seq=1, expiry=3), proposal("r3", seq=1, expiry=3)]
+    proposals = [proposal("r1", seq=1, expiry=3), proposal("r3", seq=1, expiry=3, at=ELSEWHERE)]
     bids = [bid("r2", "r1:1", seq=2, m=2.0), bid("r4", "r1:1", seq=2, m=2.0), bid("r4", "r3:1", seq=3),
             bid("r2", "r3:1", seq=3)]
     digests = set()
