@@ -45,9 +45,11 @@ ECONOMY = Economy(km=1.0, ks=0.5, emax=20.0)
 
 
 def _proposal(sup: str, seq: int, expiry: int) -> Proposal:
-    return Proposal(supervisor=sup, seq=seq, pose=PoseData(x_m=2.0, y_m=2.0, theta_rad=0.0),
+    """Each supervisor's area 6 m east of the previous one's (r01 at 2.52 m), so that none crowds another."""
+    x_m = 2.52 + 6.0 * (int(sup.lstrip("r")) - 1)
+    return Proposal(supervisor=sup, seq=seq, pose=PoseData(x_m=x_m, y_m=2.0, theta_rad=0.0),
                     cov_xy_m2=np.diag([1e-4, 1e-4]), error_cells2=2.0,
-                    region=CoalitionRegion(centre_x_m=2.52, centre_y_m=2.52), expiry_tick=expiry,
+                    region=CoalitionRegion(centre_x_m=x_m, centre_y_m=2.52), expiry_tick=expiry,
                     supervisor_cost=3.0)
 
 
