@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -323,7 +323,18 @@ def floor_generator_names() -> list[str]:
     return sorted(_GENERATORS)
 
 
+LARGE_OFFICE_CELLS = 728
+"""The larger office's side: 14.56 m, about twice the default office's area (DESIGN.md: with 8 robots
+the area bar of table 5.5 applies on a floor they do not fill)."""
+
+
+def generate_large_floor(rng: np.random.Generator) -> Floor:
+    """``generate_floor`` on ``LARGE_OFFICE_CELLS``: the same layout, its rooms and corridor 1.44 times wider."""
+    return replace(generate_floor(rng, size_cells=LARGE_OFFICE_CELLS), name="office-large")
+
+
 register_floor_generator("office", generate_floor)
+register_floor_generator("office-large", generate_large_floor)
 register_floor_generator("open", generate_open_floor)
 
 

@@ -49,9 +49,10 @@ def test_same_seed_gives_the_same_floor_and_different_seeds_differ() -> None:
     assert floors[0].size_m == pytest.approx(10.08)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
-def test_every_room_is_reachable_for_the_robot_disc(seed: int) -> None:
-    floor = generate_floor(np.random.default_rng(seed))
+@pytest.mark.parametrize("seed, name", [(0, "office"), (1, "office"), (2, "office"), (3, "office"), (4, "office"),
+                                        (0, "office-large"), (1, "office-large")])
+def test_every_room_is_reachable_for_the_robot_disc(seed: int, name: str) -> None:
+    floor = floor_from_spec(name, np.random.default_rng(seed))
     passable = free_space_mask(floor, ROBOT_RADIUS_M).astype(np.uint8)
     n_labels, _ = cv2.connectedComponents(passable, connectivity=4)
     assert n_labels - 1 == 1  # one connected free space: every room reaches every other
@@ -122,6 +123,9 @@ def test_registry_selects_generators_by_name_and_refuses_duplicates(tb3_sandbox:
     assert open_floor.name == "open"
     assert free_space_mask(open_floor, ROBOT_RADIUS_M).mean() > 0.9
     assert floor_from_spec("", np.random.default_rng(3)).name == "office"
+    large = floor_from_spec("office-large", rng)
+    assert (large.name, large.size_cells) == ("office-large", 728)
+    assert large.size_m ** 2 > 2 * generate_floor(np.random.default_rng(0)).size_m ** 2
     assert floor_from_spec(str(tb3_sandbox), rng).name == "tb3_sandbox"
     with pytest.raises(ValueError, match="already registered"):
         register_floor_generator("office", generate_floor)
