@@ -191,7 +191,8 @@ class CoalitionBook:
     def summary(self) -> ArbiterSummary:
         return ArbiterSummary(tick=self.tick, proposals=self.counts["propose"], bids=self.counts["bid"],
                               formed=self.counts["formed"], dissolved=self.counts["dissolved"],
-                              unfilled=self.counts["unfilled"], crowded=self.counts["crowded"], refused=dict(sorted(self.refused.items())),
+                              unfilled=self.counts["unfilled"], crowded=self.counts["crowded"],
+                              refused=dict(sorted(self.refused.items())),
                               open_proposals=len(self.auctions), coalitions=len(self.coalitions))
 
     def digest(self) -> str:
