@@ -157,15 +157,21 @@ def unfilled(events: list) -> dict[str, str]:
     return {e.coalition_id: e.reason for e in events if e.kind == "unfilled"}
 
 
-@pytest.mark.parametrize("at, crowded", [((3.5, 2.0), True), ((2.5, 4.9), True),
-                                         ((5.1, 2.5), False), ((2.5, 5.1), False), ((5.1, 5.1), False)])
-def test_no_coalition_forms_on_an_area_that_another_coalition_explores(at, crowded):
-    # Areas are 252 cells (5.04 m) on a side: centres closer than 2.52 m on both axes crowd each other.
-    book = make_book("r1 r2 r3 r4")
+def book_with_r2_exploring_for_r1(robots: str) -> CoalitionBook:
+    """Tick 2 of a book in which coalition r1:0 (supervisor r1, explorer r2) explores the default area."""
+    book = make_book(robots)
     ok(book.apply(proposal("r1", expiry=1)))
     ok(book.apply(bid("r2", "r1:0")))
     book.end_tick(0)
     assert formed(book.end_tick(1)) == {"r1:0": ["r2"]}
+    return book
+
+
+@pytest.mark.parametrize("at, crowded", [((3.5, 2.0), True), ((2.5, 4.9), True),
+                                         ((5.1, 2.5), False), ((2.5, 5.1), False), ((5.1, 5.1), False)])
+def test_no_coalition_forms_on_an_area_that_another_coalition_explores(at, crowded):
+    # Areas are 252 cells (5.04 m) on a side: centres closer than 2.52 m on both axes crowd each other.
+    book = book_with_r2_exploring_for_r1("r1 r2 r3 r4")
     ok(book.apply(proposal("r3", seq=1, expiry=3, at=at)))
     ok(book.apply(bid("r4", "r3:1")))
     events = book.end_tick(2) + book.end_tick(3)
@@ -192,11 +198,7 @@ def test_of_two_auctions_on_one_area_the_fitter_forms_and_the_other_bidder_stays
 
 
 def test_an_area_is_free_again_once_its_coalition_dissolves():
-    book = make_book("r1 r2 r3 r4")
-    ok(book.apply(proposal("r1", expiry=1)))
-    ok(book.apply(bid("r2", "r1:0")))
-    book.end_tick(0)
-    book.end_tick(1)
+    book = book_with_r2_exploring_for_r1("r1 r2 r3 r4")
     ok(book.apply(LeaveRequest(rid="r1", seq=1, coalition_id="r1:0")))
     ok(book.apply(proposal("r3", seq=1, expiry=3)))
     ok(book.apply(bid("r4", "r3:1")))
@@ -205,11 +207,7 @@ def test_an_area_is_free_again_once_its_coalition_dissolves():
 
 def test_an_explorer_may_move_to_a_new_coalition_on_the_area_it_leaves():
     # r2 is r1's only explorer: joining r3 purges r1:0, so r1:0 does not crowd r3's area.
-    book = make_book("r1 r2 r3")
-    ok(book.apply(proposal("r1", expiry=1)))
-    ok(book.apply(bid("r2", "r1:0")))
-    book.end_tick(0)
-    book.end_tick(1)
+    book = book_with_r2_exploring_for_r1("r1 r2 r3")
     ok(book.apply(proposal("r3", seq=1, expiry=3)))
     ok(book.apply(bid("r2", "r3:1", seq=1)))
     events = book.end_tick(2) + book.end_tick(3)
