@@ -117,15 +117,18 @@ def test_image_without_yaml_needs_a_resolution(tmp_path: Path) -> None:
     assert fine.occupied[9, :15].all() and not fine.occupied[8, :5].any()
 
 
+def test_the_larger_office_has_twice_the_area_of_the_default():
+    large = floor_from_spec("office-large", np.random.default_rng(0))
+    assert (large.name, large.size_cells) == ("office-large", 728)
+    assert large.size_m ** 2 > 2 * generate_floor(np.random.default_rng(0)).size_m ** 2
+
+
 def test_registry_selects_generators_by_name_and_refuses_duplicates(tb3_sandbox: Path) -> None:
     rng = np.random.default_rng(0)
     open_floor = floor_from_spec("open", rng)
     assert open_floor.name == "open"
     assert free_space_mask(open_floor, ROBOT_RADIUS_M).mean() > 0.9
     assert floor_from_spec("", np.random.default_rng(3)).name == "office"
-    large = floor_from_spec("office-large", rng)
-    assert (large.name, large.size_cells) == ("office-large", 728)
-    assert large.size_m ** 2 > 2 * generate_floor(np.random.default_rng(0)).size_m ** 2
     assert floor_from_spec(str(tb3_sandbox), rng).name == "tb3_sandbox"
     with pytest.raises(ValueError, match="already registered"):
         register_floor_generator("office", generate_floor)
