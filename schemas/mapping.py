@@ -165,6 +165,8 @@ class WideAreaGrid:
                                          shape=(None, None))
     blocked: np.ndarray = spec("(n,n) [j, i] a robot found the area unreachable", dtype="|b1", shape=(None, None))
     tick: int = spec("tick of the committed state", lo=0, default=0)
+    terrain: np.ndarray | None = spec("[ty, tx] passable terrain cells of the map (robot_core.planning.terrain)",
+                                      dtype="|b1", shape=(None, None), default=None)
 
 
 @message

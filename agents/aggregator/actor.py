@@ -19,6 +19,7 @@ from agents.aggregator.store import MapStore
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
+from robot_core.planning.terrain import known_free_terrain
 from schemas.common import Ack, CommitRequest, ErrorReply
 from schemas.mapping import (
     BlockedReport,
@@ -57,7 +58,7 @@ class MapAggregator(Actor):
         self.bad_requests = 0
         self.blocked: set[tuple[int, int]] = set()
         self.staged_blocked: set[tuple[int, int]] = set()
-        self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._wide_cache: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     async def on_start(self) -> None:
         if self.journal is not None:
@@ -118,12 +119,14 @@ class MapAggregator(Actor):
 
     async def _wide_area(self, _key: str, _request: object) -> WideAreaGrid:
         if self._wide_cache is None or self._wide_cache[0] != self.store.counts["accepted"]:
-            self._wide_cache = (self.store.counts["accepted"], *self.store.wide_area())
-        _, mapped, occupied = self._wide_cache
+            self._wide_cache = (self.store.counts["accepted"], *self.store.wide_area(),
+                                known_free_terrain(self.store.grid))
+        _, mapped, occupied, terrain = self._wide_cache
         blocked = np.zeros(mapped.shape, dtype=bool)
         for i, j in self.blocked:
             blocked[j, i] = True
-        return WideAreaGrid(mapped_fraction=mapped, occupied_fraction=occupied, blocked=blocked, tick=self.tick)
+        return WideAreaGrid(mapped_fraction=mapped, occupied_fraction=occupied, blocked=blocked, tick=self.tick,
+                            terrain=terrain)
 
     async def _blocked(self, _key: str, report: BlockedReport) -> Ack | ErrorReply:
         if not self.store.geometry.contains(tuple(report.index)):

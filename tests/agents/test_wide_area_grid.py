@@ -1,0 +1,60 @@
+"""The Map Aggregator's wide-area grid over real Zenoh: its terrain cells close where a submitted wall runs."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+import zenoh
+
+from agents.aggregator.actor import MapAggregator
+from agents.aggregator.store import MapStore
+from agents.runtime import keys
+from agents.runtime.bus import Bus
+from agents.runtime.zenoh_config import client_config, router_config
+from deploy.mission import free_loopback_port
+from robot_core.cells import UNMAPPED
+from robot_core.planning.terrain import TERRAIN_CELLS
+from robot_core.rle import compress
+from schemas.common import PoseData
+from schemas.mapping import LocalMapSubmission, ScanRecord, SubmissionReceipt, WideAreaGrid, WideAreaRequest
+from tests.agents.test_map_store import ECONOMY, GEOMETRY
+from tests.robot_core.common import FREE, OCC
+
+pytestmark = pytest.mark.timeout(30)
+T = TERRAIN_CELLS
+
+
+async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground_opens(wait_routed):
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    router = zenoh.open(router_config(endpoint))
+    robot = Bus.open(client_config(endpoint), mission="w")
+    actor = MapAggregator(Bus.open(client_config(endpoint), mission="w"), MapStore(GEOMETRY, ECONOMY),
+                          lockstep=False)
+    task = asyncio.get_running_loop().create_task(actor.run())
+    try:
+        await asyncio.wait_for(actor.started.wait(), 10)
+        await wait_routed(robot, keys.MAP_SUBMIT, "queryable")
+        await wait_routed(robot, keys.MAP_WIDE_AREA, "queryable")
+        empty = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1"), expected=WideAreaGrid, timeout_s=5)
+        assert empty.terrain is not None and empty.terrain.shape == (GEOMETRY.env_cells // T,) * 2
+        assert not empty.terrain.any(), "nothing is known yet"
+        cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
+        cells[:, :6 * T] = FREE
+        cells[:, 3 * T + 2:3 * T + 4] = OCC  # a wall down terrain column 3 of the map
+        scan = ScanRecord(scan_id=1, pose=PoseData(x_m=0.3, y_m=0.8, theta_rad=0.0), error_cells2=1.0)
+        receipt = await robot.ask(keys.MAP_SUBMIT, LocalMapSubmission(
+            rid="r1", seq=0, index=(0, 0), cells_rle=compress(cells), scans=[scan]),
+            expected=SubmissionReceipt, timeout_s=5)
+        assert receipt.status == "accepted"
+        grid = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1"), expected=WideAreaGrid, timeout_s=5)
+        terrain = grid.terrain
+        assert terrain[:12, :3].all() and terrain[:12, 4:6].all(), "the free ground either side"
+        assert not terrain[:, 3].any(), "the wall"
+        assert not terrain[:, 6:].any() and not terrain[12:].any(), "unmapped ground"
+        actor.stop()
+        await asyncio.wait_for(task, 10)
+    finally:
+        robot.close()
+        router.close()
