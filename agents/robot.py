@@ -101,6 +101,8 @@ class RobotConfig:
     idle_limit: int = 30
     view_leeway_m: float = 0.15
     """How close the view centre must come to a local-area target's centre [m]."""
+    routes: str = "local-maps"
+    """"terrain": wide-area routes follow the aggregator's terrain cells; "local-maps": the wide-area grid's."""
     mode: str = "independent"
     """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""

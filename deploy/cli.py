@@ -22,7 +22,7 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run a simulated mission in one process")
     p.add_argument("--robots", type=int, help="number of robots (default 4)")
     p.add_argument("--mode", choices=["independent", "collaboration"], help="exploration mode")
-    p.add_argument("--floor", help="generated floor name (office, open) or a PNG/PGM path")
+    p.add_argument("--floor", help="generated floor name (office, office-large, open) or a PNG/PGM path")
     p.add_argument("--seed", type=int, help="seed of every random choice")
     p.add_argument("--steps", type=int, help="lockstep iterations")
     p.add_argument("--workers", type=int, help="compute workers (0: robots compute alone)")
@@ -33,6 +33,8 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
                    help="do not write recording.rrd")
     p.add_argument("--sensor", choices=["ideal", "camera"],
                    help="ideal footprint scans (default) or rendered camera frames the robots classify")
+    p.add_argument("--routes", choices=["local-maps", "terrain"],
+                   help="wide-area routes over local maps (default) or over the shared map's known free terrain")
     p.add_argument("--obstacle-model", type=Path,
                    help="--sensor camera: the robots' obstacle model file (default: the shipped "
                         "deploy/models/obstacles.msgpack, trained on many scenes)")

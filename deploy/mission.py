@@ -74,6 +74,9 @@ MIN_CLASSIFIED_SHARE = 0.2
 
 STARTS = {"scattered": None, "together": 1.5}
 """Start layouts: how far from the first robot the others may start [m] (None: anywhere)."""
+ROUTES = ("local-maps", "terrain")
+"""How wide-area exploration routes (MissionConfig.routes)."""
+
 
 @dataclass
 class MissionConfig:
@@ -108,6 +111,9 @@ class MissionConfig:
     """Where robots start: 'scattered' over the floor, or 'together' (deployed within 1.5 m of each other)."""
     view_leeway_m: float = 0.15
     """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
+    routes: str = "local-maps"
+    """How WIDE_AREA_EXPLORATION routes to another local map: "local-maps" (A* over the wide-area grid, 4.2.5)
+    or "terrain" (over the shared map's known free ground, so not through walls; ``robot_core.planning.terrain``)."""
     idle_limit: int = 30
     """A robot with nothing profitable to do for this many iterations stops (0: never)."""
     metrics_every: int = 25
@@ -142,6 +148,8 @@ class MissionConfig:
             raise ValueError(f"steps must be at least 1, got {self.steps}")
         if self.workers < 0:
             raise ValueError(f"workers must be 0 or more, got {self.workers}")
+        if self.routes not in ROUTES:
+            raise ValueError(f"routes must be one of {', '.join(ROUTES)}, got {self.routes!r}")
         if self.start not in STARTS:
             raise ValueError(f"start {self.start!r} is not one of {', '.join(STARTS)}")
         if not 0.0 < self.view_leeway_m <= 1.0:
@@ -439,6 +447,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                                  estimate_planner=cfg.estimate_planner or cfg.planner,
                                                  idle_limit=cfg.idle_limit, behaviours=behaviours,
                                                  view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
+                                                 routes=cfg.routes,
                                                  obstacle_model=obstacle_model,
                                                  robot_model=str(cfg.robot_model_file) if cfg.detects_robots
                                                  else "")))

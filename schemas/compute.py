@@ -48,6 +48,8 @@ class NavigationData:
     target_point: tuple[float, float] | None = spec("point to observe [m]", default=None)
     navigation_type: str = spec("planner to use: 'simple', 'accurate' or 'hill_climbing'", default="simple")
     leeway_m: float = spec("how close the view centre must get to the target [m]", lo=0.0, default=0.07)
+    waypoints_m: list[tuple[float, float]] = spec("the way to target_point over known terrain [m], its end "
+                                                  "included; empty: straight for it", default_factory=list)
 
 
 @message
@@ -73,6 +75,9 @@ class ProfitRequest:
                                             shape=(None, None), default=None)
     wide_blocked: np.ndarray | None = spec("(n,n) [j, i] areas reported unreachable", dtype="|b1",
                                            shape=(None, None), default=None)
+    wide_terrain: np.ndarray | None = spec("[ty, tx] passable terrain cells: routes follow known free ground; "
+                                           "None: routes over local maps", dtype="|b1", shape=(None, None),
+                                           default=None)
     revenue_share: float = spec("share of a local-area target's revenue owed to a wide-area target "
                                 "(expenditure s)", lo=0.0, hi=1.0, default=0.0)
     share_area: tuple[float, float, float] | None = spec(

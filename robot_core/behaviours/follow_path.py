@@ -10,6 +10,8 @@ makes one move toward the first waypoint: a rotation step while the waypoint's
 bearing is more than half a step off the heading, else the longest forward
 burst (up to the waypoint) that ``move_is_clear`` allows.
 
+Given a way (``NavigationData.waypoints_m``, e.g. a wide-area route over known
+terrain), it drives for each corner in turn, and for the goal from the last one.
 It succeeds within the leeway of the goal, or, for a goal outside the local
 map, on reaching the local map's known-free place closest to it (the calling
 behaviour decides what next, e.g. move on to the next local map). It fails when
@@ -49,6 +51,8 @@ FORWARD_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
 
 MAX_ESCAPE_TURNS = 8
 """Rotation steps in a full turn, about; after that the way is blocked."""
+WAYPOINT_PASSED_M = 0.2
+"""A corner of the navigation's way (``NavigationData.waypoints_m``) counts as passed this near."""
 FAILURES_KEY = "follow_path.failures"
 """How many times FOLLOW_PATH has failed so far: the behaviour that pushed it compares counts."""
 
@@ -86,6 +90,16 @@ class FollowPath(Behaviour):
     def triggered(self, ctx: RobotContext) -> bool:
         return False  # only ever pushed by another behaviour's REQUIRE
 
+    def _aim(self, ctx: RobotContext, entry: StackEntry, goal: tuple[float, float]) -> tuple[float, float]:
+        """Where to drive now: the next corner of the navigation's way not yet passed, else the goal."""
+        way = entry.navigation.waypoints_m
+        index = entry.data.setdefault("waypoint", 0)
+        while index < len(way) - 1 and math.hypot(way[index][0] - ctx.pose.x_m,
+                                                  way[index][1] - ctx.pose.y_m) <= WAYPOINT_PASSED_M:
+            index += 1
+        entry.data["waypoint"] = index
+        return (float(way[index][0]), float(way[index][1])) if index < len(way) - 1 else goal
+
     def _plan(self, ctx: RobotContext, goal: tuple[float, float]) -> LocalPlan:
         return plan_local(planning_map(ctx), (ctx.pose.x_m, ctx.pose.y_m), goal, radius_m=ctx.motion.body_radius_m)
 
@@ -104,10 +118,15 @@ class FollowPath(Behaviour):
             return Check(Outcome.FAILURE, "turned full circle without a clear heading towards the path")
         if ctx.tick - entry.adopted_tick >= MAX_ITERATIONS:
             return Check(Outcome.FAILURE, f"too many iterations, {distance:.3f} m from the goal")
-        plan = self._plan(ctx, goal)
         # The shortest burst overshoots anything nearer, so that near counts as there.
         near_m = ctx.motion.base_move.delta_fwd_m
-        at_best = math.hypot(plan.best_m[0] - ctx.pose.x_m, plan.best_m[1] - ctx.pose.y_m) <= near_m
+        while True:
+            aim = self._aim(ctx, entry, goal)
+            plan = self._plan(ctx, aim)
+            at_best = math.hypot(plan.best_m[0] - ctx.pose.x_m, plan.best_m[1] - ctx.pose.y_m) <= near_m
+            if aim == goal or not (plan.waypoints_m is None or at_best):
+                break
+            entry.data["waypoint"] += 1  # no nearer to this corner of the way: on to the next
         if plan.waypoints_m is None or at_best:
             entry.data["path"] = []
             if not inside_local_map(ctx, goal):
@@ -132,7 +151,7 @@ class FollowPath(Behaviour):
         goal = goal_of(entry)
         if goal is None:
             return None
-        plan = self._plan(ctx, goal)
+        plan = self._plan(ctx, self._aim(ctx, entry, goal))
         if not plan.waypoints_m:
             entry.data["path"] = []
             return None

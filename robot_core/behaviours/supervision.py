@@ -48,6 +48,7 @@ from robot_core.loop_closing import correction_cov
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, params_from_text
 from robot_core.planning.simple import max_forward_m
+from robot_core.planning.terrain import distances_from, terrain_cell
 from robot_core.wire import pose_of
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
@@ -180,11 +181,17 @@ class Supervision(Behaviour):
         n = geometry.maps_per_axis
         best: tuple[float, ProfitReply] | None = None
         evaluated = 0
+        terrain = request.wide_terrain
+        reached = None if terrain is None else distances_from(
+            terrain, terrain_cell(pose.x_m, pose.y_m, cell_m=geometry.cell_m, shape=terrain.shape)) >= 0
         for j in range(max(1, here[1] - SEARCH_RADIUS_MAPS), min(n - 1, here[1] + SEARCH_RADIUS_MAPS + 1)):
             for i in range(max(1, here[0] - SEARCH_RADIUS_MAPS), min(n - 1, here[0] + SEARCH_RADIUS_MAPS + 1)):
                 if request.wide_blocked is not None and request.wide_blocked[j, i]:
                     continue
                 goal = centre_of(geometry, (i, j))
+                if reached is not None and not reached[terrain_cell(*goal, cell_m=geometry.cell_m,
+                                                                    shape=reached.shape)[::-1]]:
+                    continue  # over terrain: not on known ground it can reach (it would stand at a wall)
                 forwards, moves, cov1 = trip(motion, cov0, (pose.x_m, pose.y_m), goal)
                 e1 = error_magnitude_cells2(cov1, cell_m=geometry.cell_m)
                 if e1 > economy.emax:

@@ -35,6 +35,14 @@ from robot_core.geometry import error_magnitude_cells2, in_square, propagate_cov
 from robot_core.local_map import MapGeometry
 from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.route import coarse_route
+from robot_core.planning.terrain import (
+    TERRAIN_CELLS,
+    distances_from,
+    nearest_to,
+    terrain_cell,
+    terrain_centre,
+    waypoints_to,
+)
 from robot_core.wire import pose_of
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.mapping import BlockedReport
@@ -42,7 +50,11 @@ from schemas.mapping import BlockedReport
 MIN_DISTANCE_MAPS = 2
 """Nearer local maps overlap the robot's own by two thirds or more: local-area exploration covers them."""
 SEARCH_RADIUS_MAPS = 4
-"""Only local maps within this many grid steps are considered (computation stays bounded)."""
+"""Local maps within this many grid steps are considered first (computation stays bounded)."""
+WIDER_RADIUS_FACTOR = 2
+"""Over known terrain, with nothing worth going to within a radius, the search widens by this factor, up to the
+whole grid: a robot in a room it has explored would otherwise stand idle while a doorway leads on to unexplored
+ground. Over local maps it does not: far routes over them mostly go through walls."""
 MAX_ESTIMATE_STEPS = 60
 ROTATIONS_PER_FORWARD = 0.9
 """Rotations needed per forward move along a route: FOLLOW_PATH made 155 rotations to 176 forward moves in a
@@ -54,6 +66,75 @@ FAILED_KEY = "wide_area_exploration.failed"
 robot was brought there; exploring there is local-area exploration's now, and a robot that left such an area
 unexplored should not be sent back to it at once)."""
 FAILED_MEMORY_TICKS = 200
+
+
+def search_radii(maps_per_axis: int, *, widen: bool) -> list[int]:
+    """The radii [grid steps] searched in turn, each only if the nearer ones offered nothing."""
+    radii = [SEARCH_RADIUS_MAPS]
+    while widen and radii[-1] < maps_per_axis - 1:
+        radii.append(min(radii[-1] * WIDER_RADIUS_FACTOR, maps_per_axis - 1))
+    return radii
+
+
+def ring(here: tuple[int, int], inner: int, outer: int, maps_per_axis: int) -> list[tuple[int, int]]:
+    """Local maps ``(i, j)`` more than ``inner`` and at most ``outer`` grid steps from ``here`` (Chebyshev),
+    row by row."""
+    n = maps_per_axis
+    return [(i, j) for j in range(max(0, here[1] - outer), min(n, here[1] + outer + 1))
+            for i in range(max(0, here[0] - outer), min(n, here[0] + outer + 1))
+            if max(abs(i - here[0]), abs(j - here[1])) > inner]
+
+
+class Routes:
+    """The way to each candidate area: over known terrain when the request carries the aggregator's terrain cells
+    (``robot_core.planning.terrain``), else over local maps (A* over the traversable ones)."""
+
+    def __init__(self, request: ProfitRequest, traversable: np.ndarray) -> None:
+        self.geometry = MapGeometry(*request.geometry)
+        self.pose = pose_of(request.pose)
+        self.here = tuple(request.local_index)
+        self.traversable = traversable
+        self.terrain = request.wide_terrain
+        cell_m = self.geometry.cell_m
+        if self.terrain is not None:
+            self.side_m = TERRAIN_CELLS * cell_m
+            start = terrain_cell(self.pose.x_m, self.pose.y_m, cell_m=cell_m, shape=self.terrain.shape)
+            self.distance = distances_from(self.terrain, start)
+            rows, cols = np.mgrid[0:self.terrain.shape[0], 0:self.terrain.shape[1]]
+            self._centres = ((cols + 0.5) * self.side_m, (rows + 0.5) * self.side_m)
+
+    def to(self, index: tuple[int, int]) -> tuple[tuple[float, float], float] | None:
+        """(goal [m], route length [m]) to local map ``index``, or None if no route is known.
+
+        Over terrain, the goal is the reached terrain cell in the map's area nearest its centre: the map's centre
+        where the ground there is known, else the edge of known ground closest to it.
+        """
+        centre = centre_of(self.geometry, index)
+        straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
+        if self.terrain is None:
+            passable = self.traversable.copy()
+            passable[index[1], index[0]] = True
+            route = coarse_route(passable, self.here, index)
+            if route is None:
+                return None
+            return centre, max(straight, (len(route) - 1) * self.geometry.step_cells * self.geometry.cell_m)
+        area = area_of(self.geometry, index)
+        half = area[2] / 2
+        xs, ys = self._centres
+        inside = (np.abs(xs - area[0]) < half) & (np.abs(ys - area[1]) < half)
+        cell = nearest_to(self.distance, inside, (centre[0] / self.side_m, centre[1] / self.side_m))
+        if cell is None:
+            return None
+        goal = terrain_centre(cell, cell_m=self.geometry.cell_m)
+        straight = math.hypot(goal[0] - self.pose.x_m, goal[1] - self.pose.y_m)
+        return goal, max(straight, float(self.distance[cell[1], cell[0]]) * self.side_m)
+
+    def waypoints(self, goal: tuple[float, float]) -> list[tuple[float, float]]:
+        """The way to a goal ``to`` gave, over terrain ([] over local maps: FOLLOW_PATH drives straight for it)."""
+        if self.terrain is None:
+            return []
+        cell = terrain_cell(*goal, cell_m=self.geometry.cell_m, shape=self.terrain.shape)
+        return waypoints_to(self.distance, cell, cell_m=self.geometry.cell_m)
 
 
 def _traversable(request: ProfitRequest) -> np.ndarray:
@@ -124,7 +205,8 @@ class WideAreaExploration(Behaviour):
             else:
                 blocked[j, i] = True
         return dataclasses.replace(request, wide_mapped=ctx.wide_area.mapped_fraction,
-                                   wide_occupied=ctx.wide_area.occupied_fraction, wide_blocked=blocked)
+                                   wide_occupied=ctx.wide_area.occupied_fraction, wide_blocked=blocked,
+                                   wide_terrain=ctx.wide_area.terrain)
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         if request.wide_mapped is None:
@@ -142,23 +224,21 @@ class WideAreaExploration(Behaviour):
         max_forward = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
         best: tuple[float, ProfitReply] | None = None
         evaluated = 0
-        for j in range(max(0, here[1] - SEARCH_RADIUS_MAPS), min(n, here[1] + SEARCH_RADIUS_MAPS + 1)):
-            for i in range(max(0, here[0] - SEARCH_RADIUS_MAPS), min(n, here[0] + SEARCH_RADIUS_MAPS + 1)):
+        routes = Routes(request, traversable)
+        inner = -1
+        for radius in search_radii(n, widen=routes.terrain is not None):
+            for i, j in ring(here, inner, radius, n):
                 mapped = float(request.wide_mapped[j, i])
                 far_enough = max(abs(i - here[0]), abs(j - here[1])) >= MIN_DISTANCE_MAPS
                 if not far_enough or request.wide_blocked[j, i] or mapped >= stats.explored_threshold:
                     continue
                 evaluated += 1
-                passable = traversable.copy()
-                passable[j, i] = True
-                route = coarse_route(passable, here, (i, j))
+                route = routes.to((i, j))
                 if route is None:
                     continue
-                goal = centre_of(geometry, (i, j))
-                if request.region is not None and not in_square(goal, request.region):
+                goal, route_m = route
+                if request.region is not None and not in_square(centre_of(geometry, (i, j)), request.region):
                     continue  # in a coalition, only areas inside its supervision area (4.2.5, adopt)
-                straight = math.hypot(goal[0] - pose.x_m, goal[1] - pose.y_m)
-                route_m = max(straight, (len(route) - 1) * step_m)
                 forwards = int(math.ceil(route_m / max_forward))
                 moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
                 heading = math.atan2(goal[1] - pose.y_m, goal[0] - pose.x_m)
@@ -186,9 +266,15 @@ class WideAreaExploration(Behaviour):
                                               leeway_m=0.5 * step_m),
                     target=(i, j), extra={"planned_moves": float(moves), "expected_error_cells2": e1,
                                           "area_revenue": area.revenue, "area_targets": float(area.targets)}))
+            if best is not None and best[0] > 0.0:
+                break
+            inner = radius
         if best is None or best[0] <= 0.0:
             return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
-        return dataclasses.replace(best[1], evaluated=evaluated)
+        reply = best[1]
+        navigation = dataclasses.replace(reply.navigation,
+                                         waypoints_m=routes.waypoints(reply.navigation.target_point))
+        return dataclasses.replace(reply, navigation=navigation, evaluated=evaluated)
 
     # ------------------------------------------------------------ execution
 

@@ -23,6 +23,7 @@ from robot_core.control import BehaviourControl
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
+from robot_core.planning.terrain import TERRAIN_CELLS
 from schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal
 from schemas.common import PoseData
 from schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
@@ -208,6 +209,23 @@ def test_supervision_values_an_unexplored_area_around_the_robot():
     assert reply.extra["partner_moves"] > 0 and reply.extra["supervisor_cost"] > 0
     x, y = reply.navigation.target_point
     assert math.hypot(x - 5.0, y - 5.0) < 1.5  # an area near the robot, not across the floor
+
+
+def test_over_terrain_supervision_proposes_only_areas_centred_on_ground_the_robot_can_reach():
+    n = GEOMETRY.env_cells // TERRAIN_CELLS
+    anywhere = Supervision().calculate_profit(request("SUPERVISION"))
+    ground = np.zeros((n, n), dtype=bool)
+    ground[30:42, 30:42] = True  # known free ground around the robot: 4.2-5.9 m a side
+    here_only = Supervision().calculate_profit(request("SUPERVISION", wide_terrain=ground))
+    assert here_only.utility > 0.0
+    x, y = here_only.navigation.target_point
+    side = TERRAIN_CELLS * GEOMETRY.cell_m
+    assert 30 * side <= x < 42 * side and 30 * side <= y < 42 * side
+    assert here_only.evaluated < anywhere.evaluated
+    walled = ground.copy()
+    walled[:, 36] = False  # a wall through the robot's terrain cell's column: only its own side is reached
+    west = Supervision().calculate_profit(request("SUPERVISION", x_m=35.5 * side, wide_terrain=walled))
+    assert west.navigation.target_point[0] < 36 * side
 
 
 def test_supervision_is_worth_nothing_where_everything_is_explored():

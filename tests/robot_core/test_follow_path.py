@@ -267,3 +267,32 @@ def test_a_require_pushes_follow_path_with_the_navigation_and_it_drives():
     assert control.top.navigation.target_point == at(11, 7)
     move = control.act(ctx)
     assert move is not None and control.top.data["path"]
+
+
+def way_entry(way: list[tuple[float, float]], *, leeway_m: float = 0.08) -> StackEntry:
+    entry = entry_for(way[-1], leeway_m=leeway_m)
+    entry.navigation = NavigationData(target_point=way[-1], leeway_m=leeway_m, waypoints_m=way)
+    return entry
+
+
+def test_drives_for_each_corner_of_its_way_in_turn():
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art(OPEN))
+    start, corner, goal = at(2, 2), at(2, 11), at(11, 11)
+    check, poses, _, _ = run(local, Pose(*start, 0.0), way_entry([corner, goal]))
+    assert check.outcome is Outcome.SUCCESS, check.message
+    assert math.hypot(poses[-1].x_m - goal[0], poses[-1].y_m - goal[1]) <= 0.08
+    by_corner = min(math.hypot(p.x_m - corner[0], p.y_m - corner[1]) for p in poses)
+    assert by_corner <= 0.2, "it went by the corner, not straight for the goal"
+    straight = run(local, Pose(*start, 0.0), entry_for(goal))[1]
+    assert min(math.hypot(p.x_m - corner[0], p.y_m - corner[1]) for p in straight) > 0.4
+
+
+def test_a_corner_it_cannot_get_nearer_to_is_passed_over():
+    boxed = [list(row) for row in OPEN.splitlines()]
+    for col, row in ((6, 6), (7, 6), (8, 6), (6, 7), (8, 7), (6, 8), (7, 8), (8, 8)):
+        boxed[row][col] = "#"
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art("\n".join("".join(r) for r in boxed)))
+    goal = at(11, 2)
+    check, poses, _, _ = run(local, Pose(*at(2, 2), 0.0), way_entry([at(7, 7), goal]))
+    assert check.outcome is Outcome.SUCCESS, check.message
+    assert math.hypot(poses[-1].x_m - goal[0], poses[-1].y_m - goal[1]) <= 0.08

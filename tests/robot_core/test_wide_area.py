@@ -25,6 +25,7 @@ from robot_core.behaviours.local_area_exploration import (
 )
 from robot_core.behaviours.wide_area_exploration import (
     FAILED_MEMORY_TICKS,
+    SEARCH_RADIUS_MAPS,
     STATS_KEY,
     WideAreaExploration,
     estimate_area,
@@ -34,6 +35,7 @@ from robot_core.exploration_stats import ExplorationStats, parse_exploration_sta
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
+from robot_core.planning.terrain import TERRAIN_CELLS
 from robot_core.rle import compress
 from schemas.common import PoseData
 from schemas.compute import Economy
@@ -89,6 +91,27 @@ ONE_LEFT = """
 ................
 ................
 ................
+"""
+
+# A room the robot has explored, and a corridor out of it (j = 11) leading to unexplored ground
+# (15, 11), eight steps away: farther than the first search radius.
+DOORWAY_FAR = """
+XXXXXXXXXXXXXXXX
+XXXXXXXXXXXXXXXX
+XXXXXXXXXXXXXXXX
+XXXXXXXXXXXXXXXX
+XXXXX.....XXXXXX
+XXXXX.....XXXXXX
+XXXXX.....XXXXXX
+XXXXX..R..XXXXXX
+XXXXX.....XXXXXX
+XXXXX.....XXXXXX
+XXXXX.....XXXXXX
+XXXXX..........?
+XXXXXXXXXXXXXXXX
+XXXXXXXXXXXXXXXX
+XXXXXXXXXXXXXXXX
+XXXXXXXXXXXXXXXX
 """
 
 
@@ -203,9 +226,108 @@ def test_a_map_just_below_the_explored_threshold_is_still_a_target():
     assert reply.extra["area_revenue"] < choose(wide_grid(ONE_LEFT)).extra["area_revenue"]
 
 
+def known_ground(text: str) -> np.ndarray:
+    """Terrain cells known free: the central block of every local map drawn '.' or 'R'."""
+    rows = [row.strip() for row in text.strip().splitlines()]
+    per_block = GEOMETRY.step_cells // TERRAIN_CELLS
+    known = np.zeros((GEOMETRY.env_cells // TERRAIN_CELLS,) * 2, dtype=bool)
+    for j, row in enumerate(rows):
+        for i, ch in enumerate(row):
+            if ch in ".R":
+                known[(j + 1) * per_block:(j + 2) * per_block, (i + 1) * per_block:(i + 2) * per_block] = True
+    return known
+
+
+def with_ground(text: str) -> WideAreaGrid:
+    return dataclasses.replace(wide_grid(text), terrain=known_ground(text))
+
+
+def test_over_terrain_with_nothing_left_nearby_the_search_widens_to_ground_beyond_the_room():
+    reply = choose(with_ground(DOORWAY_FAR))
+    assert reply.target == (15, 11) and reply.utility > 0
+    assert steps(reply.target, HERE) > SEARCH_RADIUS_MAPS
+    assert reply.extra["planned_moves"] > choose(wide_grid(ONE_LEFT)).extra["planned_moves"]
+    assert reply.navigation.waypoints_m, "the way out of the room"
+
+
+def test_over_local_maps_the_search_does_not_widen():
+    assert choose(wide_grid(DOORWAY_FAR)).utility == 0.0
+
+
+def test_the_search_widens_only_when_nearer_maps_offer_nothing():
+    """A map within the first radius wins, even if a farther one promises more (the search stops there)."""
+    rows = [list(row) for row in DOORWAY_FAR.strip().splitlines()]
+    rows[4][9] = "?"  # partly mapped below, so it promises less than the unexplored map beyond the doorway
+    text = "\n".join("".join(row) for row in rows)
+    wide = with_ground(text)
+    mapped = wide.mapped_fraction.copy()
+    mapped[4, 9] = STATS.explored_threshold - 0.05
+    reply = choose(dataclasses.replace(wide, mapped_fraction=mapped))
+    assert reply.target == (9, 4)
+
+
+def test_ground_out_of_reach_of_the_error_budget_is_not_a_target_however_wide_the_search():
+    reply = choose(with_ground(DOORWAY_FAR), economy=Economy(emax=2.0))
+    assert reply.utility == 0.0 and reply.target is None
+
+
 def test_without_a_wide_area_grid_nothing_is_worth_doing():
     reply = choose(None)
     assert reply.utility == 0.0 and reply.target is None
+
+
+# ---------------------------------------------------------------- routes over known terrain
+
+# The robot's room: everything west of a wall at x = 5.32 m (terrain column 38) is known free ground; beyond the
+# wall the unexplored local map (10, 7) is known free too, along a strip. DOOR_ROWS open the wall.
+WALL_COLUMN = 38
+DOOR_ROWS = slice(60, 63)
+FAR_STRIP = slice(20, 66)
+
+
+def terrain(*, door: bool) -> np.ndarray:
+    n = GEOMETRY.env_cells // TERRAIN_CELLS
+    known = np.zeros((n, n), dtype=bool)
+    known[:, :WALL_COLUMN] = True
+    known[FAR_STRIP, WALL_COLUMN + 1:] = True
+    if door:
+        known[DOOR_ROWS, WALL_COLUMN] = True
+    return known
+
+
+def choose_over(known: np.ndarray | None):
+    wide = dataclasses.replace(wide_grid(ONE_LEFT.replace("?", ".")), terrain=known)
+    mapped = wide.mapped_fraction.copy()
+    mapped[7, 10] = 0.0
+    return choose(dataclasses.replace(wide, mapped_fraction=mapped))
+
+
+def test_over_local_maps_the_route_goes_through_the_wall_over_terrain_round_by_the_door():
+    straight = choose_over(None)
+    assert straight.target == (10, 7) and straight.navigation.waypoints_m == []
+    round_by = choose_over(terrain(door=True))
+    assert round_by.target == (10, 7) and round_by.utility > 0
+    assert round_by.navigation.target_point == pytest.approx(map_centre_m((10, 7)), abs=0.1)
+    way = round_by.navigation.waypoints_m
+    side = TERRAIN_CELLS * GEOMETRY.cell_m
+    assert any(abs(x - (WALL_COLUMN + 0.5) * side) < 2 * side and y > DOOR_ROWS.start * side - 2 * side
+               for x, y in way), f"the way passes the door: {way}"
+    assert way[-1] == pytest.approx(round_by.navigation.target_point)
+    assert round_by.extra["planned_moves"] > 2 * straight.extra["planned_moves"]
+    assert round_by.utility < straight.utility
+
+
+def test_over_terrain_a_map_behind_a_wall_without_a_door_is_not_a_target():
+    assert choose_over(terrain(door=False)).utility == 0.0
+
+
+def test_over_terrain_the_goal_is_the_edge_of_known_ground_nearest_the_maps_centre():
+    known = terrain(door=True)
+    known[:, 45:] = False  # the map's centre (terrain column 46) not known yet
+    reply = choose_over(known)
+    side = TERRAIN_CELLS * GEOMETRY.cell_m
+    assert reply.target == (10, 7)
+    assert reply.navigation.target_point == pytest.approx((44.5 * side, map_centre_m((10, 7))[1]), abs=side)
 
 
 # ---------------------------------------------------------------- fig. 4.16 estimate
