@@ -81,6 +81,22 @@ def inside_local_map(ctx: RobotContext, point_m: tuple[float, float]) -> bool:
     return 0 <= gx - ix0 < side and 0 <= gy - iy0 < side
 
 
+def next_corner(way: list[tuple[float, float]], at: tuple[float, float]) -> int:
+    """The index of the corner of ``way`` to drive for from ``at``: the end of the stretch of the way nearest
+    ``at``, or its start if ``at`` lies before it. A behaviour that pushes FOLLOW_PATH again on the same way
+    (the next leg of a trip) carries on from where the robot is, not from the way's first corner."""
+    best, index = math.inf, 0
+    for k in range(len(way) - 1):
+        (ax, ay), (bx, by) = way[k], way[k + 1]
+        dx, dy = bx - ax, by - ay
+        length2 = dx * dx + dy * dy
+        t = 0.0 if length2 == 0.0 else min(max(((at[0] - ax) * dx + (at[1] - ay) * dy) / length2, 0.0), 1.0)
+        gap = math.hypot(ax + t * dx - at[0], ay + t * dy - at[1])
+        if gap < best:
+            best, index = gap, k if t == 0.0 else k + 1
+    return index
+
+
 class FollowPath(Behaviour):
     name = "FOLLOW_PATH"
     level = "low"
@@ -93,7 +109,9 @@ class FollowPath(Behaviour):
     def _aim(self, ctx: RobotContext, entry: StackEntry, goal: tuple[float, float]) -> tuple[float, float]:
         """Where to drive now: the next corner of the navigation's way not yet passed, else the goal."""
         way = entry.navigation.waypoints_m
-        index = entry.data.setdefault("waypoint", 0)
+        if "waypoint" not in entry.data:
+            entry.data["waypoint"] = next_corner(way, (ctx.pose.x_m, ctx.pose.y_m))
+        index = entry.data["waypoint"]
         while index < len(way) - 1 and math.hypot(way[index][0] - ctx.pose.x_m,
                                                   way[index][1] - ctx.pose.y_m) <= WAYPOINT_PASSED_M:
             index += 1

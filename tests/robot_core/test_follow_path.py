@@ -22,7 +22,7 @@ from robot_core.behaviours.base import (
     RobotContext,
     StackEntry,
 )
-from robot_core.behaviours.follow_path import MAX_CONTACTS, MAX_ITERATIONS, FollowPath
+from robot_core.behaviours.follow_path import MAX_CONTACTS, MAX_ITERATIONS, FollowPath, next_corner
 from robot_core.bresenham import line_cells
 from robot_core.cells import UNMAPPED, is_free, is_occupied
 from robot_core.control import BehaviourControl
@@ -296,3 +296,15 @@ def test_a_corner_it_cannot_get_nearer_to_is_passed_over():
     check, poses, _, _ = run(local, Pose(*at(2, 2), 0.0), way_entry([at(7, 7), goal]))
     assert check.outcome is Outcome.SUCCESS, check.message
     assert math.hypot(poses[-1].x_m - goal[0], poses[-1].y_m - goal[1]) <= 0.08
+
+
+def test_a_second_leg_on_the_same_way_carries_on_from_where_the_robot_is():
+    way = [at(2, 11), at(11, 11), at(11, 2)]
+    assert next_corner(way, at(2, 2)) == 0, "before the way's first corner"
+    assert next_corner(way, at(6, 11)) == 1, "between the first and second corners"
+    assert next_corner(way, at(12, 6)) == 2
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid_from_art(OPEN))
+    check, poses, _, _ = run(local, Pose(*at(6, 11), 0.0), way_entry(way))
+    assert check.outcome is Outcome.SUCCESS, check.message
+    assert min(math.hypot(p.x_m - way[0][0], p.y_m - way[0][1]) for p in poses) > 0.3, "not back to the start"
+    assert min(math.hypot(p.x_m - way[1][0], p.y_m - way[1][1]) for p in poses) <= 0.2
