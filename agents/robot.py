@@ -99,13 +99,13 @@ class RobotConfig:
     planner: str = "accurate"
     estimate_planner: str = "accurate"
     idle_limit: int = 30
+    """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
     view_leeway_m: float = 0.15
     """How close the view centre must come to a local-area target's centre [m]."""
     routes: str = "local-maps"
     """"terrain": wide-area routes follow the aggregator's terrain cells; "local-maps": the wide-area grid's."""
     mode: str = "independent"
     """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
-    """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
     obstacle_model: str = ""
     """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
     robot_model: str = ""

@@ -11,7 +11,6 @@ missing aggregator.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from typing import TYPE_CHECKING
 
@@ -95,12 +94,11 @@ class MapTrading:
 
     async def _refresh_wide_area(self: RobotActor) -> None:
         try:
-            grid = await self.bus.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid=self.id),
-                                      expected=WideAreaGrid, timeout_s=self.config.ask_timeout_s)
+            self.wide_area = await self.bus.ask(
+                keys.MAP_WIDE_AREA, WideAreaRequest(rid=self.id, terrain=self.config.routes == "terrain"),
+                expected=WideAreaGrid, timeout_s=self.config.ask_timeout_s)
         except BusError as exc:
             log.debug("%s: no wide-area grid (%s)", self.id, exc)
-            return
-        self.wide_area = grid if self.config.routes == "terrain" else dataclasses.replace(grid, terrain=None)
 
     async def _navigation_map(self: RobotActor) -> LocalMap | None:
         """The neighbourhood of the local map (NAV_MAPS local maps a side) from the aggregator,

@@ -153,6 +153,7 @@ class WideAreaRequest:
     """Ask for the wide-area grid (4.2.5)."""
 
     rid: str = spec("asking robot", default="")
+    terrain: bool = spec("also the terrain cells (routes over known ground)", default=False)
 
 
 @message

@@ -34,6 +34,7 @@ from schemas.mapping import (
     TargetStatsRequest,
     TeamState,
     WideAreaGrid,
+    WideAreaRequest,
 )
 from schemas.robot import RobotState
 
@@ -58,7 +59,8 @@ class MapAggregator(Actor):
         self.bad_requests = 0
         self.blocked: set[tuple[int, int]] = set()
         self.staged_blocked: set[tuple[int, int]] = set()
-        self._wide_cache: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._terrain_cache: tuple[int, np.ndarray] | None = None
 
     async def on_start(self) -> None:
         if self.journal is not None:
@@ -75,7 +77,7 @@ class MapAggregator(Actor):
         b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest)
         b.queryable(keys.MAP_TARGETS, self._targets, expected=TargetStatsRequest)
         b.queryable(keys.MAP_SUMMARY, self._summary)
-        b.queryable(keys.MAP_WIDE_AREA, self._wide_area)
+        b.queryable(keys.MAP_WIDE_AREA, self._wide_area, expected=WideAreaRequest)
         b.queryable(keys.MAP_BLOCKED, self._blocked, expected=BlockedReport)
         b.queryable(keys.TEAM, self._team)
         b.queryable(keys.TEAM_REPORT, self._report, expected=RobotState)
@@ -117,11 +119,16 @@ class MapAggregator(Actor):
             return self._refuse("out_of_bounds", f"local map {tuple(request.index)} is outside the map", "index")
         return TargetStats(index=tuple(request.index), mapped_fraction=self.store.target_stats(tuple(request.index)))
 
-    async def _wide_area(self, _key: str, _request: object) -> WideAreaGrid:
-        if self._wide_cache is None or self._wide_cache[0] != self.store.counts["accepted"]:
-            self._wide_cache = (self.store.counts["accepted"], *self.store.wide_area(),
-                                known_free_terrain(self.store.grid))
-        _, mapped, occupied, terrain = self._wide_cache
+    async def _wide_area(self, _key: str, request: WideAreaRequest) -> WideAreaGrid:
+        accepted = self.store.counts["accepted"]
+        if self._wide_cache is None or self._wide_cache[0] != accepted:
+            self._wide_cache = (accepted, *self.store.wide_area())
+        _, mapped, occupied = self._wide_cache
+        terrain = None
+        if request.terrain:
+            if self._terrain_cache is None or self._terrain_cache[0] != accepted:
+                self._terrain_cache = (accepted, known_free_terrain(self.store.grid))
+            terrain = self._terrain_cache[1]
         blocked = np.zeros(mapped.shape, dtype=bool)
         for i, j in self.blocked:
             blocked[j, i] = True

@@ -37,7 +37,10 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
         await asyncio.wait_for(actor.started.wait(), 10)
         await wait_routed(robot, keys.MAP_SUBMIT, "queryable")
         await wait_routed(robot, keys.MAP_WIDE_AREA, "queryable")
-        empty = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1"), expected=WideAreaGrid, timeout_s=5)
+        plain = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1"), expected=WideAreaGrid, timeout_s=5)
+        assert plain.terrain is None, "only for a robot that routes over terrain"
+        empty = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1", terrain=True), expected=WideAreaGrid,
+                                timeout_s=5)
         assert empty.terrain is not None and empty.terrain.shape == (GEOMETRY.env_cells // T,) * 2
         assert not empty.terrain.any(), "nothing is known yet"
         cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
@@ -48,7 +51,8 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
             rid="r1", seq=0, index=(0, 0), cells_rle=compress(cells), scans=[scan]),
             expected=SubmissionReceipt, timeout_s=5)
         assert receipt.status == "accepted"
-        grid = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1"), expected=WideAreaGrid, timeout_s=5)
+        grid = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1", terrain=True), expected=WideAreaGrid,
+                               timeout_s=5)
         terrain = grid.terrain
         assert terrain[:12, :3].all() and terrain[:12, 4:6].all(), "the free ground either side"
         assert not terrain[:, 3].any(), "the wall"
