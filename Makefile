@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/vision_robots.py
 	$(BIN)/python bench/profit_offload.py
 	$(BIN)/python bench/arbiter.py
+	$(BIN)/python bench/terrain_routes.py
 	$(BIN)/python bench/loop_closing.py
 	$(BIN)/python bench/loop_compass.py
 	$(BIN)/python bench/dead_reckoning.py

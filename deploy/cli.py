@@ -69,6 +69,8 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
                    help="world: ideal footprint scans or rendered camera frames")
     p.add_argument("--obstacle-model", type=Path, default=Path(__file__).resolve().parent / "models" /
                    "obstacles.msgpack", help="robot: obstacle model for camera frames (default: the shipped one)")
+    p.add_argument("--routes", choices=["local-maps", "terrain"], default="local-maps",
+                   help="robot: wide-area routes over local maps or over the shared map's known free terrain")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
     add_zenoh_args(p)
 

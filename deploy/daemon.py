@@ -71,7 +71,7 @@ def _robot(bus: Bus, args: argparse.Namespace) -> Actor:
     rid = args.id or "r1"
     config = RobotConfig(rid=rid, robot_toml=default_robot_file().read_text(encoding="utf-8"),
                          economy=Economy(emax=args.emax), lockstep=False, period_s=args.period,
-                         obstacle_model=str(args.obstacle_model))
+                         obstacle_model=str(args.obstacle_model), routes=args.routes)
     return RobotActor(bus, SimDriver(bus, rid), config)
 
 
