@@ -110,13 +110,13 @@ class Routes:
         where the ground there is known, else the edge of known ground closest to it.
         """
         centre = centre_of(self.geometry, index)
-        straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
         if self.terrain is None:
             passable = self.traversable.copy()
             passable[index[1], index[0]] = True
             route = coarse_route(passable, self.here, index)
             if route is None:
                 return None
+            straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
             return centre, max(straight, (len(route) - 1) * self.geometry.step_cells * self.geometry.cell_m)
         area = area_of(self.geometry, index)
         half = area[2] / 2
