@@ -15,28 +15,16 @@ import tempfile
 import time
 from pathlib import Path
 
-import agents.robot as robot_module
+from captured_requests import captured_requests
+
 from deploy.mission import MissionConfig, run_mission
 from robot_core.behaviours import default_registry
-
-CAPTURED: list = []
-
-
-ORIGINAL_EVALUATE = robot_module.RobotActor._evaluate
-
-
-async def _capturing_evaluate(self, request):  # noqa: ANN001, ANN202 - stands in for RobotActor._evaluate
-    CAPTURED.append(request)
-    return await ORIGINAL_EVALUATE(self, request)
 
 
 async def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        robot_module.RobotActor._evaluate = _capturing_evaluate
-        try:
-            await run_mission(MissionConfig(robots=2, steps=200, workers=0, record=False, out=Path(tmp) / "a"))
-        finally:
-            robot_module.RobotActor._evaluate = ORIGINAL_EVALUATE
+        captured = await captured_requests(MissionConfig(robots=2, steps=200, workers=0, record=False,
+                                                            out=Path(tmp) / "a"))
         loops = {}
         for workers in (0, 1):
             report = (await run_mission(MissionConfig(robots=4, steps=150, workers=workers, record=False,
@@ -45,7 +33,7 @@ async def main() -> None:
     registry = default_registry()
     print(f"{'behaviour':<26} {'requests':>8} {'targets':>8} {'ms/request':>11} {'us/target':>10}")
     for name in ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION"):
-        requests = [r for r in CAPTURED if r.behaviour == name][:150]
+        requests = [r for r in captured if r.behaviour == name][:150]
         behaviour = registry.create(name)
         started = time.perf_counter()
         evaluated = sum(behaviour.calculate_profit(r).evaluated for r in requests)

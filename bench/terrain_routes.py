@@ -17,20 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-import agents.robot as robot_module
-from deploy.mission import MissionConfig, run_mission
+from captured_requests import captured_requests
+
+from deploy.mission import MissionConfig
 from robot_core.behaviours import default_registry
 from robot_core.cells import UNMAPPED, encode_cells
 from robot_core.planning.terrain import known_free_terrain
 
-CAPTURED: list = []
-ORIGINAL_EVALUATE = robot_module.RobotActor._evaluate
 BEHAVIOURS = ("WIDE_AREA_EXPLORATION", "SUPERVISION")
-
-
-async def _capturing_evaluate(self, request):  # noqa: ANN001, ANN202 - stands in for RobotActor._evaluate
-    CAPTURED.append(request)
-    return await ORIGINAL_EVALUATE(self, request)
 
 
 def _time(behaviour, requests: list) -> tuple[float, list]:  # noqa: ANN001 - a registry behaviour
@@ -41,18 +35,14 @@ def _time(behaviour, requests: list) -> tuple[float, list]:  # noqa: ANN001 - a 
 
 async def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        robot_module.RobotActor._evaluate = _capturing_evaluate
-        try:
-            await run_mission(MissionConfig(robots=8, steps=300, workers=0, record=False, floor="office-large",
-                                            start="together", emax=20.0, mode="collaboration", routes="terrain",
-                                            out=Path(tmp) / "a"))
-        finally:
-            robot_module.RobotActor._evaluate = ORIGINAL_EVALUATE
+        captured = await captured_requests(MissionConfig(
+            robots=8, steps=300, workers=0, record=False, floor="office-large", start="together", emax=20.0,
+            mode="collaboration", routes="terrain", out=Path(tmp) / "a"))
     registry = default_registry()
     print(f"{'behaviour':<24} {'requests':>8} {'local maps ms':>14} {'terrain ms':>11} {'ratio':>6} "
           f"{'same target':>12}")
     for name in BEHAVIOURS:
-        requests = [r for r in CAPTURED if r.behaviour == name and r.wide_terrain is not None][:200]
+        requests = [r for r in captured if r.behaviour == name and r.wide_terrain is not None][:200]
         behaviour = registry.create(name)
         plain = [dataclasses.replace(r, wide_terrain=None) for r in requests]
         local_s, local_replies = _time(behaviour, plain)

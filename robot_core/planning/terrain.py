@@ -49,6 +49,7 @@ def terrain_cell(x_m: float, y_m: float, *, cell_m: float, shape: tuple[int, int
 
 
 def terrain_centre(cell: Cell, *, cell_m: float, cells: int = TERRAIN_CELLS) -> tuple[float, float]:
+    """The centre of terrain cell ``(tx, ty)`` [m]."""
     side = cells * cell_m
     return ((cell[0] + 0.5) * side, (cell[1] + 0.5) * side)
 
