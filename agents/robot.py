@@ -106,6 +106,8 @@ class RobotConfig:
     """"terrain": wide-area routes follow the aggregator's terrain cells; "local-maps": the wide-area grid's."""
     mode: str = "independent"
     """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
+    explorers: int = 1
+    """In collaboration: how many explorers this robot's proposals take as supervisor (fig. 3.2 pairs one)."""
     obstacle_model: str = ""
     """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
     robot_model: str = ""
@@ -327,6 +329,8 @@ class RobotActor(Collaborating, MapTrading, Actor):
             self.stopped_reason = "localisation error above emax: its data would be refused"
         elif self.config.idle_limit and self.idle_ticks >= self.config.idle_limit and not self._waiting_as_landmark():
             self.stopped_reason = f"nothing profitable for {self.idle_ticks} iterations"
+        if self.stopped_reason:
+            await self._leave_when_stopping(tick)
 
     def _update_estimate(self, readings: Readings) -> None:
         odometry = readings.odometry

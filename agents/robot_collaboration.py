@@ -16,12 +16,13 @@ import logging
 from typing import TYPE_CHECKING, Any
 
 from agents.runtime import keys
+from agents.runtime.bus import BusError
 from drivers.base import Readings
 from robot_core.behaviours.base import LEAVE_KEY, RobotContext
 from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS, worth_closing
 from robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, bids_for, evaluate_collaboration
 from robot_core.geometry import Pose, in_square
-from schemas.coalition import Bid, LeaveRequest, Proposal
+from schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting
 
@@ -123,12 +124,11 @@ class Collaborating:
         evaluation = evaluate_collaboration(
             role=ctx.role, replies=replies, request=wide, view=member.view, tick=ctx.tick, seq=member.seq + 1,
             may_propose=may_propose, bid_on=member.bid_on, outside_region=outside,
-            avoid=member.areas_to_avoid(ctx.tick))
+            avoid=member.areas_to_avoid(ctx.tick), max_explorers=self.config.explorers)
         self._send_requests(ctx, evaluation.requests)
         if evaluation.leave and ctx.coalition is not None and self.idle_ticks >= LEAVE_AFTER_IDLE:
             member.left_area((ctx.coalition.region.centre_x_m, ctx.coalition.region.centre_y_m), ctx.tick)
-            ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
-                                                                  coalition_id=ctx.coalition.coalition_id)))
+            self._ask_to_leave(ctx, ctx.coalition.coalition_id)
         legs = self.memory.get("collaboration.travel_legs", 0)
         if evaluation.travel_to is not None and legs < MAX_TRAVEL_LEGS:
             self.memory["collaboration.travel_legs"] = legs + 1
@@ -138,8 +138,7 @@ class Collaborating:
             return
         if evaluation.travel_to is not None and ctx.coalition is not None:
             member.left_area(evaluation.travel_to, ctx.tick)  # out of reach: nothing to do there either
-            ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(rid=self.id, seq=member.next_seq(),
-                                                                  coalition_id=ctx.coalition.coalition_id)))
+            self._ask_to_leave(ctx, ctx.coalition.coalition_id)
         self.control.choose(ctx, [evaluation.adopt] if evaluation.adopt is not None else [])
 
     def _bid_while_busy(self: RobotActor, ctx: RobotContext) -> None:
@@ -177,8 +176,29 @@ class Collaborating:
         member = self.member
         if member is None or not coalition or member.coalition is None or member.coalition.coalition_id != coalition:
             return
-        ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(
-            rid=self.id, seq=member.next_seq(), coalition_id=coalition)))
+        self._ask_to_leave(ctx, coalition)
+
+    async def _leave_when_stopping(self: RobotActor, tick: int) -> None:
+        """A robot that stops for good leaves its coalition: its partners would otherwise wait for it
+        (a supervisor stood 800 iterations for an explorer that had stopped above the error limit)."""
+        member = self.member
+        if member is None or member.coalition is None:
+            return
+        coalition = member.coalition.coalition_id
+        log.info("%s tick %d: stopped (%s), leaving coalition %s", self.id, tick, self.stopped_reason, coalition)
+        try:
+            await self.bus.ask(keys.coalition_request(self.id, "leave"), self._leave_request(coalition),
+                               expected=CoalitionReceipt, timeout_s=self.config.ask_timeout_s)
+        except BusError as exc:
+            log.info("%s: could not leave coalition %s (%s)", self.id, coalition, exc)
+
+    def _ask_to_leave(self: RobotActor, ctx: RobotContext, coalition_id: str) -> None:
+        ctx.outbox.append((keys.coalition_request(self.id, "leave"), self._leave_request(coalition_id)))
+
+    def _leave_request(self: RobotActor, coalition_id: str) -> LeaveRequest:
+        member = self.member
+        assert member is not None
+        return LeaveRequest(rid=self.id, seq=member.next_seq(), coalition_id=coalition_id)
 
     def _waiting_as_landmark(self: RobotActor) -> bool:
         """An idle robot accurate enough to supervise keeps offering itself while a partner may still need it."""
@@ -212,8 +232,7 @@ class Collaborating:
         self.bumps.clear()  # placed in the frame the correction just left
         if member.coalition is not None:
             # Coalitions are short-lived (3.2.1): the loop is closed, both robots are free again.
-            ctx.outbox.append((keys.coalition_request(self.id, "leave"), LeaveRequest(
-                rid=self.id, seq=member.next_seq(), coalition_id=member.coalition.coalition_id)))
+            self._ask_to_leave(ctx, member.coalition.coalition_id)
         last = member.loops[-1]
         self.bus.publish(keys.robot_loop_close(self.id), last)
         log.info("%s tick %d: closed the loop on %s: error %.1f -> %.1f cells^2 over %d scans, %d maps resubmitted",

@@ -35,6 +35,8 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
                    help="ideal footprint scans (default) or rendered camera frames the robots classify")
     p.add_argument("--routes", choices=["local-maps", "terrain"],
                    help="wide-area routes over local maps (default) or over the shared map's known free terrain")
+    p.add_argument("--explorers", type=int, metavar="N",
+                   help="--mode collaboration: explorers a supervisor takes (default 1, as fig. 3.2)")
     p.add_argument("--obstacle-model", type=Path,
                    help="--sensor camera: the robots' obstacle model file (default: the shipped "
                         "deploy/models/obstacles.msgpack, trained on many scenes)")

@@ -58,6 +58,7 @@ from robot_core.local_map import MapGeometry
 from robot_core.loop_params import parse_relative_cov
 from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.planning.select import planner_for
+from schemas.coalition import MAX_EXPLORERS
 from schemas.compute import Economy
 from sim.conductor import Conductor, MissionOutcome
 from sim.floors import floor_from_spec
@@ -114,6 +115,9 @@ class MissionConfig:
     routes: str = "local-maps"
     """How WIDE_AREA_EXPLORATION routes to another local map: "local-maps" (A* over the wide-area grid, 4.2.5)
     or "terrain" (over the shared map's known free ground, so not through walls; ``robot_core.planning.terrain``)."""
+    explorers: int = 1
+    """In collaboration: explorers a supervisor takes (``Proposal.max_explorers``; fig. 3.2 pairs one). More share
+    one standing landmark, so fewer robots stand."""
     idle_limit: int = 30
     """A robot with nothing profitable to do for this many iterations stops (0: never)."""
     metrics_every: int = 25
@@ -148,6 +152,8 @@ class MissionConfig:
             raise ValueError(f"steps must be at least 1, got {self.steps}")
         if self.workers < 0:
             raise ValueError(f"workers must be 0 or more, got {self.workers}")
+        if not 1 <= self.explorers <= MAX_EXPLORERS:
+            raise ValueError(f"explorers must be 1 to {MAX_EXPLORERS}, got {self.explorers}")
         if self.routes not in ROUTES:
             raise ValueError(f"routes must be one of {', '.join(ROUTES)}, got {self.routes!r}")
         if self.start not in STARTS:
@@ -447,7 +453,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                                  estimate_planner=cfg.estimate_planner or cfg.planner,
                                                  idle_limit=cfg.idle_limit, behaviours=behaviours,
                                                  view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
-                                                 routes=cfg.routes,
+                                                 routes=cfg.routes, explorers=cfg.explorers,
                                                  obstacle_model=obstacle_model,
                                                  robot_model=str(cfg.robot_model_file) if cfg.detects_robots
                                                  else "")))

@@ -20,7 +20,8 @@ from deploy.mission import (
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
     overrides = {name: getattr(args, name) for name in
                  ("robots", "mode", "floor", "seed", "steps", "workers", "emax", "out", "live", "record",
-                  "sensor", "obstacle_model", "vision_training_frames", "robot_model", "routes")}
+                  "sensor", "obstacle_model", "vision_training_frames", "robot_model", "routes",
+                  "explorers")}
     if args.config is not None:
         return MissionConfig.from_toml(args.config, **overrides)
     return MissionConfig(**{k: v for k, v in overrides.items() if v is not None})

@@ -49,8 +49,10 @@ class JoinEstimate:
     bid: Bid
 
 
-def proposal_for(request: ProfitRequest, reply: ProfitReply, *, seq: int, tick: int) -> Proposal | None:
-    """The proposal a SUPERVISION option makes (fig. 5.4), or None if this robot should not supervise."""
+def proposal_for(request: ProfitRequest, reply: ProfitReply, *, seq: int, tick: int,
+                 max_explorers: int = 1) -> Proposal | None:
+    """The proposal a SUPERVISION option makes (fig. 5.4), or None if this robot should not supervise.
+    max_explorers: explorers the supervisor takes (its estimate counts on one)."""
     geometry = MapGeometry(*request.geometry)
     error = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
     if reply.utility <= 0.0 or reply.navigation.target_point is None or \
@@ -60,7 +62,8 @@ def proposal_for(request: ProfitRequest, reply: ProfitReply, *, seq: int, tick: 
     return Proposal(supervisor=request.rid, seq=seq, pose=request.pose,
                     cov_xy_m2=np.asarray(request.cov_xy_m2, dtype=np.float64), error_cells2=error,
                     region=CoalitionRegion(centre_x_m=float(x), centre_y_m=float(y)),
-                    expiry_tick=tick + PROPOSAL_TICKS, supervisor_cost=float(reply.extra.get("supervisor_cost", 0.0)))
+                    expiry_tick=tick + PROPOSAL_TICKS, supervisor_cost=float(reply.extra.get("supervisor_cost", 0.0)),
+                    max_explorers=max_explorers)
 
 
 def join_estimate(request: ProfitRequest, proposal: Proposal, *, seq: int) -> JoinEstimate | None:
@@ -144,7 +147,7 @@ class Evaluation:
 def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: ProfitRequest | None,
                            view: OpenProposals | None, tick: int, seq: int, may_propose: bool,
                            bid_on: set[str], outside_region: tuple[float, float] | None = None,
-                           avoid: Sequence[tuple[float, float]] = ()) -> Evaluation:
+                           avoid: Sequence[tuple[float, float]] = (), max_explorers: int = 1) -> Evaluation:
     """evaluateBehaviours in COLLABORATION mode (fig. 5.5).
 
     replies: every profit-centric behaviour's reply this iteration.
@@ -153,6 +156,7 @@ def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: Pr
     bid_on: proposals this robot has bid on already.
     outside_region: an explorer outside its supervision area: the area's centre.
     avoid: supervision areas not to bid on (``bids_for``).
+    max_explorers: explorers a proposal of this robot takes.
     """
     independent = [r for r in replies if r.behaviour != "SUPERVISION" and r.utility > 0.0]
     reserve = max(independent, key=lambda r: r.utility, default=None)
@@ -168,7 +172,7 @@ def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: Pr
     reserve_utility = reserve.utility if reserve is not None else 0.0
     supervision = next((r for r in replies if r.behaviour == "SUPERVISION"), None)
     if request is not None and may_propose and supervision is not None and supervision.utility > reserve_utility:
-        proposal = proposal_for(request, supervision, seq=seq, tick=tick)
+        proposal = proposal_for(request, supervision, seq=seq, tick=tick, max_explorers=max_explorers)
         if proposal is not None:
             requests.append(proposal)
     if request is not None and view is not None:

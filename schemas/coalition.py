@@ -56,6 +56,10 @@ class CoalitionRegion:
     side_cells: int = spec("side of the square area [cells]", lo=1, default=SUPERVISION_AREA_CELLS)
 
 
+MAX_EXPLORERS = 16
+"""Most explorers one proposal may take."""
+
+
 @message
 @dataclass(frozen=True)
 class Proposal:
@@ -72,7 +76,8 @@ class Proposal:
     supervisor_cost: float = spec("resources rs the supervisor expects to spend over the coalition", lo=0.0)
     allocation_rule: str = spec(f"how the winner is chosen; accepted: {', '.join(ALLOCATION_RULES)}",
                                 default=FIRST_PRICE_SEALED_BID)
-    max_explorers: int = spec("explorers the supervisor takes (fig. 3.2 pairs one)", lo=1, hi=16, default=1)
+    max_explorers: int = spec("explorers the supervisor takes (fig. 3.2 pairs one)", lo=1, hi=MAX_EXPLORERS,
+                              default=1)
 
     def __post_init__(self) -> None:
         _check_id("supervisor", self.supervisor)

@@ -48,8 +48,9 @@ class NavigationData:
     target_point: tuple[float, float] | None = spec("point to observe [m]", default=None)
     navigation_type: str = spec("planner to use: 'simple', 'accurate' or 'hill_climbing'", default="simple")
     leeway_m: float = spec("how close the view centre must get to the target [m]", lo=0.0, default=0.07)
-    waypoints_m: list[tuple[float, float]] = spec("the way to target_point over known terrain [m], its end "
-                                                  "included; empty: straight for it", default_factory=list)
+    waypoints_m: list[tuple[float, float]] = spec("the way over known terrain [m], its end included: target_point, "
+                                                  "or a place with it in view; empty: straight for it",
+                                                  default_factory=list)
 
 
 @message

@@ -21,6 +21,7 @@ loop close fails.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -35,7 +36,7 @@ from robot_core.behaviours.base import (
     StackEntry,
     StackOp,
 )
-from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map
+from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map, remaining_m
 from robot_core.behaviours.supervision import trip
 from robot_core.bresenham import line_cells
 from robot_core.cells import is_free, is_occupied
@@ -48,6 +49,7 @@ from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
 from robot_core.planning.route import passable_cells, reachable_from
 from robot_core.planning.select import plan_for
+from robot_core.planning.terrain import distances_from, terrain_cell, viewing_cell, waypoints_to
 from robot_core.planning.simple import rotation_steps, view_distance_m
 from robot_core.wire import pose_of
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
@@ -69,6 +71,8 @@ MAX_FAILURES = 2
 FAILED_KEY = "close_loop.failures"
 SPOT_LEEWAY_M = 0.06
 """How near a viewing spot FOLLOW_PATH must bring an explorer that is already near its supervisor."""
+WAY_LEEWAY_M = 0.15
+"""How near the end of its way over terrain (a place in view of the supervisor) FOLLOW_PATH must bring the robot."""
 SUPERVISOR_KEEP_OFF = 2.2
 """The supervisor is not in the explorer's map: keep this many body radii off its reported position."""
 WORTH_CLOSING = 0.5
@@ -184,10 +188,41 @@ def in_sight(grid: np.ndarray, start: tuple[int, int], end: tuple[int, int], *, 
     return not bool(is_occupied(cells).any())
 
 
+def way_into_view(request: ProfitRequest, supervisor_m: tuple[float, float]) -> list[tuple[float, float]]:
+    """Over terrain: the way over known free ground to the nearest place with the supervisor in camera range and
+    no wall between (``terrain.viewing_cell``): where the robot is, the way's corners and its end; [] without
+    terrain, when the robot is in such a place already, or when no such place is reached (then the straight
+    approach and RECONNAISSANCE are all there is).
+
+    The way starts where the robot is: round a wall it doubles back, and its last stretch runs close to the
+    start on the wall's other side, so without its first stretch the robot would seem to be nearly there
+    (``follow_path.next_corner``)."""
+    terrain = request.wide_terrain
+    if terrain is None:
+        return []
+    motion = params_from_text(request.robot_toml)
+    cell_m = request.geometry[4]
+    start = terrain_cell(request.pose.x_m, request.pose.y_m, cell_m=cell_m, shape=terrain.shape)
+    distance = distances_from(terrain, start)
+    cell = viewing_cell(terrain, distance, supervisor_m, near_m=motion.camera_near_m, far_m=motion.camera_far_m,
+                        cell_m=cell_m)
+    if cell is None or cell == start:
+        return []
+    return [(request.pose.x_m, request.pose.y_m), *waypoints_to(distance, cell, cell_m=cell_m)]
+
+
 class CloseLoop(Behaviour):
     name = "CLOSE_LOOP"
     level = "high"
     profit_centric = True
+
+    def profit_request(self, ctx: RobotContext) -> ProfitRequest:
+        """Over terrain (``--routes terrain``) the request carries the aggregator's terrain cells: the way back
+        into view of the supervisor goes round the walls between."""
+        request = ctx.profit_request(self.name)
+        if ctx.wide_area is None or ctx.wide_area.terrain is None:
+            return request
+        return dataclasses.replace(request, wide_terrain=ctx.wide_area.terrain)
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         if not request.supervisor or not request.supervisor_ready or request.supervisor_pose is None:
@@ -200,8 +235,15 @@ class CloseLoop(Behaviour):
         pose, sup = pose_of(request.pose), pose_of(request.supervisor_pose)
         heading = math.atan2(sup.y_m - pose.y_m, sup.x_m - pose.x_m)
         cov = np.asarray(request.cov_xy_m2, dtype=np.float64)
-        forwards, moves, arrival_cov = trip(motion, cov, (pose.x_m, pose.y_m), (sup.x_m, sup.y_m),
-                                            stop_short_m=view_distance_m(motion))
+        way = way_into_view(request, (sup.x_m, sup.y_m))
+        if way:
+            # The way ends in view of the supervisor: it is the whole trip.
+            length = sum(math.dist(a, b) for a, b in zip([(pose.x_m, pose.y_m), *way], way))
+            forwards, moves, arrival_cov = trip(motion, cov, (pose.x_m, pose.y_m), (sup.x_m, sup.y_m),
+                                                length_m=length)
+        else:
+            forwards, moves, arrival_cov = trip(motion, cov, (pose.x_m, pose.y_m), (sup.x_m, sup.y_m),
+                                                stop_short_m=view_distance_m(motion))
         moves += 2  # and the final view plan
         e0 = error_magnitude_cells2(cov, cell_m=cell_m)
         e1 = error_magnitude_cells2(arrival_cov, cell_m=cell_m)
@@ -220,7 +262,7 @@ class CloseLoop(Behaviour):
                              ticks=moves, economy=economy)
         return ProfitReply(behaviour=self.name, utility=utility(profit), profit=profit,
                            navigation=NavigationData(target_point=(sup.x_m, sup.y_m), navigation_type="accurate",
-                                                     leeway_m=VIEW_LEEWAY_M),
+                                                     leeway_m=VIEW_LEEWAY_M, waypoints_m=way),
                            extra={"planned_moves": float(moves), "adjustment_gain": gain})
 
     # ------------------------------------------------------------ execution
@@ -267,8 +309,11 @@ class CloseLoop(Behaviour):
         here = (ctx.pose.x_m, ctx.pose.y_m)
         distance = math.hypot(target[0] - here[0], target[1] - here[1])
         area = planning_map(ctx)  # other robots are drawn in as obstacles there: sight lines use the local map
+        way = entry.navigation.waypoints_m
         if distance > REACH_M or not sight_line(ctx.local_map, here, target, ctx.motion):
-            # Far, or near with no known-free line of sight (a wall may stand between): drive to a viewing spot.
+            # Far, or near with no known-free line of sight (a wall may stand between): drive to a viewing spot;
+            # over terrain, along the way round the walls to its end first.
+            on_way = bool(way) and remaining_m(way, here) > WAY_LEEWAY_M
             failures = ctx.memory.get(FAILURES_KEY, 0)
             if entry.data.get("legs", 0) and failures > entry.data.get("failures_at_leg", failures):
                 entry.data["failed_legs"] = entry.data.get("failed_legs", 0) + 1
@@ -276,17 +321,24 @@ class CloseLoop(Behaviour):
                     return self._search(entry, target, "no path to the supervisor")
             elif "goal_at_leg" in entry.data:
                 previous = entry.data["goal_at_leg"]
-                if math.hypot(previous[0] - here[0], previous[1] - here[1]) > \
-                        entry.data["distance_at_leg"] - MIN_PROGRESS_M:
+                left = remaining_m(way, here) if on_way else math.hypot(previous[0] - here[0], previous[1] - here[1])
+                if left > entry.data["distance_at_leg"] - MIN_PROGRESS_M:
                     return self._search(entry, target, "no nearer to a place in sight of the supervisor")
-            goal = viewing_spot(area, target, here, ctx.motion, sight=ctx.local_map) or target
+            if on_way:
+                goal, left = way[-1], remaining_m(way, here)
+                navigation = NavigationData(target_point=goal, navigation_type="follow_path", leeway_m=WAY_LEEWAY_M,
+                                            waypoints_m=way)
+            else:
+                goal = viewing_spot(area, target, here, ctx.motion, sight=ctx.local_map) or target
+                left = math.hypot(goal[0] - here[0], goal[1] - here[1])
+                navigation = NavigationData(target_point=goal, navigation_type="follow_path",
+                                            leeway_m=SPOT_LEEWAY_M if distance <= REACH_M else 0.15)
             entry.data["legs"] = entry.data.get("legs", 0) + 1
             entry.data["failures_at_leg"] = failures
             entry.data["goal_at_leg"] = goal
-            entry.data["distance_at_leg"] = math.hypot(goal[0] - here[0], goal[1] - here[1])
+            entry.data["distance_at_leg"] = left
             return Check(Outcome.REQUIRE, "drive towards the supervisor", require="FOLLOW_PATH",
-                         navigation=NavigationData(target_point=goal, navigation_type="follow_path",
-                                                   leeway_m=SPOT_LEEWAY_M if distance <= REACH_M else 0.15))
+                         navigation=navigation)
         if entry.data.get("in_view"):
             return self._search(entry, target, "the supervisor is not where it should be")
         return CONTINUE

@@ -97,6 +97,14 @@ def next_corner(way: list[tuple[float, float]], at: tuple[float, float]) -> int:
     return index
 
 
+def remaining_m(way: list[tuple[float, float]], at: tuple[float, float]) -> float:
+    """How far it is from ``at`` to the end of ``way``, carrying on from its nearest stretch (``next_corner``)."""
+    if not way:
+        return 0.0
+    k = next_corner(way, at)
+    return math.dist(at, way[k]) + sum(math.dist(a, b) for a, b in zip(way[k:], way[k + 1:]))
+
+
 class FollowPath(Behaviour):
     name = "FOLLOW_PATH"
     level = "low"

@@ -81,10 +81,12 @@ class PartnerEstimate:
 
 
 def trip(motion: MotionParams, cov: np.ndarray, start: tuple[float, float], goal: tuple[float, float], *,
-         stop_short_m: float = 0.0) -> tuple[int, int, np.ndarray]:
+         stop_short_m: float = 0.0, length_m: float | None = None) -> tuple[int, int, np.ndarray]:
     """(forward moves, all moves, covariance on arrival) of a straight trip towards ``goal``,
-    ending ``stop_short_m`` before it."""
-    distance = max(0.0, math.hypot(goal[0] - start[0], goal[1] - start[1]) - stop_short_m)
+    ending ``stop_short_m`` before it; or of a way ``length_m`` long (a route round walls)."""
+    if length_m is None:
+        length_m = math.hypot(goal[0] - start[0], goal[1] - start[1])
+    distance = max(0.0, length_m - stop_short_m)
     forwards = int(math.ceil(distance / max_forward_m(motion)))
     moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
     heading = math.atan2(goal[1] - start[1], goal[0] - start[0])

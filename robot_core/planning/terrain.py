@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from robot_core.bresenham import line_cells
 from robot_core.cells import UNDETERMINED, is_free, is_occupied
 from robot_core.planning.astar import Cell, smooth
 
@@ -106,6 +107,23 @@ def nearest_to(distance: np.ndarray, mask: np.ndarray, point: tuple[float, float
     gap = np.hypot(cols + 0.5 - point[0], rows + 0.5 - point[1])
     best = int(np.argmin(gap))
     return (int(cols[best]), int(rows[best]))
+
+
+def viewing_cell(passable: np.ndarray, distance: np.ndarray, target_m: tuple[float, float], *, near_m: float,
+                 far_m: float, cell_m: float, cells: int = TERRAIN_CELLS) -> Cell | None:
+    """The reached terrain cell fewest steps away from which ``target_m`` is in a camera's view: its centre
+    between ``near_m`` and ``far_m`` of the target, with passable terrain on the line to the target's cell (a
+    wall between would hide it). Ties: nearest the target, then lowest ty, then tx. None if there is none."""
+    side = cells * cell_m
+    target = terrain_cell(*target_m, cell_m=cell_m, shape=distance.shape, cells=cells)
+    rows, cols = np.nonzero(distance >= 0)
+    gap = np.hypot((cols + 0.5) * side - target_m[0], (rows + 0.5) * side - target_m[1])
+    usable = (gap >= near_m) & (gap <= far_m)
+    for k in sorted(np.flatnonzero(usable), key=lambda k: (distance[rows[k], cols[k]], gap[k], rows[k], cols[k])):
+        line = line_cells(int(cols[k]), int(rows[k]), target[0], target[1])[1:-1]
+        if passable[line[:, 1], line[:, 0]].all():
+            return (int(cols[k]), int(rows[k]))
+    return None
 
 
 def path_to(distance: np.ndarray, goal: Cell) -> list[Cell]:

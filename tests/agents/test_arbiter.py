@@ -339,3 +339,35 @@ async def test_lockstep_applies_a_departure_and_conflicting_leaves_at_the_barrie
     assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r3:1", "robot_gone", "r4")
     assert (await r3.view()).coalitions == [] and arbiter.late_refusals == 1
     assert ((await r1.next_event()).coalition_id, arbiter.book.summary().dissolved) == ("r1:1", 2)
+
+
+async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_free(arbiters):
+    """An explorer that stops for good (its error beyond the limit, its battery empty) tells the arbiter:
+    its supervisor would otherwise stand as a landmark for nobody until the coalition times out."""
+    from agents.coalition_member import CoalitionMember
+    from agents.robot import RobotActor, RobotConfig
+    from drivers.sim_driver import SimDriver
+    from robot_core.motion import default_robot_file
+
+    _, robots = await arbiters(lockstep=False)
+    r1, r2 = robots["r1"], robots["r2"]
+    tick = (await r1.view()).tick
+    await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=tick + 1000))
+    await r2.ask(keys.coalition_request("r2", "bid"), bid("r2", "r1:1", 1))
+    assert (await r1.next_event()).kind == "formed"
+    assert (await r2.next_event()).kind == "formed"
+    toml = default_robot_file().read_text()
+    explorer = RobotActor(r2.bus, SimDriver(r2.bus, "r2"), RobotConfig(rid="r2", robot_toml=toml, mode="collaboration"))
+    explorer.member = CoalitionMember(rid="r2", robot_toml=toml, emax=20.0, cell_m=0.02, seq=1)
+    await explorer.member.refresh(r2.bus, considering=False, timeout_s=WAIT_S)
+    assert explorer.member.coalition is not None and explorer.member.coalition.coalition_id == "r1:1"
+    explorer.stopped_reason = "battery empty"
+    await explorer._leave_when_stopping(tick + 1)
+    event = await r1.next_event()
+    assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r1:1", "explorer_left", "r2")
+    assert (await r1.view()).coalitions == []
+    # A robot that stops outside any coalition has nothing to leave and asks nothing.
+    await explorer.member.refresh(r2.bus, considering=False, timeout_s=WAIT_S)
+    await explorer._leave_when_stopping(tick + 2)
+    summary = await r1.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
+    assert (summary.formed, summary.dissolved, summary.refused) == (1, 1, {})

@@ -56,6 +56,8 @@ def test_bad_flags_get_a_clear_error(tmp_path):
     assert proc.returncode == 2 and "unknown mode 'swarm'" in proc.stderr
     proc = _agora("run", "--floor", str(tmp_path / "missing.png"), "--out", str(tmp_path))
     assert proc.returncode != 0 and "missing.png" in proc.stderr
+    proc = _agora("run", "--mode", "collaboration", "--explorers", "0", "--out", str(tmp_path))
+    assert proc.returncode == 2 and "explorers must be 1 to 16, got 0" in proc.stderr
 
 
 def test_a_mission_file_sets_the_mission_and_flags_win(tmp_path):

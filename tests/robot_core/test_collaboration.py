@@ -150,6 +150,61 @@ def test_an_explorer_near_its_supervisor_behind_a_wall_drives_to_a_spot_in_sight
     assert behaviour.check_state(ctx, behaviour.adopt(ctx, None)).outcome is Outcome.CONTINUE
 
 
+def _terrain(*, wall_column: int | None = None, door_rows: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Known free terrain everywhere, a wall down one column of terrain cells with a door in it if asked."""
+    n = GEOMETRY.env_cells // TERRAIN_CELLS
+    terrain = np.ones((n, n), dtype=bool)
+    if wall_column is not None:
+        terrain[:, wall_column] = False
+        terrain[door_rows[0]:door_rows[1], wall_column] = True
+    return terrain
+
+
+def test_over_terrain_the_way_back_goes_round_the_wall_into_view_of_the_supervisor():
+    # The explorer (7.2, 5.0) and its supervisor (4.8, 5.4) with a wall between at x = 5.6-5.74 m and a
+    # door in it 1.4 m north of the supervisor (y = 6.72-7.0 m).
+    side = TERRAIN_CELLS * GEOMETRY.cell_m
+    straight = CloseLoop().calculate_profit(explorer_request(160))
+    assert straight.navigation.waypoints_m == []
+    open_ground = CloseLoop().calculate_profit(explorer_request(160, wide_terrain=_terrain()))
+    walled = CloseLoop().calculate_profit(explorer_request(160, wide_terrain=_terrain(wall_column=40,
+                                                                                      door_rows=(48, 50))))
+    for reply in (open_ground, walled):
+        end = reply.navigation.waypoints_m[-1]
+        assert MOTION.camera_near_m <= math.dist(end, (4.8, 5.4)) <= MOTION.camera_far_m + side
+        assert reply.navigation.target_point == (4.8, 5.4)  # the view is still put on the supervisor
+    assert walled.navigation.waypoints_m[-1][0] < 40 * side, "on the supervisor's side of the wall"
+    assert any(y >= 48 * side - side for _, y in walled.navigation.waypoints_m), "by way of the door"
+    assert walled.extra["planned_moves"] > open_ground.extra["planned_moves"], "the detour is paid for"
+    assert 0.0 < walled.utility < open_ground.utility
+    # No door: no known way into view. The straight approach (and RECONNAISSANCE) is all there is.
+    shut = CloseLoop().calculate_profit(explorer_request(160, wide_terrain=_terrain(wall_column=40)))
+    assert shut.navigation.waypoints_m == [] and shut.extra["planned_moves"] == straight.extra["planned_moves"]
+
+
+def test_an_explorer_behind_a_wall_follows_its_way_round_and_progress_counts_along_the_way():
+    local, supervisor = _free_map_with_wall(wall_dx_m=0.12, half_length_m=0.5)
+    sx, sy = supervisor
+    ctx = _explorer_near(Pose(sx + 0.3, sy, math.pi), local, supervisor)
+    way = [(sx + 0.3, sy), (sx + 0.3, sy + 0.7), (sx - 0.3, sy + 0.7), (sx - 0.3, sy)]  # round the wall's end
+    reply = ProfitReply(behaviour="CLOSE_LOOP", utility=1.0,
+                        navigation=NavigationData(target_point=supervisor, navigation_type="accurate",
+                                                  waypoints_m=way))
+    behaviour = CloseLoop()
+    entry = behaviour.adopt(ctx, reply)
+    check = behaviour.check_state(ctx, entry)
+    assert (check.outcome, check.require) == (Outcome.REQUIRE, "FOLLOW_PATH")
+    assert check.navigation.waypoints_m == way and check.navigation.target_point == way[-1]
+    # At the first corner the robot is farther from the way's end than it started, in a straight line,
+    # but nearer along the way: it drives on rather than searching.
+    at_corner = _explorer_near(Pose(sx + 0.3, sy + 0.7, math.pi), local, supervisor)
+    check = behaviour.check_state(at_corner, entry)
+    assert (check.outcome, check.require) == (Outcome.REQUIRE, "FOLLOW_PATH")
+    # Back where it started, it made no progress along the way: it searches.
+    check = behaviour.check_state(ctx, entry)
+    assert (check.outcome, check.require) == (Outcome.REQUIRE, "RECONNAISSANCE")
+
+
 def test_an_explorer_that_cannot_plan_a_view_of_its_supervisor_turns_to_face_it():
     # Only a small disc around the explorer and the line to the supervisor are free: no room to manoeuvre.
     local, supervisor = _free_map_with_wall(wall_dx_m=0.12, half_length_m=0.0)
@@ -273,6 +328,10 @@ def test_fig_5_5_proposes_when_supervision_beats_the_reserve_and_keeps_the_reser
     assert result.adopt is lae
     assert len(result.requests) == 1 and isinstance(result.requests[0], Proposal)
     assert result.requests[0].expiry_tick > 5
+    assert result.requests[0].max_explorers == 1  # fig. 3.2 pairs one explorer with a supervisor
+    wider = evaluate_collaboration(role="", replies=[lae, supervision], request=wide, view=None, tick=5, seq=1,
+                                   may_propose=True, bid_on=set(), max_explorers=3)
+    assert wider.requests[0].max_explorers == 3
     waiting = evaluate_collaboration(role="", replies=[lae, supervision], request=wide, view=None, tick=5, seq=1,
                                      may_propose=False, bid_on=set())
     assert waiting.requests == [] and waiting.adopt is lae

@@ -14,6 +14,7 @@ from robot_core.planning.terrain import (
     nearest_to,
     path_to,
     terrain_cell,
+    viewing_cell,
     waypoints_to,
 )
 
@@ -97,3 +98,24 @@ def test_the_nearest_reached_cell_to_a_point():
     beyond = np.zeros(distance.shape, dtype=bool)
     beyond[:, 11:] = True
     assert nearest_to(distance, beyond, (15.5, 5.5)) is None
+
+
+def test_the_place_to_view_a_point_from_is_on_its_side_of_the_wall():
+    # The target stands just west of the wall, the robot just east of it: through the wall it is
+    # within camera range, but in view only from the west side, by way of the door.
+    side = T * CELL_M
+    target = (9.5 * side, 8.5 * side)
+    view = dict(near_m=0.22, far_m=0.44, cell_m=CELL_M)
+    terrain = known_free_terrain(room_with_wall(door=True))
+    distance = distances_from(terrain, (11, 8))
+    cell = viewing_cell(terrain, distance, target, **view)
+    assert cell is not None and cell[0] < 10, "on the target's side"
+    gap = np.hypot((cell[0] + 0.5) * side - target[0], (cell[1] + 0.5) * side - target[1])
+    assert 0.22 <= gap <= 0.44
+    assert cell[1] > 8, "the nearest such place by the way through the door, which is below"
+    # Without the door, no reached place has the target in view.
+    closed = known_free_terrain(room_with_wall(door=False))
+    assert viewing_cell(closed, distances_from(closed, (11, 8)), target, **view) is None
+    # On the target's side, the place is the one fewest steps away: where the robot stands, if it can.
+    assert viewing_cell(closed, distances_from(closed, (6, 8)), target, **view) == (6, 8)
+    assert viewing_cell(closed, distances_from(closed, (2, 8)), target, **view) == (6, 8)
