@@ -180,7 +180,7 @@ class Collaborating:
 
     async def _leave_when_stopping(self: RobotActor, tick: int) -> None:
         """A robot that stops for good leaves its coalition: its partners would otherwise wait for it
-        (a supervisor stood 800 iterations for an explorer that had stopped above the error limit)."""
+        (a supervisor stood 350 iterations for an explorer that had stopped above the error limit)."""
         member = self.member
         if member is None or member.coalition is None:
             return

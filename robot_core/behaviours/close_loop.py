@@ -238,7 +238,7 @@ class CloseLoop(Behaviour):
         way = way_into_view(request, (sup.x_m, sup.y_m))
         if way:
             # The way ends in view of the supervisor: it is the whole trip.
-            length = sum(math.dist(a, b) for a, b in zip([(pose.x_m, pose.y_m), *way], way))
+            length = sum(math.dist(a, b) for a, b in zip(way, way[1:]))
             forwards, moves, arrival_cov = trip(motion, cov, (pose.x_m, pose.y_m), (sup.x_m, sup.y_m),
                                                 length_m=length)
         else:
