@@ -313,7 +313,8 @@ class CloseLoop(Behaviour):
         if distance > REACH_M or not sight_line(ctx.local_map, here, target, ctx.motion):
             # Far, or near with no known-free line of sight (a wall may stand between): drive to a viewing spot;
             # over terrain, along the way round the walls to its end first.
-            on_way = bool(way) and remaining_m(way, here) > WAY_LEEWAY_M
+            along = remaining_m(way, here)
+            on_way = along > WAY_LEEWAY_M
             failures = ctx.memory.get(FAILURES_KEY, 0)
             if entry.data.get("legs", 0) and failures > entry.data.get("failures_at_leg", failures):
                 entry.data["failed_legs"] = entry.data.get("failed_legs", 0) + 1
@@ -321,11 +322,11 @@ class CloseLoop(Behaviour):
                     return self._search(entry, target, "no path to the supervisor")
             elif "goal_at_leg" in entry.data:
                 previous = entry.data["goal_at_leg"]
-                left = remaining_m(way, here) if on_way else math.hypot(previous[0] - here[0], previous[1] - here[1])
+                left = along if on_way else math.hypot(previous[0] - here[0], previous[1] - here[1])
                 if left > entry.data["distance_at_leg"] - MIN_PROGRESS_M:
                     return self._search(entry, target, "no nearer to a place in sight of the supervisor")
             if on_way:
-                goal, left = way[-1], remaining_m(way, here)
+                goal, left = way[-1], along
                 navigation = NavigationData(target_point=goal, navigation_type="follow_path", leeway_m=WAY_LEEWAY_M,
                                             waypoints_m=way)
             else:
