@@ -330,6 +330,7 @@ class RobotActor(Collaborating, MapTrading, Actor):
         elif self.config.idle_limit and self.idle_ticks >= self.config.idle_limit and not self._waiting_as_landmark():
             self.stopped_reason = f"nothing profitable for {self.idle_ticks} iterations"
         if self.stopped_reason:
+            log.info("%s tick %d: stopped: %s", self.id, tick, self.stopped_reason)
             await self._leave_when_stopping(tick)
 
     def _update_estimate(self, readings: Readings) -> None:

@@ -163,9 +163,13 @@ class Collaborating:
         for request in requests:
             member.seq = max(member.seq, request.seq)
             if isinstance(request, Proposal):
+                log.debug("%s tick %d: propose %s at (%.2f, %.2f), supervisor cost %.3f", self.id, ctx.tick,
+                          request.proposal_id, request.region.centre_x_m, request.region.centre_y_m,
+                          request.supervisor_cost)
                 self.proposal = (request.proposal_id, request.expiry_tick)
                 ctx.outbox.append((keys.coalition_request(self.id, "propose"), request))
             else:
+                log.debug("%s tick %d: bid %.3f on %s", self.id, ctx.tick, request.value, request.proposal_id)
                 member.bid_on.add(request.proposal_id)
                 ctx.outbox.append((keys.coalition_request(self.id, "bid"), request))
 

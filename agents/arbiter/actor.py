@@ -196,5 +196,7 @@ class CoalitionArbiter(Actor):
             if event.kind in ("formed", "dissolved"):
                 log.info("tick %d: coalition %s %s (%s): supervisor %s, explorers %s", event.tick,
                          event.coalition_id, event.kind, event.reason, event.supervisor, event.members)
+            elif event.kind == "unfilled":
+                log.debug("tick %d: proposal %s unfilled (%s)", event.tick, event.coalition_id, event.reason)
             self.bus.publish(keys.COALITION_EVENTS, event)
             self.events_published += 1
