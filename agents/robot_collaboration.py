@@ -61,7 +61,9 @@ class Collaborating:
                 if member.coalition is None:
                     self.propose_after = tick + RETRY_TICKS
                 self.proposal = None
+        taken = [c.region for c in member.view.coalitions] if member.view is not None else []
         fields: dict[str, Any] = {"coalition": member.coalition, "sightings": list(readings.sightings),
+                                  "taken_areas": taken,
                                   "supervisor_state": member.supervisor_state(self.team_states)}
         arrays = member.trail_arrays()
         if arrays is not None:

@@ -56,6 +56,17 @@ class CoalitionRegion:
     side_cells: int = spec("side of the square area [cells]", lo=1, default=SUPERVISION_AREA_CELLS)
 
 
+CROWDING_SHIFT = 0.5
+"""Two supervision areas crowd each other when their centres are closer than this many (mean) sides on both axes."""
+
+
+def crowds(a: CoalitionRegion, b: CoalitionRegion, *, cell_m: float) -> bool:
+    """Whether areas ``a`` and ``b`` overlap so much that two coalitions in them would explore the same ground.
+    The arbiter fills no proposal whose area crowds a coalition's; SUPERVISION proposes none."""
+    reach = CROWDING_SHIFT * 0.5 * (a.side_cells + b.side_cells) * cell_m
+    return abs(a.centre_x_m - b.centre_x_m) < reach and abs(a.centre_y_m - b.centre_y_m) < reach
+
+
 MAX_EXPLORERS = 16
 """Most explorers one proposal may take."""
 

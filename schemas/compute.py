@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schemas.codec import message, spec
+from schemas.coalition import CoalitionRegion
 from schemas.common import PoseData
 
 
@@ -102,6 +103,8 @@ class ProfitRequest:
                              hi=1.0, default=0.0)
     region: tuple[float, float, float] | None = spec("the coalition's supervision area: centre x, y and side [m]",
                                                      default=None)
+    taken_areas: list[CoalitionRegion] = spec("collaboration: the supervision areas of the coalitions there are; "
+                                              "SUPERVISION proposes none that crowds one", default_factory=list)
     trail_poses: np.ndarray | None = spec("(N,3) estimated poses of the scans since the last known pose",
                                           dtype="<f8", shape=(None, 3), default=None)
     trail_covs: np.ndarray | None = spec("(N,2,2) their location covariances [m^2]", dtype="<f8",

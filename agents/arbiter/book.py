@@ -49,6 +49,7 @@ from schemas.coalition import (
     LeaveRequest,
     OpenProposals,
     Proposal,
+    crowds,
 )
 from schemas.common import ErrorReply
 
@@ -96,16 +97,6 @@ def reference(request: Request) -> str:
     if isinstance(request, Bid):
         return request.proposal_id
     return request.coalition_id
-
-
-CROWDING_SHIFT = 0.5
-"""Two supervision areas crowd each other when their centres are closer than this many (mean) sides on both axes."""
-
-
-def crowds(a: CoalitionRegion, b: CoalitionRegion, *, cell_m: float) -> bool:
-    """Whether areas ``a`` and ``b`` overlap so much that two coalitions in them would explore the same ground."""
-    reach = CROWDING_SHIFT * 0.5 * (a.side_cells + b.side_cells) * cell_m
-    return abs(a.centre_x_m - b.centre_x_m) < reach and abs(a.centre_y_m - b.centre_y_m) < reach
 
 
 @dataclass

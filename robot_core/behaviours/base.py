@@ -22,7 +22,7 @@ import numpy as np
 from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap
 from robot_core.motion import MotionParams, Move
-from schemas.coalition import Coalition
+from schemas.coalition import Coalition, CoalitionRegion
 from schemas.mapping import WideAreaGrid
 from schemas.robot import RobotSighting, RobotState
 from schemas.compute import Economy, NavigationData, ProfitData, ProfitReply, ProfitRequest
@@ -143,6 +143,8 @@ class RobotContext:
     """(key, message) the robot sends for its behaviours after acting (behaviours do no I/O)."""
     coalition: Coalition | None = None
     """Collaboration (5.2.2): the coalition this robot is in, as the arbiter committed it."""
+    taken_areas: list[CoalitionRegion] = field(default_factory=list)
+    """Collaboration: the supervision areas of every coalition the arbiter committed."""
     supervisor_state: RobotState | None = None
     """An explorer's supervisor as it last reported itself (pose, covariance, is_at_destination)."""
     sightings: list[RobotSighting] = field(default_factory=list)

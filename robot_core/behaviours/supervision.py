@@ -7,7 +7,9 @@ local-area target, 4.2.5), then closes its loop; the close-loop profit is what
 its data earns more at the adjusted error than at the dead-reckoned one; the
 supervisor assumes a winning bid of 0.5 of that. Its costs are the trip to the
 area's centre and standing there while the partner works (time and idle
-battery; standing still adds no error).
+battery; standing still adds no error). Areas that crowd a coalition's
+(``schemas.coalition.crowds``) are skipped: the arbiter would not fill them, and
+a proposal there would only keep the robot from a better one elsewhere.
 
 The robot does not adopt SUPERVISION from this evaluation: in COLLABORATION
 mode a better SUPERVISION option becomes a proposal to the Coalition Arbiter
@@ -50,6 +52,7 @@ from robot_core.motion import MotionParams, params_from_text
 from robot_core.planning.simple import max_forward_m
 from robot_core.planning.terrain import distances_from, terrain_cell
 from robot_core.wire import pose_of
+from schemas.coalition import CoalitionRegion, crowds
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 INITIAL_SHARE = 0.5
@@ -168,7 +171,8 @@ class Supervision(Behaviour):
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
         """The wide-area grid is what fig. 5.6 needs: the same request WIDE_AREA_EXPLORATION makes."""
-        return dataclasses.replace(WideAreaExploration().profit_request(ctx), behaviour=self.name)
+        return dataclasses.replace(WideAreaExploration().profit_request(ctx), behaviour=self.name,
+                                   taken_areas=list(ctx.taken_areas))
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         if request.wide_mapped is None:
@@ -191,6 +195,9 @@ class Supervision(Behaviour):
                 if request.wide_blocked is not None and request.wide_blocked[j, i]:
                     continue
                 goal = centre_of(geometry, (i, j))
+                area = CoalitionRegion(centre_x_m=goal[0], centre_y_m=goal[1])
+                if any(crowds(area, taken, cell_m=geometry.cell_m) for taken in request.taken_areas):
+                    continue  # the arbiter would fill no proposal there: another coalition explores it
                 if reached is not None and not reached[terrain_cell(*goal, cell_m=geometry.cell_m,
                                                                     shape=reached.shape)[::-1]]:
                     continue  # over terrain: not on known ground it can reach (it would stand at a wall)

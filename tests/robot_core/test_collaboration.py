@@ -24,7 +24,7 @@ from robot_core.geometry import Pose
 from robot_core.local_map import LocalMap, MapGeometry
 from robot_core.motion import default_robot_file, parse_robot_file
 from robot_core.planning.terrain import TERRAIN_CELLS
-from schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal
+from schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal, crowds
 from schemas.common import PoseData
 from schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting, RobotState
@@ -281,6 +281,24 @@ def test_over_terrain_supervision_proposes_only_areas_centred_on_ground_the_robo
     walled[:, 36] = False  # a wall through the robot's terrain cell's column: only its own side is reached
     west = Supervision().calculate_profit(request("SUPERVISION", x_m=35.5 * side, wide_terrain=walled))
     assert west.navigation.target_point[0] < 36 * side
+
+
+def test_supervision_proposes_no_area_that_crowds_a_coalition_there_is():
+    # The arbiter fills no proposal whose area crowds a coalition's: SUPERVISION offers the best area it can get.
+    free = Supervision().calculate_profit(request("SUPERVISION"))
+    taken = CoalitionRegion(*free.navigation.target_point)
+    other = Supervision().calculate_profit(request("SUPERVISION", taken_areas=[taken]))
+    assert 0.0 < other.utility <= free.utility
+    assert not crowds(CoalitionRegion(*other.navigation.target_point), taken, cell_m=GEOMETRY.cell_m)
+    assert other.evaluated < free.evaluated
+    ctx = RobotContext(rid="r1", tick=10, pose=Pose(5.0, 5.0, 0.0), cov_xy_m2=np.zeros((2, 2)), error_cells2=0.0,
+                       battery=1.0, local_map=LocalMap.empty(GEOMETRY, GEOMETRY.index_for(5.0, 5.0)), motion=MOTION,
+                       robot_toml=ROBOT_TOML, economy=ECONOMY, taken_areas=[taken])
+    assert Supervision().profit_request(ctx).taken_areas == [taken]  # what the robot read from the arbiter
+    # Coalitions all round the robot leave it nothing to propose.
+    side = CoalitionRegion(0.0, 0.0).side_cells * GEOMETRY.cell_m
+    ring = [CoalitionRegion(5.0 + dx * side / 2, 5.0 + dy * side / 2) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    assert Supervision().calculate_profit(request("SUPERVISION", taken_areas=ring)).utility == 0.0
 
 
 def test_supervision_is_worth_nothing_where_everything_is_explored():
