@@ -28,6 +28,7 @@ from robot_core.loop_closing import (
     updated_submission,
 )
 from robot_core.loop_params import parse_loop_params
+from robot_core.map_keeping import submission_of
 from schemas.coalition import Coalition, OpenProposals, ViewRequest
 from schemas.mapping import LocalMapSubmission
 from schemas.robot import LoopCloseReport, RobotSighting, RobotState
@@ -174,7 +175,10 @@ class CoalitionMember:
             own = next(for_sale)
             if i == len(inputs) - 1:
                 continue
-            submission = updated_submission(own, rid=self.rid, seq=seq + len(updates), emax=self.emax)
+            # Scans taken above emax were never sold: a map with none sold is new data, not an update.
+            sold = any(r.error_cells2 <= self.emax for r in local.readings)
+            offer = updated_submission if sold else submission_of
+            submission = offer(own, rid=self.rid, seq=seq + len(updates), emax=self.emax)
             if submission is not None:
                 updates.append(submission)
         before = error_magnitude_cells2(cov, cell_m=self.cell_m)
