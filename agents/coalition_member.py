@@ -150,7 +150,8 @@ class CoalitionMember:
 
         views: each sighting of the supervisor with the robot's estimated pose when it was taken.
         Returns the corrected pose and covariance, the redrawn current local map and
-        the updated submissions for the maps already sold (sequence numbers from ``seq``).
+        the submissions for the trail's maps (sequence numbers from ``seq``): ``updated`` for the maps
+        already sold, plain for those whose scans were all above emax and so never sold.
         """
         # The vision detector gives each sighting its own covariance (5.2.1); the ideal sensor's use the robot file's.
         landmark_views = [LandmarkView(relative=Pose(s.x_m, s.y_m, s.theta_rad), pose=at,
