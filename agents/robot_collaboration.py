@@ -19,9 +19,10 @@ from agents.runtime import keys
 from agents.runtime.bus import BusError
 from drivers.base import Readings
 from robot_core.behaviours.base import LEAVE_KEY, RobotContext
-from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS, worth_closing
+from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS
 from robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, bids_for, evaluate_collaboration
 from robot_core.geometry import Pose, in_square
+from robot_core.loop_closing import worth_closing
 from schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from schemas.robot import RobotSighting

@@ -48,6 +48,7 @@ import numpy as np
 
 from robot_core.geometry import CELL_M, Pose, error_magnitude_cells2, wrap_angle
 from robot_core.local_map import LocalMap, SensorReading
+from robot_core.loop_params import parse_loop_params
 from robot_core.map_keeping import submission_of
 from schemas.mapping import LocalMapSubmission
 
@@ -129,6 +130,33 @@ def correction_cov(supervisor_cov_m2: np.ndarray, relative_cov_m2: np.ndarray, h
     rot = rotation(heading_rad)
     rel = np.asarray(relative_cov_m2, dtype=np.float64) / VIEWS_PER_CLOSE
     return np.asarray(supervisor_cov_m2, dtype=np.float64) + rot @ rel @ rot.T
+
+
+WORTH_CLOSING = 0.5
+"""A loop close must bring the explorer's error to at most this fraction of what it is."""
+
+
+def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_toml: str, *,
+                  heading_rad: float, cell_m: float) -> bool:
+    """Whether closing the loop on this supervisor now would at least halve the explorer's error.
+
+    The correction's error is the supervisor's plus the views' (``VIEWS_PER_CLOSE`` of them).
+    A supervisor nearly as uncertain as the explorer would only move its error onto the
+    explorer's path, so a landmark that merely shows up is used only when it is much better.
+    """
+    relative = parse_loop_params(robot_toml).relative_cov_m2
+    after = error_magnitude_cells2(correction_cov(supervisor_cov_m2, relative, heading_rad), cell_m=cell_m)
+    return after <= WORTH_CLOSING * error_magnitude_cells2(own_cov_m2, cell_m=cell_m)
+
+
+def closable_at_emax(supervisor_cov_m2: np.ndarray, robot_toml: str, *, emax_cells2: float, cell_m: float) -> bool:
+    """Whether an explorer whose error has reached emax would find this supervisor worth closing on
+    (``worth_closing``) from some heading. A supervisor for which this fails is a landmark no partner
+    will ever use before its data is refused: standing still for it only wastes the supervisor's time."""
+    relative = parse_loop_params(robot_toml).relative_cov_m2
+    best = min(error_magnitude_cells2(correction_cov(supervisor_cov_m2, relative, heading), cell_m=cell_m)
+               for heading in np.linspace(0.0, math.pi, 8, endpoint=False))
+    return best <= WORTH_CLOSING * emax_cells2
 
 
 @dataclass(frozen=True)

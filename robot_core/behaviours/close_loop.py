@@ -43,7 +43,7 @@ from robot_core.cells import is_free, is_occupied
 from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.geometry import Pose, error_magnitude_cells2
 from robot_core.local_map import LocalMap
-from robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, correction_cov
+from robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, correction_cov, worth_closing
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, Move, params_from_text
 from robot_core.planning.clearance import move_is_clear
@@ -75,8 +75,6 @@ WAY_LEEWAY_M = 0.15
 """How near the end of its way over terrain (a place in view of the supervisor) FOLLOW_PATH must bring the robot."""
 SUPERVISOR_KEEP_OFF = 2.2
 """The supervisor is not in the explorer's map: keep this many body radii off its reported position."""
-WORTH_CLOSING = 0.5
-"""A loop close must bring the explorer's error to at most this fraction of what it is."""
 
 
 def trail_of(request: ProfitRequest) -> tuple[list[Pose], list[np.ndarray], np.ndarray] | None:
@@ -107,19 +105,6 @@ def adjustment_gain(request: ProfitRequest, corrected_cov_m2: np.ndarray) -> flo
         gain += (map_revenue(float(n), after, km=economy.km, emax=economy.emax)
                  - map_revenue(float(n), before, km=economy.km, emax=economy.emax))
     return gain
-
-
-def worth_closing(own_cov_m2: np.ndarray, supervisor_cov_m2: np.ndarray, robot_toml: str, *,
-                  heading_rad: float, cell_m: float) -> bool:
-    """Whether closing the loop on this supervisor now would at least halve the explorer's error.
-
-    The correction's error is the supervisor's plus the views' (``VIEWS_PER_CLOSE`` of them).
-    A supervisor nearly as uncertain as the explorer would only move its error onto the
-    explorer's path, so a landmark that merely shows up is used only when it is much better.
-    """
-    relative = parse_loop_params(robot_toml).relative_cov_m2
-    after = error_magnitude_cells2(correction_cov(supervisor_cov_m2, relative, heading_rad), cell_m=cell_m)
-    return after <= WORTH_CLOSING * error_magnitude_cells2(own_cov_m2, cell_m=cell_m)
 
 
 def viewing_spot(area: LocalMap, supervisor_m: tuple[float, float], robot_m: tuple[float, float],

@@ -46,7 +46,7 @@ from robot_core.economy import map_revenue, profit_data, utility
 from robot_core.exploration_stats import parse_exploration_stats
 from robot_core.geometry import error_magnitude_cells2
 from robot_core.local_map import MapGeometry
-from robot_core.loop_closing import correction_cov
+from robot_core.loop_closing import closable_at_emax, correction_cov
 from robot_core.loop_params import parse_loop_params
 from robot_core.motion import MotionParams, params_from_text
 from robot_core.planning.simple import max_forward_m
@@ -258,6 +258,10 @@ class Supervision(Behaviour):
         given_up = entry.data.get("legs", 0) and (failures > entry.data.get("failures_at_leg", failures)
                                                   or entry.data["legs"] >= 4)
         if arrived or given_up:
+            if not closable_at_emax(ctx.cov_xy_m2, ctx.robot_toml, emax_cells2=ctx.economy.emax,
+                                    cell_m=ctx.local_map.geometry.cell_m):
+                # The way here (bumps, mostly) cost more error than the proposal reckoned with.
+                return Check(Outcome.FAILURE, f"too uncertain to be a landmark ({ctx.error_cells2:.1f} cells²)")
             # Where the robot stands is the landmark: partners use the pose it reports.
             entry.data["standing"] = True
             ctx.at_destination = True

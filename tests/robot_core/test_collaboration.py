@@ -13,8 +13,8 @@ from agents.coalition_member import LEFT_AREA_TICKS, CoalitionMember
 from robot_core.behaviours import default_registry
 from robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
-from robot_core.behaviours.close_loop import CloseLoop, sight_line, viewing_spot, worth_closing
-from robot_core.loop_closing import VIEWS_PER_CLOSE
+from robot_core.behaviours.close_loop import CloseLoop, sight_line, viewing_spot
+from robot_core.loop_closing import VIEWS_PER_CLOSE, closable_at_emax, worth_closing
 from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
 from robot_core.behaviours.supervision import Supervision
 from robot_core.cells import encode_cells
@@ -415,6 +415,33 @@ def test_an_explorer_that_loses_its_supervisor_twice_asks_to_leave_the_coalition
         assert LEAVE_KEY not in ctx.memory
     behaviour.handle_failure(ctx, entry)
     assert ctx.memory[LEAVE_KEY] == "r2:1"
+
+
+def _supervisor_at_post(sigma_m: float) -> RobotContext:
+    coalition = Coalition(coalition_id="r1:1", supervisor="r1", members=["r2"], shares={"r2": 0.5},
+                          region=CoalitionRegion(centre_x_m=5.0, centre_y_m=5.0), formed_tick=0)
+    cov = np.eye(2) * sigma_m ** 2
+    return RobotContext(rid="r1", tick=10, pose=Pose(5.0, 5.0, 0.0), cov_xy_m2=cov,
+                        error_cells2=(sigma_m / GEOMETRY.cell_m) ** 2, battery=1.0,
+                        local_map=LocalMap.empty(GEOMETRY, GEOMETRY.index_for(5.0, 5.0)), motion=MOTION,
+                        robot_toml=ROBOT_TOML, economy=ECONOMY, coalition=coalition)
+
+
+def test_a_supervisor_too_uncertain_for_any_partner_to_close_on_leaves_rather_than_stand():
+    # At 2 cm a side (1 cell²) it is a landmark; at 7 cm (12 cells², under emax 20) an explorer at emax
+    # would not halve its error on it, so no partner would ever close its loop there.
+    assert closable_at_emax(np.eye(2) * 0.02 ** 2, ROBOT_TOML, emax_cells2=20.0, cell_m=GEOMETRY.cell_m)
+    assert not closable_at_emax(np.eye(2) * 0.07 ** 2, ROBOT_TOML, emax_cells2=20.0, cell_m=GEOMETRY.cell_m)
+    behaviour = Supervision()
+    ctx = _supervisor_at_post(0.02)
+    entry = behaviour.adopt(ctx, None)
+    assert behaviour.check_state(ctx, entry).outcome is Outcome.CONTINUE and ctx.at_destination
+    ctx = _supervisor_at_post(0.07)
+    entry = behaviour.adopt(ctx, None)
+    check = behaviour.check_state(ctx, entry)
+    assert check.outcome is Outcome.FAILURE and "landmark" in check.message and not ctx.at_destination
+    behaviour.handle_failure(ctx, entry)
+    assert ctx.memory[LEAVE_KEY] == "r1:1"  # the robot leaves the coalition: its partner is told
 
 
 def _explorer_seeing(tick: int, sightings: list) -> RobotContext:
