@@ -34,10 +34,10 @@ from robot_core.behaviours.base import (
     StackOp,
 )
 from robot_core.cells import is_mapped
-from robot_core.geometry import wrap_angle
+from robot_core.geometry import error_ellipse, wrap_angle
 from robot_core.local_map import LocalMap
 from robot_core.motion import Move
-from robot_core.planning.clearance import move_is_clear
+from robot_core.planning.clearance import move_is_clear, passes_near_obstacle
 from robot_core.planning.route import LocalPlan, plan_local
 from robot_core.planning.simple import max_forward_m
 
@@ -48,6 +48,9 @@ MAX_CONTACTS = 3
 FORWARD_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
 """Shares of the wanted distance tried, longest first, when a forward move is not clear
 (0 is the shortest burst the motors make)."""
+
+CREEP_MARGIN_M = 0.06
+"""Most room a forward burst keeps off known obstacles for the robot's position error [m]."""
 
 MAX_ESCAPE_TURNS = 8
 """Rotation steps in a full turn, about; after that the way is blocked."""
@@ -222,10 +225,19 @@ class FollowPath(Behaviour):
         return Move.rotate(direction)
 
     def _clear_forward(self, ctx: RobotContext, distance_m: float) -> Move | None:
-        """The longest forward burst up to distance_m whose expected path is clear, or None."""
+        """The longest forward burst up to distance_m whose expected path is clear, or None.
+
+        Where that burst would pass within the robot's position error (1σ, at most CREEP_MARGIN_M)
+        of a known obstacle, it takes the longest burst that keeps that margin, else the shortest
+        clear one: a bump stops the robot anywhere along the burst, so a short one costs it
+        little accuracy, and a long one much (``estimation.dead_reckon``)."""
         wanted = min(distance_m, max_forward_m(ctx.motion))
         start = (ctx.pose.x_m, ctx.pose.y_m)
+        area = planning_map(ctx)
+        body = ctx.motion.body_radius_m
+        margin = min(error_ellipse(ctx.cov_xy_m2)[0], CREEP_MARGIN_M)
         tried: set[int] = set()
+        shortest = None
         for fraction in FORWARD_FRACTIONS:
             burst = ctx.motion.burst_for_distance(fraction * wanted)
             if burst in tried:
@@ -233,9 +245,12 @@ class FollowPath(Behaviour):
             tried.add(burst)
             move = Move.forward(burst)
             end = ctx.motion.expected_pose(ctx.pose, move)
-            if move_is_clear(planning_map(ctx), start, (end.x_m, end.y_m), radius_m=ctx.motion.body_radius_m):
+            if not move_is_clear(area, start, (end.x_m, end.y_m), radius_m=body):
+                continue
+            if margin <= 0.0 or not passes_near_obstacle(area, start, (end.x_m, end.y_m), radius_m=body + margin):
                 return move
-        return None
+            shortest = move
+        return shortest
 
 
 def aim_point(start: tuple[float, float], waypoints: list[tuple[float, float]],

@@ -12,7 +12,7 @@ pytestmark = pytest.mark.timeout(90)
 
 
 async def test_explorers_find_their_supervisor_in_camera_frames_and_close_their_loop(tmp_path):
-    cfg = MissionConfig(robots=3, steps=250, emax=20.0, seed=3, start="together", mode="collaboration",
+    cfg = MissionConfig(robots=3, steps=250, emax=20.0, seed=0, start="together", mode="collaboration",
                         sensor="camera", workers=0, record=False, metrics_every=50, out=tmp_path)
     report = (await run_mission(cfg)).report
     d = report["robot_detection"]

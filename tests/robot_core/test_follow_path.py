@@ -308,3 +308,33 @@ def test_a_second_leg_on_the_same_way_carries_on_from_where_the_robot_is():
     assert check.outcome is Outcome.SUCCESS, check.message
     assert min(math.hypot(p.x_m - way[0][0], p.y_m - way[0][1]) for p in poses) > 0.3, "not back to the start"
     assert min(math.hypot(p.x_m - way[1][0], p.y_m - way[1][1]) for p in poses) <= 0.2
+
+
+def test_an_uncertain_robot_creeps_where_its_burst_would_pass_within_its_error_of_a_wall():
+    # A wall 2 cells beyond the body's reach north of the robot, the goal 0.6 m east along it. A bump
+    # stops the robot anywhere along its burst, so an uncertain robot takes short bursts by the wall.
+    grid = np.full((84, 84), FREE, np.uint8)
+    start = Pose(ORIGIN_M + 0.3, ORIGIN_M + 0.8, 0.0)
+    sx, sy = local_cell(start.x_m, start.y_m)
+    grid[sy + math.ceil(MOTION.body_radius_m / GEOMETRY.cell_m) + 2, :] = OCC
+    local = LocalMap.from_base(GEOMETRY, (1, 1), grid)
+    goal = (start.x_m + 0.6, start.y_m)
+
+    def first_burst(sigma_m: float) -> int:
+        ctx = ctx_for(local, start, tick=1)
+        ctx.cov_xy_m2 = np.eye(2) * sigma_m ** 2
+        entry = entry_for(goal)
+        assert FollowPath().check_state(ctx, entry).outcome is Outcome.CONTINUE
+        move = FollowPath().next_move(ctx, entry)
+        assert move is not None and move.kind == "forward"
+        return move.burst_us
+
+    assert first_burst(0.0) == MOTION.max_burst_us  # certain of itself, it drives as far as it may
+    assert first_burst(0.005) == MOTION.max_burst_us  # 5 mm off: the wall is further than that
+    assert first_burst(0.04) == 0  # 4 cm off: the shortest burst
+    # Away from walls the same uncertain robot drives as far as it may.
+    open_ctx = ctx_for(LocalMap.from_base(GEOMETRY, (1, 1), np.full((84, 84), FREE, np.uint8)), start, tick=1)
+    open_ctx.cov_xy_m2 = np.eye(2) * 0.04 ** 2
+    entry = entry_for(goal)
+    FollowPath().check_state(open_ctx, entry)
+    assert FollowPath().next_move(open_ctx, entry).burst_us == MOTION.max_burst_us
