@@ -8,7 +8,10 @@ seen on the way (the map grows as the robot senses) makes it plan around
 (fig. 4.26, "updates its path dynamically upon observing an obstacle"). It then
 makes one move toward the first waypoint: a rotation step while the waypoint's
 bearing is more than half a step off the heading, else the longest forward
-burst (up to the waypoint) that ``move_is_clear`` allows.
+burst (up to the waypoint) that ``move_is_clear`` allows. Where that burst
+would pass within the robot's position error of a known obstacle, it creeps:
+a bump stops the robot anywhere along its burst, so the shorter the burst, the
+less a bump costs it in accuracy.
 
 Given a way (``NavigationData.waypoints_m``, e.g. a wide-area route over known
 terrain), it drives for each corner in turn, and for the goal from the last one.
