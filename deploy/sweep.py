@@ -130,19 +130,32 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
+def select_sweeps(sweeps: list[Sweep], only: str) -> list[Sweep]:
+    """The sweep named ``only``; without one, every sweep whose name contains it.
+
+    Names in a campaign often extend one another ("until exhaustion", "until exhaustion, 8 robots"), so an
+    exact name picks that sweep alone. Raises ValueError when nothing matches, naming the sweeps there are."""
+    exact = [s for s in sweeps if s.name == only]
+    chosen = exact or [s for s in sweeps if only in s.name]
+    if not chosen:
+        names = ", ".join(repr(s.name) for s in sweeps)
+        raise ValueError(f"no sweep is named or contains {only!r}; the campaign has {names}")
+    return chosen
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
     parser.add_argument("campaign", type=Path, help="campaign TOML file")
     parser.add_argument("--out", type=Path, help="output folder (default runs/<campaign name>)")
     parser.add_argument("--processes", type=int, help="missions at once (default from the file, else 2)")
     parser.add_argument("--seeds", type=int, help="use only the first N seeds of each sweep")
-    parser.add_argument("--only", help="run only sweeps whose name contains this text")
+    parser.add_argument("--only", help="run only the sweep of this name, else the sweeps whose name contains it")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the results of missions the output folder already holds (same configuration)")
     args = parser.parse_args(argv)
     campaign, defaults, sweeps = load_campaign(args.campaign)
     if args.only:
-        sweeps = [s for s in sweeps if args.only in s.name]
+        sweeps = select_sweeps(sweeps, args.only)
     if args.seeds:
         for sweep in sweeps:
             sweep.seeds = sweep.seeds[:args.seeds]

@@ -270,3 +270,21 @@ def test_a_robot_file_without_statistics_gets_them_appended():
     updated = calibrate.with_statistics(bare, table)
     assert parse_exploration_stats(updated).explored_threshold == 0.6
     assert parse_robot_file(updated) == parse_robot_file(original)
+
+
+def test_only_picks_the_sweep_of_that_name_before_the_sweeps_whose_names_contain_it(tmp_path, monkeypatch):
+    asked = _fake_runs(monkeypatch)
+    campaign = write(tmp_path, CAMPAIGN + """
+[[sweep]]
+name = "share, larger floor"
+seeds = [7]
+base = { floor = "office-large" }
+grid = { ks = [0.1] }
+""")
+    sweep.main([str(campaign), "--out", str(tmp_path / "exact"), "--only", "share"])
+    assert [(c.ks, c.floor) for c in asked] == [(0.1, "office"), (0.5, "office")]  # not the larger floor's
+    asked.clear()
+    sweep.main([str(campaign), "--out", str(tmp_path / "part"), "--only", "shar"])
+    assert [(c.ks, c.floor) for c in asked] == [(0.1, "office"), (0.5, "office"), (0.1, "office-large")]
+    with pytest.raises(ValueError, match="no sweep is named or contains 'nothing'.*'share, larger floor'"):
+        sweep.main([str(campaign), "--out", str(tmp_path / "none"), "--only", "nothing"])
