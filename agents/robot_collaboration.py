@@ -93,6 +93,9 @@ class Collaborating:
             return
         self.memory["collaboration.coalition"] = current
         self.memory["collaboration.travel_legs"] = 0
+        # Iterations idle before the change do not count against the new coalition: an explorer that
+        # joined while idle otherwise left again on the next iteration.
+        self.idle_ticks = 0
         self.control.reset(ctx, f"coalition {current or 'ended'}")
         if ctx.role == "supervisor":
             self.control.push(ctx, "SUPERVISION", f"supervising coalition {current}")

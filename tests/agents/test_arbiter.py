@@ -371,3 +371,40 @@ async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_fr
     await explorer._leave_when_stopping(tick + 2)
     summary = await r1.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
     assert (summary.formed, summary.dissolved, summary.refused) == (1, 1, {})
+
+
+async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afresh(open_bus):
+    """Idle iterations before a coalition formed do not count against it: an explorer idle for 29 iterations
+    that joined one otherwise left it on its next iteration (or stopped, at the idle limit of 30)."""
+    from agents.coalition_member import CoalitionMember
+    from agents.robot import RobotActor, RobotConfig
+    from agents.robot_collaboration import LEAVE_AFTER_IDLE
+    from drivers.sim_driver import SimDriver
+    from robot_core.behaviours.base import RobotContext
+    from robot_core.geometry import Pose
+    from robot_core.local_map import LocalMap, MapGeometry
+    from robot_core.motion import default_robot_file, parse_robot_file
+    from schemas.coalition import Coalition
+
+    bus = open_bus("r2")
+    toml = default_robot_file().read_text()
+    explorer = RobotActor(bus, SimDriver(bus, "r2"), RobotConfig(rid="r2", robot_toml=toml, mode="collaboration",
+                                                                 idle_limit=30))
+    explorer.member = CoalitionMember(rid="r2", robot_toml=toml, emax=20.0, cell_m=0.02, seq=1)
+    geometry = MapGeometry()
+    coalition = Coalition(coalition_id="r1:1", supervisor="r1", members=["r2"], shares={"r2": 0.5},
+                          region=CoalitionRegion(centre_x_m=5.0, centre_y_m=5.0), formed_tick=40)
+
+    def context(coalition: Coalition | None) -> RobotContext:
+        return RobotContext(rid="r2", tick=41, pose=Pose(5.0, 5.0, 0.0), cov_xy_m2=np.zeros((2, 2)),
+                            error_cells2=1.0, battery=0.5,
+                            local_map=LocalMap.empty(geometry, geometry.index_for(5.0, 5.0)),
+                            motion=parse_robot_file(toml), robot_toml=toml, economy=Economy(), coalition=coalition)
+
+    explorer._follow_coalition(context(None))
+    explorer.idle_ticks = 29
+    explorer._follow_coalition(context(coalition))
+    assert explorer.idle_ticks < LEAVE_AFTER_IDLE
+    explorer.idle_ticks = 7
+    explorer._follow_coalition(context(coalition))  # the same coalition, a later iteration: the count goes on
+    assert explorer.idle_ticks == 7
