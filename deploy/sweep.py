@@ -5,7 +5,9 @@ A campaign file has a ``[campaign]`` table (name, processes), ``[defaults]``
 with ``seeds``, a ``base`` (fields for this sweep) and a ``grid`` (field → list of
 values; every combination runs, once per seed). It writes ``results.csv`` (one
 row per run) and ``results.md`` (per sweep, the thesis's columns as mean ± spread
-over seeds) and prints the markdown.
+over seeds) and prints the markdown. A sweep with ``compare = "FIELD"`` (a grid field of two values, such as
+``mode``) also gets a table of the second value against the first, seed by seed: how much more area it mapped,
+its map error as a ratio, and on how many seeds it was ahead.
 """
 
 from __future__ import annotations
@@ -58,6 +60,8 @@ class Sweep:
     base: dict[str, Any]
     grid: dict[str, list[Any]]
     runs: list[tuple[dict[str, Any], int]] = field(default_factory=list)
+    compare: str | None = None
+    """A grid field of two values: the results compare the second against the first, seed by seed."""
 
     def combinations(self) -> list[dict[str, Any]]:
         keys = list(self.grid)
@@ -73,10 +77,14 @@ def load_campaign(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[Swee
     sweeps = []
     for i, raw in enumerate(table.get("sweep", [])):
         sweep = Sweep(name=raw.get("name", f"sweep {i + 1}"), seeds=list(raw.get("seeds", [0])),
-                      base=dict(raw.get("base", {})), grid={k: list(v) for k, v in raw.get("grid", {}).items()})
+                      base=dict(raw.get("base", {})), grid={k: list(v) for k, v in raw.get("grid", {}).items()},
+                      compare=raw.get("compare"))
         for key in [*defaults, *sweep.base, *sweep.grid]:
             if key not in known:
                 raise ValueError(f"{path}: sweep {sweep.name!r}: unknown mission field {key!r}")
+        if sweep.compare is not None and len(sweep.grid.get(sweep.compare, [])) != 2:
+            raise ValueError(f"{path}: sweep {sweep.name!r}: compare = {sweep.compare!r} must name a grid field "
+                             f"with two values (the grid has {', '.join(map(repr, sweep.grid)) or 'none'})")
         sweeps.append(sweep)
     if not sweeps:
         raise ValueError(f"{path}: no [[sweep]] tables")
@@ -102,7 +110,39 @@ def markdown(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
             mean, sd = _spread([float(r[key]) for r in mine])
             cells.append(f"{fmt.format(mean)} ± {fmt.format(sd)}")
         lines.append("| " + " | ".join(cells) + " |")
+    if sweep.compare is not None:
+        lines += ["", *comparison(sweep, rows)]
     return "\n".join(lines) + "\n"
+
+
+def comparison(sweep: Sweep, rows: list[dict[str, Any]]) -> list[str]:
+    """Markdown lines: the second value of ``sweep.compare`` against the first, over the seeds both ran."""
+    name = sweep.compare
+    assert name is not None
+    base, other = sweep.grid[name]
+    keys = [k for k in sweep.grid if k != name]
+    lines = [f"{other} against {base}, seed by seed (the seeds both ran):", "",
+             "| " + " | ".join(keys + ["area mapped", "more area on", "avg map error", "lower error on"]) + " |",
+             "|" + "---|" * (len(keys) + 4)]
+    for group in dict.fromkeys(tuple(c[k] for k in keys) for c in sweep.combinations()):
+        mine = [r for r in rows if all(r[k] == g for k, g in zip(keys, group))]
+        first = {r["seed"]: r for r in mine if r[name] == base}
+        second = {r["seed"]: r for r in mine if r[name] == other}
+        seeds = sorted(set(first) & set(second))
+        if not seeds:
+            continue
+        cells = [str(g) for g in group]
+        for key, more_is_better in (("area_mapped", True), ("avg_map_error", False)):
+            before = float(np.mean([first[s][key] for s in seeds]))
+            after = float(np.mean([second[s][key] for s in seeds]))
+            better = sum((second[s][key] > first[s][key]) == more_is_better and second[s][key] != first[s][key]
+                         for s in seeds)
+            change = ("n/a" if before <= 0 else f"{100 * (after / before - 1):+.0f} %" if more_is_better
+                      else f"{after / before:.2f}×")
+            digits = 3 if key == "area_mapped" else 2
+            cells += [f"{after:.{digits}f} against {before:.{digits}f} ({change})", f"{better} of {len(seeds)} seeds"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def finished(cfg: MissionConfig) -> dict[str, Any] | None:

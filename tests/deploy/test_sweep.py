@@ -94,6 +94,7 @@ def test_the_shipped_collaboration_campaign_compares_both_modes_with_five_seeds(
         assert len(set(s.seeds)) >= 5, s.name
         modes = {c["mode"] for c in s.combinations()}
         assert modes == {"independent", "collaboration"}, s.name
+        assert s.compare == "mode" and s.grid["mode"][0] == "independent", s.name  # collaboration against it
         for combination in s.combinations():  # every mission is a valid configuration
             MissionConfig(**{**defaults, **s.base, **combination}, out=Path("unused"))
 
@@ -288,3 +289,30 @@ grid = { ks = [0.1] }
     assert [(c.ks, c.floor) for c in asked] == [(0.1, "office"), (0.5, "office"), (0.1, "office-large")]
     with pytest.raises(ValueError, match="no sweep is named or contains 'nothing'.*'share, larger floor'"):
         sweep.main([str(campaign), "--out", str(tmp_path / "none"), "--only", "nothing"])
+
+
+def test_a_compared_sweep_says_how_the_second_mode_does_against_the_first_seed_by_seed():
+    s = Sweep(name="modes", seeds=[0, 1, 2], base={}, grid={"robots": [2, 4], "mode": ["independent", "collaboration"]},
+              compare="mode")
+    area = {("independent", 0): 0.20, ("independent", 1): 0.30, ("independent", 2): 0.40,
+            ("collaboration", 0): 0.30, ("collaboration", 1): 0.20, ("collaboration", 2): 0.60}
+    rows = [{"robots": c["robots"], "mode": c["mode"], "seed": seed,
+             **fake_report(seed, area_mapped=area[(c["mode"], seed)] * c["robots"] / 2,
+                           avg_map_error=8.0 if c["mode"] == "independent" else 4.0 + seed)}
+            for c in s.combinations() for seed in s.seeds]
+    rows = [r for r in rows if not (r["robots"] == 4 and r["seed"] == 2 and r["mode"] == "collaboration")]
+    text = markdown(s, rows)
+    assert "collaboration against independent, seed by seed" in text
+    compared = table_rows(text)[-2:]
+    # 2 robots: 0.367 against 0.300 (+22 %), ahead on seeds 0 and 2; error 5.00 against 8.00 on all three
+    assert compared[0] == ["2", "0.367 against 0.300 (+22 %)", "2 of 3 seeds", "5.00 against 8.00 (0.62×)",
+                           "3 of 3 seeds"]
+    # 4 robots: seed 2 did not run collaborating, so only seeds 0 and 1 are paired
+    assert compared[1] == ["4", "0.500 against 0.500 (+0 %)", "1 of 2 seeds", "4.50 against 8.00 (0.56×)",
+                           "2 of 2 seeds"]
+
+
+def test_compare_must_name_a_grid_field_of_two_values(tmp_path):
+    path = write(tmp_path, '[[sweep]]\nname = "x"\ngrid = { robots = [1, 2, 4] }\ncompare = "robots"\n')
+    with pytest.raises(ValueError, match="compare = 'robots' must name a grid field with two values"):
+        load_campaign(path)
