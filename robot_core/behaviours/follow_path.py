@@ -132,8 +132,29 @@ class FollowPath(Behaviour):
         entry.data["waypoint"] = index
         return (float(way[index][0]), float(way[index][1])) if index < len(way) - 1 else goal
 
-    def _plan(self, ctx: RobotContext, goal: tuple[float, float]) -> LocalPlan:
-        return plan_local(planning_map(ctx), (ctx.pose.x_m, ctx.pose.y_m), goal, radius_m=ctx.motion.body_radius_m)
+    def _plan(self, ctx: RobotContext, entry: StackEntry, aim: tuple[float, float]) -> LocalPlan:
+        """A plan toward ``aim``; toward an aim it cannot reach, to the reachable place nearest it, held on to.
+
+        The planning map is the robot's neighbourhood, which shifts as the robot crosses from one local map to
+        the next, and with it which reachable place is nearest a far aim. Replanning afresh each iteration, a
+        robot on the border between two local maps turned back and forth between two such places for 60
+        iterations at a time. So the place chosen first stays the target (``entry.data["via"]``) until the robot
+        is there or the map no longer lets it reach it; only then is the nearest place chosen again."""
+        start = (ctx.pose.x_m, ctx.pose.y_m)
+        area = planning_map(ctx)
+        radius = ctx.motion.body_radius_m
+        near_m = ctx.motion.base_move.delta_fwd_m
+        via = entry.data.get("via")
+        if via is not None and via[1] == aim and math.dist(start, via[0]) > near_m and inside_local_map(ctx, via[0]):
+            plan = plan_local(area, start, via[0], radius_m=radius)
+            if (plan.waypoints_m is not None and plan.best_distance_m <= near_m
+                    and math.dist(start, plan.best_m) > near_m):
+                return plan
+        entry.data.pop("via", None)
+        plan = plan_local(area, start, aim, radius_m=radius)
+        if plan.waypoints_m is not None and plan.best_distance_m > near_m:
+            entry.data["via"] = (plan.best_m, aim)
+        return plan
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         goal = goal_of(entry)
@@ -154,7 +175,7 @@ class FollowPath(Behaviour):
         near_m = ctx.motion.base_move.delta_fwd_m
         while True:
             aim = self._aim(ctx, entry, goal)
-            plan = self._plan(ctx, aim)
+            plan = self._plan(ctx, entry, aim)
             at_best = math.hypot(plan.best_m[0] - ctx.pose.x_m, plan.best_m[1] - ctx.pose.y_m) <= near_m
             if aim == goal or not (plan.waypoints_m is None or at_best):
                 break
@@ -183,7 +204,7 @@ class FollowPath(Behaviour):
         goal = goal_of(entry)
         if goal is None:
             return None
-        plan = self._plan(ctx, self._aim(ctx, entry, goal))
+        plan = self._plan(ctx, entry, self._aim(ctx, entry, goal))
         if not plan.waypoints_m:
             entry.data["path"] = []
             return None

@@ -338,3 +338,28 @@ def test_an_uncertain_robot_creeps_where_its_burst_would_pass_within_its_error_o
     entry = entry_for(goal)
     FollowPath().check_state(open_ctx, entry)
     assert FollowPath().next_move(open_ctx, entry).burst_us == MOTION.max_burst_us
+
+
+def test_toward_a_goal_it_cannot_reach_it_holds_on_to_the_nearest_place_it_chose_until_it_is_there():
+    # The goal lies far east, beyond the map. At first the nearest reachable place to it is the east end of
+    # the southern strip (rows 0-2). Then the map shows a strip further north (rows 9-10) whose east end is
+    # nearer the goal (as the neighbourhood map does when the robot crosses into the next local map). The
+    # robot keeps driving for the place it chose; only there does it choose again.
+    first = grid_from_art("\n".join(["." * 14] * 3 + ["......????????"] * 11))
+    later = first.copy()
+    later[9 * BLOCK:11 * BLOCK, :] = FREE
+    goal = at(40, 7)
+    entry = entry_for(goal)
+    pose = Pose(*at(2, 4), 0.0)
+
+    def aims_at(grid: np.ndarray, pose: Pose) -> tuple[float, float]:
+        ctx = ctx_for(LocalMap.from_base(GEOMETRY, (1, 1), grid), pose, tick=1)
+        assert FollowPath().check_state(ctx, entry).outcome is Outcome.CONTINUE
+        FollowPath().next_move(ctx, entry)
+        return entry.data["path"][-1]
+
+    south_end, north_end = at(13, 1), at(13, 10)
+    assert math.dist(aims_at(first, pose), south_end) < 0.25
+    assert math.dist(aims_at(later, pose), south_end) < 0.25  # not yet: it is not there
+    there = Pose(*aims_at(later, pose), 0.0)
+    assert math.dist(aims_at(later, there), north_end) < 0.25  # there: it chooses the nearer place now
