@@ -135,7 +135,7 @@ def comparison(sweep: Sweep, rows: list[dict[str, Any]]) -> list[str]:
         for key, more_is_better in (("area_mapped", True), ("avg_map_error", False)):
             before = float(np.mean([first[s][key] for s in seeds]))
             after = float(np.mean([second[s][key] for s in seeds]))
-            better = sum((second[s][key] > first[s][key]) == more_is_better and second[s][key] != first[s][key]
+            better = sum(second[s][key] > first[s][key] if more_is_better else second[s][key] < first[s][key]
                          for s in seeds)
             change = ("n/a" if before <= 0 else f"{100 * (after / before - 1):+.0f} %" if more_is_better
                       else f"{after / before:.2f}×")
