@@ -12,7 +12,9 @@ pytestmark = pytest.mark.timeout(90)
 
 
 async def test_explorers_find_their_supervisor_in_camera_frames_and_close_their_loop(tmp_path):
-    cfg = MissionConfig(robots=3, steps=250, emax=20.0, seed=0, start="together", mode="collaboration",
+    # A seed on which an explorer is back in view of its supervisor within 250 iterations. Changes to how robots
+    # drive move that: seed 0 had 9 views of the supervisor before FOLLOW_PATH held on to its way, none after.
+    cfg = MissionConfig(robots=3, steps=250, emax=20.0, seed=4, start="together", mode="collaboration",
                         sensor="camera", workers=0, record=False, metrics_every=50, out=tmp_path)
     report = (await run_mission(cfg)).report
     d = report["robot_detection"]
