@@ -158,8 +158,25 @@ def finished(cfg: MissionConfig) -> dict[str, Any] | None:
     wanted = json.loads(json.dumps(cfg.as_dict()))
     defaults = json.loads(json.dumps(MissionConfig(out=cfg.out).as_dict()))
     # A field the stored mission predates counts as equal when it has its default value now.
-    same = all(stored[k] == v if k in stored else v == defaults.get(k) for k, v in wanted.items())
+    same = all(_same_value(k, stored[k], v) if k in stored else v == defaults.get(k) for k, v in wanted.items())
     return report if same else None
+
+
+FILE_FIELDS = ("robot_file", "obstacle_model", "robot_model")
+"""MissionConfig fields that name a file: the file's content is what the mission used, not its path."""
+
+
+def _same_value(key: str, stored: Any, wanted: Any) -> bool:
+    """Equal values; for a file field, also two paths to files of the same content (the default robot file of
+    another checkout of the project, say: a campaign resumed from a fresh clone must not run again)."""
+    if stored == wanted:
+        return True
+    if key not in FILE_FIELDS or not stored or not wanted:
+        return False
+    try:
+        return Path(stored).read_bytes() == Path(wanted).read_bytes()
+    except OSError:
+        return False
 
 
 def _raise_interrupt(_signum: int, _frame: object) -> None:

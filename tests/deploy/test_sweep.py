@@ -207,6 +207,29 @@ def test_resume_reuses_the_missions_already_run_with_the_same_configuration(tmp_
         assert any(r["map_sha256"] == "1" * 64 for r in csv.DictReader(f))
 
 
+def test_resume_from_another_checkout_reuses_missions_whose_robot_file_has_the_same_content(tmp_path, monkeypatch):
+    """The stored configuration holds the robot file's path, which differs from one clone of the project to the
+    next: a mission is the same when the file says the same, and runs again when it does not."""
+    asked = _fake_runs(monkeypatch)
+    out = tmp_path / "out"
+    campaign = write(tmp_path, CAMPAIGN)
+    sweep.main([str(campaign), "--out", str(out)])
+    elsewhere = tmp_path / "other-clone" / "default.toml"
+    elsewhere.parent.mkdir()
+    elsewhere.write_bytes(asked[0].robot_file.read_bytes())
+    changed = tmp_path / "changed.toml"
+    changed.write_text(asked[1].robot_file.read_text() + "\n# changed\n")
+    for cfg, robot_file in ((asked[0], elsewhere), (asked[1], changed)):
+        report = {**fake_report(99), "map_sha256": "1" * 64, "stop_reason": "steps", "wall_s": 1.0,
+                  "config": {**cfg.as_dict(), "robot_file": str(robot_file)}}
+        cfg.out.mkdir(parents=True)
+        (cfg.out / "metrics.json").write_text(json.dumps(report))
+    first, second = asked[0], asked[1]
+    asked.clear()
+    sweep.main([str(campaign), "--out", str(out), "--resume"])
+    assert first not in asked and second in asked and len(asked) == 19
+
+
 # ---------------------------------------------------------------- agora calibrate
 
 
