@@ -20,7 +20,7 @@ import json
 import signal
 import sys
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,6 @@ class Sweep:
     seeds: list[int]
     base: dict[str, Any]
     grid: dict[str, list[Any]]
-    runs: list[tuple[dict[str, Any], int]] = field(default_factory=list)
     compare: str | None = None
     """A grid field of two values: the results compare the second against the first, seed by seed."""
 
@@ -132,14 +131,13 @@ def comparison(sweep: Sweep, rows: list[dict[str, Any]]) -> list[str]:
         if not seeds:
             continue
         cells = [str(g) for g in group]
-        for key, more_is_better in (("area_mapped", True), ("avg_map_error", False)):
+        for key, more_is_better, digits in (("area_mapped", True, 3), ("avg_map_error", False, 2)):
             before = float(np.mean([first[s][key] for s in seeds]))
             after = float(np.mean([second[s][key] for s in seeds]))
             better = sum(second[s][key] > first[s][key] if more_is_better else second[s][key] < first[s][key]
                          for s in seeds)
             change = ("n/a" if before <= 0 else f"{100 * (after / before - 1):+.0f} %" if more_is_better
                       else f"{after / before:.2f}×")
-            digits = 3 if key == "area_mapped" else 2
             cells += [f"{after:.{digits}f} against {before:.{digits}f} ({change})", f"{better} of {len(seeds)} seeds"]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
