@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import hashlib
 import json
 import logging
 import math
@@ -250,6 +251,27 @@ def free_loopback_port() -> int:
         return int(s.getsockname()[1])
 
 
+FILE_FIELDS = ("robot_file", "obstacle_model", "robot_model")
+"""MissionConfig fields that name a file: the file's content is what the mission used, not its path."""
+
+
+def file_digest(path: str | Path | None) -> str | None:
+    """sha256 of a file's content; None for no file or one that cannot be read."""
+    if not path:
+        return None
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def file_digests(cfg: MissionConfig) -> dict[str, str]:
+    """The digest of each file the configuration names: what ``agora sweep --resume`` compares, wherever the
+    files lie now (the checkout a mission ran in may be gone)."""
+    digests = {key: file_digest(getattr(cfg, key)) for key in FILE_FIELDS}
+    return {key: digest for key, digest in digests.items() if digest is not None}
+
+
 def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[RobotActor]) -> dict[str, Any]:
     """The contents of metrics.json."""
     m = outcome.metrics
@@ -301,6 +323,7 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
         "revenue_by_behaviour": _sum_dicts(r.revenue_by_behaviour for r in robots),
         "robots_stopped": {r.id: r.stopped_reason for r in robots if r.stopped_reason},
         "config": cfg.as_dict(),
+        "file_sha256": file_digests(cfg),
     }
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from agents.runtime.signals import EXIT_INTERRUPTED
 from deploy.experiments import Progress, run_missions
-from deploy.mission import MissionConfig
+from deploy.mission import FILE_FIELDS, MissionConfig, file_digest
 
 COLUMNS = [  # (report key, column title, format)
     ("avg_map_error", "avg map error", "{:.2f}"),
@@ -155,26 +155,26 @@ def finished(cfg: MissionConfig) -> dict[str, Any] | None:
         return None
     wanted = json.loads(json.dumps(cfg.as_dict()))
     defaults = json.loads(json.dumps(MissionConfig(out=cfg.out).as_dict()))
+    digests = report.get("file_sha256")
+    digests = digests if isinstance(digests, dict) else {}
     # A field the stored mission predates counts as equal when it has its default value now.
-    same = all(_same_value(k, stored[k], v) if k in stored else v == defaults.get(k) for k, v in wanted.items())
+    same = all(_same_value(k, stored[k], v, digests.get(k)) if k in stored else v == defaults.get(k)
+               for k, v in wanted.items())
     return report if same else None
 
 
-FILE_FIELDS = ("robot_file", "obstacle_model", "robot_model")
-"""MissionConfig fields that name a file: the file's content is what the mission used, not its path."""
-
-
-def _same_value(key: str, stored: Any, wanted: Any) -> bool:
-    """Equal values; for a file field, also two paths to files of the same content (the default robot file of
-    another checkout of the project, say: a campaign resumed from a fresh clone must not run again)."""
+def _same_value(key: str, stored: Any, wanted: Any, digest: str | None = None) -> bool:
+    """Equal values; for a file field, files of the same content, by the digest the mission stored (the
+    default robot file of another checkout of the project, say, which may be gone by now: a campaign
+    resumed from a fresh clone must not run again, and one whose robot file was edited must)."""
+    if key in FILE_FIELDS and digest is not None:
+        return file_digest(wanted) == digest
     if stored == wanted:
         return True
-    if key not in FILE_FIELDS or not stored or not wanted:
+    if key not in FILE_FIELDS:
         return False
-    try:
-        return Path(stored).read_bytes() == Path(wanted).read_bytes()
-    except OSError:
-        return False
+    before = file_digest(stored)  # a mission that predates the stored digests
+    return before is not None and before == file_digest(wanted)
 
 
 def _raise_interrupt(_signum: int, _frame: object) -> None:

@@ -3,6 +3,7 @@ recording that Rerun's own reader can read back."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -37,6 +38,8 @@ def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
     assert len(np.unique(picture.reshape(-1, 3), axis=0)) > 3  # a map, not a blank image
     assert report["iterations"] == 30 and set(report["revenue"]) == {"r1", "r2"}
     assert 0 < report["area_mapped"] < 1 and report["moves"] > 0
+    robot_file = Path(report["config"]["robot_file"])  # what `agora sweep --resume` compares
+    assert report["file_sha256"] == {"robot_file": hashlib.sha256(robot_file.read_bytes()).hexdigest()}
 
     entities = read_entity_paths(out / "recording.rrd")
     for rid in ("r1", "r2"):

@@ -6,6 +6,8 @@ No mission runs here: the sweep's driver is given reports made up in the test.
 from __future__ import annotations
 
 import csv
+import dataclasses
+import hashlib
 import json
 import statistics
 import textwrap
@@ -228,6 +230,31 @@ def test_resume_from_another_checkout_reuses_missions_whose_robot_file_has_the_s
     asked.clear()
     sweep.main([str(campaign), "--out", str(out), "--resume"])
     assert first not in asked and second in asked and len(asked) == 19
+
+
+def test_resume_compares_robot_files_by_the_digest_the_mission_stored(tmp_path, monkeypatch):
+    """The checkout a mission ran in may be gone by the time the campaign is resumed, and a robot file may be
+    edited where it lies: the digest stored with the mission decides, not the path."""
+    asked = _fake_runs(monkeypatch)
+    out = tmp_path / "out"
+    campaign = write(tmp_path, CAMPAIGN)
+    sweep.main([str(campaign), "--out", str(out)])
+    gone = tmp_path / "removed-clone" / "default.toml"  # never there now
+    edited = tmp_path / "edited.toml"
+    edited.write_text(asked[1].robot_file.read_text())
+    digest = hashlib.sha256(asked[0].robot_file.read_bytes()).hexdigest()
+    for cfg, robot_file in ((asked[0], gone), (asked[1], edited)):
+        report = {**fake_report(99), "map_sha256": "1" * 64, "stop_reason": "steps", "wall_s": 1.0,
+                  "config": {**cfg.as_dict(), "robot_file": str(robot_file)}, "file_sha256": {"robot_file": digest}}
+        cfg.out.mkdir(parents=True)
+        (cfg.out / "metrics.json").write_text(json.dumps(report))
+    first, second = asked[0], asked[1]
+    second_edited = dataclasses.replace(second, robot_file=edited)
+    edited.write_text(edited.read_text() + "\n# changed after the mission ran\n")
+    assert sweep.finished(second_edited) is None, "the same path, another content: run again"
+    asked.clear()
+    sweep.main([str(campaign), "--out", str(out), "--resume"])
+    assert first not in asked and second not in asked and len(asked) == 18
 
 
 # ---------------------------------------------------------------- agora calibrate
