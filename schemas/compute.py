@@ -80,6 +80,9 @@ class ProfitRequest:
     wide_terrain: np.ndarray | None = spec("[ty, tx] passable terrain cells: routes follow known free ground; "
                                            "None: routes over local maps", dtype="|b1", shape=(None, None),
                                            default=None)
+    wide_unseen: np.ndarray | None = spec("[ty, tx] terrain cells nobody has seen yet: a wide-area target over "
+                                          "terrain is reached ground next to them", dtype="|b1",
+                                          shape=(None, None), default=None)
     revenue_share: float = spec("share of a local-area target's revenue owed to a wide-area target "
                                 "(expenditure s)", lo=0.0, hi=1.0, default=0.0)
     share_area: tuple[float, float, float] | None = spec(

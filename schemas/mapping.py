@@ -168,6 +168,8 @@ class WideAreaGrid:
     tick: int = spec("tick of the committed state", lo=0, default=0)
     terrain: np.ndarray | None = spec("[ty, tx] passable terrain cells of the map (robot_core.planning.terrain)",
                                       dtype="|b1", shape=(None, None), default=None)
+    unseen: np.ndarray | None = spec("[ty, tx] terrain cells nobody has seen yet (robot_core.planning.terrain), "
+                                     "with terrain", dtype="|b1", shape=(None, None), default=None)
 
 
 @message

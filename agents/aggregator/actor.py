@@ -19,7 +19,7 @@ from agents.aggregator.store import MapStore
 from agents.runtime import keys
 from agents.runtime.actor import Actor
 from agents.runtime.bus import Bus
-from robot_core.planning.terrain import known_free_terrain
+from robot_core.planning.terrain import known_free_terrain, unseen_terrain
 from schemas.common import Ack, CommitRequest, ErrorReply
 from schemas.mapping import (
     BlockedReport,
@@ -60,7 +60,7 @@ class MapAggregator(Actor):
         self.blocked: set[tuple[int, int]] = set()
         self.staged_blocked: set[tuple[int, int]] = set()
         self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
-        self._terrain_cache: tuple[int, np.ndarray] | None = None
+        self._terrain_cache: tuple[int, np.ndarray, np.ndarray] | None = None
 
     async def on_start(self) -> None:
         if self.journal is not None:
@@ -124,16 +124,17 @@ class MapAggregator(Actor):
         if self._wide_cache is None or self._wide_cache[0] != accepted:
             self._wide_cache = (accepted, *self.store.wide_area())
         _, mapped, occupied = self._wide_cache
-        terrain = None
+        terrain = unseen = None
         if request.terrain:
             if self._terrain_cache is None or self._terrain_cache[0] != accepted:
-                self._terrain_cache = (accepted, known_free_terrain(self.store.grid))
-            terrain = self._terrain_cache[1]
+                grid = self.store.grid
+                self._terrain_cache = (accepted, known_free_terrain(grid), unseen_terrain(grid))
+            _, terrain, unseen = self._terrain_cache
         blocked = np.zeros(mapped.shape, dtype=bool)
         for i, j in self.blocked:
             blocked[j, i] = True
         return WideAreaGrid(mapped_fraction=mapped, occupied_fraction=occupied, blocked=blocked, tick=self.tick,
-                            terrain=terrain)
+                            terrain=terrain, unseen=unseen)
 
     async def _blocked(self, _key: str, report: BlockedReport) -> Ack | ErrorReply:
         if not self.store.geometry.contains(tuple(report.index)):

@@ -38,6 +38,7 @@ from robot_core.planning.route import coarse_route
 from robot_core.planning.terrain import (
     TERRAIN_CELLS,
     distances_from,
+    frontier,
     nearest_to,
     terrain_cell,
     terrain_centre,
@@ -100,14 +101,19 @@ class Routes:
             self.side_m = TERRAIN_CELLS * cell_m
             start = terrain_cell(self.pose.x_m, self.pose.y_m, cell_m=cell_m, shape=self.terrain.shape)
             self.distance = distances_from(self.terrain, start)
+            # Where there is unseen ground to drive up to; without the layer, any reached ground.
+            self.goals = (self.distance >= 0 if request.wide_unseen is None
+                          else frontier(self.distance, request.wide_unseen))
             rows, cols = np.mgrid[0:self.terrain.shape[0], 0:self.terrain.shape[1]]
             self._centres = ((cols + 0.5) * self.side_m, (rows + 0.5) * self.side_m)
 
     def to(self, index: tuple[int, int]) -> tuple[tuple[float, float], float] | None:
-        """(goal [m], route length [m]) to local map ``index``, or None if no route is known.
+        """(goal [m], trip length [m]) to local map ``index``, or None if no route is known.
 
-        Over terrain, the goal is the reached terrain cell in the map's area nearest its centre: the map's centre
-        where the ground there is known, else the edge of known ground closest to it.
+        Over terrain, the goal is the reached terrain cell next to unseen ground in the map's area nearest its
+        centre; None if the area has none (its unknown ground lies beyond walls, say). The trip runs on from the
+        goal to the map's centre, as over local maps: priced only up to a goal on the area's near edge, every
+        area beside known ground would be a few moves' trip for a whole area's revenue.
         """
         centre = centre_of(self.geometry, index)
         if self.terrain is None:
@@ -122,12 +128,13 @@ class Routes:
         half = area[2] / 2
         xs, ys = self._centres
         inside = (np.abs(xs - area[0]) < half) & (np.abs(ys - area[1]) < half)
-        cell = nearest_to(self.distance, inside, (centre[0] / self.side_m, centre[1] / self.side_m))
+        cell = nearest_to(self.distance, inside & self.goals, (centre[0] / self.side_m, centre[1] / self.side_m))
         if cell is None:
             return None
         goal = terrain_centre(cell, cell_m=self.geometry.cell_m)
-        straight = math.hypot(goal[0] - self.pose.x_m, goal[1] - self.pose.y_m)
-        return goal, max(straight, float(self.distance[cell[1], cell[0]]) * self.side_m)
+        straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
+        on = math.hypot(centre[0] - goal[0], centre[1] - goal[1])
+        return goal, max(straight, float(self.distance[cell[1], cell[0]]) * self.side_m + on)
 
     def waypoints(self, goal: tuple[float, float]) -> list[tuple[float, float]]:
         """The way to a goal ``to`` gave, over terrain ([] over local maps: FOLLOW_PATH drives straight for it)."""
@@ -206,7 +213,7 @@ class WideAreaExploration(Behaviour):
                 blocked[j, i] = True
         return dataclasses.replace(request, wide_mapped=ctx.wide_area.mapped_fraction,
                                    wide_occupied=ctx.wide_area.occupied_fraction, wide_blocked=blocked,
-                                   wide_terrain=ctx.wide_area.terrain)
+                                   wide_terrain=ctx.wide_area.terrain, wide_unseen=ctx.wide_area.unseen)
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         if request.wide_mapped is None:

@@ -8,7 +8,10 @@ TERRAIN_CELLS map cells a side (0.14 m), each passable when at least half of it
 is mapped free and none of it is occupied or undetermined. A door (at least 0.4
 m, DESIGN.md's floors) stays at least two terrain cells wide; a wall closes the
 terrain cells it runs through. Routes follow only the ground robots have
-mapped, as a robot drives only over terrain it knows (2.2.4).
+mapped, as a robot drives only over terrain it knows (2.2.4). It also publishes
+the terrain cells nobody has seen yet (mostly unmapped, nothing occupied): a
+wide-area target is reached ground next to them (``frontier``), so a local map
+whose unknown part lies beyond a wall is no target.
 
 ``distances_from`` floods the terrain from the robot once;
 a target's route is then a look-up, and only the chosen target's path is
@@ -20,14 +23,23 @@ from __future__ import annotations
 import numpy as np
 
 from robot_core.bresenham import line_cells
-from robot_core.cells import UNDETERMINED, is_free, is_occupied
+from robot_core.cells import UNDETERMINED, UNMAPPED, is_free, is_occupied
 from robot_core.planning.astar import Cell, smooth
 
 TERRAIN_CELLS = 7
 """Side of a terrain cell [map cells]."""
 MIN_FREE_SHARE = 0.5
 """A terrain cell is passable when at least this share of its map cells is mapped free (and none is occupied)."""
+MIN_UNSEEN_SHARE = 0.5
+"""A terrain cell is unseen ground when at least this share of its map cells is unmapped (and none is occupied
+or undetermined): what is left to explore there."""
 UNREACHED = -1
+
+
+def _blocks(grid: np.ndarray, cells: int) -> np.ndarray:
+    """The map as ``[ty, y, tx, x]`` blocks of terrain cells (the edge rows that do not fill one left out)."""
+    n_y, n_x = grid.shape[0] // cells, grid.shape[1] // cells
+    return np.asarray(grid)[:n_y * cells, :n_x * cells].reshape(n_y, cells, n_x, cells)
 
 
 def known_free_terrain(grid: np.ndarray, *, cells: int = TERRAIN_CELLS) -> np.ndarray:
@@ -35,11 +47,20 @@ def known_free_terrain(grid: np.ndarray, *, cells: int = TERRAIN_CELLS) -> np.nd
     whole terrain cell are left out)."""
     if cells < 1:
         raise ValueError(f"cells must be >= 1, got {cells}")
-    n_y, n_x = grid.shape[0] // cells, grid.shape[1] // cells
-    blocks = np.asarray(grid)[:n_y * cells, :n_x * cells].reshape(n_y, cells, n_x, cells)
+    blocks = _blocks(grid, cells)
     free = is_free(blocks).mean(axis=(1, 3))
     closed = (is_occupied(blocks) | (blocks == UNDETERMINED)).any(axis=(1, 3))
     return (free >= MIN_FREE_SHARE) & ~closed
+
+
+def unseen_terrain(grid: np.ndarray, *, cells: int = TERRAIN_CELLS) -> np.ndarray:
+    """Bool grid ``[ty, tx]`` of terrain cells nobody has seen yet: mostly unmapped, nothing occupied in them."""
+    if cells < 1:
+        raise ValueError(f"cells must be >= 1, got {cells}")
+    blocks = _blocks(grid, cells)
+    unmapped = (blocks == UNMAPPED).mean(axis=(1, 3))
+    closed = (is_occupied(blocks) | (blocks == UNDETERMINED)).any(axis=(1, 3))
+    return (unmapped >= MIN_UNSEEN_SHARE) & ~closed
 
 
 def terrain_cell(x_m: float, y_m: float, *, cell_m: float, shape: tuple[int, int],
@@ -96,6 +117,14 @@ def distances_from(passable: np.ndarray, start: Cell) -> np.ndarray:
         distance[front] = step
         seen |= front
     return distance
+
+
+def frontier(distance: np.ndarray, unseen: np.ndarray) -> np.ndarray:
+    """Reached terrain cells next to unseen ground (8 neighbours): where a robot can drive to see more."""
+    beside = np.zeros_like(unseen, dtype=bool)
+    for dx, dy in (*ORTHOGONAL, *DIAGONAL):
+        beside |= _shift(np.asarray(unseen, dtype=bool), dx, dy)
+    return beside & (distance >= 0)
 
 
 def nearest_to(distance: np.ndarray, mask: np.ndarray, point: tuple[float, float]) -> Cell | None:

@@ -43,6 +43,7 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
                                 timeout_s=5)
         assert empty.terrain is not None and empty.terrain.shape == (GEOMETRY.env_cells // T,) * 2
         assert not empty.terrain.any(), "nothing is known yet"
+        assert empty.unseen is not None and empty.unseen.all(), "nothing is seen yet"
         cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
         cells[:, :6 * T] = FREE
         cells[:, 3 * T + 2:3 * T + 4] = OCC  # a wall down terrain column 3 of the map
@@ -57,6 +58,7 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
         assert terrain[:12, :3].all() and terrain[:12, 4:6].all(), "the free ground either side"
         assert not terrain[:, 3].any(), "the wall"
         assert not terrain[:, 6:].any() and not terrain[12:].any(), "unmapped ground"
+        assert grid.unseen[:12, 6:].all() and not grid.unseen[:12, :6].any(), "the map's unmapped part is unseen"
         actor.stop()
         await asyncio.wait_for(task, 10)
     finally:

@@ -10,10 +10,12 @@ from robot_core.planning.terrain import (
     TERRAIN_CELLS,
     UNREACHED,
     distances_from,
+    frontier,
     known_free_terrain,
     nearest_to,
     path_to,
     terrain_cell,
+    unseen_terrain,
     viewing_cell,
     waypoints_to,
 )
@@ -51,6 +53,31 @@ def test_unmapped_undetermined_and_half_known_cells():
     terrain = known_free_terrain(grid)
     assert terrain[:, 0].all() and terrain[:, 1].all() and not terrain[:, 2].any()
     assert not terrain[1, 3] and terrain[0, 3] and terrain[2:, 3].all()
+
+
+def test_unseen_ground_is_mostly_unmapped_with_nothing_occupied_or_undetermined_in_it():
+    grid = np.full((3 * T, 4 * T), UNMAPPED, dtype=np.uint8)
+    grid[:, :T] = FREE                          # column 0: seen
+    grid[:, T:T + T // 2] = FREE                # column 1: under half free, the rest unmapped
+    grid[0, 2 * T] = WALL                       # column 2: a wall cell in row 0
+    grid[2 * T + 1, 3 * T + 1] = UNDETERMINED   # column 3: an undetermined cell in row 2
+    unseen = unseen_terrain(grid)
+    assert unseen.shape == (3, 4)
+    assert not unseen[:, 0].any() and unseen[:, 1].all()
+    assert not unseen[0, 2] and unseen[1:, 2].all()
+    assert unseen[:2, 3].all() and not unseen[2, 3]
+
+
+def test_the_frontier_is_reached_ground_next_to_unseen_ground_and_not_across_a_wall():
+    grid = room_with_wall(door=False)
+    grid[:, 16 * T:] = UNMAPPED    # the far room's east part is unseen
+    grid[:10 * T, 3 * T:4 * T] = UNMAPPED  # and a strip in the robot's own room, rows 0-9 of column 3
+    distance = distances_from(known_free_terrain(grid), (1, 1))
+    edge = frontier(distance, unseen_terrain(grid))
+    assert edge[:11, 2].all() and edge[:11, 4].all() and edge[10, 3], "round the strip"
+    assert edge.sum() == 2 * 11 + 1, "nothing more: the far room's unseen ground is beyond the wall"
+    beyond = distances_from(known_free_terrain(grid), (12, 1))
+    assert frontier(beyond, unseen_terrain(grid))[:, 15].all(), "from the far room, its own edge"
 
 
 def test_through_a_wall_there_is_no_way_and_with_a_door_the_way_goes_round_through_it():

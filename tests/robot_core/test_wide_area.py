@@ -295,8 +295,8 @@ def terrain(*, door: bool) -> np.ndarray:
     return known
 
 
-def choose_over(known: np.ndarray | None):
-    wide = dataclasses.replace(wide_grid(ONE_LEFT.replace("?", ".")), terrain=known)
+def choose_over(known: np.ndarray | None, unseen: np.ndarray | None = None):
+    wide = dataclasses.replace(wide_grid(ONE_LEFT.replace("?", ".")), terrain=known, unseen=unseen)
     mapped = wide.mapped_fraction.copy()
     mapped[7, 10] = 0.0
     return choose(dataclasses.replace(wide, mapped_fraction=mapped))
@@ -328,6 +328,34 @@ def test_over_terrain_the_goal_is_the_edge_of_known_ground_nearest_the_maps_cent
     side = TERRAIN_CELLS * GEOMETRY.cell_m
     assert reply.target == (10, 7)
     assert reply.navigation.target_point == pytest.approx((44.5 * side, map_centre_m((10, 7))[1]), abs=side)
+
+
+def test_over_terrain_a_trip_to_the_edge_of_known_ground_costs_the_way_on_to_the_areas_centre_too():
+    """A goal at the near edge of the area is only a few moves into it: priced at that, every area beside known
+    ground would be a trip of a few moves for a whole area's revenue, and robots would hop from area to area."""
+    whole = choose_over(terrain(door=True))
+    known = terrain(door=True)
+    known[:, 41:] = False  # known ground ends 1 terrain cell into the area, 6 short of its centre
+    edge = choose_over(known)
+    side = TERRAIN_CELLS * GEOMETRY.cell_m
+    assert edge.target == (10, 7) and edge.navigation.target_point[0] == pytest.approx(40.5 * side)
+    assert edge.extra["planned_moves"] >= whole.extra["planned_moves"] - 1
+
+
+def test_over_terrain_with_unseen_ground_the_goal_is_the_ground_next_to_it_and_without_any_there_is_none():
+    known = terrain(door=True)
+    known[:, 45:] = False
+    side = TERRAIN_CELLS * GEOMETRY.cell_m
+    unseen = np.zeros_like(known)
+    unseen[FAR_STRIP, 45:] = True  # unseen ground right beyond the known edge
+    reply = choose_over(known, unseen)
+    assert reply.target == (10, 7) and reply.utility > 0
+    assert reply.navigation.target_point == pytest.approx((44.5 * side, map_centre_m((10, 7))[1]), abs=side)
+    # Unseen ground only beyond two closed columns (a wall): the map has nothing the robot can drive up to.
+    walled = np.zeros_like(known)
+    walled[FAR_STRIP, 47:] = True
+    assert choose_over(known, walled).utility == 0.0
+    assert choose_over(known, np.zeros_like(known)).utility == 0.0, "nothing unseen"
 
 
 # ---------------------------------------------------------------- fig. 4.16 estimate
