@@ -2,7 +2,7 @@
 
 Requests are captured from a real mission (8 robots deployed together on the larger office, routes over
 terrain), then each is valued twice in this process: as captured, and with the terrain left out (routes over
-local maps, the default). Also the aggregator's cost of drawing the terrain cells from its map.
+local maps, the default). Also the aggregator's cost of drawing the terrain and unseen cells from its map.
 
     .venv/bin/python bench/terrain_routes.py
 """
@@ -22,7 +22,7 @@ from captured_requests import captured_requests
 from deploy.mission import MissionConfig
 from robot_core.behaviours import default_registry
 from robot_core.cells import UNMAPPED, encode_cells
-from robot_core.planning.terrain import known_free_terrain
+from robot_core.planning.terrain import known_free_terrain, unseen_terrain
 
 BEHAVIOURS = ("WIDE_AREA_EXPLORATION", "SUPERVISION")
 
@@ -44,7 +44,7 @@ async def main() -> None:
     for name in BEHAVIOURS:
         requests = [r for r in captured if r.behaviour == name and r.wide_terrain is not None][:200]
         behaviour = registry.create(name)
-        plain = [dataclasses.replace(r, wide_terrain=None) for r in requests]
+        plain = [dataclasses.replace(r, wide_terrain=None, wide_unseen=None) for r in requests]
         local_s, local_replies = _time(behaviour, plain)
         terrain_s, terrain_replies = _time(behaviour, requests)
         same = sum(a.target == b.target for a, b in zip(local_replies, terrain_replies, strict=True))
@@ -56,7 +56,9 @@ async def main() -> None:
     started = time.perf_counter()
     for _ in range(runs):
         known_free_terrain(grid)
-    print(f"\naggregator: terrain cells of a 728² map {(time.perf_counter() - started) / runs * 1e3:.2f} ms "
+        unseen_terrain(grid)
+    each_ms = (time.perf_counter() - started) / runs * 1e3
+    print(f"\naggregator: terrain and unseen cells of a 728² map {each_ms:.2f} ms "
           "(drawn once per change of the committed map)")
 
 
