@@ -38,29 +38,28 @@ UNREACHED = -1
 
 def _blocks(grid: np.ndarray, cells: int) -> np.ndarray:
     """The map as ``[ty, y, tx, x]`` blocks of terrain cells (the edge rows that do not fill one left out)."""
+    if cells < 1:
+        raise ValueError(f"cells must be >= 1, got {cells}")
     n_y, n_x = grid.shape[0] // cells, grid.shape[1] // cells
     return np.asarray(grid)[:n_y * cells, :n_x * cells].reshape(n_y, cells, n_x, cells)
+
+
+def _closed(blocks: np.ndarray) -> np.ndarray:
+    """Terrain cells with a map cell occupied or undetermined in them."""
+    return (is_occupied(blocks) | (blocks == UNDETERMINED)).any(axis=(1, 3))
 
 
 def known_free_terrain(grid: np.ndarray, *, cells: int = TERRAIN_CELLS) -> np.ndarray:
     """Bool grid ``[ty, tx]`` of passable terrain cells of a map of agora cells (the edge rows that do not fill a
     whole terrain cell are left out)."""
-    if cells < 1:
-        raise ValueError(f"cells must be >= 1, got {cells}")
     blocks = _blocks(grid, cells)
-    free = is_free(blocks).mean(axis=(1, 3))
-    closed = (is_occupied(blocks) | (blocks == UNDETERMINED)).any(axis=(1, 3))
-    return (free >= MIN_FREE_SHARE) & ~closed
+    return (is_free(blocks).mean(axis=(1, 3)) >= MIN_FREE_SHARE) & ~_closed(blocks)
 
 
 def unseen_terrain(grid: np.ndarray, *, cells: int = TERRAIN_CELLS) -> np.ndarray:
     """Bool grid ``[ty, tx]`` of terrain cells nobody has seen yet: mostly unmapped, nothing occupied in them."""
-    if cells < 1:
-        raise ValueError(f"cells must be >= 1, got {cells}")
     blocks = _blocks(grid, cells)
-    unmapped = (blocks == UNMAPPED).mean(axis=(1, 3))
-    closed = (is_occupied(blocks) | (blocks == UNDETERMINED)).any(axis=(1, 3))
-    return (unmapped >= MIN_UNSEEN_SHARE) & ~closed
+    return ((blocks == UNMAPPED).mean(axis=(1, 3)) >= MIN_UNSEEN_SHARE) & ~_closed(blocks)
 
 
 def terrain_cell(x_m: float, y_m: float, *, cell_m: float, shape: tuple[int, int],
