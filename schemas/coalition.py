@@ -56,8 +56,11 @@ class CoalitionRegion:
     side_cells: int = spec("side of the square area [cells]", lo=1, default=SUPERVISION_AREA_CELLS)
 
 
-CROWDING_SHIFT = 0.5
-"""Two supervision areas crowd each other when their centres are closer than this many (mean) sides on both axes."""
+CROWDING_SHIFT = 0.3
+"""Two supervision areas crowd each other when their centres are closer than this many (mean) sides on both axes:
+for areas of 252 cells, 1.51 m, under three local-map steps (0.56 m each). Within that, the local maps the
+partners explore overlap: fig. 5.6 prices a partner on the area's middle local map and its neighbours. (Half a
+side, 2.52 m, left room for two or three coalitions on the office floor, and 8 robots mostly explored alone.)"""
 
 
 def crowds(a: CoalitionRegion, b: CoalitionRegion, *, cell_m: float) -> bool:

@@ -167,10 +167,11 @@ def book_with_r2_exploring_for_r1(robots: str) -> CoalitionBook:
     return book
 
 
-@pytest.mark.parametrize("at, crowded", [((3.5, 2.0), True), ((2.5, 4.9), True),
-                                         ((5.1, 2.5), False), ((2.5, 5.1), False), ((5.1, 5.1), False)])
+@pytest.mark.parametrize("at, crowded", [((3.5, 2.0), True), ((2.5, 3.62), True), ((3.62, 3.62), True),
+                                         ((4.18, 2.5), False), ((2.5, 4.18), False), ((4.18, 4.18), False)])
 def test_no_coalition_forms_on_an_area_that_another_coalition_explores(at, crowded):
-    # Areas are 252 cells (5.04 m) on a side: centres closer than 2.52 m on both axes crowd each other.
+    # Areas are 252 cells (5.04 m) on a side: centres closer than 0.3 of that (1.51 m) on both axes crowd each
+    # other. Two local-map steps away (1.12 m) the partners' local maps overlap; three (1.68 m) they do not.
     book = book_with_r2_exploring_for_r1("r1 r2 r3 r4")
     ok(book.apply(proposal("r3", seq=1, expiry=3, at=at)))
     ok(book.apply(bid("r4", "r3:1")))
