@@ -11,11 +11,12 @@ fig. 3.2, every other bid, proposal, potential coalition and existing coalition
 of the two robots, and the robots affected are named in the events.
 
 Beyond the thesis, a new coalition may not crowd another: a potential
-coalition whose supervision area is centred within half a side of an area that
-a coalition explores (after the purge of its two robots), along both axes, is
-skipped, and an auction left unfilled that way closes as ``crowded``. Without
-that rule, eight robots formed four coalitions on nearly the same 5 m square,
-and half the team stood while the other half explored the same ground.
+coalition whose supervision area is centred within 0.3 of a side of an area
+that a coalition explores (after the purge of its two robots), along both axes
+(``schemas.coalition.crowds``), is skipped, and an auction left unfilled that
+way closes as ``crowded``. Without that rule, eight robots formed four
+coalitions on nearly the same 5 m square, and half the team stood while the
+other half explored the same ground.
 
 Beyond fig. 3.2, which pairs one explorer with a supervisor, a proposal may take
 ``max_explorers`` > 1: the supervisor's own auction then keeps allocating its

@@ -10,8 +10,8 @@ from deploy.run_command import summary_table
 
 def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):
     # Deployed together, partners are near: with dead reckoning as accurate as it believes itself, an
-    # explorer scattered far away would not need its loop closed within 300 steps. (Near the start, most
-    # proposals crowd the first coalition's area and go unfilled, so 200 steps are too few.)
+    # explorer scattered far away would not need its loop closed within 300 steps. (In 200 steps two
+    # coalitions form, but no explorer has closed its loop yet.)
     cfg = MissionConfig(robots=4, steps=300, emax=20.0, seed=0, start="together", record=True, log_scans=False,
                         workers=0, mode="collaboration", out=tmp_path)
     result = asyncio.run(run_mission(cfg))
