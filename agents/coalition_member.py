@@ -16,22 +16,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.runtime import keys
-from agents.runtime.bus import Bus, BusError
-from robot_core.geometry import Pose, error_magnitude_cells2
-from robot_core.local_map import LocalMap
-from robot_core.loop_closing import (
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus, BusError
+from agora.robot_core.geometry import Pose, error_magnitude_cells2
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.loop_closing import (
     adjust_path,
     LandmarkView,
     corrected_pose_from_views,
     redraw_local_maps,
     updated_submission,
 )
-from robot_core.loop_params import parse_loop_params
-from robot_core.map_keeping import submission_of
-from schemas.coalition import Coalition, OpenProposals, ViewRequest
-from schemas.mapping import LocalMapSubmission
-from schemas.robot import LoopCloseReport, RobotSighting, RobotState
+from agora.robot_core.loop_params import parse_loop_params
+from agora.robot_core.map_keeping import submission_of
+from agora.schemas.coalition import Coalition, OpenProposals, ViewRequest
+from agora.schemas.mapping import LocalMapSubmission
+from agora.schemas.robot import LoopCloseReport, RobotSighting, RobotState
 
 log = logging.getLogger(__name__)
 MAX_PATH_POINTS = 200

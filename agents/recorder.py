@@ -15,15 +15,15 @@ import math
 
 import numpy as np
 
-from agents.recording import Recording
-from agents.runtime import keys
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus, BusError
-from schemas.common import Ack, ClockTick, Metrics, PoseData
-from schemas.mapping import MapAreaRequest, MapPatch
-from schemas.coalition import CoalitionEvent
-from schemas.robot import CameraFrame, FootprintScan, LoopCloseReport, RobotState, TruePose
-from schemas.sim import WorldTruth
+from agora.agents.recording import Recording
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus, BusError
+from agora.schemas.common import Ack, ClockTick, Metrics, PoseData
+from agora.schemas.mapping import MapAreaRequest, MapPatch
+from agora.schemas.coalition import CoalitionEvent
+from agora.schemas.robot import CameraFrame, FootprintScan, LoopCloseReport, RobotState, TruePose
+from agora.schemas.sim import WorldTruth
 
 log = logging.getLogger(__name__)
 AFTER_TICKS = 2

@@ -41,7 +41,7 @@ import rerun.blueprint as rrb
 import rerun_cli
 from rerun.chunk import RrdReader
 
-from robot_core.cells import FREE_BASE, MAX_LEVEL, UNDETERMINED, UNMAPPED
+from agora.robot_core.cells import FREE_BASE, MAX_LEVEL, UNDETERMINED, UNMAPPED
 
 HEADING_ARROW_M = 0.1  # length of the heading arrow drawn at each pose [m]
 POSE_RADIUS_UI = 4.0  # pose marker radius [ui points], so robots stay visible at any zoom

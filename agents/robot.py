@@ -35,39 +35,39 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.coalition_member import CoalitionMember
-from agents.robot_collaboration import Collaborating
-from agents.robot_maps import BUMP_RADIUS_M, MapTrading
-from agents.runtime import keys
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus, BusError
-from drivers.base import Driver, DriverError, Readings
-from robot_core.behaviours import default_registry
-from robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
-from robot_core.control import BehaviourControl
-from robot_core.estimation import dead_reckon
-from robot_core.geometry import Pose, error_magnitude_cells2
-from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from robot_core.map_keeping import mark_disc_free, overlay, with_bumps
-from robot_core.motion import Move, parse_robot_file
-from schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
-from schemas.common import Ack, ClockDone, ClockTick
-from schemas.compute import Economy, ProfitReply, ProfitRequest
-from schemas.mapping import (
+from agora.agents.coalition_member import CoalitionMember
+from agora.agents.robot_collaboration import Collaborating
+from agora.agents.robot_maps import BUMP_RADIUS_M, MapTrading
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus, BusError
+from agora.drivers.base import Driver, DriverError, Readings
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
+from agora.robot_core.control import BehaviourControl
+from agora.robot_core.estimation import dead_reckon
+from agora.robot_core.geometry import Pose, error_magnitude_cells2
+from agora.robot_core.local_map import LocalMap, MapGeometry, SensorReading
+from agora.robot_core.map_keeping import mark_disc_free, overlay, with_bumps
+from agora.robot_core.motion import Move, parse_robot_file
+from agora.schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
+from agora.schemas.common import Ack, ClockDone, ClockTick
+from agora.schemas.compute import Economy, ProfitReply, ProfitRequest
+from agora.schemas.mapping import (
     LocalMapSubmission,
     TeamRequest,
     TeamState,
     WideAreaGrid,
 )
-from agents.robot_vision import RobotFinder
-from robot_core.vision import model_file, robot_model_file
-from robot_core.vision.robot_detection import RobotModels
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.classifier import ObstacleModel
-from robot_core.vision.to_scan import FrameToScan
-from schemas.robot import CameraFrame, FootprintScan, RobotState
-from schemas.vision import CellClasses
-from robot_core.wire import pose_data
+from agora.agents.robot_vision import RobotFinder
+from agora.robot_core.vision import model_file, robot_model_file
+from agora.robot_core.vision.robot_detection import RobotModels
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.classifier import ObstacleModel
+from agora.robot_core.vision.to_scan import FrameToScan
+from agora.schemas.robot import CameraFrame, FootprintScan, RobotState
+from agora.schemas.vision import CellClasses
+from agora.robot_core.wire import pose_data
 
 log = logging.getLogger(__name__)
 MAX_DECISIONS_PER_ITERATION = 3

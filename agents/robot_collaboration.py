@@ -15,20 +15,20 @@ import dataclasses
 import logging
 from typing import TYPE_CHECKING, Any
 
-from agents.runtime import keys
-from agents.runtime.bus import BusError
-from drivers.base import Readings
-from robot_core.behaviours.base import LEAVE_KEY, RobotContext
-from robot_core.behaviours.close_loop import MIN_TRAIL_SCANS
-from robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, bids_for, evaluate_collaboration
-from robot_core.geometry import Pose, in_square
-from robot_core.loop_closing import worth_closing
-from schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
-from schemas.compute import NavigationData, ProfitReply, ProfitRequest
-from schemas.robot import RobotSighting
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import BusError
+from agora.drivers.base import Readings
+from agora.robot_core.behaviours.base import LEAVE_KEY, RobotContext
+from agora.robot_core.behaviours.close_loop import MIN_TRAIL_SCANS
+from agora.robot_core.collaboration import MAX_PROPOSER_ERROR, RETRY_TICKS, bids_for, evaluate_collaboration
+from agora.robot_core.geometry import Pose, in_square
+from agora.robot_core.loop_closing import worth_closing
+from agora.schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
+from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from agora.schemas.robot import RobotSighting
 
 if TYPE_CHECKING:
-    from agents.robot import RobotActor
+    from agora.agents.robot import RobotActor
 
 log = logging.getLogger(__name__)
 COLLABORATION_BEHAVIOURS = ("SUPERVISION", "CLOSE_LOOP", "RECONNAISSANCE")

@@ -14,18 +14,18 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING
 
-from agents.runtime import keys
-from agents.runtime.bus import BusError
-from robot_core.cells import is_mapped
-from robot_core.local_map import LocalMap
-from robot_core.map_keeping import (
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import BusError
+from agora.robot_core.cells import is_mapped
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.map_keeping import (
     mark_disc_occupied,
     mark_path_free,
     neighbourhood,
     overlay,
     submission_of,
 )
-from schemas.mapping import (
+from agora.schemas.mapping import (
     MapAreaRequest,
     MapPatch,
     SubmissionReceipt,
@@ -36,7 +36,7 @@ from schemas.mapping import (
 )
 
 if TYPE_CHECKING:
-    from agents.robot import RobotActor
+    from agora.agents.robot import RobotActor
 
 log = logging.getLogger(__name__)
 BUMP_RADIUS_M = 0.04

@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_core.geometry import Pose, wrap_angle
-from robot_core.loop_closing import relative_pose
-from robot_core.motion import MotionParams
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_detection import RobotModels, detect_robot
-from schemas.robot import RobotSighting, RobotState
+from agora.robot_core.geometry import Pose, wrap_angle
+from agora.robot_core.loop_closing import relative_pose
+from agora.robot_core.motion import MotionParams
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_detection import RobotModels, detect_robot
+from agora.schemas.robot import RobotSighting, RobotState
 
 DETECTIONS_KEPT = 5000
 """Detections a robot keeps in memory."""

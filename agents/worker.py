@@ -10,13 +10,13 @@ from __future__ import annotations
 import dataclasses
 import time
 
-from agents.runtime import keys
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from robot_core.behaviours import default_registry
-from robot_core.behaviours.base import BehaviourRegistry
-from schemas.common import ErrorReply
-from schemas.compute import ProfitReply, ProfitRequest
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.base import BehaviourRegistry
+from agora.schemas.common import ErrorReply
+from agora.schemas.compute import ProfitReply, ProfitRequest
 
 
 class Worker(Actor):

@@ -24,12 +24,12 @@ import time
 import numpy as np
 import zenoh
 
-from agents.arbiter.actor import CoalitionArbiter
-from agents.arbiter.book import CoalitionBook
-from agents.runtime import keys
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config, router_config
-from schemas.coalition import (
+from agora.agents.arbiter.actor import CoalitionArbiter
+from agora.agents.arbiter.book import CoalitionBook
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.schemas.coalition import (
     Bid,
     CoalitionReceipt,
     CoalitionRegion,
@@ -38,8 +38,8 @@ from schemas.coalition import (
     Proposal,
     ViewRequest,
 )
-from schemas.common import Ack, CommitRequest, PoseData
-from schemas.compute import Economy
+from agora.schemas.common import Ack, CommitRequest, PoseData
+from agora.schemas.compute import Economy
 
 ECONOMY = Economy(km=1.0, ks=0.5, emax=20.0)
 

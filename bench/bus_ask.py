@@ -27,11 +27,11 @@ from collections.abc import Awaitable, Callable
 import numpy as np
 import zenoh
 
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config, router_config
-from schemas import encode
-from schemas.common import Ack
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.schemas import encode
+from agora.schemas.common import Ack
 
 MISSION = "bench"
 KEY = "bench/echo"

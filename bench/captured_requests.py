@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import agents.robot as robot_module
-from deploy.mission import MissionConfig, run_mission
-from schemas.compute import ProfitRequest
+import agora.agents.robot as robot_module
+from agora.deploy.mission import MissionConfig, run_mission
+from agora.schemas.compute import ProfitRequest
 
 
 async def captured_requests(cfg: MissionConfig) -> list[ProfitRequest]:

@@ -18,11 +18,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from deploy.calibrate_loop import random_move
-from robot_core.estimation import dead_reckon
-from robot_core.geometry import Pose, error_magnitude_cells2
-from robot_core.motion import MotionParams, Move, default_robot_file, parse_robot_file
-from sim.motion import compass_reading, sample_move
+from agora.deploy.calibrate_loop import random_move
+from agora.robot_core.estimation import dead_reckon
+from agora.robot_core.geometry import Pose, error_magnitude_cells2
+from agora.robot_core.motion import MotionParams, Move, default_robot_file, parse_robot_file
+from agora.sim.motion import compass_reading, sample_move
 
 Pattern = Callable[[int, np.random.Generator], Move]
 

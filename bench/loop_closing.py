@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from deploy.loop_experiment import close_a_loop
+from agora.deploy.loop_experiment import close_a_loop
 
 
 def main(seeds: int, moves: int) -> None:

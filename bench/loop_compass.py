@@ -19,10 +19,10 @@ import math
 
 import numpy as np
 
-from deploy.calibrate_loop import evaluate, learn_step_cov, simulate_path
-from robot_core.geometry import CELL_M
-from robot_core.loop_params import parse_relative_cov
-from robot_core.motion import default_robot_file, parse_robot_file
+from agora.deploy.calibrate_loop import evaluate, learn_step_cov, simulate_path
+from agora.robot_core.geometry import CELL_M
+from agora.robot_core.loop_params import parse_relative_cov
+from agora.robot_core.motion import default_robot_file, parse_robot_file
 
 MOVES = (100, 200, 400)
 SUPERVISOR_ERROR_CELLS2 = 1.0

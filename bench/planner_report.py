@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.experiments import run_missions
-from deploy.mission import MissionConfig
+from agora.deploy.experiments import run_missions
+from agora.deploy.mission import MissionConfig
 
 PLANNERS = ("accurate", "hill_climbing", "simple")
 

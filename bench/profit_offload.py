@@ -17,8 +17,8 @@ from pathlib import Path
 
 from captured_requests import captured_requests
 
-from deploy.mission import MissionConfig, run_mission
-from robot_core.behaviours import default_registry
+from agora.deploy.mission import MissionConfig, run_mission
+from agora.robot_core.behaviours import default_registry
 
 
 async def main() -> None:

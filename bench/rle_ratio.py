@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.mission import MissionConfig, run_mission
-from robot_core import rle
-from robot_core.cells import UNMAPPED
-from robot_core.local_map import MapGeometry
+from agora.deploy.mission import MissionConfig, run_mission
+from agora.robot_core import rle
+from agora.robot_core.cells import UNMAPPED
+from agora.robot_core.local_map import MapGeometry
 
 
 def measure(name: str, grids: list[np.ndarray]) -> tuple[str, int, float, float, float]:

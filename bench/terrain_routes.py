@@ -19,10 +19,10 @@ import numpy as np
 
 from captured_requests import captured_requests
 
-from deploy.mission import MissionConfig
-from robot_core.behaviours import default_registry
-from robot_core.cells import UNMAPPED, encode_cells
-from robot_core.planning.terrain import known_free_terrain, unseen_terrain
+from agora.deploy.mission import MissionConfig
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.cells import UNMAPPED, encode_cells
+from agora.robot_core.planning.terrain import known_free_terrain, unseen_terrain
 
 BEHAVIOURS = ("WIDE_AREA_EXPLORATION", "SUPERVISION")
 

@@ -13,7 +13,7 @@ import asyncio
 import tempfile
 from pathlib import Path
 
-from deploy.mission import MissionConfig, run_mission
+from agora.deploy.mission import MissionConfig, run_mission
 
 VARIANTS = [
     ("default (4 robots, 1 worker), no recording", {}),

@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.mission import MissionConfig, run_mission
-from deploy.vision import Outcomes
-from deploy.vision_data import SHIPPED_MODEL, LabelledFrame, load_model, simulated_frames, truth_of_frame
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.classifier import ObstacleModel, classify
-from robot_core.vision.features import cell_features, image_features
-from robot_core.vision.to_scan import FrameToScan
+from agora.deploy.mission import MissionConfig, run_mission
+from agora.deploy.vision import Outcomes
+from agora.deploy.vision_data import SHIPPED_MODEL, LabelledFrame, load_model, simulated_frames, truth_of_frame
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.classifier import ObstacleModel, classify
+from agora.robot_core.vision.features import cell_features, image_features
+from agora.robot_core.vision.to_scan import FrameToScan
 
 
 def timed(fn, frames: list[np.ndarray], repeat: int) -> tuple[float, float]:  # noqa: ANN001

@@ -19,25 +19,25 @@ import time
 import cv2
 import numpy as np
 
-from robot_core.geometry import Pose, wrap_angle
-from robot_core.motion import default_robot_file, load_robot_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_detection import RobotModels, detect_robot
-from robot_core.vision.robot_faces import (
+from agora.robot_core.geometry import Pose, wrap_angle
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_detection import RobotModels, detect_robot
+from agora.robot_core.vision.robot_faces import (
     FACE_COLOUR_SLOT,
     FACE_NAMES,
     RobotBox,
     marker_colours,
 )
-from robot_core.vision.robot_training import (
+from agora.robot_core.vision.robot_training import (
     LabelledView,
     colour_statistics,
     train_robot_models,
 )
-from sim.appearance import Scene
-from sim.camera import render_frame
-from sim.floors import generate_floor
-from sim.robot_views import robot_views
+from agora.sim.appearance import Scene
+from agora.sim.camera import render_frame
+from agora.sim.floors import generate_floor
+from agora.sim.robot_views import robot_views
 
 ROBOTS = ("r1", "r2", "r3", "r4")
 THESIS_COV_MM2 = np.array([[457.8740, 112.8287], [112.8287, 536.4766]])

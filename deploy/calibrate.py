@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from deploy.experiments import Progress, run_missions
-from deploy.mission import MissionConfig
-from robot_core.motion import default_robot_file
+from agora.deploy.experiments import Progress, run_missions
+from agora.deploy.mission import MissionConfig
+from agora.robot_core.motion import default_robot_file
 
 BINS = [round(0.1 * k, 1) for k in range(10)]
 TABLE = re.compile(r"^\[exploration_statistics\].*?(?=^\[|\Z)", re.S | re.M)

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from robot_core.estimation import dead_reckon
-from robot_core.geometry import CELL_M, Pose
-from robot_core.loop_closing import (
+from agora.robot_core.estimation import dead_reckon
+from agora.robot_core.geometry import CELL_M, Pose
+from agora.robot_core.loop_closing import (
     VIEWS_PER_CLOSE,
     LandmarkView,
     adjust_path,
@@ -36,9 +36,9 @@ from robot_core.loop_closing import (
     spread_exact,
     step_errors,
 )
-from robot_core.loop_params import MM2_PER_M2, parse_relative_cov
-from robot_core.motion import MotionParams, Move, default_robot_file, parse_robot_file
-from sim.motion import compass_reading, sample_move
+from agora.robot_core.loop_params import MM2_PER_M2, parse_relative_cov
+from agora.robot_core.motion import MotionParams, Move, default_robot_file, parse_robot_file
+from agora.sim.motion import compass_reading, sample_move
 
 TABLE = re.compile(r"^\[loop_closing\].*?(?=^\[|\Z)", re.DOTALL | re.MULTILINE)
 ORIGIN = Pose(0.0, 0.0, 0.0)

@@ -14,8 +14,8 @@ import logging
 import sys
 from pathlib import Path
 
-from agents.runtime.signals import EXIT_INTERRUPTED
-from agents.runtime.zenoh_config import add_zenoh_args
+from agora.agents.runtime.signals import EXIT_INTERRUPTED
+from agora.agents.runtime.zenoh_config import add_zenoh_args
 
 
 def _run_parser(sub: argparse._SubParsersAction) -> None:
@@ -53,7 +53,7 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _agent_parser(sub: argparse._SubParsersAction) -> None:
-    from deploy.daemon import AGENT_KINDS
+    from agora.deploy.daemon import AGENT_KINDS
 
     p = sub.add_parser("agent", help="run one actor as a daemon")
     p.add_argument("kind", choices=sorted(AGENT_KINDS))
@@ -83,25 +83,25 @@ def _router_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _calibrate_main():  # noqa: ANN202 - imported late: it pulls in the simulator
-    from deploy.calibrate import main
+    from agora.deploy.calibrate import main
 
     return main
 
 
 def _calibrate_loop_main():  # noqa: ANN202
-    from deploy.calibrate_loop import main
+    from agora.deploy.calibrate_loop import main
 
     return main
 
 
 def _sweep_main():  # noqa: ANN202
-    from deploy.sweep import main
+    from agora.deploy.sweep import main
 
     return main
 
 
 def _vision_main():  # noqa: ANN202
-    from deploy.vision import main
+    from agora.deploy.vision import main
 
     return main
 
@@ -146,15 +146,15 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         if args.command == "run":
-            from deploy.run_command import run_command
+            from agora.deploy.run_command import run_command
 
             return run_command(args)
         if args.command == "agent":
-            from deploy.daemon import run_agent
+            from agora.deploy.daemon import run_agent
 
             return asyncio.run(run_agent(args))
         if args.command == "router":
-            from deploy.daemon import run_router
+            from agora.deploy.daemon import run_router
 
             return run_router(args)
     except KeyboardInterrupt:

@@ -16,18 +16,18 @@ import sys
 import numpy as np
 import zenoh
 
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from agents.runtime.signals import on_stop_signal, until_stop_signal
-from agents.runtime.zenoh_config import config_from_args
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.signals import on_stop_signal, until_stop_signal
+from agora.agents.runtime.zenoh_config import config_from_args
 
 log = logging.getLogger(__name__)
 
 
 def _world(bus: Bus, args: argparse.Namespace) -> Actor:
-    from robot_core.motion import default_robot_file, load_robot_file
-    from sim.floors import floor_from_spec
-    from sim.world import WorldActor, WorldState
+    from agora.robot_core.motion import default_robot_file, load_robot_file
+    from agora.sim.floors import floor_from_spec
+    from agora.sim.world import WorldActor, WorldState
 
     floor = floor_from_spec(args.floor, np.random.default_rng(args.seed))
     robots = [f"r{i + 1}" for i in range(args.robots)]
@@ -37,11 +37,11 @@ def _world(bus: Bus, args: argparse.Namespace) -> Actor:
 
 
 def _aggregator(bus: Bus, args: argparse.Namespace) -> Actor:
-    from agents.aggregator.actor import MapAggregator
-    from agents.aggregator.journal import Journal
-    from agents.aggregator.store import MapStore
-    from robot_core.local_map import MapGeometry
-    from schemas.compute import Economy
+    from agora.agents.aggregator.actor import MapAggregator
+    from agora.agents.aggregator.journal import Journal
+    from agora.agents.aggregator.store import MapStore
+    from agora.robot_core.local_map import MapGeometry
+    from agora.schemas.compute import Economy
 
     store = MapStore(MapGeometry(env_cells=args.env_cells), Economy(emax=args.emax))
     journal = Journal(args.journal) if args.journal else None
@@ -49,24 +49,24 @@ def _aggregator(bus: Bus, args: argparse.Namespace) -> Actor:
 
 
 def _arbiter(bus: Bus, args: argparse.Namespace) -> Actor:
-    from agents.arbiter.actor import CoalitionArbiter
-    from schemas.compute import Economy
+    from agora.agents.arbiter.actor import CoalitionArbiter
+    from agora.schemas.compute import Economy
 
     return CoalitionArbiter(bus, economy=Economy(emax=args.emax), lockstep=False,
                             actor_id=args.id or "coalition-arbiter", tick_period_s=args.period)
 
 
 def _worker(bus: Bus, args: argparse.Namespace) -> Actor:
-    from agents.worker import Worker
+    from agora.agents.worker import Worker
 
     return Worker(bus, args.id or "w1")
 
 
 def _robot(bus: Bus, args: argparse.Namespace) -> Actor:
-    from agents.robot import RobotActor, RobotConfig
-    from drivers.sim_driver import SimDriver
-    from robot_core.motion import default_robot_file
-    from schemas.compute import Economy
+    from agora.agents.robot import RobotActor, RobotConfig
+    from agora.drivers.sim_driver import SimDriver
+    from agora.robot_core.motion import default_robot_file
+    from agora.schemas.compute import Economy
 
     rid = args.id or "r1"
     config = RobotConfig(rid=rid, robot_toml=default_robot_file().read_text(encoding="utf-8"),
@@ -76,8 +76,8 @@ def _robot(bus: Bus, args: argparse.Namespace) -> Actor:
 
 
 def _recorder(bus: Bus, args: argparse.Namespace) -> Actor:
-    from agents.recorder import Recorder
-    from agents.recording import RecordingTarget, open_recording
+    from agora.agents.recorder import Recorder
+    from agora.agents.recording import RecordingTarget, open_recording
 
     recording = open_recording(RecordingTarget(save_path=args.save, live=args.save is None, web_port=0,
                                                grpc_port=0), recording_id=f"{args.mission}-live")

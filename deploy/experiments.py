@@ -16,8 +16,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from agents.runtime.signals import EXIT_INTERRUPTED, interruptible
-from deploy.mission import MissionConfig, run_mission
+from agora.agents.runtime.signals import EXIT_INTERRUPTED, interruptible
+from agora.deploy.mission import MissionConfig, run_mission
 
 
 def _run_one(cfg: MissionConfig) -> dict[str, Any]:

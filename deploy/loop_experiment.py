@@ -19,27 +19,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.aggregator.store import MapStore
-from deploy.calibrate_loop import noisy_views, simulate_path
-from robot_core.geometry import Pose, error_magnitude_cells2
-from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from robot_core.loop_closing import (
+from agora.agents.aggregator.store import MapStore
+from agora.deploy.calibrate_loop import noisy_views, simulate_path
+from agora.robot_core.geometry import Pose, error_magnitude_cells2
+from agora.robot_core.local_map import LocalMap, MapGeometry, SensorReading
+from agora.robot_core.loop_closing import (
     adjust_path,
     corrected_pose_from_views,
     redraw_local_maps,
     relative_pose,
     updated_submission,
 )
-from robot_core.loop_params import parse_loop_params
-from robot_core.map_keeping import submission_of
-from robot_core.motion import default_robot_file, parse_robot_file
-from robot_core.wire import pose_data
-from schemas.compute import Economy
-from schemas.mapping import MapSummary, SubmissionReceipt
-from schemas.sim import WorldTruth
-from sim.floors import Floor
-from sim.footprint import footprint_reading
-from sim.metrics import loop_closing_metrics, map_metrics
+from agora.robot_core.loop_params import parse_loop_params
+from agora.robot_core.map_keeping import submission_of
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.robot_core.wire import pose_data
+from agora.schemas.compute import Economy
+from agora.schemas.mapping import MapSummary, SubmissionReceipt
+from agora.schemas.sim import WorldTruth
+from agora.sim.floors import Floor
+from agora.sim.footprint import footprint_reading
+from agora.sim.metrics import loop_closing_metrics, map_metrics
 
 
 def pillar_floor(*, size_cells: int = 504, pitch_cells: int = 16, side_cells: int = 4) -> Floor:

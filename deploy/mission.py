@@ -27,44 +27,44 @@ import cv2
 import numpy as np
 import zenoh
 
-from agents.aggregator.actor import MapAggregator
-from agents.aggregator.journal import Journal
-from agents.aggregator.store import MapStore
-from agents.arbiter.actor import CoalitionArbiter
-from agents.robot_collaboration import COLLABORATION_BEHAVIOURS
-from agents.recorder import Recorder
-from agents.recording import (
+from agora.agents.aggregator.actor import MapAggregator
+from agora.agents.aggregator.journal import Journal
+from agora.agents.aggregator.store import MapStore
+from agora.agents.arbiter.actor import CoalitionArbiter
+from agora.agents.robot_collaboration import COLLABORATION_BEHAVIOURS
+from agora.agents.recorder import Recorder
+from agora.agents.recording import (
     Recording,
     RecordingTarget,
     open_recording,
     render_map,
     robot_colour,
 )
-from agents.robot import RobotActor, RobotConfig
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config, router_config
-from agents.worker import Worker
-from deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
-from deploy.vision import environment_model
-from deploy.vision_data import SHIPPED_MODEL, load_model, save_model
-from deploy.vision_metrics import ScoredWorld, score_frames
-from drivers.sim_driver import SimDriver
-from robot_core.behaviours import default_registry
-from robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
-from robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
-from robot_core.cells import UNMAPPED
-from robot_core.geometry import wrap_angle
-from robot_core.local_map import MapGeometry
-from robot_core.loop_params import parse_relative_cov
-from robot_core.motion import default_robot_file, parse_robot_file
-from robot_core.planning.select import planner_for
-from schemas.coalition import MAX_EXPLORERS
-from schemas.compute import Economy
-from sim.conductor import Conductor, MissionOutcome
-from sim.floors import floor_from_spec
-from sim.metrics import loop_close_path_errors, path_overlap
-from sim.world import SENSORS, WorldActor, WorldState
+from agora.agents.robot import RobotActor, RobotConfig
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.agents.worker import Worker
+from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
+from agora.deploy.vision import environment_model
+from agora.deploy.vision_data import SHIPPED_MODEL, load_model, save_model
+from agora.deploy.vision_metrics import ScoredWorld, score_frames
+from agora.drivers.sim_driver import SimDriver
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
+from agora.robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
+from agora.robot_core.cells import UNMAPPED
+from agora.robot_core.geometry import wrap_angle
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.loop_params import parse_relative_cov
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.robot_core.planning.select import planner_for
+from agora.schemas.coalition import MAX_EXPLORERS
+from agora.schemas.compute import Economy
+from agora.sim.conductor import Conductor, MissionOutcome
+from agora.sim.floors import floor_from_spec
+from agora.sim.metrics import loop_close_path_errors, path_overlap
+from agora.sim.world import SENSORS, WorldActor, WorldState
 
 log = logging.getLogger(__name__)
 MODES = ("independent", "collaboration")

@@ -16,16 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from robot_core.motion import load_robot_file
-from robot_core.vision import robot_model_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.model_file import ModelFileError
-from robot_core.vision.robot_detection import RobotModels
-from robot_core.vision.robot_faces import RobotBox
-from robot_core.vision.robot_training import LabelledView, train_robot_models
-from sim.appearance import Scene
-from sim.floors import generate_floor
-from sim.robot_views import robot_views
+from agora.robot_core.motion import load_robot_file
+from agora.robot_core.vision import robot_model_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.model_file import ModelFileError
+from agora.robot_core.vision.robot_detection import RobotModels
+from agora.robot_core.vision.robot_faces import RobotBox
+from agora.robot_core.vision.robot_training import LabelledView, train_robot_models
+from agora.sim.appearance import Scene
+from agora.sim.floors import generate_floor
+from agora.sim.robot_views import robot_views
 
 SHIPPED_ROBOT_MODEL = Path(__file__).resolve().parent / "models" / "robots.msgpack"
 """The robot model camera collaboration missions load by default (``agora vision robots-train``, see the README)."""

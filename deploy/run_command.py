@@ -8,8 +8,8 @@ import dataclasses
 import sys
 import time
 
-from agents.runtime.signals import interruptible, until_stop_signal
-from deploy.mission import (
+from agora.agents.runtime.signals import interruptible, until_stop_signal
+from agora.deploy.mission import (
     MissionConfig,
     MissionResult,
     open_mission_recording,

@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.runtime.signals import EXIT_INTERRUPTED
-from deploy.experiments import Progress, run_missions
-from deploy.mission import FILE_FIELDS, MissionConfig, file_digest
+from agora.agents.runtime.signals import EXIT_INTERRUPTED
+from agora.deploy.experiments import Progress, run_missions
+from agora.deploy.mission import FILE_FIELDS, MissionConfig, file_digest
 
 COLUMNS = [  # (report key, column title, format)
     ("avg_map_error", "avg map error", "{:.2f}"),

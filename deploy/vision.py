@@ -39,8 +39,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deploy.robot_model import save_robot_model, train_shipped
-from deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
+from agora.deploy.robot_model import save_robot_model, train_shipped
+from agora.deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     SHIPPED_MODEL,
     LabelledFrame,
     load_model,
@@ -52,22 +52,22 @@ from deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     truth_of_frame,
     write_dataset,
 )
-from robot_core.motion import default_robot_file, parse_robot_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.classifier import (
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.classifier import (
     ClassifierParams,
     ObstacleModel,
     classify,
     from_trained,
 )
-from robot_core.vision.features import (
+from agora.robot_core.vision.features import (
     FREE,
     OBSTACLE,
     UNCLASSIFIED,
     CellGrid,
     cell_features,
 )
-from robot_core.vision.training import TrainingImage, TrainingParams, train
+from agora.robot_core.vision.training import TrainingImage, TrainingParams, train
 
 # ------------------------------------------------------------------ train and test
 

@@ -17,12 +17,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from robot_core.geometry import Pose
-from robot_core.motion import parse_robot_file
-from robot_core.vision import model_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.classifier import ObstacleModel
-from robot_core.vision.features import (
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import parse_robot_file
+from agora.robot_core.vision import model_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.classifier import ObstacleModel
+from agora.robot_core.vision.features import (
     FREE,
     OBSTACLE,
     UNCLASSIFIED,
@@ -142,9 +142,9 @@ def simulated_frames(floor_spec: str, *, frames: int, seed: int, camera: CameraM
                      max_tick: int = 2000, view_seed: int | None = None) -> Iterator[tuple[dict, object]]:
     """(record, sim.camera.Frame) pairs: the floor of ``seed`` (as ``agora run --seed`` builds it), dressed
     by the scene of that seed, seen from free poses at ticks drawn from ``view_seed`` (default ``seed``)."""
-    from sim.appearance import Scene
-    from sim.camera import render_frame
-    from sim.floors import floor_from_spec
+    from agora.sim.appearance import Scene
+    from agora.sim.camera import render_frame
+    from agora.sim.floors import floor_from_spec
 
     floor = floor_from_spec(floor_spec, np.random.default_rng(seed))
     scene = Scene.create(floor, seed=seed)
@@ -162,7 +162,7 @@ def simulated_frames(floor_spec: str, *, frames: int, seed: int, camera: CameraM
 
 def truth_of_frame(labels: np.ndarray, grid: CellGrid) -> tuple[np.ndarray, np.ndarray]:
     """Per-cell truth of a simulated frame: the majority of its pixels' labels (sim.camera LABEL_*)."""
-    from sim.camera import LABEL_FREE, LABEL_OBSTACLE
+    from agora.sim.camera import LABEL_FREE, LABEL_OBSTACLE
 
     return cell_labels(labels, grid, free_label=LABEL_FREE, obstacle_label=LABEL_OBSTACLE)
 

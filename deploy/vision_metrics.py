@@ -18,14 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deploy.vision import Outcomes
-from deploy.vision_data import truth_of_frame
-from robot_core.geometry import Pose
-from robot_core.vision.features import CellGrid
-from schemas.sim import CaptureReply
-from schemas.vision import CellClasses
-from sim.camera import render_frame
-from sim.world import WorldState
+from agora.deploy.vision import Outcomes
+from agora.deploy.vision_data import truth_of_frame
+from agora.robot_core.geometry import Pose
+from agora.robot_core.vision.features import CellGrid
+from agora.schemas.sim import CaptureReply
+from agora.schemas.vision import CellClasses
+from agora.sim.camera import render_frame
+from agora.sim.world import WorldState
 
 
 @dataclass

@@ -7,9 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from robot_core.geometry import Pose
-from robot_core.motion import Move
-from schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading, RobotSighting
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import Move
+from agora.schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading, RobotSighting
 
 
 @dataclass(frozen=True)

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import asyncio
 
-from agents.runtime import keys
-from agents.runtime.bus import Bus, BusError, NoResponder
-from drivers.base import DriverError, Readings
-from robot_core.geometry import Pose
-from robot_core.motion import Move
-from schemas.common import Ack
-from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest
-from robot_core.wire import pose_of
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus, BusError, NoResponder
+from agora.drivers.base import DriverError, Readings
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import Move
+from agora.schemas.common import Ack
+from agora.schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest
+from agora.robot_core.wire import pose_of
 
 
 SPAWN_RETRY_S = 0.05

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot_core.cells import is_free
+from agora.robot_core.cells import is_free
 
 
 def line_cells(ix0: int, iy0: int, ix1: int, iy1: int) -> np.ndarray:

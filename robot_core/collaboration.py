@@ -20,13 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.behaviours.supervision import partner_estimate, trip
-from robot_core.geometry import error_magnitude_cells2, in_square
-from robot_core.local_map import MapGeometry
-from robot_core.motion import params_from_text
-from robot_core.wire import pose_of
-from schemas.coalition import Bid, CoalitionRegion, OpenProposals, Proposal
-from schemas.compute import ProfitReply, ProfitRequest
+from agora.robot_core.behaviours.supervision import partner_estimate, trip
+from agora.robot_core.geometry import error_magnitude_cells2, in_square
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.motion import params_from_text
+from agora.robot_core.wire import pose_of
+from agora.schemas.coalition import Bid, CoalitionRegion, OpenProposals, Proposal
+from agora.schemas.compute import ProfitReply, ProfitRequest
 
 PROPOSAL_TICKS = 4
 """How long a proposal stays open (arbiter ticks)."""

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from robot_core.behaviours.base import Behaviour, BehaviourRegistry, Outcome, RobotContext, StackEntry, StackOp
-from robot_core.motion import Move
-from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from agora.robot_core.behaviours.base import Behaviour, BehaviourRegistry, Outcome, RobotContext, StackEntry, StackOp
+from agora.robot_core.motion import Move
+from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 AVAILABLE = "AVAILABLE"
 MAX_INTERRUPTIONS = 10

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from schemas.compute import Economy, ProfitData
+from agora.schemas.compute import Economy, ProfitData
 
 # Resources never reach zero: a free action would have infinite utility.
 MIN_RESOURCES = 1e-6

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from robot_core.geometry import Pose, propagate_covariance
-from robot_core.motion import MotionParams, Move
+from agora.robot_core.geometry import Pose, propagate_covariance
+from agora.robot_core.motion import MotionParams, Move
 
 
 def move_covariance(motion: MotionParams, move: Move) -> np.ndarray:

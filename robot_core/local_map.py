@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_core.cells import UNMAPPED, encode_cells, is_mapped, merge_cells
-from robot_core.geometry import Pose
+from agora.robot_core.cells import UNMAPPED, encode_cells, is_mapped, merge_cells
+from agora.robot_core.geometry import Pose
 
 
 @dataclass(frozen=True)

@@ -46,11 +46,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from robot_core.geometry import CELL_M, Pose, error_magnitude_cells2, wrap_angle
-from robot_core.local_map import LocalMap, SensorReading
-from robot_core.loop_params import parse_loop_params
-from robot_core.map_keeping import submission_of
-from schemas.mapping import LocalMapSubmission
+from agora.robot_core.geometry import CELL_M, Pose, error_magnitude_cells2, wrap_angle
+from agora.robot_core.local_map import LocalMap, SensorReading
+from agora.robot_core.loop_params import parse_loop_params
+from agora.robot_core.map_keeping import submission_of
+from agora.schemas.mapping import LocalMapSubmission
 
 
 def _cov(value: np.ndarray, what: str) -> np.ndarray:

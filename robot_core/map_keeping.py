@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot_core import rle
-from robot_core.cells import encode_cells, is_mapped, merge_cells
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.planning.clearance import disc_offsets
-from robot_core.wire import pose_data
-from schemas.mapping import LocalMapSubmission, ScanRecord
+from agora.robot_core import rle
+from agora.robot_core.cells import encode_cells, is_mapped, merge_cells
+from agora.robot_core.local_map import LocalMap, MapGeometry
+from agora.robot_core.planning.clearance import disc_offsets
+from agora.robot_core.wire import pose_data
+from agora.schemas.mapping import LocalMapSubmission, ScanRecord
 
 
 def overlay(dest: np.ndarray, dest_origin: tuple[int, int], src: np.ndarray, src_origin: tuple[int, int]) -> None:

@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from robot_core.geometry import Pose
+from agora.robot_core.geometry import Pose
 
 MM_PER_M = 1000.0
 

@@ -13,9 +13,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from robot_core.cells import UNMAPPED, is_mapped, is_occupied
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap
+from agora.robot_core.cells import UNMAPPED, is_mapped, is_occupied
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap
 
 
 @lru_cache(maxsize=16)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from robot_core.geometry import Pose
-from schemas.common import PoseData
+from agora.robot_core.geometry import Pose
+from agora.schemas.common import PoseData
 
 
 def pose_data(pose: Pose) -> PoseData:

@@ -24,8 +24,8 @@ from typing import Literal
 
 import numpy as np
 
-from schemas.codec import message, spec
-from schemas.common import PoseData
+from agora.schemas.codec import message, spec
+from agora.schemas.common import PoseData
 
 FIRST_PRICE_SEALED_BID = "first_price_sealed_bid"
 ALLOCATION_RULES = (FIRST_PRICE_SEALED_BID,)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from schemas.codec import message, spec
+from agora.schemas.codec import message, spec
 
 
 @message

@@ -7,9 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from schemas.codec import message, spec
-from schemas.coalition import CoalitionRegion
-from schemas.common import PoseData
+from agora.schemas.codec import message, spec
+from agora.schemas.coalition import CoalitionRegion
+from agora.schemas.common import PoseData
 
 
 @message

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.codec import message, spec
-from schemas.common import PoseData
-from schemas.robot import RobotState
+from agora.schemas.codec import message, spec
+from agora.schemas.common import PoseData
+from agora.schemas.robot import RobotState
 
 
 @message

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.codec import message, spec
-from schemas.common import PoseData
+from agora.schemas.codec import message, spec
+from agora.schemas.common import PoseData
 
 
 @message

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.codec import message, spec
+from agora.schemas.codec import message, spec
 
 
 @message

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from robot_core.vision.robot_faces import RobotBox
-from sim.floors import Floor
+from agora.robot_core.vision.robot_faces import RobotBox
+from agora.sim.floors import Floor
 
 WALL_HEIGHT_M = 2.0
 """Walls: taller than anything the camera can see over."""

@@ -30,15 +30,15 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from robot_core.geometry import Pose
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_faces import (
+from agora.robot_core.geometry import Pose
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_faces import (
     FACE_COLOUR_SLOT,
     PALETTE_RGB,
     RobotBox,
     marker_colours,
 )
-from sim.appearance import Scene
+from agora.sim.appearance import Scene
 
 LABEL_FREE, LABEL_OBSTACLE, LABEL_ROBOT, LABEL_NONE = 0, 1, 2, 3
 """What each pixel sees."""

@@ -18,14 +18,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from agents.runtime import keys
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from schemas.common import Ack, ClockDone, ClockTick, CommitRequest, Metrics
-from schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamState
-from schemas.robot import RobotState
-from schemas.sim import WorldTruth
-from sim.metrics import loop_closing_metrics, map_metrics, position_error_cells
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.schemas.common import Ack, ClockDone, ClockTick, CommitRequest, Metrics
+from agora.schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamState
+from agora.schemas.robot import RobotState
+from agora.schemas.sim import WorldTruth
+from agora.sim.metrics import loop_closing_metrics, map_metrics, position_error_cells
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, dict[str, float]], None]

@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from robot_core.geometry import Pose
+from agora.robot_core.geometry import Pose
 
 CELL_M = 0.02
 LOCAL_GRID_STEP_CELLS = 28

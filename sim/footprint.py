@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from robot_core.geometry import Pose
-from sim.floors import Floor
+from agora.robot_core.geometry import Pose
+from agora.sim.floors import Floor
 
 
 def _occupied_at(floor: Floor, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:

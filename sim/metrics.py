@@ -23,12 +23,12 @@ from typing import Protocol
 
 import numpy as np
 
-from robot_core.cells import decode_error, is_mapped, is_occupied
-from robot_core.geometry import Pose
-from robot_core.loop_closing import spread_exact
-from schemas.common import PoseData
-from schemas.mapping import MapSummary, ScanRecord
-from schemas.sim import WorldTruth
+from agora.robot_core.cells import decode_error, is_mapped, is_occupied
+from agora.robot_core.geometry import Pose
+from agora.robot_core.loop_closing import spread_exact
+from agora.schemas.common import PoseData
+from agora.schemas.mapping import MapSummary, ScanRecord
+from agora.schemas.sim import WorldTruth
 
 
 def map_metrics(global_map: np.ndarray, truth_occupied: np.ndarray, *, error_scale: float) -> dict[str, float]:

@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from robot_core.geometry import Pose, wrap_angle
-from robot_core.motion import MotionParams, Move
-from sim.floors import Floor
+from agora.robot_core.geometry import Pose, wrap_angle
+from agora.robot_core.motion import MotionParams, Move
+from agora.sim.floors import Floor
 
 
 def box_muller(rng: np.random.Generator, n: int) -> np.ndarray:

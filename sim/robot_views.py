@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.geometry import Pose
-from robot_core.vision.camera import CameraModel
-from sim.appearance import Scene
-from sim.camera import Frame, render_frame
-from sim.floors import free_space_mask
+from agora.robot_core.geometry import Pose
+from agora.robot_core.vision.camera import CameraModel
+from agora.sim.appearance import Scene
+from agora.sim.camera import Frame, render_frame
+from agora.sim.floors import free_space_mask
 
 RANGE_M = (0.29, 0.45)
 """Centre of the observed robot from the observer's centre [m]: its bottom edges in view."""

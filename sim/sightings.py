@@ -15,11 +15,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from robot_core.geometry import Pose
-from robot_core.loop_closing import noisy_relative_observation, relative_pose
-from robot_core.motion import MotionParams
-from schemas.robot import RobotSighting
-from sim.floors import Floor
+from agora.robot_core.geometry import Pose
+from agora.robot_core.loop_closing import noisy_relative_observation, relative_pose
+from agora.robot_core.motion import MotionParams
+from agora.schemas.robot import RobotSighting
+from agora.sim.floors import Floor
 
 
 def in_view(relative: Pose, motion: MotionParams) -> bool:

@@ -24,24 +24,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.runtime import keys
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from robot_core.geometry import Pose
-from robot_core.loop_closing import relative_pose
-from robot_core.motion import MotionParams, Move
-from schemas.common import Ack, CommitRequest, ErrorReply
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_faces import RobotBox
-from schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading, TruePose
-from schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest, WorldTruth
-from robot_core.wire import pose_data
-from sim.appearance import Scene
-from sim.camera import render_frame
-from sim.floors import Floor, start_poses
-from sim.footprint import footprint_reading
-from sim.sightings import sightings, visible
-from sim.motion import compass_reading, resolve_contact, sample_move
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.robot_core.geometry import Pose
+from agora.robot_core.loop_closing import relative_pose
+from agora.robot_core.motion import MotionParams, Move
+from agora.schemas.common import Ack, CommitRequest, ErrorReply
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_faces import RobotBox
+from agora.schemas.robot import CameraFrame, CompassReading, FootprintScan, OdometryReading, TruePose
+from agora.schemas.sim import CaptureReply, CaptureRequest, MoveRequest, SpawnReply, SpawnRequest, WorldTruth
+from agora.robot_core.wire import pose_data
+from agora.sim.appearance import Scene
+from agora.sim.camera import render_frame
+from agora.sim.floors import Floor, start_poses
+from agora.sim.footprint import footprint_reading
+from agora.sim.sightings import sightings, visible
+from agora.sim.motion import compass_reading, resolve_contact, sample_move
 
 log = logging.getLogger(__name__)
 

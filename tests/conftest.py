@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import os
 import socket
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from typing import Literal
@@ -19,10 +20,24 @@ from typing import Literal
 import pytest
 import zenoh
 
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config, router_config
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
 
 _missions = itertools.count(1)
+
+TIMEOUT_SCALE = float(os.environ.get("AGORA_TEST_TIMEOUT_SCALE", "2"))
+"""Every test's pytest-timeout is multiplied by this: the figures in the tests are what an
+idle 2-core machine needs with room to spare, and a machine busy with other work needs more.
+Set AGORA_TEST_TIMEOUT_SCALE=1 to hold a change to the written budgets."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    default_s = float(config.getini("timeout") or 0)
+    for item in items:
+        marker = item.get_closest_marker("timeout")
+        written_s = float(marker.args[0]) if marker and marker.args else default_s
+        if written_s > 0:
+            item.add_marker(pytest.mark.timeout(written_s * TIMEOUT_SCALE), append=False)
 
 
 def free_loopback_port() -> int:

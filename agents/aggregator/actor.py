@@ -14,14 +14,14 @@ import logging
 
 import numpy as np
 
-from agents.aggregator.journal import Journal, JournalEntry
-from agents.aggregator.store import MapStore
-from agents.runtime import keys
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from robot_core.planning.terrain import known_free_terrain, unseen_terrain
-from schemas.common import Ack, CommitRequest, ErrorReply
-from schemas.mapping import (
+from agora.agents.aggregator.journal import Journal, JournalEntry
+from agora.agents.aggregator.store import MapStore
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.robot_core.planning.terrain import known_free_terrain, unseen_terrain
+from agora.schemas.common import Ack, CommitRequest, ErrorReply
+from agora.schemas.mapping import (
     BlockedReport,
     LocalMapSubmission,
     MapAreaRequest,
@@ -36,7 +36,7 @@ from schemas.mapping import (
     WideAreaGrid,
     WideAreaRequest,
 )
-from schemas.robot import RobotState
+from agora.schemas.robot import RobotState
 
 log = logging.getLogger(__name__)
 

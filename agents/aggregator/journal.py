@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from schemas import SchemaError, decode, encode
-from schemas.codec import message, spec
-from schemas.mapping import LocalMapSubmission
+from agora.schemas import SchemaError, decode, encode
+from agora.schemas.codec import message, spec
+from agora.schemas.mapping import LocalMapSubmission
 
 log = logging.getLogger(__name__)
 _HEADER = struct.Struct(">I")

@@ -34,12 +34,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_core import rle
-from robot_core.cells import UNMAPPED, decode_error, error_level, merge_cells
-from robot_core.economy import cells_revenue
-from robot_core.local_map import MapGeometry
-from schemas.compute import Economy
-from schemas.mapping import LocalMapSubmission, ScanRecord, SubmissionReceipt
+from agora.robot_core import rle
+from agora.robot_core.cells import UNMAPPED, decode_error, error_level, merge_cells
+from agora.robot_core.economy import cells_revenue
+from agora.robot_core.local_map import MapGeometry
+from agora.schemas.compute import Economy
+from agora.schemas.mapping import LocalMapSubmission, ScanRecord, SubmissionReceipt
 
 
 @dataclass

@@ -25,7 +25,7 @@ import logging
 import math
 from collections.abc import Iterable
 
-from agents.arbiter.book import (
+from agora.agents.arbiter.book import (
     REQUESTER_FIELD,
     CoalitionBook,
     Request,
@@ -34,11 +34,11 @@ from agents.arbiter.book import (
     request_key,
     requester,
 )
-from agents.runtime import keys
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from robot_core.geometry import CELL_M
-from schemas.coalition import (
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.robot_core.geometry import CELL_M
+from agora.schemas.coalition import (
     ArbiterSummary,
     Bid,
     CoalitionEvent,
@@ -48,8 +48,8 @@ from schemas.coalition import (
     Proposal,
     ViewRequest,
 )
-from schemas.common import Ack, CommitRequest, ErrorReply
-from schemas.compute import Economy
+from agora.schemas.common import Ack, CommitRequest, ErrorReply
+from agora.schemas.compute import Economy
 
 log = logging.getLogger(__name__)
 

@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_core.geometry import CELL_M
-from schemas.coalition import (
+from agora.robot_core.geometry import CELL_M
+from agora.schemas.coalition import (
     ALLOCATION_RULES,
     ArbiterSummary,
     Bid,
@@ -52,7 +52,7 @@ from schemas.coalition import (
     Proposal,
     crowds,
 )
-from schemas.common import ErrorReply
+from agora.schemas.common import ErrorReply
 
 Request = Proposal | Bid | LeaveRequest
 Reply = CoalitionReceipt | ErrorReply

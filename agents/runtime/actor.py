@@ -15,8 +15,8 @@ import logging
 from collections.abc import Awaitable, Callable
 from typing import Any
 
-from agents.runtime import keys
-from agents.runtime.bus import Bus
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus
 
 log = logging.getLogger(__name__)
 Work = Callable[[], Awaitable[Any] | Any]

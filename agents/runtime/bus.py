@@ -19,9 +19,9 @@ from typing import Any, TypeVar
 
 import zenoh
 
-from agents.runtime import keys
-from schemas import SchemaError, decode, encode
-from schemas.common import ErrorReply
+from agora.agents.runtime import keys
+from agora.schemas import SchemaError, decode, encode
+from agora.schemas.common import ErrorReply
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -153,7 +153,7 @@ class Bus:
         def on_sample(sample: zenoh.Sample) -> None:
             self._hand_over(on_loop, str(sample.key_expr), sample.payload.to_bytes())
 
-        self._declared.append(self.session.declare_subscriber(self.key(suffix), on_sample))
+        self._declared.append(self.session.declare_subscriber(self.key(suffix), _direct(on_sample)))
 
     # ------------------------------------------------------------ queries
 
@@ -207,7 +207,7 @@ class Bus:
             payload = query.payload.to_bytes() if query.payload is not None else None
             self._hand_over(on_loop, query, str(query.key_expr), payload)
 
-        self._declared.append(self.session.declare_queryable(self.key(suffix), on_query))
+        self._declared.append(self.session.declare_queryable(self.key(suffix), _direct(on_query)))
 
     async def ask_all(self, suffix: str, msg: Any | None = None, *, timeout_s: float = 2.0,
                       expected: type | None = None) -> list[Any]:
@@ -246,7 +246,7 @@ class Bus:
             self._hand_over(finish)
 
         payload = encode(msg) if msg is not None else None
-        self.session.get(self.key(suffix), zenoh.handlers.Callback(on_reply, on_done),
+        self.session.get(self.key(suffix), _direct(on_reply, on_done),
                          payload=payload, timeout=timeout_s, target=zenoh.QueryTarget.ALL,
                          consolidation=zenoh.ConsolidationMode.NONE)
         try:
@@ -292,7 +292,7 @@ class Bus:
         def on_sample(sample: zenoh.Sample) -> None:
             self._hand_over(on_loop, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        self._declared.append(self.session.liveliness().declare_subscriber(self.key(suffix), on_sample,
+        self._declared.append(self.session.liveliness().declare_subscriber(self.key(suffix), _direct(on_sample),
                                                                            history=True))
 
     async def alive(self, suffix: str, *, timeout_s: float = 1.0) -> list[str]:
@@ -307,7 +307,7 @@ class Bus:
         def on_done() -> None:
             self._hand_over(lambda: future.done() or future.set_result(None))
 
-        self.session.liveliness().get(self.key(suffix), zenoh.handlers.Callback(on_reply, on_done),
+        self.session.liveliness().get(self.key(suffix), _direct(on_reply, on_done),
                                       timeout=timeout_s)
         try:
             await asyncio.wait_for(asyncio.shield(future), timeout_s + 1.0)
@@ -315,6 +315,16 @@ class Bus:
             raise AskTimeout(f"liveliness {suffix}: no answer within {timeout_s} s") from exc
         # A session asking about its own token hears of it twice (locally and via the router).
         return sorted(set(found))
+
+
+def _direct(callback: Callable[[Any], None], drop: Callable[[], None] | None = None) -> zenoh.handlers.Callback:
+    """A handler that runs ``callback`` on Zenoh's own thread.
+
+    zenoh-python wraps a plain function with ``indirect=True``, which starts a
+    Python thread per query. Every callback here only hands its item to the loop
+    (``call_soon_threadsafe``), which never blocks, so it can run in place.
+    """
+    return zenoh.handlers.Callback(callback, drop, indirect=False)
 
 
 def _is_timeout_marker(reply: zenoh.Reply) -> bool:

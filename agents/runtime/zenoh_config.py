@@ -13,7 +13,7 @@ from pathlib import Path
 
 import zenoh
 
-CONFIG_DIR = Path(str(resources.files("deploy") / "zenoh"))
+CONFIG_DIR = Path(str(resources.files("agora.deploy") / "zenoh"))
 
 
 def shipped_config(name: str) -> Path:

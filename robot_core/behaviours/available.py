@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from robot_core.behaviours.base import Behaviour
+from agora.robot_core.behaviours.base import Behaviour
 
 
 class Available(Behaviour):

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import math
 
-from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry
-from robot_core.geometry import wrap_angle
-from robot_core.motion import Move
+from agora.robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry
+from agora.robot_core.geometry import wrap_angle
+from agora.robot_core.motion import Move
 
 DANGER_M = 0.35
 """Another robot nearer than this, ahead, is a collision risk."""

@@ -19,14 +19,14 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap
-from robot_core.motion import MotionParams, Move
-from schemas.coalition import Coalition, CoalitionRegion
-from schemas.mapping import WideAreaGrid
-from schemas.robot import RobotSighting, RobotState
-from schemas.compute import Economy, NavigationData, ProfitData, ProfitReply, ProfitRequest
-from robot_core.wire import pose_data
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.motion import MotionParams, Move
+from agora.schemas.coalition import Coalition, CoalitionRegion
+from agora.schemas.mapping import WideAreaGrid
+from agora.schemas.robot import RobotSighting, RobotState
+from agora.schemas.compute import Economy, NavigationData, ProfitData, ProfitReply, ProfitRequest
+from agora.robot_core.wire import pose_data
 
 ENTRY_POINT_GROUP = "agora.behaviours"
 

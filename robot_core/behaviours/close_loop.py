@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from robot_core.behaviours.base import (
+from agora.robot_core.behaviours.base import (
     CONTINUE,
     LEAVE_KEY,
     Behaviour,
@@ -36,23 +36,23 @@ from robot_core.behaviours.base import (
     StackEntry,
     StackOp,
 )
-from robot_core.behaviours.follow_path import FAILURES_KEY, planning_map, remaining_m
-from robot_core.behaviours.supervision import trip
-from robot_core.bresenham import line_cells
-from robot_core.cells import is_free, is_occupied
-from robot_core.economy import map_revenue, profit_data, utility
-from robot_core.geometry import Pose, error_magnitude_cells2
-from robot_core.local_map import LocalMap
-from robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, correction_cov, worth_closing
-from robot_core.loop_params import parse_loop_params
-from robot_core.motion import MotionParams, Move, params_from_text
-from robot_core.planning.clearance import move_is_clear
-from robot_core.planning.route import passable_cells, reachable_from
-from robot_core.planning.select import plan_for
-from robot_core.planning.terrain import distances_from, terrain_cell, viewing_cell, waypoints_to
-from robot_core.planning.simple import rotation_steps, view_distance_m
-from robot_core.wire import pose_of
-from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from agora.robot_core.behaviours.follow_path import FAILURES_KEY, planning_map, remaining_m
+from agora.robot_core.behaviours.supervision import trip
+from agora.robot_core.bresenham import line_cells
+from agora.robot_core.cells import is_free, is_occupied
+from agora.robot_core.economy import map_revenue, profit_data, utility
+from agora.robot_core.geometry import Pose, error_magnitude_cells2
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.loop_closing import VIEWS_PER_CLOSE, adjust_path, correction_cov, worth_closing
+from agora.robot_core.loop_params import parse_loop_params
+from agora.robot_core.motion import MotionParams, Move, params_from_text
+from agora.robot_core.planning.clearance import move_is_clear
+from agora.robot_core.planning.route import passable_cells, reachable_from
+from agora.robot_core.planning.select import plan_for
+from agora.robot_core.planning.terrain import distances_from, terrain_cell, viewing_cell, waypoints_to
+from agora.robot_core.planning.simple import rotation_steps, view_distance_m
+from agora.robot_core.wire import pose_of
+from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 REACH_M = 0.7
 """Within this distance of the supervisor the view planner takes over from FOLLOW_PATH."""

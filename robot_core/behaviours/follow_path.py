@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 
-from robot_core.behaviours.base import (
+from agora.robot_core.behaviours.base import (
     CONTINUE,
     Behaviour,
     Check,
@@ -36,13 +36,13 @@ from robot_core.behaviours.base import (
     StackEntry,
     StackOp,
 )
-from robot_core.cells import is_mapped
-from robot_core.geometry import error_ellipse, wrap_angle
-from robot_core.local_map import LocalMap
-from robot_core.motion import Move
-from robot_core.planning.clearance import move_is_clear, passes_near_obstacle
-from robot_core.planning.route import LocalPlan, plan_local
-from robot_core.planning.simple import max_forward_m
+from agora.robot_core.cells import is_mapped
+from agora.robot_core.geometry import error_ellipse, wrap_angle
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.motion import Move
+from agora.robot_core.planning.clearance import move_is_clear, passes_near_obstacle
+from agora.robot_core.planning.route import LocalPlan, plan_local
+from agora.robot_core.planning.simple import max_forward_m
 
 MAX_ITERATIONS = 60
 """Give up after this many iterations."""

@@ -26,20 +26,20 @@ import math
 
 import numpy as np
 
-from robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
-from robot_core.cells import is_mapped
-from robot_core.estimation import move_covariance
-from robot_core.economy import map_revenue, profit_data, utility
-from robot_core.geometry import Pose, error_magnitude_cells2, in_square, propagate_covariance
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.motion import MotionParams, Move, params_from_text
-from robot_core.planning.clearance import move_is_clear
-from robot_core.planning.hill_climbing import escape_move
-from robot_core.planning.select import plan_for
-from robot_core.planning.simple import view_centre, view_distance_m
-from robot_core.view import footprint_rays, unmapped_in_view
-from schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
-from robot_core.wire import pose_data, pose_of
+from agora.robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from agora.robot_core.cells import is_mapped
+from agora.robot_core.estimation import move_covariance
+from agora.robot_core.economy import map_revenue, profit_data, utility
+from agora.robot_core.geometry import Pose, error_magnitude_cells2, in_square, propagate_covariance
+from agora.robot_core.local_map import LocalMap, MapGeometry
+from agora.robot_core.motion import MotionParams, Move, params_from_text
+from agora.robot_core.planning.clearance import move_is_clear
+from agora.robot_core.planning.hill_climbing import escape_move
+from agora.robot_core.planning.select import plan_for
+from agora.robot_core.planning.simple import view_centre, view_distance_m
+from agora.robot_core.view import footprint_rays, unmapped_in_view
+from agora.schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
+from agora.robot_core.wire import pose_data, pose_of
 
 LEEWAY_M = 0.15
 """How close the view centre must come to a target's centre, by default

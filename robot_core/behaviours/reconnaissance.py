@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from robot_core.behaviours.base import (
+from agora.robot_core.behaviours.base import (
     CONTINUE,
     Behaviour,
     Check,
@@ -23,9 +23,9 @@ from robot_core.behaviours.base import (
     RobotContext,
     StackEntry,
 )
-from robot_core.behaviours.follow_path import FAILURES_KEY
-from robot_core.motion import MotionParams, Move
-from schemas.compute import NavigationData
+from agora.robot_core.behaviours.follow_path import FAILURES_KEY
+from agora.robot_core.motion import MotionParams, Move
+from agora.schemas.compute import NavigationData
 
 CIRCLES = 2
 """How many circles to search before giving up."""

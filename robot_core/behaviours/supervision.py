@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.behaviours.base import (
+from agora.robot_core.behaviours.base import (
     CONTINUE,
     LEAVE_KEY,
     Behaviour,
@@ -36,24 +36,24 @@ from robot_core.behaviours.base import (
     StackEntry,
     StackOp,
 )
-from robot_core.behaviours.follow_path import FAILURES_KEY
-from robot_core.behaviours.wide_area_exploration import (
+from agora.robot_core.behaviours.follow_path import FAILURES_KEY
+from agora.robot_core.behaviours.wide_area_exploration import (
     WideAreaExploration,
     centre_of,
     straight_move_increment,
 )
-from robot_core.economy import map_revenue, profit_data, utility
-from robot_core.exploration_stats import parse_exploration_stats
-from robot_core.geometry import error_magnitude_cells2
-from robot_core.local_map import MapGeometry
-from robot_core.loop_closing import closable_at_emax, correction_cov
-from robot_core.loop_params import parse_loop_params
-from robot_core.motion import MotionParams, params_from_text
-from robot_core.planning.simple import max_forward_m
-from robot_core.planning.terrain import distances_from, terrain_cell
-from robot_core.wire import pose_of
-from schemas.coalition import CoalitionRegion, crowds
-from schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from agora.robot_core.economy import map_revenue, profit_data, utility
+from agora.robot_core.exploration_stats import parse_exploration_stats
+from agora.robot_core.geometry import error_magnitude_cells2
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.loop_closing import closable_at_emax, correction_cov
+from agora.robot_core.loop_params import parse_loop_params
+from agora.robot_core.motion import MotionParams, params_from_text
+from agora.robot_core.planning.simple import max_forward_m
+from agora.robot_core.planning.terrain import distances_from, terrain_cell
+from agora.robot_core.wire import pose_of
+from agora.schemas.coalition import CoalitionRegion, crowds
+from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 INITIAL_SHARE = 0.5
 """The share of the partner's close-loop revenue a supervisor assumes it will win (5.2.2)."""

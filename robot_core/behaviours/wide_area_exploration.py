@@ -25,17 +25,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.behaviours.base import Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
-from robot_core.behaviours.follow_path import FAILURES_KEY
-from robot_core.behaviours.local_area_exploration import SESSION_KEY, success_probability
-from robot_core.economy import map_revenue, profit_data, utility
-from robot_core.estimation import move_covariance
-from robot_core.exploration_stats import parse_exploration_stats
-from robot_core.geometry import error_magnitude_cells2, in_square, propagate_covariance
-from robot_core.local_map import MapGeometry
-from robot_core.motion import MotionParams, Move, params_from_text
-from robot_core.planning.route import coarse_route
-from robot_core.planning.terrain import (
+from agora.robot_core.behaviours.base import Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from agora.robot_core.behaviours.follow_path import FAILURES_KEY
+from agora.robot_core.behaviours.local_area_exploration import SESSION_KEY, success_probability
+from agora.robot_core.economy import map_revenue, profit_data, utility
+from agora.robot_core.estimation import move_covariance
+from agora.robot_core.exploration_stats import parse_exploration_stats
+from agora.robot_core.geometry import error_magnitude_cells2, in_square, propagate_covariance
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.motion import MotionParams, Move, params_from_text
+from agora.robot_core.planning.route import coarse_route
+from agora.robot_core.planning.terrain import (
     TERRAIN_CELLS,
     distances_from,
     frontier,
@@ -44,9 +44,9 @@ from robot_core.planning.terrain import (
     terrain_centre,
     waypoints_to,
 )
-from robot_core.wire import pose_of
-from schemas.compute import NavigationData, ProfitReply, ProfitRequest
-from schemas.mapping import BlockedReport
+from agora.robot_core.wire import pose_of
+from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from agora.schemas.mapping import BlockedReport
 
 MIN_DISTANCE_MAPS = 2
 """Nearer local maps overlap the robot's own by two thirds or more: local-area exploration covers them."""

@@ -49,9 +49,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from robot_core.geometry import Pose
-from robot_core.motion import MotionParams, Move
-from robot_core.planning.simple import ClearFn, ViewPlan, view_distance_m
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import MotionParams, Move
+from agora.robot_core.planning.simple import ClearFn, ViewPlan, view_distance_m
 
 State = tuple[float, float, float]
 """(x_m, y_m, theta_rad) in the start pose's frame; theta is not wrapped."""

@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from robot_core.bresenham import line_cells
+from agora.robot_core.bresenham import line_cells
 
 Cell = tuple[int, int]
 

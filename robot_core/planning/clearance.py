@@ -11,9 +11,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from robot_core.bresenham import line_cells
-from robot_core.cells import UNDETERMINED, is_free, is_occupied
-from robot_core.local_map import LocalMap
+from agora.robot_core.bresenham import line_cells
+from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
+from agora.robot_core.local_map import LocalMap
 
 
 KNOWN_FREE_AT_DESTINATION = 0.6

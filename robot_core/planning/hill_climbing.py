@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import math
 
-from robot_core.geometry import Pose
-from robot_core.motion import MotionParams, Move
-from robot_core.planning.simple import ClearFn, ViewPlan, view_centre
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import MotionParams, Move
+from agora.robot_core.planning.simple import ClearFn, ViewPlan, view_centre
 
 FORWARD_FRACTIONS = (1.0,)
 """Forward bursts tried at each step, as fractions of the longest burst: the long-range

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.cells import UNDETERMINED, is_free, is_occupied
-from robot_core.local_map import LocalMap
-from robot_core.planning.astar import Cell, astar, inflate, smooth
+from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.planning.astar import Cell, astar, inflate, smooth
 
 Point = tuple[float, float]
 

@@ -13,11 +13,11 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Protocol
 
-from robot_core.geometry import Pose
-from robot_core.motion import MotionParams
-from robot_core.planning.accurate import plan_view_accurate
-from robot_core.planning.hill_climbing import plan_view_hill_climbing
-from robot_core.planning.simple import ClearFn, ViewPlan, plan_view
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import MotionParams
+from agora.robot_core.planning.accurate import plan_view_accurate
+from agora.robot_core.planning.hill_climbing import plan_view_hill_climbing
+from agora.robot_core.planning.simple import ClearFn, ViewPlan, plan_view
 
 
 class Planner(Protocol):

@@ -18,8 +18,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from robot_core.geometry import Pose, wrap_angle
-from robot_core.motion import MotionParams, Move
+from agora.robot_core.geometry import Pose, wrap_angle
+from agora.robot_core.motion import MotionParams, Move
 
 ClearFn = Callable[[tuple[float, float], tuple[float, float]], bool]
 

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot_core.bresenham import line_cells
-from robot_core.cells import UNDETERMINED, UNMAPPED, is_free, is_occupied
-from robot_core.planning.astar import Cell, smooth
+from agora.robot_core.bresenham import line_cells
+from agora.robot_core.cells import UNDETERMINED, UNMAPPED, is_free, is_occupied
+from agora.robot_core.planning.astar import Cell, smooth
 
 TERRAIN_CELLS = 7
 """Side of a terrain cell [map cells]."""

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.motion import MotionParams
+from agora.robot_core.motion import MotionParams
 
 DEFAULT_WIDTH_PX = 176
 DEFAULT_HEIGHT_PX = 143

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from robot_core.vision.features import (
+from agora.robot_core.vision.features import (
     FREE,
     N_CELL_FEATURES,
     N_IMAGE_FEATURES,
@@ -43,7 +43,7 @@ from robot_core.vision.features import (
     cell_features,
     image_features,
 )
-from robot_core.vision.training import TrainedModel
+from agora.robot_core.vision.training import TrainedModel
 
 
 @dataclass(frozen=True)

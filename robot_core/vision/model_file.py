@@ -21,8 +21,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from robot_core.vision.classifier import ClassifierParams, ObstacleModel
-from robot_core.vision.features import CellGrid
+from agora.robot_core.vision.classifier import ClassifierParams, ObstacleModel
+from agora.robot_core.vision.features import CellGrid
 
 FORMAT = "agora-obstacle-model"
 VERSION = 1

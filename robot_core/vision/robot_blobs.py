@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from robot_core.vision.colour_model import (
+from agora.robot_core.vision.colour_model import (
     CELL_H_PX,
     CELL_W_PX,
     ColourModels,

@@ -38,17 +38,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_core.geometry import Pose, wrap_angle
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.colour_model import ColourModels
-from robot_core.vision.robot_blobs import (
+from agora.robot_core.geometry import Pose, wrap_angle
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.colour_model import ColourModels
+from agora.robot_core.vision.robot_blobs import (
     CELL_CHI2,
     PIXEL_CHI2,
     CellScores,
     colour_blob,
     score_cells,
 )
-from robot_core.vision.robot_edges import (
+from agora.robot_core.vision.robot_edges import (
     EdgeErrors,
     FaceEdges,
     face_edges,
@@ -56,8 +56,8 @@ from robot_core.vision.robot_edges import (
     pick_face,
     rotation,
 )
-from robot_core.vision.robot_faces import RobotBox, faces_of_colour, marker_colours
-from robot_core.vision.robot_pose import fuse_faces
+from agora.robot_core.vision.robot_faces import RobotBox, faces_of_colour, marker_colours
+from agora.robot_core.vision.robot_pose import fuse_faces
 
 HINT_TOLERANCE_RAD = 0.6
 """A fused heading further than this from the broadcast one is refused (a broadcast heading is good to ≈ 0.1 rad)."""

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from robot_core.geometry import wrap_angle
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_blobs import ColourBlob
-from robot_core.vision.robot_faces import FACE_NORMAL_RAD, RobotBox
+from agora.robot_core.geometry import wrap_angle
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_blobs import ColourBlob
+from agora.robot_core.vision.robot_faces import FACE_NORMAL_RAD, RobotBox
 
 HOUGH_WINDOW_RAD = 0.25
 """Hough angles searched either side of the slope the heading hint predicts."""

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.motion import MotionParams
+from agora.robot_core.motion import MotionParams
 
 FRONT, LEFT, REAR, RIGHT = 0, 1, 2, 3
 FACE_NAMES = ("front", "left", "rear", "right")

@@ -24,11 +24,11 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from robot_core.vision.colour_model import ColourModels, Gaussian
-from robot_core.vision.model_file import ModelFileError, open_document
-from robot_core.vision.robot_detection import RobotModels
-from robot_core.vision.robot_edges import EdgeErrors
-from robot_core.vision.robot_faces import RobotBox
+from agora.robot_core.vision.colour_model import ColourModels, Gaussian
+from agora.robot_core.vision.model_file import ModelFileError, open_document
+from agora.robot_core.vision.robot_detection import RobotModels
+from agora.robot_core.vision.robot_edges import EdgeErrors
+from agora.robot_core.vision.robot_faces import RobotBox
 
 FORMAT = "agora-robot-model"
 VERSION = 1

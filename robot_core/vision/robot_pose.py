@@ -19,15 +19,15 @@ import math
 
 import numpy as np
 
-from robot_core.geometry import wrap_angle
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_edges import (
+from agora.robot_core.geometry import wrap_angle
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_edges import (
     FaceEdges,
     face_geometry,
     floor_bearing,
     rotation,
 )
-from robot_core.vision.robot_faces import RobotBox
+from agora.robot_core.vision.robot_faces import RobotBox
 
 GAUSS_NEWTON_STEPS = 6
 GATE_SIGMA = 4.0

@@ -19,18 +19,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.geometry import Pose, wrap_angle
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.colour_model import ColourModels, cell_means, train_colour_models
-from robot_core.vision.robot_blobs import CELL_CHI2, score_cells
-from robot_core.vision.robot_detection import RobotModels, detect_robot, observe_faces
-from robot_core.vision.robot_edges import (
+from agora.robot_core.geometry import Pose, wrap_angle
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.colour_model import ColourModels, cell_means, train_colour_models
+from agora.robot_core.vision.robot_blobs import CELL_CHI2, score_cells
+from agora.robot_core.vision.robot_detection import RobotModels, detect_robot, observe_faces
+from agora.robot_core.vision.robot_edges import (
     EdgeErrors,
     face_geometry,
     floor_bearing,
     rotation,
 )
-from robot_core.vision.robot_faces import RobotBox
+from agora.robot_core.vision.robot_faces import RobotBox
 
 
 @dataclass(frozen=True)

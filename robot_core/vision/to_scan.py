@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.classifier import ObstacleModel, classify
-from robot_core.vision.features import FREE, OBSTACLE, CellGrid
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.classifier import ObstacleModel, classify
+from agora.robot_core.vision.features import FREE, OBSTACLE, CellGrid
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_core.vision.features import FREE, N_CELL_FEATURES, OBSTACLE, image_features
+from agora.robot_core.vision.features import FREE, N_CELL_FEATURES, OBSTACLE, image_features
 
 
 @dataclass(frozen=True)

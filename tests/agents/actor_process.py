@@ -32,11 +32,11 @@ import os
 import signal
 import sys
 
-from agents.runtime.actor import Actor
-from agents.runtime.bus import Bus
-from agents.runtime.signals import EXIT_INTERRUPTED, interruptible
-from agents.runtime.zenoh_config import client_config
-from schemas.common import Ack
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.signals import EXIT_INTERRUPTED, interruptible
+from agora.agents.runtime.zenoh_config import client_config
+from agora.schemas.common import Ack
 
 EXIT_CLEAN = 0
 EXIT_FAILED = 1

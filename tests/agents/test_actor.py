@@ -14,9 +14,9 @@ from typing import Any
 
 import pytest
 
-from agents.runtime.actor import Actor, ActorStopped
-from agents.runtime.bus import Bus, RemoteError
-from schemas.common import Ack
+from agora.agents.runtime.actor import Actor, ActorStopped
+from agora.agents.runtime.bus import Bus, RemoteError
+from agora.schemas.common import Ack
 
 pytestmark = [pytest.mark.timeout(15), pytest.mark.usefixtures("asyncio_debug")]
 

@@ -16,10 +16,10 @@ from collections.abc import AsyncIterator, Callable
 import numpy as np
 import pytest
 
-from agents.arbiter.actor import CoalitionArbiter
-from agents.runtime import keys
-from agents.runtime.bus import Bus, RemoteError
-from schemas.coalition import (
+from agora.agents.arbiter.actor import CoalitionArbiter
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus, RemoteError
+from agora.schemas.coalition import (
     ArbiterSummary,
     Bid,
     CoalitionEvent,
@@ -30,8 +30,8 @@ from schemas.coalition import (
     Proposal,
     ViewRequest,
 )
-from schemas.common import Ack, CommitRequest, PoseData
-from schemas.compute import Economy
+from agora.schemas.common import Ack, CommitRequest, PoseData
+from agora.schemas.compute import Economy
 
 pytestmark = [pytest.mark.timeout(30), pytest.mark.usefixtures("asyncio_debug")]
 WAIT_S = 10.0
@@ -274,7 +274,7 @@ async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_b
 
 
 async def test_a_collaboration_mission_runs_the_arbiter_on_the_lockstep_clock(tmp_path):
-    from deploy.mission import MissionConfig, run_mission
+    from agora.deploy.mission import MissionConfig, run_mission
 
     cfg = MissionConfig(robots=2, steps=4, workers=0, record=False, metrics_every=0, mode="collaboration",
                         out=tmp_path / "collab")
@@ -344,10 +344,10 @@ async def test_lockstep_applies_a_departure_and_conflicting_leaves_at_the_barrie
 async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_free(arbiters):
     """An explorer that stops for good (its error beyond the limit, its battery empty) tells the arbiter:
     its supervisor would otherwise stand as a landmark for nobody until the coalition times out."""
-    from agents.coalition_member import CoalitionMember
-    from agents.robot import RobotActor, RobotConfig
-    from drivers.sim_driver import SimDriver
-    from robot_core.motion import default_robot_file
+    from agora.agents.coalition_member import CoalitionMember
+    from agora.agents.robot import RobotActor, RobotConfig
+    from agora.drivers.sim_driver import SimDriver
+    from agora.robot_core.motion import default_robot_file
 
     _, robots = await arbiters(lockstep=False)
     r1, r2 = robots["r1"], robots["r2"]
@@ -376,15 +376,15 @@ async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_fr
 async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afresh(open_bus):
     """Idle iterations before a coalition formed do not count against it: an explorer idle for 29 iterations
     that joined one otherwise left it on its next iteration (or stopped, at the idle limit of 30)."""
-    from agents.coalition_member import CoalitionMember
-    from agents.robot import RobotActor, RobotConfig
-    from agents.robot_collaboration import LEAVE_AFTER_IDLE
-    from drivers.sim_driver import SimDriver
-    from robot_core.behaviours.base import RobotContext
-    from robot_core.geometry import Pose
-    from robot_core.local_map import LocalMap, MapGeometry
-    from robot_core.motion import default_robot_file, parse_robot_file
-    from schemas.coalition import Coalition
+    from agora.agents.coalition_member import CoalitionMember
+    from agora.agents.robot import RobotActor, RobotConfig
+    from agora.agents.robot_collaboration import LEAVE_AFTER_IDLE
+    from agora.drivers.sim_driver import SimDriver
+    from agora.robot_core.behaviours.base import RobotContext
+    from agora.robot_core.geometry import Pose
+    from agora.robot_core.local_map import LocalMap, MapGeometry
+    from agora.robot_core.motion import default_robot_file, parse_robot_file
+    from agora.schemas.coalition import Coalition
 
     bus = open_bus("r2")
     toml = default_robot_file().read_text()

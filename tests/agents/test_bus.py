@@ -15,10 +15,10 @@ from typing import Any
 import pytest
 import zenoh
 
-from agents.runtime.bus import AskTimeout, Bus, NoResponder, RemoteError
-from agents.runtime.zenoh_config import client_config
-from schemas import decode, encode
-from schemas.common import Ack, ClockTick, ErrorReply
+from agora.agents.runtime.bus import AskTimeout, Bus, NoResponder, RemoteError
+from agora.agents.runtime.zenoh_config import client_config
+from agora.schemas import decode, encode
+from agora.schemas.common import Ack, ClockTick, ErrorReply
 
 pytestmark = [pytest.mark.timeout(15), pytest.mark.usefixtures("asyncio_debug")]
 

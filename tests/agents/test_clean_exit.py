@@ -20,8 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from agents.runtime.bus import Bus
-from schemas.common import Ack
+from agora.agents.runtime.bus import Bus
+from agora.schemas.common import Ack
 from tests.deploy.procs import zenoh_thread
 
 pytestmark = pytest.mark.timeout(30)

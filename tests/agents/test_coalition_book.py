@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.arbiter.book import CoalitionBook
-from schemas.coalition import Bid, CoalitionReceipt, CoalitionRegion, LeaveRequest, Proposal
-from schemas.common import ErrorReply, PoseData
+from agora.agents.arbiter.book import CoalitionBook
+from agora.schemas.coalition import Bid, CoalitionReceipt, CoalitionRegion, LeaveRequest, Proposal
+from agora.schemas.common import ErrorReply, PoseData
 
 pytestmark = pytest.mark.timeout(10)
 

@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.aggregator.actor import MapAggregator
-from agents.aggregator.journal import Journal, JournalEntry
-from agents.aggregator.store import MapStore
-from agents.runtime import keys
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config, router_config
-from deploy.mission import free_loopback_port
-from robot_core import rle
-from robot_core.cells import UNMAPPED, encode_cells
-from robot_core.local_map import MapGeometry
-from schemas.common import Ack, PoseData
-from schemas.compute import Economy
-from schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord, SubmissionReceipt
+from agora.agents.aggregator.actor import MapAggregator
+from agora.agents.aggregator.journal import Journal, JournalEntry
+from agora.agents.aggregator.store import MapStore
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.deploy.mission import free_loopback_port
+from agora.robot_core import rle
+from agora.robot_core.cells import UNMAPPED, encode_cells
+from agora.robot_core.local_map import MapGeometry
+from agora.schemas.common import Ack, PoseData
+from agora.schemas.compute import Economy
+from agora.schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord, SubmissionReceipt
 
 pytestmark = pytest.mark.timeout(40)
 GEOMETRY = MapGeometry(env_cells=168)

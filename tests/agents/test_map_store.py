@@ -9,13 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.aggregator.store import MapStore
-from robot_core.cells import MAX_LEVEL, UNMAPPED, encode_cells
-from robot_core.local_map import MapGeometry
-from robot_core.rle import compress
-from schemas.common import PoseData
-from schemas.compute import Economy
-from schemas.mapping import LocalMapSubmission, ScanRecord
+from agora.agents.aggregator.store import MapStore
+from agora.robot_core.cells import MAX_LEVEL, UNMAPPED, encode_cells
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.rle import compress
+from agora.schemas.common import PoseData
+from agora.schemas.compute import Economy
+from agora.schemas.mapping import LocalMapSubmission, ScanRecord
 
 GEOMETRY = MapGeometry(env_cells=168)
 ECONOMY = Economy(km=1.5, emax=40.0)

@@ -13,18 +13,18 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.aggregator.actor import MapAggregator
-from agents.aggregator.journal import Journal, JournalEntry
-from agents.aggregator.store import MapStore
-from agents.runtime import keys
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config, router_config
-from deploy.loop_experiment import close_a_loop
-from deploy.mission import free_loopback_port
-from robot_core.cells import UNMAPPED
-from robot_core.rle import compress
-from schemas.common import Ack, CommitRequest, PoseData
-from schemas.mapping import (
+from agora.agents.aggregator.actor import MapAggregator
+from agora.agents.aggregator.journal import Journal, JournalEntry
+from agora.agents.aggregator.store import MapStore
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.deploy.loop_experiment import close_a_loop
+from agora.deploy.mission import free_loopback_port
+from agora.robot_core.cells import UNMAPPED
+from agora.robot_core.rle import compress
+from agora.schemas.common import Ack, CommitRequest, PoseData
+from agora.schemas.mapping import (
     LocalMapSubmission,
     MapSummary,
     ScanRecord,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from agents.recording import (
+from agora.agents.recording import (
     FREE_HIGH_RGB,
     FREE_LOW_RGB,
     OCCUPIED_HIGH_RGB,

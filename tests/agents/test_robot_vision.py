@@ -9,17 +9,17 @@ import math
 import numpy as np
 import pytest
 
-from agents.robot_vision import RobotFinder
-from deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
-from robot_core.geometry import Pose
-from robot_core.motion import default_robot_file, load_robot_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_faces import RobotBox
-from robot_core.wire import pose_data
-from schemas.robot import RobotState
-from sim.appearance import Scene
-from sim.camera import render_frame
-from sim.floors import generate_open_floor
+from agora.agents.robot_vision import RobotFinder
+from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_faces import RobotBox
+from agora.robot_core.wire import pose_data
+from agora.schemas.robot import RobotState
+from agora.sim.appearance import Scene
+from agora.sim.camera import render_frame
+from agora.sim.floors import generate_open_floor
 
 pytestmark = pytest.mark.timeout(30)
 MOTION = load_robot_file(default_robot_file())

@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.aggregator.actor import MapAggregator
-from agents.aggregator.store import MapStore
-from agents.runtime import keys
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config, router_config
-from deploy.mission import free_loopback_port
-from robot_core.cells import UNMAPPED
-from robot_core.planning.terrain import TERRAIN_CELLS
-from robot_core.rle import compress
-from schemas.common import PoseData
-from schemas.mapping import LocalMapSubmission, ScanRecord, SubmissionReceipt, WideAreaGrid, WideAreaRequest
+from agora.agents.aggregator.actor import MapAggregator
+from agora.agents.aggregator.store import MapStore
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.deploy.mission import free_loopback_port
+from agora.robot_core.cells import UNMAPPED
+from agora.robot_core.planning.terrain import TERRAIN_CELLS
+from agora.robot_core.rle import compress
+from agora.schemas.common import PoseData
+from agora.schemas.mapping import LocalMapSubmission, ScanRecord, SubmissionReceipt, WideAreaGrid, WideAreaRequest
 from tests.agents.test_map_store import ECONOMY, GEOMETRY
 from tests.robot_core.common import FREE, OCC
 

@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.runtime import keys
-from agents.runtime.bus import Bus, RemoteError
-from agents.runtime.zenoh_config import client_config, router_config
-from agents.worker import Worker
-from deploy.mission import free_loopback_port
-from robot_core.behaviours.local_area_exploration import LocalAreaExploration
-from robot_core.cells import UNMAPPED, encode_cells
-from robot_core.geometry import Pose
-from robot_core.motion import default_robot_file
-from schemas.common import PoseData
-from schemas.compute import Economy, ProfitReply, ProfitRequest
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus, RemoteError
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.agents.worker import Worker
+from agora.deploy.mission import free_loopback_port
+from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
+from agora.robot_core.cells import UNMAPPED, encode_cells
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import default_robot_file
+from agora.schemas.common import PoseData
+from agora.schemas.compute import Economy, ProfitReply, ProfitRequest
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -81,8 +81,8 @@ async def test_a_robot_computes_locally_when_its_worker_does_not_answer_in_time(
     """A worker that is alive but frozen: the robot's deadline passes and it computes the same answer itself."""
     import time
 
-    from agents.robot import RobotActor, RobotConfig
-    from drivers.sim_driver import SimDriver
+    from agora.agents.robot import RobotActor, RobotConfig
+    from agora.drivers.sim_driver import SimDriver
 
     bus, _ = mesh
     never: list = []

@@ -1,6 +1,6 @@
 """Real ``agora`` daemons as subprocesses, for multi-process tests on loopback.
 
-Each daemon is ``python -m deploy.cli ...`` with its stdout and stderr drained
+Each daemon is ``python -m agora.deploy.cli ...`` with its stdout and stderr drained
 by reader threads into line lists, so a test can wait for a line the process
 prints ("agora agent KIND ID: running") instead of sleeping, and can show the
 captured stderr when something goes wrong. :class:`Mesh` owns a router and the
@@ -58,7 +58,7 @@ class Daemon:
                  on_exit: Callable[[Daemon], None] | None = None) -> None:
         self.name = name
         self._on_exit = on_exit
-        self.argv = [sys.executable, "-m", "deploy.cli", *argv]
+        self.argv = [sys.executable, "-m", "agora.deploy.cli", *argv]
         self._cond = threading.Condition()
         self._lines: dict[str, list[str]] = {"stdout": [], "stderr": []}
         self._eof: dict[str, bool] = {"stdout": False, "stderr": False}

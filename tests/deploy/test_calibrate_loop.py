@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deploy.calibrate_loop import TABLE
-from deploy.cli import main
-from robot_core.exploration_stats import parse_exploration_stats
-from robot_core.loop_params import parse_loop_params
-from robot_core.motion import default_robot_file, parse_robot_file
+from agora.deploy.calibrate_loop import TABLE
+from agora.deploy.cli import main
+from agora.robot_core.exploration_stats import parse_exploration_stats
+from agora.robot_core.loop_params import parse_loop_params
+from agora.robot_core.motion import default_robot_file, parse_robot_file
 
 pytestmark = pytest.mark.timeout(60)
 DEFAULT = default_robot_file().read_text(encoding="utf-8")

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from deploy.mission import MissionConfig, run_mission
-from deploy.robot_model import SHIPPED_ROBOT_MODEL
+from agora.deploy.mission import MissionConfig, run_mission
+from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL
 
 pytestmark = pytest.mark.timeout(90)
 

@@ -12,11 +12,11 @@ import json
 
 import pytest
 
-from deploy.mission import MissionConfig, run_mission
-from deploy.vision import Outcomes
-from deploy.vision_data import SHIPPED_MODEL, load_model, simulated_frames, truth_of_frame
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.classifier import classify
+from agora.deploy.mission import MissionConfig, run_mission
+from agora.deploy.vision import Outcomes
+from agora.deploy.vision_data import SHIPPED_MODEL, load_model, simulated_frames, truth_of_frame
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.classifier import classify
 
 pytestmark = pytest.mark.timeout(60)
 SEED = 3

@@ -3,9 +3,9 @@ explorer closes its loop on the standing supervisor, and its adjusted data repla
 
 import asyncio
 
-from agents.recording import read_entity_paths
-from deploy.mission import MissionConfig, run_mission
-from deploy.run_command import summary_table
+from agora.agents.recording import read_entity_paths
+from agora.deploy.mission import MissionConfig, run_mission
+from agora.deploy.run_command import summary_table
 
 
 def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):

@@ -36,7 +36,7 @@ def _wait_for(lines: queue.Queue, text: str, *, timeout_s: float, seen: list[str
 @contextlib.contextmanager
 def agora_run(*args: str) -> Iterator[tuple[subprocess.Popen, queue.Queue, list[str]]]:
     """`agora run ARGS` as a process, its stderr lines on a queue; killed at the end if still running."""
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "agora.deploy.cli", "run", *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=_lines, args=(proc.stderr, lines), daemon=True).start()

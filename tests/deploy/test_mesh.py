@@ -26,13 +26,13 @@ from typing import TypeVar
 import numpy as np
 import pytest
 
-from agents.runtime import keys
-from agents.runtime.bus import Bus
-from agents.runtime.zenoh_config import client_config
-from robot_core.cells import UNMAPPED
-from schemas.common import Ack
-from schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamRequest, TeamState
-from schemas.robot import RobotState
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config
+from agora.robot_core.cells import UNMAPPED
+from agora.schemas.common import Ack
+from agora.schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamRequest, TeamState
+from agora.schemas.robot import RobotState
 from tests.deploy.procs import Daemon, Mesh, zenoh_thread
 
 T = TypeVar("T")

@@ -9,14 +9,14 @@ import msgpack
 import numpy as np
 import pytest
 
-from deploy.cli import main
-from deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model, training_views
-from robot_core.geometry import wrap_angle
-from robot_core.motion import default_robot_file, load_robot_file
-from robot_core.vision import robot_model_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.model_file import ModelFileError
-from robot_core.vision.robot_detection import detect_robot
+from agora.deploy.cli import main
+from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model, training_views
+from agora.robot_core.geometry import wrap_angle
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.robot_core.vision import robot_model_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.model_file import ModelFileError
+from agora.robot_core.vision.robot_detection import detect_robot
 
 pytestmark = pytest.mark.timeout(60)
 CAMERA = CameraModel.from_motion(load_robot_file(default_robot_file()))

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from agents.recording import read_entity_paths, read_scalar_series
+from agora.agents.recording import read_entity_paths, read_scalar_series
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -22,7 +22,7 @@ REPORT_KEYS = {"area_mapped", "avg_map_error", "avg_position_error_cells", "occu
 
 
 def _agora(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=110)
+    return subprocess.run([sys.executable, "-m", "agora.deploy.cli", *args], capture_output=True, text=True, timeout=110)
 
 
 def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
@@ -79,7 +79,7 @@ def test_a_mission_file_sets_the_mission_and_flags_win(tmp_path):
 
 
 def test_the_shipped_mission_file_is_valid():
-    from deploy.mission import MissionConfig
+    from agora.deploy.mission import MissionConfig
 
     shipped = MissionConfig.from_toml(Path(__file__).parents[2] / "deploy" / "missions" / "default.toml")
     assert shipped == MissionConfig()

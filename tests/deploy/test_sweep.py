@@ -15,12 +15,12 @@ from pathlib import Path
 
 import pytest
 
-import deploy
-from deploy import calibrate, sweep
-from deploy.mission import MissionConfig
-from deploy.sweep import COLUMNS, Sweep, load_campaign, markdown
-from robot_core.exploration_stats import parse_exploration_stats
-from robot_core.motion import default_robot_file, parse_robot_file
+from agora import deploy
+from agora.deploy import calibrate, sweep
+from agora.deploy.mission import MissionConfig
+from agora.deploy.sweep import COLUMNS, Sweep, load_campaign, markdown
+from agora.robot_core.exploration_stats import parse_exploration_stats
+from agora.robot_core.motion import default_robot_file, parse_robot_file
 
 CAMPAIGNS = Path(deploy.__file__).parent / "campaigns"
 SHIPPED_CAMPAIGN = CAMPAIGNS / "thesis-ch4.toml"

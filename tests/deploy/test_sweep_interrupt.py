@@ -68,7 +68,7 @@ def test_a_stopped_sweep_ends_at_once_without_running_its_queued_missions(tmp_pa
     out = tmp_path / "out"
     # As in a terminal's foreground job, SIGINT is not ignored (a job started in the background inherits it
     # ignored, and then only the workers' missions would hear Ctrl-C).
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sweep", str(campaign), "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "agora.deploy.cli", "sweep", str(campaign), "--out", str(out)],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, preexec_fn=_sigint_as_in_a_terminal)
     try:

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from deploy.cli import main
-from deploy.vision_data import load_model
-from robot_core.vision.classifier import classify
+from agora.deploy.cli import main
+from agora.deploy.vision_data import load_model
+from agora.robot_core.vision.classifier import classify
 
 pytestmark = pytest.mark.timeout(60)
 

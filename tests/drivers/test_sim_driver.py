@@ -6,11 +6,11 @@ import time
 import numpy as np
 import pytest
 
-from drivers.base import DriverError
-from drivers.sim_driver import SimDriver
-from robot_core.motion import default_robot_file, load_robot_file
-from sim.floors import Floor
-from sim.world import WorldActor, WorldState
+from agora.drivers.base import DriverError
+from agora.drivers.sim_driver import SimDriver
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.sim.floors import Floor
+from agora.sim.world import WorldActor, WorldState
 
 MOTION = load_robot_file(default_robot_file())
 FLOOR = Floor(name="open", occupied=np.pad(np.zeros((98, 98), bool), 1, constant_values=True))

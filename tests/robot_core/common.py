@@ -1,8 +1,8 @@
 """Values the behaviour tests share: the default robot, a small environment, two cell values."""
 
-from robot_core.cells import encode_cells
-from robot_core.local_map import MapGeometry
-from robot_core.motion import default_robot_file, parse_robot_file
+from agora.robot_core.cells import encode_cells
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.motion import default_robot_file, parse_robot_file
 
 ROBOT_TOML = default_robot_file().read_text()
 MOTION = parse_robot_file(ROBOT_TOML)

@@ -13,11 +13,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from robot_core.bresenham import line_cells
-from robot_core.cells import UNMAPPED, encode_cells, is_free, is_occupied
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.planning.astar import astar, inflate, line_of_sight, smooth
-from robot_core.planning.route import (
+from agora.robot_core.bresenham import line_cells
+from agora.robot_core.cells import UNMAPPED, encode_cells, is_free, is_occupied
+from agora.robot_core.local_map import LocalMap, MapGeometry
+from agora.robot_core.planning.astar import astar, inflate, line_of_sight, smooth
+from agora.robot_core.planning.route import (
     coarse_route,
     local_path,
     passable_cells,

@@ -8,8 +8,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from robot_core.behaviours import default_registry
-from robot_core.behaviours.base import (
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.base import (
     Behaviour,
     BehaviourRegistry,
     Check,
@@ -17,13 +17,13 @@ from robot_core.behaviours.base import (
     RobotContext,
     StackOp,
 )
-from robot_core.behaviours.local_area_exploration import LocalAreaExploration
-from robot_core.cells import UNMAPPED
-from robot_core.control import MAX_INTERRUPTIONS, BehaviourControl
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap
-from robot_core.motion import Move
-from schemas.compute import Economy, NavigationData
+from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
+from agora.robot_core.cells import UNMAPPED
+from agora.robot_core.control import MAX_INTERRUPTIONS, BehaviourControl
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.motion import Move
+from agora.schemas.compute import Economy, NavigationData
 from tests.robot_core.common import FREE, GEOMETRY, MOTION, OCC, ROBOT_TOML
 
 
@@ -66,7 +66,7 @@ class Quitter(Behaviour):
     profit_centric = True
 
     def calculate_profit(self, request):
-        from schemas.compute import ProfitReply
+        from agora.schemas.compute import ProfitReply
 
         return ProfitReply(behaviour=self.name, utility=1e9)
 
@@ -95,7 +95,7 @@ def test_registry_discovers_entry_point_behaviours(tmp_path, monkeypatch):
     package = tmp_path / "agora_extra"
     package.mkdir()
     (package / "__init__.py").write_text(textwrap.dedent("""
-        from robot_core.behaviours.base import Behaviour
+        from agora.robot_core.behaviours.base import Behaviour
 
         class Wander(Behaviour):
             name = "WANDER"

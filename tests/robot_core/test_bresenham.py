@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from robot_core.bresenham import line_cells, path_is_free
-from robot_core.cells import UNMAPPED
+from agora.robot_core.bresenham import line_cells, path_is_free
+from agora.robot_core.cells import UNMAPPED
 
 
 def grid(text: str) -> np.ndarray:

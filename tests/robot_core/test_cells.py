@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from robot_core.cells import (
+from agora.robot_core.cells import (
     UNDETERMINED,
     UNMAPPED,
     decode_error,

@@ -9,25 +9,25 @@ import math
 import numpy as np
 import pytest
 
-from agents.coalition_member import LEFT_AREA_TICKS, CoalitionMember
-from robot_core.behaviours import default_registry
-from robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
-from robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
-from robot_core.behaviours.close_loop import CloseLoop, sight_line, viewing_spot
-from robot_core.loop_closing import VIEWS_PER_CLOSE, closable_at_emax, worth_closing
-from robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
-from robot_core.behaviours.supervision import Supervision
-from robot_core.cells import encode_cells
-from robot_core.collaboration import bids_for, evaluate_collaboration, join_estimate, proposal_for
-from robot_core.control import BehaviourControl
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.motion import default_robot_file, parse_robot_file
-from robot_core.planning.terrain import TERRAIN_CELLS
-from schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal, crowds
-from schemas.common import PoseData
-from schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
-from schemas.robot import RobotSighting, RobotState
+from agora.agents.coalition_member import LEFT_AREA_TICKS, CoalitionMember
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
+from agora.robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
+from agora.robot_core.behaviours.close_loop import CloseLoop, sight_line, viewing_spot
+from agora.robot_core.loop_closing import VIEWS_PER_CLOSE, closable_at_emax, worth_closing
+from agora.robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
+from agora.robot_core.behaviours.supervision import Supervision
+from agora.robot_core.cells import encode_cells
+from agora.robot_core.collaboration import bids_for, evaluate_collaboration, join_estimate, proposal_for
+from agora.robot_core.control import BehaviourControl
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap, MapGeometry
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.robot_core.planning.terrain import TERRAIN_CELLS
+from agora.schemas.coalition import Coalition, CoalitionRegion, OpenProposals, Proposal, crowds
+from agora.schemas.common import PoseData
+from agora.schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
+from agora.schemas.robot import RobotSighting, RobotState
 
 ROBOT_TOML = default_robot_file().read_text()
 MOTION = parse_robot_file(ROBOT_TOML)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from robot_core.economy import cells_revenue, map_revenue, profit_data, utility
-from schemas.compute import Economy
+from agora.robot_core.economy import cells_revenue, map_revenue, profit_data, utility
+from agora.schemas.compute import Economy
 
 
 def test_map_revenue_is_km_n_times_accuracy_and_zero_above_emax():

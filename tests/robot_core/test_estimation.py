@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from robot_core.estimation import dead_reckon
-from robot_core.geometry import Pose, error_magnitude_cells2
-from robot_core.motion import Move, default_robot_file, load_robot_file
+from agora.robot_core.estimation import dead_reckon
+from agora.robot_core.geometry import Pose, error_magnitude_cells2
+from agora.robot_core.motion import Move, default_robot_file, load_robot_file
 
 MOTION = load_robot_file(default_robot_file())
 

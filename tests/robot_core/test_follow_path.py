@@ -14,23 +14,23 @@ import textwrap
 
 import numpy as np
 
-from robot_core.behaviours import default_registry
-from robot_core.behaviours.base import (
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.base import (
     Behaviour,
     Check,
     Outcome,
     RobotContext,
     StackEntry,
 )
-from robot_core.behaviours.follow_path import MAX_CONTACTS, MAX_ITERATIONS, FollowPath, next_corner
-from robot_core.bresenham import line_cells
-from robot_core.cells import UNMAPPED, is_free, is_occupied
-from robot_core.control import BehaviourControl
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap
-from robot_core.planning.astar import inflate
-from robot_core.planning.route import radius_cells
-from schemas.compute import Economy, NavigationData
+from agora.robot_core.behaviours.follow_path import MAX_CONTACTS, MAX_ITERATIONS, FollowPath, next_corner
+from agora.robot_core.bresenham import line_cells
+from agora.robot_core.cells import UNMAPPED, is_free, is_occupied
+from agora.robot_core.control import BehaviourControl
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap
+from agora.robot_core.planning.astar import inflate
+from agora.robot_core.planning.route import radius_cells
+from agora.schemas.compute import Economy, NavigationData
 from tests.robot_core.common import FREE, GEOMETRY, MOTION, OCC, ROBOT_TOML
 
 BLOCK = 6

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.geometry import (
+from agora.robot_core.geometry import (
     CELL_M,
     Pose,
     error_ellipse,

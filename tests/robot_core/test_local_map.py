@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.cells import UNMAPPED, encode_cells, error_level, is_free, is_occupied
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap, MapGeometry, SensorReading, project_reading
+from agora.robot_core.cells import UNMAPPED, encode_cells, error_level, is_free, is_occupied
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap, MapGeometry, SensorReading, project_reading
 
 GEO = MapGeometry()
 EMAX = 20.0

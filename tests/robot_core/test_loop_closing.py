@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from deploy.calibrate_loop import mean_offset_m, simulate_path
-from robot_core.cells import UNMAPPED
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from robot_core.loop_closing import (
+from agora.deploy.calibrate_loop import mean_offset_m, simulate_path
+from agora.robot_core.cells import UNMAPPED
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap, MapGeometry, SensorReading
+from agora.robot_core.loop_closing import (
     LandmarkView,
     adjust_path,
     corrected_pose,
@@ -23,10 +23,10 @@ from robot_core.loop_closing import (
     spread_exact,
     updated_submission,
 )
-from robot_core.loop_params import parse_loop_params
-from robot_core.motion import default_robot_file, parse_robot_file
-from sim.floors import generate_open_floor
-from sim.footprint import footprint_reading
+from agora.robot_core.loop_params import parse_loop_params
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.sim.floors import generate_open_floor
+from agora.sim.footprint import footprint_reading
 
 TEXT = default_robot_file().read_text(encoding="utf-8")
 PARAMS = parse_robot_file(TEXT)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robot_core.geometry import Pose, move_jacobian
-from robot_core.motion import Move, MotionParams, default_robot_file, load_robot_file
+from agora.robot_core.geometry import Pose, move_jacobian
+from agora.robot_core.motion import Move, MotionParams, default_robot_file, load_robot_file
 
 
 @pytest.fixture(scope="module")

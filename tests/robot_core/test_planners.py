@@ -4,12 +4,12 @@ import math
 
 import pytest
 
-from robot_core.geometry import Pose
-from robot_core.motion import Move, default_robot_file, load_robot_file
-from robot_core.planning.accurate import plan_view_accurate
-from robot_core.planning.hill_climbing import escape_move, plan_view_hill_climbing
-from robot_core.planning.select import PLANNERS, plan_for
-from robot_core.planning.simple import ViewPlan, view_centre
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import Move, default_robot_file, load_robot_file
+from agora.robot_core.planning.accurate import plan_view_accurate
+from agora.robot_core.planning.hill_climbing import escape_move, plan_view_hill_climbing
+from agora.robot_core.planning.select import PLANNERS, plan_for
+from agora.robot_core.planning.simple import ViewPlan, view_centre
 
 MOTION = load_robot_file(default_robot_file())
 LEEWAY_M = 0.07
@@ -56,7 +56,7 @@ def grid_plans() -> dict[str, list[ViewPlan | None]]:
 
 
 def test_the_local_area_accurate_planner_reaches_every_grid_target_at_the_exploration_leeway():
-    from robot_core.behaviours.local_area_exploration import LEEWAY_M as EXPLORATION_LEEWAY_M
+    from agora.robot_core.behaviours.local_area_exploration import LEEWAY_M as EXPLORATION_LEEWAY_M
 
     for target in GRID:
         plan = PLANNERS["accurate"](POSE, target, MOTION, leeway_m=EXPLORATION_LEEWAY_M, is_clear=open_ground)

@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 
-from robot_core.cells import UNMAPPED, encode_cells
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.motion import default_robot_file, load_robot_file
-from robot_core.planning.clearance import move_is_clear
-from robot_core.planning.simple import plan_view, view_centre
+from agora.robot_core.cells import UNMAPPED, encode_cells
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap, MapGeometry
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.robot_core.planning.clearance import move_is_clear
+from agora.robot_core.planning.simple import plan_view, view_centre
 
 MOTION = load_robot_file(default_robot_file())
 GEOMETRY = MapGeometry(env_cells=168)

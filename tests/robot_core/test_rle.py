@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from robot_core.cells import UNMAPPED, encode_cells
-from robot_core.rle import compress, compression_ratio, decompress
+from agora.robot_core.cells import UNMAPPED, encode_cells
+from agora.robot_core.rle import compress, compression_ratio, decompress
 
 
 @pytest.mark.parametrize("seed", range(5))

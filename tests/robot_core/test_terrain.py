@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_core.cells import UNDETERMINED, UNMAPPED, encode_cells
-from robot_core.planning.terrain import (
+from agora.robot_core.cells import UNDETERMINED, UNMAPPED, encode_cells
+from agora.robot_core.planning.terrain import (
     TERRAIN_CELLS,
     UNREACHED,
     distances_from,

@@ -17,29 +17,29 @@ import dataclasses
 import numpy as np
 import pytest
 
-from agents.aggregator.store import MapStore
-from robot_core.behaviours.base import Handlers, Outcome, RobotContext, StackEntry
-from robot_core.behaviours.local_area_exploration import (
+from agora.agents.aggregator.store import MapStore
+from agora.robot_core.behaviours.base import Handlers, Outcome, RobotContext, StackEntry
+from agora.robot_core.behaviours.local_area_exploration import (
     SESSION_KEY,
     LocalAreaExploration,
 )
-from robot_core.behaviours.wide_area_exploration import (
+from agora.robot_core.behaviours.wide_area_exploration import (
     FAILED_MEMORY_TICKS,
     SEARCH_RADIUS_MAPS,
     STATS_KEY,
     WideAreaExploration,
     estimate_area,
 )
-from robot_core.cells import UNMAPPED, encode_cells
-from robot_core.exploration_stats import ExplorationStats, parse_exploration_stats
-from robot_core.geometry import Pose
-from robot_core.local_map import LocalMap, MapGeometry
-from robot_core.motion import default_robot_file, parse_robot_file
-from robot_core.planning.terrain import TERRAIN_CELLS
-from robot_core.rle import compress
-from schemas.common import PoseData
-from schemas.compute import Economy
-from schemas.mapping import BlockedReport, LocalMapSubmission, ScanRecord, WideAreaGrid
+from agora.robot_core.cells import UNMAPPED, encode_cells
+from agora.robot_core.exploration_stats import ExplorationStats, parse_exploration_stats
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import LocalMap, MapGeometry
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.robot_core.planning.terrain import TERRAIN_CELLS
+from agora.robot_core.rle import compress
+from agora.schemas.common import PoseData
+from agora.schemas.compute import Economy
+from agora.schemas.mapping import BlockedReport, LocalMapSubmission, ScanRecord, WideAreaGrid
 
 ROBOT_TOML = default_robot_file().read_text()
 MOTION = parse_robot_file(ROBOT_TOML)

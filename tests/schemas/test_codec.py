@@ -13,15 +13,15 @@ import msgpack
 import numpy as np
 import pytest
 
-import schemas
-from schemas import MAX_PAYLOAD_BYTES, SCHEMA_VERSION, SchemaError, decode, encode
-from schemas.common import Ack, PoseData
-from schemas.compute import ProfitRequest
-from schemas.mapping import LocalMapSubmission, MapPatch, ScanRecord, SyncStatus
-from schemas.robot import FootprintScan, RobotState
-from schemas.sim import WorldTruth
+from agora import schemas
+from agora.schemas import MAX_PAYLOAD_BYTES, SCHEMA_VERSION, SchemaError, decode, encode
+from agora.schemas.common import Ack, PoseData
+from agora.schemas.compute import ProfitRequest
+from agora.schemas.mapping import LocalMapSubmission, MapPatch, ScanRecord, SyncStatus
+from agora.schemas.robot import FootprintScan, RobotState
+from agora.schemas.sim import WorldTruth
 
-MODULES = ["schemas.common", "schemas.robot", "schemas.mapping", "schemas.compute", "schemas.sim", "schemas.coalition"]
+MODULES = ["agora.schemas.common", "agora.schemas.robot", "agora.schemas.mapping", "agora.schemas.compute", "agora.schemas.sim", "agora.schemas.coalition"]
 
 
 # ---------------------------------------------------------------- helpers

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from agents.recorder import Recorder
-from agents.recording import RecordingTarget, open_recording, read_entity_paths
-from agents.runtime import keys
-from drivers.sim_driver import SimDriver
-from robot_core.motion import Move, default_robot_file, load_robot_file
-from schemas.codec import decode, encode
-from schemas.robot import CameraFrame
-from schemas.sim import CaptureReply
-from sim.floors import generate_floor
-from sim.world import WorldActor, WorldState
+from agora.agents.recorder import Recorder
+from agora.agents.recording import RecordingTarget, open_recording, read_entity_paths
+from agora.agents.runtime import keys
+from agora.drivers.sim_driver import SimDriver
+from agora.robot_core.motion import Move, default_robot_file, load_robot_file
+from agora.schemas.codec import decode, encode
+from agora.schemas.robot import CameraFrame
+from agora.schemas.sim import CaptureReply
+from agora.sim.floors import generate_floor
+from agora.sim.world import WorldActor, WorldState
 
 pytestmark = pytest.mark.timeout(30)
 MOTION = load_robot_file(default_robot_file())
@@ -105,8 +105,8 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
 
 async def test_a_camera_mission_records_every_robots_frames(tmp_path: Path) -> None:
     # The whole of `agora run --sensor camera` (V2's mission wiring) over this plumbing.
-    from deploy.mission import MissionConfig, run_mission
-    from deploy.vision import SHIPPED_MODEL
+    from agora.deploy.mission import MissionConfig, run_mission
+    from agora.deploy.vision import SHIPPED_MODEL
 
     cfg = MissionConfig(robots=2, steps=3, seed=0, sensor="camera", obstacle_model=SHIPPED_MODEL, out=tmp_path,
                         metrics_every=3, map_every=0)

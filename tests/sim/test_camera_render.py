@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.geometry import Pose
-from robot_core.motion import default_robot_file, load_robot_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_faces import LEFT, PALETTE_RGB, REAR, face_colour_index
-from sim.appearance import WALL_HEIGHT_M, Scene
-from sim.camera import LABEL_FREE, LABEL_OBSTACLE, LABEL_ROBOT, render_frame
-from sim.floors import generate_floor, generate_open_floor, start_poses
-from sim.footprint import footprint_reading
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_faces import LEFT, PALETTE_RGB, REAR, face_colour_index
+from agora.sim.appearance import WALL_HEIGHT_M, Scene
+from agora.sim.camera import LABEL_FREE, LABEL_OBSTACLE, LABEL_ROBOT, render_frame
+from agora.sim.floors import generate_floor, generate_open_floor, start_poses
+from agora.sim.footprint import footprint_reading
 
 CAMERA = CameraModel.from_motion(load_robot_file(default_robot_file()))
 OPEN = generate_open_floor(np.random.default_rng(0))

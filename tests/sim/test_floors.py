@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sim.floors import (
+from agora.sim.floors import (
     Floor,
     floor_from_spec,
     free_space_mask,

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from robot_core.geometry import Pose
-from sim.floors import Floor, generate_open_floor
-from sim.footprint import footprint_reading
+from agora.robot_core.geometry import Pose
+from agora.sim.floors import Floor, generate_open_floor
+from agora.sim.footprint import footprint_reading
 
 NEAR_M, FAR_M, FOV_RAD = 0.22, 0.44, 0.5236
 

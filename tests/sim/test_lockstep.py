@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from deploy.mission import MissionConfig, run_mission
+from agora.deploy.mission import MissionConfig, run_mission
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.geometry import Pose
-from robot_core.motion import Move, MotionParams, default_robot_file, load_robot_file
-from sim.floors import Floor, generate_open_floor
-from sim.motion import box_muller, compass_reading, resolve_contact, sample_move
+from agora.robot_core.geometry import Pose
+from agora.robot_core.motion import Move, MotionParams, default_robot_file, load_robot_file
+from agora.sim.floors import Floor, generate_open_floor
+from agora.sim.motion import box_muller, compass_reading, resolve_contact, sample_move
 
 RADIUS_M = 0.06
 

@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.aggregator.store import MapStore
-from agents.coalition_member import ClosedTrail
-from robot_core.geometry import Pose
-from robot_core.local_map import MapGeometry
-from robot_core.rle import compress
-from schemas.common import PoseData
-from schemas.compute import Economy
-from schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord
-from schemas.sim import WorldTruth
-from sim.metrics import loop_close_path_errors, loop_closing_metrics, scan_position_error
+from agora.agents.aggregator.store import MapStore
+from agora.agents.coalition_member import ClosedTrail
+from agora.robot_core.geometry import Pose
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.rle import compress
+from agora.schemas.common import PoseData
+from agora.schemas.compute import Economy
+from agora.schemas.mapping import LocalMapSubmission, MapSummary, ScanRecord
+from agora.schemas.sim import WorldTruth
+from agora.sim.metrics import loop_close_path_errors, loop_closing_metrics, scan_position_error
 
 
 def test_scan_position_error_is_the_mean_distance_over_shared_scans():

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from robot_core.geometry import Pose
-from robot_core.loop_params import parse_relative_cov
-from robot_core.motion import default_robot_file, parse_robot_file
-from sim.floors import Floor
-from sim.sightings import sightings
+from agora.robot_core.geometry import Pose
+from agora.robot_core.loop_params import parse_relative_cov
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.sim.floors import Floor
+from agora.sim.sightings import sightings
 
 ROBOT_TOML = default_robot_file().read_text()
 MOTION = parse_robot_file(ROBOT_TOML)

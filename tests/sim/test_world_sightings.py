@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_core.loop_params import parse_relative_cov
-from robot_core.motion import default_robot_file, load_robot_file
-from sim.floors import generate_open_floor
-from sim.world import WorldState
+from agora.robot_core.loop_params import parse_relative_cov
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.sim.floors import generate_open_floor
+from agora.sim.world import WorldState
 
 MOTION = load_robot_file(default_robot_file())
 COV = parse_relative_cov(default_robot_file().read_text(encoding="utf-8"))

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.motion import default_robot_file, load_robot_file, parse_robot_file
-from robot_core.vision.camera import CameraModel, solve_mounting
-from robot_core.vision.robot_faces import RobotBox
+from agora.robot_core.motion import default_robot_file, load_robot_file, parse_robot_file
+from agora.robot_core.vision.camera import CameraModel, solve_mounting
+from agora.robot_core.vision.robot_faces import RobotBox
 
 
 def _pixel_grid(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:

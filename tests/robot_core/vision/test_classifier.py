@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from robot_core.vision.classifier import ClassifierParams, classify, from_trained
-from robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_labels
-from robot_core.vision.training import TrainingParams, train
+from agora.robot_core.vision.classifier import ClassifierParams, classify, from_trained
+from agora.robot_core.vision.features import FREE, OBSTACLE, UNCLASSIFIED, CellGrid, cell_labels
+from agora.robot_core.vision.training import TrainingParams, train
 from tests.robot_core.vision import synth
 from tests.robot_core.vision.test_training import training_images
 
@@ -75,8 +75,8 @@ def test_weights_and_margin_are_checked():
 
 
 def test_each_class_is_compared_in_the_nearest_lighting_groups_that_hold_it():
-    from robot_core.vision.classifier import ObstacleModel
-    from robot_core.vision.features import cell_features, image_features
+    from agora.robot_core.vision.classifier import ObstacleModel
+    from agora.robot_core.vision.features import cell_features, image_features
 
     rng = np.random.default_rng(8)
     rgb, _ = synth.image(rng, "bright", horizon_px=60)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_core.vision.features import (
+from agora.robot_core.vision.features import (
     FREE,
     OBSTACLE,
     UNCLASSIFIED,

@@ -6,11 +6,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from robot_core.vision import model_file
-from robot_core.vision.classifier import classify, from_trained
-from robot_core.vision.features import CellGrid
-from robot_core.vision.model_file import ModelFileError
-from robot_core.vision.training import TrainingParams, train
+from agora.robot_core.vision import model_file
+from agora.robot_core.vision.classifier import classify, from_trained
+from agora.robot_core.vision.features import CellGrid
+from agora.robot_core.vision.model_file import ModelFileError
+from agora.robot_core.vision.training import TrainingParams, train
 from tests.robot_core.vision import synth
 from tests.robot_core.vision.test_training import training_images
 

@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.geometry import Pose, wrap_angle
-from robot_core.motion import default_robot_file, load_robot_file
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.robot_detection import (
+from agora.robot_core.geometry import Pose, wrap_angle
+from agora.robot_core.motion import default_robot_file, load_robot_file
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.robot_detection import (
     RobotModels,
     detect_robot,
     detect_robots,
     observe_faces,
 )
-from robot_core.vision.robot_faces import (
+from agora.robot_core.vision.robot_faces import (
     LEFT,
     REAR,
     RIGHT,
@@ -24,15 +24,15 @@ from robot_core.vision.robot_faces import (
     face_colour_index,
     marker_colours,
 )
-from robot_core.vision.robot_training import (
+from agora.robot_core.vision.robot_training import (
     LabelledView,
     colour_statistics,
     train_robot_models,
 )
-from sim.appearance import Scene
-from sim.camera import render_frame
-from sim.floors import generate_floor, generate_open_floor
-from sim.robot_views import robot_views
+from agora.sim.appearance import Scene
+from agora.sim.camera import render_frame
+from agora.sim.floors import generate_floor, generate_open_floor
+from agora.sim.robot_views import robot_views
 
 pytestmark = pytest.mark.timeout(60)
 MOTION = load_robot_file(default_robot_file())
@@ -162,7 +162,7 @@ def test_two_robots_in_one_frame_are_each_found_where_they_stand() -> None:
 
 def test_the_fusion_jacobian_is_the_derivative_of_the_residuals(models: RobotModels,
                                                                 test_views: list[LabelledView]) -> None:
-    from robot_core.vision import robot_pose
+    from agora.robot_core.vision import robot_pose
 
     checked = 0
     for view in test_views[:20]:

@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from robot_core.geometry import Pose
-from robot_core.vision.camera import CameraModel
-from robot_core.vision.features import (
+from agora.robot_core.geometry import Pose
+from agora.robot_core.vision.camera import CameraModel
+from agora.robot_core.vision.features import (
     FREE,
     OBSTACLE,
     UNCLASSIFIED,
     CellGrid,
     cell_labels,
 )
-from robot_core.vision.to_scan import ScanProjector, scan_of_classes
+from agora.robot_core.vision.to_scan import ScanProjector, scan_of_classes
 
 CAMERA = CameraModel()
 PROJECTOR = ScanProjector.create(CAMERA)
@@ -52,9 +52,9 @@ def test_cells_beyond_the_first_obstacle_of_a_column_are_left_out_and_unclassifi
 
 
 def test_the_scan_of_true_cell_labels_agrees_with_the_floor_it_was_taken_of():
-    from sim.appearance import Scene
-    from sim.camera import LABEL_FREE, LABEL_OBSTACLE, render_frame
-    from sim.floors import Floor
+    from agora.sim.appearance import Scene
+    from agora.sim.camera import LABEL_FREE, LABEL_OBSTACLE, render_frame
+    from agora.sim.floors import Floor
 
     n = 100
     occupied = np.zeros((n, n), bool)

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_core.vision.features import (
+from agora.robot_core.vision.features import (
     UNCLASSIFIED,
     CellGrid,
     cell_features,
     cell_labels,
 )
-from robot_core.vision.training import (
+from agora.robot_core.vision.training import (
     TrainingImage,
     TrainingParams,
     agglomerate,
@@ -87,7 +87,7 @@ def test_training_is_deterministic_and_refuses_too_little_data():
 
 
 def test_features_that_tell_the_classes_apart_weigh_more():
-    from robot_core.vision.training import feature_weights
+    from agora.robot_core.vision.training import feature_weights
 
     rng = np.random.default_rng(0)
     free = rng.normal(0.0, 1.0, (200, 6))
