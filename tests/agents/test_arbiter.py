@@ -273,6 +273,7 @@ async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_b
     assert (summary.proposals, summary.bids, summary.formed) == (2, 1, 1) and arbiter.late_refusals == 0
 
 
+@pytest.mark.slow
 async def test_a_collaboration_mission_runs_the_arbiter_on_the_lockstep_clock(tmp_path):
     from agora.deploy.mission import MissionConfig, run_mission
 
@@ -290,6 +291,7 @@ async def test_a_collaboration_mission_runs_the_arbiter_on_the_lockstep_clock(tm
 
 
 @pytest.mark.timeout(60)
+@pytest.mark.slow
 async def test_the_arbiter_daemon_forms_coalitions_and_stops_cleanly_on_sigint(zenoh_router, mission, open_bus):
     from tests.deploy.procs import Daemon
 

@@ -24,7 +24,7 @@ from agora.agents.runtime.bus import Bus
 from agora.schemas.common import Ack
 from tests.deploy.procs import zenoh_thread
 
-pytestmark = pytest.mark.timeout(30)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(30)]
 
 SCRIPT = Path(__file__).with_name("actor_process.py")
 REPO = Path(__file__).resolve().parents[2]

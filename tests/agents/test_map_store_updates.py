@@ -300,6 +300,7 @@ async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_re
 # ---------------------------------------------------------------- a whole loop close
 
 
+@pytest.mark.slow
 def test_loop_closes_make_the_aggregators_map_and_scans_truer():
     """A robot maps a pillared floor along a dead-reckoned path, selling each local map as it
     leaves it; then it closes the loop on a supervisor, redraws and resubmits (5.2.3)."""

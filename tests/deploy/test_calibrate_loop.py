@@ -41,6 +41,7 @@ def test_write_replaces_only_the_loop_closing_table(tmp_path, capsys):
     parse_exploration_stats(written)
 
 
+@pytest.mark.slow
 def test_the_same_seed_writes_the_same_file_and_no_write_changes_nothing(tmp_path, capsys):
     for name in ("a", "b"):
         (tmp_path / name).mkdir()

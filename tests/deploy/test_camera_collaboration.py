@@ -11,6 +11,7 @@ from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL
 pytestmark = pytest.mark.timeout(90)
 
 
+@pytest.mark.slow
 async def test_explorers_find_their_supervisor_in_camera_frames_and_close_their_loop(tmp_path):
     # A seed on which an explorer is back in view of its supervisor within 250 iterations. Changes to how robots
     # drive move that: seed 0 had 9 views of the supervisor before FOLLOW_PATH held on to its way, none after.

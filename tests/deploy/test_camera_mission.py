@@ -18,7 +18,7 @@ from agora.deploy.vision_data import SHIPPED_MODEL, load_model, simulated_frames
 from agora.robot_core.vision.camera import CameraModel
 from agora.robot_core.vision.classifier import classify
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(60)]
 SEED = 3
 HELD_OUT_SEED = 907
 """A seed no scene of the shipped model's training had."""

@@ -3,9 +3,13 @@ explorer closes its loop on the standing supervisor, and its adjusted data repla
 
 import asyncio
 
+import pytest
+
 from agora.agents.recording import read_entity_paths
 from agora.deploy.mission import MissionConfig, run_mission
 from agora.deploy.run_command import summary_table
+
+pytestmark = pytest.mark.slow
 
 
 def test_a_collaboration_mission_forms_a_coalition_and_closes_a_loop(tmp_path):

@@ -35,6 +35,8 @@ from agora.schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamRequ
 from agora.schemas.robot import RobotState
 from tests.deploy.procs import Daemon, Mesh, zenoh_thread
 
+pytestmark = pytest.mark.slow
+
 T = TypeVar("T")
 
 ENV_CELLS = 504

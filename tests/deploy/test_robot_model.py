@@ -84,6 +84,7 @@ def test_the_shipped_model_finds_robots_on_a_scene_it_never_saw():
     assert np.median(position_errors_m) < 0.03 and np.median(heading_errors_rad) < 0.15
 
 
+@pytest.mark.slow
 def test_robots_train_writes_a_model_the_robots_can_load(tmp_path, capsys):
     out = tmp_path / "models" / "robots.msgpack"
     assert main(["vision", "robots-train", str(out), "--views", "12", "--scenes", "2", "--seed", "5"]) == 0

@@ -15,7 +15,7 @@ import pytest
 
 from agora.agents.recording import read_entity_paths, read_scalar_series
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
 REPORT_KEYS = {"area_mapped", "avg_map_error", "avg_position_error_cells", "occupancy_agreement", "moves",
                "iterations", "local_maps_submitted", "revenue", "map_sha256", "wall_s"}

@@ -21,7 +21,7 @@ import pytest
 
 from tests.deploy.procs import REPO
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(90)]
 
 CAMPAIGN = """
 [campaign]

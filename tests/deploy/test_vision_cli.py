@@ -12,7 +12,7 @@ from agora.deploy.cli import main
 from agora.deploy.vision_data import load_model
 from agora.robot_core.vision.classifier import classify
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(60)]
 
 
 def test_dataset_train_test_round_trip(tmp_path, capsys):

@@ -68,6 +68,7 @@ def test_the_observation_covariance_turns_with_the_explorer():
     assert cov == pytest.approx(np.diag([1e-4 + 1e-5, 4e-4 + 1e-5]))
 
 
+@pytest.mark.slow
 def test_noisy_observations_have_the_thesis_covariance_and_repeat_with_the_seed():
     true = Pose(0.3, 0.05, 0.1)
     draws = [noisy_relative_observation(true, LOOP.relative_cov_m2, np.random.default_rng(7)) for _ in range(2)]
@@ -93,6 +94,7 @@ def test_one_view_corrects_exactly_as_a_single_observation():
     assert views[1] == pytest.approx(one[1], abs=1e-15)
 
 
+@pytest.mark.slow
 def test_five_views_cut_the_observation_error_but_not_the_supervisors():
     rng = np.random.default_rng(0)
     explorer, supervisor = Pose(2.0, 1.0, 0.3), Pose(2.35, 1.1, 1.0)
@@ -128,6 +130,7 @@ def test_a_view_taken_before_a_move_is_carried_along_by_dead_reckoning():
 # ------------------------------------------------------------ adjusting a path
 
 
+@pytest.mark.slow
 def test_adjusted_paths_are_much_closer_to_the_truth_than_dead_reckoning():
     """5.2.3 / table 5.2: the thesis found 17.99 -> 9.65 cm (end known exactly).
 

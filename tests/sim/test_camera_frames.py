@@ -103,6 +103,7 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
     assert "robots/r1/sensors/footprint" not in read_entity_paths(rrd)  # a camera world sends no scans
 
 
+@pytest.mark.slow
 async def test_a_camera_mission_records_every_robots_frames(tmp_path: Path) -> None:
     # The whole of `agora run --sensor camera` (V2's mission wiring) over this plumbing.
     from agora.deploy.mission import MissionConfig, run_mission

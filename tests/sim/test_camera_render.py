@@ -55,6 +55,7 @@ def test_a_wall_ahead_is_labelled_where_the_geometry_puts_it() -> None:
     assert np.abs(wall_mean - floor_mean).max() > 5
 
 
+@pytest.mark.slow
 def test_labels_agree_with_the_ideal_footprint_sensor() -> None:
     params = load_robot_file(default_robot_file())
     candidates = start_poses(OFFICE, 300, np.random.default_rng(4), radius_m=0.06, clearance_m=0.1)
@@ -168,6 +169,7 @@ def test_lens_blur_softens_edges_and_keeps_the_labels() -> None:
         Scene.create(OPEN, seed=0, blur_px=-1.0)
 
 
+@pytest.mark.slow
 def test_floors_differ_from_walls_and_furniture_in_colour_in_every_scene_yet_scenes_vary() -> None:
     # Chromaticity (R, G over R + G + B) does not change with the light, so it is what a model
     # trained on some scenes can carry to others (4.2.3): floors never share it with obstacles.

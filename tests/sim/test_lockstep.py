@@ -7,7 +7,7 @@ import pytest
 
 from agora.deploy.mission import MissionConfig, run_mission
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
 
 
 def _config(tmp_path, *, workers: int, seed: int = 3, robots: int = 3, steps: int = 40) -> MissionConfig:

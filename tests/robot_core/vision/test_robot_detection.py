@@ -34,7 +34,7 @@ from agora.sim.camera import render_frame
 from agora.sim.floors import generate_floor, generate_open_floor
 from agora.sim.robot_views import robot_views
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(60)]
 MOTION = load_robot_file(default_robot_file())
 CAMERA = CameraModel.from_motion(MOTION)
 BOX = RobotBox.from_motion(MOTION)

@@ -60,6 +60,7 @@ def test_the_scatter_penalty_keeps_a_loose_group_from_swallowing_its_neighbours(
     assert tight.labels[4] == tight.labels[5]
 
 
+@pytest.mark.slow
 def test_images_under_like_lighting_are_grouped_together_and_the_quality_table_says_so():
     lights, images = training_images(1, 10, horizons_px=(40, 80))
     model = train(images, TrainingParams(n_image_groups=2, n_cell_groups=8, max_cells=200))
