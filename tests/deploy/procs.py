@@ -58,6 +58,8 @@ class Daemon:
                  on_exit: Callable[[Daemon], None] | None = None) -> None:
         self.name = name
         self._on_exit = on_exit
+        self.command = list(argv)
+        """The ``agora`` arguments this daemon was started with."""
         self.argv = [sys.executable, "-m", "agora.deploy.cli", *argv]
         self._cond = threading.Condition()
         self._lines: dict[str, list[str]] = {"stdout": [], "stderr": []}
@@ -170,6 +172,8 @@ class Mesh:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.daemons: dict[str, Daemon] = {}
+        self.restarted: list[Daemon] = []
+        """Earlier processes of restarted daemons, for reports."""
 
     def __enter__(self) -> Self:
         return self
@@ -191,6 +195,16 @@ class Mesh:
             argv += ["--id", actor_id]
         return self._start(actor_id or kind, argv + list(extra))
 
+    def restart(self, name: str) -> Daemon:
+        """Start ``name`` again with the same command line, once its process has ended."""
+        old = self.daemons[name]
+        if old.returncode is None:
+            raise ValueError(f"{name} is still running (pid {old.pid})")
+        old.close()
+        self.restarted.append(old)
+        del self.daemons[name]
+        return self._start(name, old.command)
+
     def _start(self, name: str, argv: list[str]) -> Daemon:
         if name in self.daemons:
             raise ValueError(f"a daemon named {name!r} is already running in this mesh")
@@ -199,4 +213,4 @@ class Mesh:
         return daemon
 
     def report(self) -> str:
-        return "\n".join(d.report() for d in self.daemons.values())
+        return "\n".join(d.report() for d in [*self.restarted, *self.daemons.values()])
