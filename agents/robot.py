@@ -41,6 +41,7 @@ from agora.agents.robot_maps import BUMP_RADIUS_M, MapTrading
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.bus import Bus, BusError
+from agora.agents.worker_pool import WorkerPool
 from agora.drivers.base import Driver, DriverError, Readings
 from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
@@ -52,7 +53,7 @@ from agora.robot_core.map_keeping import mark_disc_free, overlay, with_bumps
 from agora.robot_core.motion import Move, parse_robot_file
 from agora.schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from agora.schemas.common import Ack, ClockDone, ClockTick
-from agora.schemas.compute import Economy, ProfitReply, ProfitRequest
+from agora.schemas.compute import Economy
 from agora.schemas.mapping import (
     LocalMapSubmission,
     TeamRequest,
@@ -147,10 +148,8 @@ class RobotActor(Collaborating, MapTrading, Actor):
         self.battery_j = self.motion.battery_capacity_j
         self.seq = 0
         self.unacked: dict[int, tuple[int, LocalMapSubmission]] = {}
-        self.workers: set[str] = set()
-        self.worker_turn = 0
-        self.offloaded = 0
-        self.computed_locally = 0
+        self.pool = WorkerPool(bus, timeout_s=config.compute_timeout_s, local=self.control.evaluate_locally)
+        """The compute workers this robot offloads calculate_profit to (4.2.2)."""
         self.stopped_reason = ""
         self.pose = Pose(0.0, 0.0, 0.0)
         self.cov = np.zeros((2, 2))
@@ -203,14 +202,11 @@ class RobotActor(Collaborating, MapTrading, Actor):
                                           emax=self.config.economy.emax, cell_m=cell_m)
             self.member.start_trail(-1, pose, self.cov)
         if self.config.use_workers:
-            self.bus.watch_liveliness(keys.alive_all("worker"), self._worker_liveliness)
+            self.pool.watch()
         if self.config.lockstep:
             self.bus.subscribe(keys.CLOCK_TICK, self._on_tick, expected=ClockTick)
         else:
-            self.every(self.config.period_s, lambda: self.step(self.tick + 1))
-
-    async def _worker_liveliness(self, key: str, alive: bool) -> None:
-        (self.workers.add if alive else self.workers.discard)(keys.last_chunk(key))
+            self.every(self.config.period_s, lambda: self.step(self.tick + 1), name="steps")
 
     async def _on_tick(self, _key: str, tick: ClockTick) -> None:
         if tick.tick == self.tick + 1:
@@ -291,7 +287,7 @@ class RobotActor(Collaborating, MapTrading, Actor):
             if self.control.needs_evaluation():
                 evaluated = True
                 requests = self._profit_requests(ctx)
-                replies = [await self._evaluate(request) for request in requests]
+                replies = await self.pool.evaluate_all(requests)
                 if self.member is None:
                     self.control.choose(ctx, replies)
                 else:
@@ -431,21 +427,22 @@ class RobotActor(Collaborating, MapTrading, Actor):
 
     # ------------------------------------------------------------ offloading
 
-    async def _evaluate(self, request: ProfitRequest) -> ProfitReply:
-        """calculate_profit on a live worker, else locally (identical results, 4.2.2)."""
-        live = sorted(self.workers)
-        if live:
-            wid = live[self.worker_turn % len(live)]
-            self.worker_turn += 1
-            try:
-                reply = await self.bus.ask(keys.compute_profit(wid), request, expected=ProfitReply,
-                                           timeout_s=self.config.compute_timeout_s)
-                self.offloaded += 1
-                return reply
-            except BusError as exc:
-                log.info("%s: worker %s did not answer (%s); computing locally", self.id, wid, exc)
-        self.computed_locally += 1
-        return self.control.evaluate_locally(request)
+    @property
+    def offloaded(self) -> int:
+        return self.pool.offloaded
+
+    @property
+    def computed_locally(self) -> int:
+        return self.pool.computed_locally
+
+    def figures(self) -> dict[str, float]:
+        figures = {"tick": float(self.tick), "error_cells2": self.error_cells2 if self.geometry else 0.0,
+                   "revenue": self.revenue, "battery": self.battery, "moves": float(self.moves),
+                   "unacked": float(len(self.unacked))}
+        return figures | self.pool.figures()
+
+    def labels(self) -> dict[str, str]:
+        return {"behaviour": self.control.top.name, "stop_reason": self.stopped_reason}
 
     # ------------------------------------------------------------ state
 

@@ -31,6 +31,9 @@ class Worker(Actor):
     async def on_start(self) -> None:
         self.bus.queryable(keys.compute_profit(self.id), self._profit, expected=ProfitRequest)
 
+    def figures(self) -> dict[str, float]:
+        return {"served": float(self.served), "busy_s": self.busy_s}
+
     async def _profit(self, _key: str, request: ProfitRequest) -> ProfitReply | ErrorReply:
         try:
             behaviour = self.registry.create(request.behaviour)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import agora.agents.robot as robot_module
+from agora.agents.worker_pool import WorkerPool
 from agora.deploy.mission import MissionConfig, run_mission
 from agora.schemas.compute import ProfitRequest
 
@@ -10,15 +10,15 @@ from agora.schemas.compute import ProfitRequest
 async def captured_requests(cfg: MissionConfig) -> list[ProfitRequest]:
     """Run the mission, keeping every request a robot evaluates, in order."""
     captured: list[ProfitRequest] = []
-    original = robot_module.RobotActor._evaluate
+    original = WorkerPool.evaluate
 
-    async def capturing(self, request):  # noqa: ANN001, ANN202 - stands in for RobotActor._evaluate
+    async def capturing(self, request):  # noqa: ANN001, ANN202 - stands in for WorkerPool.evaluate
         captured.append(request)
         return await original(self, request)
 
-    robot_module.RobotActor._evaluate = capturing
+    WorkerPool.evaluate = capturing
     try:
         await run_mission(cfg)
     finally:
-        robot_module.RobotActor._evaluate = original
+        WorkerPool.evaluate = original
     return captured

@@ -74,6 +74,8 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--routes", choices=["local-maps", "terrain"], default="local-maps",
                    help="robot: wide-area routes over local maps or over the shared map's known free terrain")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
+    p.add_argument("--heartbeat", type=float, default=30.0, metavar="S",
+                   help="seconds between the daemon's status lines (0: none)")
     add_zenoh_args(p)
 
 
@@ -122,6 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     _run_parser(sub)
     _agent_parser(sub)
     _router_parser(sub)
+    from agora.deploy import status
+
+    status.add_parser(sub, "status", "list every live actor on the mesh with its stats", live=False)
+    status.add_parser(sub, "top", "the same as a live table that refreshes", live=True)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
     _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
@@ -153,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
             from agora.deploy.daemon import run_agent
 
             return asyncio.run(run_agent(args))
+        if args.command in ("status", "top"):
+            from agora.deploy import status
+
+            return asyncio.run(status.status(args) if args.command == "status" else status.top(args))
         if args.command == "router":
             from agora.deploy.daemon import run_router
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import itertools
 import logging
 import sys
 
@@ -17,8 +18,8 @@ import numpy as np
 import zenoh
 
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus
-from agora.agents.runtime.signals import on_stop_signal, until_stop_signal
+from agora.agents.runtime.bus import Bus, zenoh_reason
+from agora.agents.runtime.signals import EXIT_INTERRUPTED, on_stop_signal, until_stop_signal
 from agora.agents.runtime.zenoh_config import config_from_args
 
 log = logging.getLogger(__name__)
@@ -92,9 +93,46 @@ AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "coalition-arbite
                "robot": _robot, "recorder": _recorder}
 
 
+async def open_bus_retrying(conf: zenoh.Config, *, mission: str, name: str, what: str,
+                            first_wait_s: float = 0.5, longest_wait_s: float = 10.0) -> Bus | None:
+    """A session on the mesh; while no router answers, try again with backoff (one line a try).
+
+    None if a stop signal came first.
+    """
+    stop = asyncio.Event()
+    remove = on_stop_signal(stop.set)
+    wait_s = first_wait_s
+    try:
+        for attempt in itertools.count(1):
+            try:
+                return Bus.open(conf, mission=mission, name=name)
+            except zenoh.ZError as exc:
+                print(f"{what}: cannot reach the mesh ({zenoh_reason(exc)}); try {attempt}, again in {wait_s:g} s",
+                      file=sys.stderr, flush=True)
+            try:
+                await asyncio.wait_for(stop.wait(), wait_s)
+                return None
+            except TimeoutError:
+                wait_s = min(wait_s * 2, longest_wait_s)
+        return None  # unreachable: the loop above only ends by returning
+    finally:
+        remove()
+
+
+async def _heartbeat(actor: Actor, period_s: float) -> None:
+    from agora.deploy.status import heartbeat_line
+
+    while await actor.sleep(period_s):
+        print(heartbeat_line(actor.stats()), file=sys.stderr, flush=True)
+
+
 async def run_agent(args: argparse.Namespace) -> int:
     """Run one actor until a signal or a failure; 0 on a clean stop."""
-    bus = Bus.open(config_from_args(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
+    what = f"agora agent {args.kind} {args.id or ''}".rstrip()
+    bus = await open_bus_retrying(config_from_args(args), mission=args.mission,
+                                  name=f"{args.kind}/{args.id or ''}", what=what)
+    if bus is None:
+        return EXIT_INTERRUPTED
     try:
         actor = AGENT_KINDS[args.kind](bus, args)
     except BaseException:
@@ -103,17 +141,22 @@ async def run_agent(args: argparse.Namespace) -> int:
     on_stop_signal(actor.stop)
     task = asyncio.get_running_loop().create_task(actor.run())
     started = asyncio.get_running_loop().create_task(actor.started.wait())
+    heartbeat = None
     try:
         await asyncio.wait({task, started}, return_when=asyncio.FIRST_COMPLETED)
         if started.done():
             print(f"agora agent {args.kind} {actor.id}: running (mission {args.mission})", file=sys.stderr,
                   flush=True)
+            if args.heartbeat > 0:
+                heartbeat = asyncio.get_running_loop().create_task(_heartbeat(actor, args.heartbeat))
         await task
     except Exception as exc:  # noqa: BLE001 - reported once, as the daemon's exit status
         print(f"agora agent {args.kind} {actor.id}: failed: {exc}", file=sys.stderr, flush=True)
         return 1
     finally:
         started.cancel()
+        if heartbeat is not None:
+            heartbeat.cancel()
         recording = getattr(actor, "recording", None)
         if recording is not None:
             recording.close()

@@ -3,7 +3,7 @@
 Importing this package registers every message type.
 """
 
-from agora.schemas import coalition, common, compute, mapping, robot, sim  # noqa: F401  (registration)
+from agora.schemas import coalition, common, compute, mapping, ops, robot, sim  # noqa: F401  (registration)
 from agora.schemas.codec import MAX_PAYLOAD_BYTES, SCHEMA_VERSION, SchemaError, decode, encode, registered
 
 __all__ = ["MAX_PAYLOAD_BYTES", "SCHEMA_VERSION", "SchemaError", "decode", "encode", "registered"]

@@ -8,6 +8,7 @@ shipped or a stray top-level name fails here rather than on a user's machine.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -38,8 +39,12 @@ def test_the_package_list_names_every_package_of_the_tree():
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> zipfile.ZipFile:
     out = tmp_path_factory.mktemp("wheel")
+    source = tmp_path_factory.mktemp("source")  # setuptools builds in the source tree: not in the checkout
+    for name in (*FOLDERS, "pyproject.toml", "README.md"):
+        copy = shutil.copytree if (REPO / name).is_dir() else shutil.copy2
+        copy(REPO / name, source / name)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "--quiet", "-w", str(out), str(REPO)], check=True, timeout=300)
+                    "--quiet", "-w", str(out), str(source)], check=True, timeout=300)
     (path,) = out.glob("agora-*.whl")
     return zipfile.ZipFile(path)
 

@@ -145,6 +145,16 @@ class MapAggregator(Actor):
             self.blocked.add(tuple(report.index))
         return Ack()
 
+    def figures(self) -> dict[str, float]:
+        c = self.store.counts
+        return {"tick": float(self.tick), "submissions": float(c["submissions"]), "accepted": float(c["accepted"]),
+                "refused": float(c["refused"]), "duplicates": float(c["duplicates"]),
+                "bad_requests": float(self.bad_requests + self.bus.bad_payloads),
+                "robots": float(len(self.team)), "gone": float(len(self.gone))}
+
+    def labels(self) -> dict[str, str]:
+        return {"map_sha256": self.store.map_sha256()}
+
     async def _summary(self, _key: str, _request: object) -> MapSummary:
         c = self.store.counts
         return MapSummary(submissions=c["submissions"], accepted=c["accepted"], refused=c["refused"],

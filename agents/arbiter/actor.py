@@ -131,6 +131,12 @@ class CoalitionArbiter(Actor):
     async def _summary(self, _key: str, _request: object) -> ArbiterSummary:
         return self.summary()
 
+    def figures(self) -> dict[str, float]:
+        s = self.book.summary()
+        return {"tick": float(s.tick), "coalitions": float(s.coalitions), "formed": float(s.formed),
+                "dissolved": float(s.dissolved), "open_proposals": float(s.open_proposals),
+                "refused": float(sum(s.refused.values()))}
+
     def summary(self) -> ArbiterSummary:
         s = self.book.summary()
         refused = dict(s.refused)

@@ -12,11 +12,17 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
+import socket
+import time
+from collections import Counter
 from collections.abc import Awaitable, Callable
+from importlib import metadata
 from typing import Any
 
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus
+from agora.schemas.ops import ActorStats
 
 log = logging.getLogger(__name__)
 Work = Callable[[], Awaitable[Any] | Any]
@@ -42,6 +48,11 @@ class Actor:
         """Set once on_start has returned (queryables and subscriptions are declared)."""
         self._timers: list[asyncio.Task[None]] = []
         self.failure: BaseException | None = None
+        self.skipped: Counter[str] = Counter()
+        """Timer periods skipped because the last run had not started yet (see :meth:`every`)."""
+        self.errors: Counter[str] = Counter()
+        """Failures by kind, for ``stats``: what went wrong is counted, not only logged."""
+        self._started_s = time.monotonic()
         bus.dispatch = self._dispatch
         if not bus.name:
             bus.name = f"{self.kind}/{actor_id}"
@@ -53,6 +64,28 @@ class Actor:
 
     async def on_stop(self) -> None:
         """Release what on_start took (the bus is closed after this)."""
+
+    def figures(self) -> dict[str, float]:
+        """The kind's own figures for ``stats`` (a worker's served count, a robot's tick, ...)."""
+        return {}
+
+    def labels(self) -> dict[str, str]:
+        """The kind's own words for ``stats`` (a robot's behaviour, the map hash, ...)."""
+        return {}
+
+    def stats(self) -> ActorStats:
+        errors = dict(self.errors)
+        if self.bus.bad_payloads:
+            errors["bad_payload"] = self.bus.bad_payloads
+        return ActorStats(kind=self.kind, id=self.id, host=socket.gethostname(), pid=os.getpid(),
+                          version=_version(), uptime_s=time.monotonic() - self._started_s,
+                          messages_in=self.bus.messages_in, messages_out=self.bus.messages_out,
+                          queue_depth=self.mailbox.qsize(), dropped=self.dropped, errors=errors,
+                          figures=self.figures() | {f"skipped_{name}": float(n) for name, n in self.skipped.items()},
+                          labels=self.labels())
+
+    async def _answer_stats(self, _key: str, _request: object) -> ActorStats:
+        return self.stats()
 
     async def on_failure(self, exc: BaseException) -> None:
         """A mailbox item raised; the default logs and stops the actor."""
@@ -68,7 +101,8 @@ class Actor:
             return True
         except asyncio.QueueFull:
             self.dropped += 1
-            log.warning("%s/%s mailbox full: dropped an item", self.kind, self.id)
+            if self.dropped == 1:  # then counted in stats and the daemon's heartbeat, not a line each
+                log.warning("%s/%s mailbox full: dropping items (counted in its stats)", self.kind, self.id)
             return False
 
     def tell(self, work: Work) -> bool:
@@ -102,12 +136,30 @@ class Actor:
         except TimeoutError:
             return True
 
-    def every(self, period_s: float, work: Work) -> None:
-        """Queue ``work`` every ``period_s`` until the actor stops."""
+    def every(self, period_s: float, work: Work, *, name: str = "timer") -> None:
+        """Queue ``work`` every ``period_s`` until the actor stops.
+
+        A run still waiting in the mailbox is never queued again: a period that comes round before
+        the last run started is skipped by design and counted (``skipped_{name}`` in the stats), so
+        an actor slower than its period keeps up with the present instead of filling its mailbox.
+        """
+        queued = False
+
+        async def run_once() -> Any:
+            nonlocal queued
+            queued = False
+            result = work()
+            if asyncio.iscoroutine(result) or isinstance(result, asyncio.Future):
+                result = await result
+            return result
 
         async def tick() -> None:
+            nonlocal queued
             while await self.sleep(period_s):
-                self.tell(work)
+                if queued:
+                    self.skipped[name] += 1
+                else:
+                    queued = self.tell(run_once)
 
         self._timers.append(asyncio.get_running_loop().create_task(tick()))
 
@@ -124,6 +176,7 @@ class Actor:
         """Start, process the mailbox until stopped, stop; the bus is closed on every path."""
         try:
             await self.on_start()
+            self.bus.queryable(keys.stats(self.kind, self.id), self._answer_stats)
             # The token goes last: whoever sees it can rely on our keys being served.
             self.bus.declare_token(keys.alive(self.kind, self.id))
             self.started.set()
@@ -175,3 +228,10 @@ class Actor:
             _, future = self.mailbox.get_nowait()
             if future is not None and not future.done():
                 future.set_exception(ActorStopped(f"{self.kind}/{self.id} stopped"))
+
+
+def _version() -> str:
+    try:
+        return metadata.version("agora")
+    except metadata.PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown"

@@ -64,6 +64,10 @@ class Bus:
         self._declared: list[Any] = []
         self._closed = False
         self.bad_payloads = 0
+        self.messages_in = 0
+        """Samples and queries handed to this bus's handlers."""
+        self.messages_out = 0
+        """Samples published, queries asked and replies sent."""
         self._publishers: dict[str, zenoh.Publisher] = {}
         # Where handler work goes: an actor sets this to its bounded mailbox;
         # without one, each handler runs as its own task.
@@ -137,6 +141,7 @@ class Bus:
             self._publishers[suffix] = publisher
             self._declared.append(publisher)
         publisher.put(encode(msg))
+        self.messages_out += 1
 
     def subscribe(self, suffix: str, handler: SampleHandler, *, expected: type | None = None) -> None:
         """Call ``handler(key_suffix, message)`` on the loop for every valid sample."""
@@ -148,6 +153,7 @@ class Bus:
                 self.bad_payloads += 1
                 log.warning("%s: bad sample on %s: %s", self.name, key, exc)
                 return
+            self.messages_in += 1
             self._spawn(lambda: handler(self.suffix(key), msg))
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -190,6 +196,7 @@ class Bus:
                     query.reply_err(encode(reply))
                 else:
                     query.reply(query.key_expr, encode(reply))
+                self.messages_out += 1
             except zenoh.ZError as exc:
                 log.debug("%s: reply on %s failed: %s", self.name, key, exc)
             finally:
@@ -199,6 +206,7 @@ class Bus:
             if self._closed:
                 query.drop()
                 return
+            self.messages_in += 1
             if not self._spawn(lambda: serve(query, key, payload)):
                 query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: mailbox full")))
                 query.drop()
@@ -246,6 +254,7 @@ class Bus:
             self._hand_over(finish)
 
         payload = encode(msg) if msg is not None else None
+        self.messages_out += 1
         self.session.get(self.key(suffix), _direct(on_reply, on_done),
                          payload=payload, timeout=timeout_s, target=zenoh.QueryTarget.ALL,
                          consolidation=zenoh.ConsolidationMode.NONE)
@@ -283,11 +292,19 @@ class Bus:
         """Hold a liveliness token until the bus closes."""
         self._declared.append(self.session.liveliness().declare_token(self.key(suffix)))
 
-    def watch_liveliness(self, suffix: str, handler: LivelinessHandler) -> None:
-        """``handler(key_suffix, alive)`` for tokens matching ``suffix``, current ones included."""
+    def watch_liveliness(self, suffix: str, handler: LivelinessHandler, *, in_place: bool = False) -> None:
+        """``handler(key_suffix, alive)`` for tokens matching ``suffix``, current ones included.
+
+        in_place: call a plain (non-async) handler on the loop at once rather than through the
+        owner's mailbox, so it is heard while the owner is busy with a long mailbox item (a robot
+        waiting on a worker must hear that the worker's token went).
+        """
 
         def on_loop(key: str, alive: bool) -> None:
-            self._spawn(lambda: handler(self.suffix(key), alive))
+            if in_place:
+                handler(self.suffix(key), alive)
+            else:
+                self._spawn(lambda: handler(self.suffix(key), alive))
 
         def on_sample(sample: zenoh.Sample) -> None:
             self._hand_over(on_loop, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
@@ -315,6 +332,11 @@ class Bus:
             raise AskTimeout(f"liveliness {suffix}: no answer within {timeout_s} s") from exc
         # A session asking about its own token hears of it twice (locally and via the router).
         return sorted(set(found))
+
+
+def zenoh_reason(exc: zenoh.ZError) -> str:
+    """A Zenoh error in a person's words: without the source location Zenoh appends."""
+    return str(exc).split("  at ")[0].strip()
 
 
 def _direct(callback: Callable[[Any], None], drop: Callable[[], None] | None = None) -> zenoh.handlers.Callback:

@@ -80,6 +80,11 @@ def compute_profit(wid: str) -> str:
     return f"compute/{wid}/profit"
 
 
+def stats(kind: str, actor_id: str) -> str:
+    """Where an actor answers what it says about itself (ActorStats)."""
+    return f"stats/{kind}/{actor_id}"
+
+
 def alive(kind: str, actor_id: str) -> str:
     return f"alive/{kind}/{actor_id}"
 

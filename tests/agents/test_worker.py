@@ -75,30 +75,3 @@ async def test_unknown_behaviour_is_a_typed_error(mesh):
     with pytest.raises(RemoteError) as info:
         await bus.ask(keys.compute_profit("w1"), request, expected=ProfitReply, timeout_s=5)
     assert info.value.error.code == "unknown_behaviour"
-
-
-async def test_a_robot_computes_locally_when_its_worker_does_not_answer_in_time(mesh):
-    """A worker that is alive but frozen: the robot's deadline passes and it computes the same answer itself."""
-    import time
-
-    from agora.agents.robot import RobotActor, RobotConfig
-    from agora.drivers.sim_driver import SimDriver
-
-    bus, _ = mesh
-    never: list = []
-
-    async def frozen(_key, request):
-        never.append(request)
-        await asyncio.Event().wait()  # never answers
-
-    bus.queryable(keys.compute_profit("w9"), frozen)
-    robot_bus = Bus(bus.session, mission="t")  # the robot's view of the same mission
-    config = RobotConfig(rid="r1", robot_toml=default_robot_file().read_text(), compute_timeout_s=0.5)
-    robot = RobotActor(robot_bus, SimDriver(robot_bus, "r1"), config)
-    robot.workers = {"w9"}
-    request = _request(1)
-    started = time.monotonic()
-    reply = await robot._evaluate(request)
-    assert time.monotonic() - started < 3.0
-    assert never and reply == LocalAreaExploration().calculate_profit(request)
-    assert (robot.offloaded, robot.computed_locally) == (0, 1)

@@ -21,7 +21,8 @@ from agora.schemas.mapping import LocalMapSubmission, MapPatch, ScanRecord, Sync
 from agora.schemas.robot import FootprintScan, RobotState
 from agora.schemas.sim import WorldTruth
 
-MODULES = ["agora.schemas.common", "agora.schemas.robot", "agora.schemas.mapping", "agora.schemas.compute", "agora.schemas.sim", "agora.schemas.coalition"]
+MODULES = ["agora.schemas.common", "agora.schemas.robot", "agora.schemas.mapping", "agora.schemas.compute", "agora.schemas.sim", "agora.schemas.coalition",
+           "agora.schemas.ops"]
 
 
 # ---------------------------------------------------------------- helpers

@@ -1,0 +1,142 @@
+"""The robot's compute workers (4.2.2): who is live, who is loaded, who stopped answering.
+
+A robot evaluates the candidates of one decision with ``calculate_profit``; the
+pool sends all of them at once, each to the least loaded live worker, so two
+workers share one robot's work. The function is pure: a worker's reply is
+bit-identical to the local one, so who answers never changes a decision.
+
+- A worker whose liveliness token goes is forgotten at once; the requests it
+  still holds are asked again of another worker or computed locally, and it is
+  never asked again until its token is back.
+- A worker that does not answer in time is benched: not asked for a while that
+  doubles while it keeps failing (a link that is down but whose lease has not
+  yet run out), with one log line each time, not one per request.
+- With no worker left the robot computes alone.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections import Counter
+from collections.abc import Callable
+
+from agora.agents.runtime import keys
+from agora.agents.runtime.bus import Bus, BusError
+from agora.schemas.compute import ProfitReply, ProfitRequest
+
+log = logging.getLogger(__name__)
+LocalEvaluation = Callable[[ProfitRequest], ProfitReply]
+
+
+class WorkerPool:
+    """The workers one robot may ask, and what it asked of each."""
+
+    def __init__(self, bus: Bus, *, timeout_s: float, local: LocalEvaluation, bench_s: float = 2.0,
+                 bench_max_s: float = 60.0) -> None:
+        self.bus = bus
+        self.timeout_s = timeout_s
+        self.local = local
+        self.bench_s = bench_s
+        self.bench_max_s = bench_max_s
+        self.live: set[str] = set()
+        self.in_flight: Counter[str] = Counter()
+        self.asked: Counter[str] = Counter()
+        """Requests sent to each worker (so an operator sees the spread, and a test that a gone one is left)."""
+        self.answered: Counter[str] = Counter()
+        self.retried = 0
+        """Requests asked again elsewhere because their worker went or failed."""
+        self.computed_locally = 0
+        self._benched_until: dict[str, float] = {}
+        self._bench_next: dict[str, float] = {}
+        self._gone: dict[str, asyncio.Event] = {}
+
+    def watch(self) -> None:
+        """Follow the workers' liveliness tokens (current ones included)."""
+        self.bus.watch_liveliness(keys.alive_all("worker"), self._on_liveliness, in_place=True)
+
+    @property
+    def offloaded(self) -> int:
+        return sum(self.answered.values())
+
+    def _on_liveliness(self, key: str, alive: bool) -> None:
+        wid = keys.last_chunk(key)
+        if alive:
+            self.live.add(wid)
+            self._gone[wid] = asyncio.Event()
+            self._benched_until.pop(wid, None)
+            self._bench_next.pop(wid, None)
+        else:
+            self.live.discard(wid)
+            gone = self._gone.pop(wid, None)
+            if gone is not None:
+                gone.set()  # wakes the asks it still holds: they go elsewhere now
+            if self.in_flight[wid]:
+                log.info("%s: worker %s is gone; asking its %d requests elsewhere", self.bus.name, wid,
+                         self.in_flight[wid])
+
+    def _pick(self, tried: set[str]) -> str | None:
+        now = time.monotonic()
+        candidates = [w for w in self.live - tried if self._benched_until.get(w, 0.0) <= now]
+        if not candidates:
+            return None
+        return min(candidates, key=lambda w: (self.in_flight[w], self.asked[w], w))
+
+    async def evaluate_all(self, requests: list[ProfitRequest]) -> list[ProfitReply]:
+        """Every request's reply, in the order asked; the requests go out together."""
+        if len(requests) == 1:
+            return [await self.evaluate(requests[0])]
+        return list(await asyncio.gather(*(self.evaluate(r) for r in requests)))
+
+    async def evaluate(self, request: ProfitRequest) -> ProfitReply:
+        """One reply: from a live worker if one answers, else computed here."""
+        tried: set[str] = set()
+        while (wid := self._pick(tried)) is not None:
+            tried.add(wid)
+            reply = await self._ask(wid, request)
+            if reply is not None:
+                return reply
+            self.retried += 1
+        self.computed_locally += 1
+        return self.local(request)
+
+    async def _ask(self, wid: str, request: ProfitRequest) -> ProfitReply | None:
+        gone = self._gone.get(wid)
+        if gone is None:
+            return None
+        self.in_flight[wid] += 1
+        self.asked[wid] += 1
+        ask = asyncio.ensure_future(self.bus.ask(keys.compute_profit(wid), request, expected=ProfitReply,
+                                                 timeout_s=self.timeout_s))
+        token_went = asyncio.ensure_future(gone.wait())
+        try:
+            done, _ = await asyncio.wait({ask, token_went}, return_when=asyncio.FIRST_COMPLETED)
+            if ask not in done:
+                ask.cancel()
+                return None
+            try:
+                reply = ask.result()
+            except BusError as exc:
+                self._bench(wid, exc)
+                return None
+            self.answered[wid] += 1
+            self._bench_next.pop(wid, None)
+            return reply
+        finally:
+            self.in_flight[wid] -= 1
+            token_went.cancel()
+
+    def _bench(self, wid: str, exc: BusError) -> None:
+        if self._benched_until.get(wid, 0.0) > time.monotonic():
+            return  # another request to it failed meanwhile: benched already
+        period = self._bench_next.get(wid, self.bench_s)
+        self._benched_until[wid] = time.monotonic() + period
+        self._bench_next[wid] = min(period * 2, self.bench_max_s)
+        log.warning("%s: worker %s did not answer (%s); not asking it for %.0f s", self.bus.name, wid, exc, period)
+
+    def figures(self) -> dict[str, float]:
+        out = {"offloaded": float(self.offloaded), "computed_locally": float(self.computed_locally),
+               "retried": float(self.retried), "workers_live": float(len(self.live))}
+        out.update({f"asked/{wid}": float(n) for wid, n in sorted(self.asked.items())})
+        return out
