@@ -114,6 +114,7 @@ class WorkerPool:
             done, _ = await asyncio.wait({ask, token_went}, return_when=asyncio.FIRST_COMPLETED)
             if ask not in done:
                 ask.cancel()
+                await asyncio.gather(ask, return_exceptions=True)  # its end, whatever it was, is heard
                 return None
             try:
                 reply = ask.result()

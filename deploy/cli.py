@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     status.add_parser(sub, "status", "list every live actor on the mesh with its stats", live=False)
     status.add_parser(sub, "top", "the same as a live table that refreshes", live=True)
+    from agora.deploy import launch
+
+    launch.add_parser(sub)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
     _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
@@ -159,6 +162,10 @@ def main(argv: list[str] | None = None) -> int:
             from agora.deploy.daemon import run_agent
 
             return asyncio.run(run_agent(args))
+        if args.command == "up":
+            from agora.deploy import launch
+
+            return launch.main(args)
         if args.command in ("status", "top"):
             from agora.deploy import status
 

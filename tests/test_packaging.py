@@ -62,7 +62,7 @@ def test_the_wheel_holds_every_module_and_data_file_of_the_tree(wheel: zipfile.Z
     for folder in FOLDERS:
         for path in (REPO / folder).rglob("*"):
             if path.is_file() and "__pycache__" not in path.parts and path.suffix in {
-                    ".py", ".json5", ".toml", ".msgpack"}:
+                    ".py", ".json5", ".toml", ".msgpack", ".service"}:
                 assert f"agora/{path.relative_to(REPO)}" in names, path
 
 

@@ -176,7 +176,7 @@ class Actor:
         """Start, process the mailbox until stopped, stop; the bus is closed on every path."""
         try:
             await self.on_start()
-            self.bus.queryable(keys.stats(self.kind, self.id), self._answer_stats)
+            self.bus.queryable(keys.stats(self.kind, self.id), self._answer_stats, in_place=True)
             # The token goes last: whoever sees it can rely on our keys being served.
             self.bus.declare_token(keys.alive(self.kind, self.id))
             self.started.set()

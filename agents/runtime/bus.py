@@ -69,6 +69,7 @@ class Bus:
         self.messages_out = 0
         """Samples published, queries asked and replies sent."""
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._serving: set[asyncio.Task[None]] = set()
         # Where handler work goes: an actor sets this to its bounded mailbox;
         # without one, each handler runs as its own task.
         self.dispatch: Callable[[Callable[[], Awaitable[None] | None]], bool] | None = None
@@ -163,12 +164,16 @@ class Bus:
 
     # ------------------------------------------------------------ queries
 
-    def queryable(self, suffix: str, handler: QueryHandler, *, expected: type | None = None) -> None:
+    def queryable(self, suffix: str, handler: QueryHandler, *, expected: type | None = None,
+                  in_place: bool = False) -> None:
         """Serve ``suffix``: ``await handler(key_suffix, request)`` returns the reply message.
 
         A payload that fails validation, or a handler raising :class:`SchemaError`
         or :class:`ValueError`, is answered with an :class:`ErrorReply` via
         ``reply_err``; the handler may also return an ErrorReply itself.
+
+        in_place: serve on the loop at once rather than through the owner's mailbox, for a
+        handler that only reads (an actor's stats are answered while it is busy).
         """
 
         async def serve(query: zenoh.Query, key: str, payload: bytes | None) -> None:
@@ -207,7 +212,12 @@ class Bus:
                 query.drop()
                 return
             self.messages_in += 1
-            if not self._spawn(lambda: serve(query, key, payload)):
+            if in_place:
+                task = self.loop.create_task(serve(query, key, payload))
+                self._serving.add(task)  # held until done: the loop keeps only weak references
+                task.add_done_callback(self._serving.discard)
+                task.add_done_callback(_log_task_failure)
+            elif not self._spawn(lambda: serve(query, key, payload)):
                 query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: mailbox full")))
                 query.drop()
 
