@@ -3,7 +3,7 @@
 On a ``tick`` timeline it logs the global map as an image (every
 ``map_every`` ticks and at the end), true and estimated poses with covariance
 ellipses, targets, true paths, each robot's behaviour, revenue, battery and
-error, footprint scans, camera frames and the mission metrics. It only reads the bus; the
+error, footprint scans, camera frames, compass and odometry readings and the mission metrics. It only reads the bus; the
 logging itself is :mod:`agents.recording`.
 """
 
@@ -22,7 +22,15 @@ from agora.agents.runtime.bus import Bus, BusError
 from agora.schemas.common import Ack, ClockTick, Metrics, PoseData
 from agora.schemas.mapping import MapAreaRequest, MapPatch
 from agora.schemas.coalition import CoalitionEvent
-from agora.schemas.robot import CameraFrame, FootprintScan, LoopCloseReport, RobotState, TruePose
+from agora.schemas.robot import (
+    CameraFrame,
+    CompassReading,
+    FootprintScan,
+    LoopCloseReport,
+    OdometryReading,
+    RobotState,
+    TruePose,
+)
 from agora.schemas.sim import WorldTruth
 
 log = logging.getLogger(__name__)
@@ -45,7 +53,9 @@ class Recorder(Actor):
         self.log_frames = log_frames
         self.frames_logged = 0
         self.frame_logged = asyncio.Event()
-        """Set whenever a camera frame has been logged (for whoever waits on the recording)."""
+        """Set whenever a camera frame or a compass or odometry reading has been logged (for whoever waits)."""
+        self.readings_logged = 0
+        """Compass and odometry readings logged."""
         self.paths: dict[str, list[tuple[float, float]]] = {}
         self.had_target: set[str] = set()
         self.true_poses: dict[str, PoseData] = {}
@@ -71,6 +81,8 @@ class Recorder(Actor):
             b.subscribe(keys.ALL_FOOTPRINTS, self._scan, expected=FootprintScan)
         if self.log_frames:
             b.subscribe(keys.robot_sensor("*", "camera"), self._frame, expected=CameraFrame)
+        b.subscribe(keys.robot_sensor("*", "compass"), self._compass, expected=CompassReading)
+        b.subscribe(keys.robot_sensor("*", "odometry"), self._odometry, expected=OdometryReading)
         b.subscribe(keys.METRICS, self._metrics, expected=Metrics)
         b.subscribe(keys.CLOCK_TICK, self._tick, expected=ClockTick)
         b.subscribe(keys.COALITION_EVENTS, self._coalition, expected=CoalitionEvent)
@@ -143,6 +155,17 @@ class Recorder(Actor):
     async def _frame(self, _key: str, frame: CameraFrame) -> None:
         self.recording.log_camera(frame.tick, frame.rid, frame.rgb)
         self.frames_logged += 1
+        self.frame_logged.set()
+
+    async def _compass(self, _key: str, c: CompassReading) -> None:
+        self.recording.log_compass(c.tick, c.rid, theta_rad=c.theta_rad)
+        self.readings_logged += 1
+        self.frame_logged.set()
+
+    async def _odometry(self, _key: str, o: OdometryReading) -> None:
+        self.recording.log_odometry(o.tick, o.rid, kind=o.kind, direction=o.direction, burst_us=o.burst_us,
+                                    contact=o.contact)
+        self.readings_logged += 1
         self.frame_logged.set()
 
     async def _metrics(self, _key: str, m: Metrics) -> None:

@@ -305,6 +305,20 @@ class Recording:
         self._log(tick, f"robots/{rid}/sensors/camera",
                   frame if jpeg_quality is None else frame.compress(jpeg_quality=jpeg_quality))
 
+    def log_compass(self, tick: int, rid: str, *, theta_rad: float) -> None:
+        """The compass heading [rad] as a scalar under ``robots/{rid}/sensors/compass``."""
+        self._log(tick, f"robots/{rid}/sensors/compass", rr.Scalars(float(theta_rad)))
+
+    def log_odometry(self, tick: int, rid: str, *, kind: str, direction: int, burst_us: int, contact: bool) -> None:
+        """What the motors were told (a rotation's direction, a burst's length [us]) and bumps, under
+        ``robots/{rid}/sensors/odometry``."""
+        base = f"robots/{rid}/sensors/odometry"
+        self._log(tick, f"{base}/burst_us", rr.Scalars(float(burst_us)))
+        self._log(tick, f"{base}/rotation", rr.Scalars(float(direction if kind == "rotate" else 0)))
+        if contact:
+            self._log(tick, f"{base}/bumps", rr.TextLog(f"{rid} bumped into something",
+                                                         level=rr.TextLogLevel.WARN))
+
     def log_scan(self, tick: int, rid: str, points_m: np.ndarray, occupied: np.ndarray) -> None:
         """Observed cells (N, 2) [m] under ``robots/{rid}/sensors/footprint``: red occupied, green free."""
         xy = self._points(points_m)

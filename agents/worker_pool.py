@@ -1,7 +1,7 @@
 """The robot's compute workers (4.2.2): who is live, who is loaded, who stopped answering.
 
 A robot evaluates the candidates of one decision with ``calculate_profit``; the
-pool sends all of them at once, each to the least loaded live worker, so two
+pool shares them out over the live workers, a few at a time to each, so two
 workers share one robot's work. The function is pure: a worker's reply is
 bit-identical to the local one, so who answers never changes a decision.
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 
 from agora.agents.runtime import keys
@@ -33,9 +33,11 @@ LocalEvaluation = Callable[[ProfitRequest], ProfitReply]
 class WorkerPool:
     """The workers one robot may ask, and what it asked of each."""
 
-    def __init__(self, bus: Bus, *, timeout_s: float, local: LocalEvaluation, bench_s: float = 2.0,
-                 bench_max_s: float = 60.0) -> None:
+    def __init__(self, bus: Bus, *, timeout_s: float, local: LocalEvaluation, window: int = 2,
+                 bench_s: float = 2.0, bench_max_s: float = 60.0) -> None:
         self.bus = bus
+        self.window = window
+        """Requests one worker holds at a time for this robot."""
         self.timeout_s = timeout_s
         self.local = local
         self.bench_s = bench_s
@@ -76,30 +78,52 @@ class WorkerPool:
                 log.info("%s: worker %s is gone; asking its %d requests elsewhere", self.bus.name, wid,
                          self.in_flight[wid])
 
-    def _pick(self, tried: set[str]) -> str | None:
+    def _usable(self) -> list[str]:
         now = time.monotonic()
-        candidates = [w for w in self.live - tried if self._benched_until.get(w, 0.0) <= now]
-        if not candidates:
-            return None
-        return min(candidates, key=lambda w: (self.in_flight[w], self.asked[w], w))
-
-    async def evaluate_all(self, requests: list[ProfitRequest]) -> list[ProfitReply]:
-        """Every request's reply, in the order asked; the requests go out together."""
-        if len(requests) == 1:
-            return [await self.evaluate(requests[0])]
-        return list(await asyncio.gather(*(self.evaluate(r) for r in requests)))
+        return sorted(w for w in self.live if self._benched_until.get(w, 0.0) <= now)
 
     async def evaluate(self, request: ProfitRequest) -> ProfitReply:
         """One reply: from a live worker if one answers, else computed here."""
-        tried: set[str] = set()
-        while (wid := self._pick(tried)) is not None:
-            tried.add(wid)
-            reply = await self._ask(wid, request)
-            if reply is not None:
-                return reply
-            self.retried += 1
-        self.computed_locally += 1
-        return self.local(request)
+        (reply,) = await self.evaluate_all([request])
+        return reply
+
+    async def evaluate_all(self, requests: list[ProfitRequest]) -> list[ProfitReply]:
+        """Every request's reply, in the order asked.
+
+        Each usable worker takes up to ``window`` requests at a time from one shared queue, so the
+        deadline of an ask covers the worker's work, not a queue of this robot's own requests. A
+        request whose worker fails or goes is put back for another worker; one that no usable worker
+        is left to try is computed here.
+        """
+        replies: list[ProfitReply | None] = [None] * len(requests)
+        waiting = deque(range(len(requests)))
+        tried: list[set[str]] = [set() for _ in requests]
+
+        def next_for(wid: str) -> int | None:
+            for i in waiting:
+                if wid not in tried[i]:
+                    waiting.remove(i)
+                    return i
+            return None
+
+        async def consume(wid: str) -> None:
+            while wid in self._usable() and (i := next_for(wid)) is not None:
+                tried[i].add(wid)
+                reply = await self._ask(wid, requests[i])
+                if reply is not None:
+                    replies[i] = reply
+                    continue
+                self.retried += 1
+                waiting.append(i)
+
+        consumers = [consume(w) for w in self._usable() for _ in range(self.window)]
+        if consumers:
+            await asyncio.gather(*consumers)
+        for i, reply in enumerate(replies):
+            if reply is None:
+                self.computed_locally += 1
+                replies[i] = self.local(requests[i])
+        return [r for r in replies if r is not None]
 
     async def _ask(self, wid: str, request: ProfitRequest) -> ProfitReply | None:
         gone = self._gone.get(wid)

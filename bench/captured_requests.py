@@ -10,15 +10,15 @@ from agora.schemas.compute import ProfitRequest
 async def captured_requests(cfg: MissionConfig) -> list[ProfitRequest]:
     """Run the mission, keeping every request a robot evaluates, in order."""
     captured: list[ProfitRequest] = []
-    original = WorkerPool.evaluate
+    original = WorkerPool.evaluate_all
 
-    async def capturing(self, request):  # noqa: ANN001, ANN202 - stands in for WorkerPool.evaluate
-        captured.append(request)
-        return await original(self, request)
+    async def capturing(self, requests):  # noqa: ANN001, ANN202 - stands in for WorkerPool.evaluate_all
+        captured.extend(requests)
+        return await original(self, requests)
 
-    WorkerPool.evaluate = capturing
+    WorkerPool.evaluate_all = capturing
     try:
         await run_mission(cfg)
     finally:
-        WorkerPool.evaluate = original
+        WorkerPool.evaluate_all = original
     return captured

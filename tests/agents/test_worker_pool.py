@@ -48,7 +48,7 @@ async def test_the_requests_of_one_decision_are_shared_by_two_workers_and_answer
 
     assert [dataclasses.replace(r, worker="") for r in replies] == [_local(r) for r in requests]
     assert {r.worker for r in replies} == {"w1", "w2"}        # both did some of it
-    assert pool.asked["w1"] == pool.asked["w2"] == 4          # least loaded first: an even split
+    assert pool.asked["w1"] + pool.asked["w2"] == 8 and pool.retried == 0
     assert workers[0].served + workers[1].served == 8 and pool.computed_locally == 0
     for worker in workers:
         worker.stop()

@@ -86,7 +86,7 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
         await driver.start()
         readings = [await driver.sense(tick) for tick in range(3)]
         assert all(r.frame is not None and r.scan is None for r in readings)
-        while recorder.frames_logged < 3:
+        while recorder.frames_logged < 3 or recorder.readings_logged < 6:   # 3 compass and 3 odometry readings
             recorder.frame_logged.clear()
             await asyncio.wait_for(recorder.frame_logged.wait(), 10)
         while len(heard) < 3:
@@ -99,7 +99,9 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
             actor.stop()
         await asyncio.gather(*tasks, return_exceptions=True)
         recording.close()
-    assert "robots/r1/sensors/camera" in read_entity_paths(rrd)
+    paths = read_entity_paths(rrd)
+    assert "robots/r1/sensors/camera" in paths
+    assert {"robots/r1/sensors/compass", "robots/r1/sensors/odometry/burst_us"} <= set(paths)
     assert "robots/r1/sensors/footprint" not in read_entity_paths(rrd)  # a camera world sends no scans
 
 
