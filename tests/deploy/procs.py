@@ -55,12 +55,13 @@ class Daemon:
     """One ``agora`` subprocess with its output captured line by line."""
 
     def __init__(self, name: str, argv: list[str], *,
-                 on_exit: Callable[[Daemon], None] | None = None) -> None:
+                 on_exit: Callable[[Daemon], None] | None = None, wrapper: list[str] | None = None) -> None:
+        """wrapper: what runs the command (``["ip", "netns", "exec", NS]`` puts it on another "host")."""
         self.name = name
         self._on_exit = on_exit
         self.command = list(argv)
         """The ``agora`` arguments this daemon was started with."""
-        self.argv = [sys.executable, "-m", "agora.deploy.cli", *argv]
+        self.argv = [*(wrapper or []), sys.executable, "-m", "agora.deploy.cli", *argv]
         self._cond = threading.Condition()
         self._lines: dict[str, list[str]] = {"stdout": [], "stderr": []}
         self._eof: dict[str, bool] = {"stdout": False, "stderr": False}
