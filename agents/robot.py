@@ -93,7 +93,10 @@ class RobotConfig:
     period_s: float = 0.05
     """Free-running: time between iterations."""
     ask_timeout_s: float = 2.0
-    compute_timeout_s: float = 2.0
+    compute_timeout_s: float = 10.0
+    """How long a live worker may take over one calculate_profit. Long on purpose: a worker that dies or
+    loses its link is left when its liveliness token goes (within the lease), so this deadline only
+    catches a worker that is alive and stuck; a shorter one makes a merely busy worker's work wasted."""
     use_workers: bool = True
     resend_after_ticks: int = 5
     explored_threshold: float = 0.9
