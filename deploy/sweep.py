@@ -5,7 +5,9 @@ A campaign file has a ``[campaign]`` table (name, processes), ``[defaults]``
 with ``seeds``, a ``base`` (fields for this sweep) and a ``grid`` (field → list of
 values; every combination runs, once per seed). It writes ``results.csv`` (one
 row per run) and ``results.md`` (per sweep, the thesis's columns as mean ± spread
-over seeds) and prints the markdown. A sweep with ``compare = "FIELD"`` (a grid field of two values, such as
+over seeds) and prints the markdown; ``--results-page PATH`` writes the same page to PATH as well (the
+project keeps its campaign results under ``docs/results/``). The page opens with the command, the commit of
+the code that ran and the date, so that a table can always be traced to what made it. A sweep with ``compare = "FIELD"`` (a grid field of two values, such as
 ``mode``) also gets a table of the second value against the first, seed by seed: how much more area it mapped,
 its map error as a ratio, and on how many seeds it was ahead.
 """
@@ -17,10 +19,13 @@ import csv
 import dataclasses
 import itertools
 import json
+import shlex
 import signal
+import subprocess
 import sys
 import tomllib
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -198,7 +203,41 @@ def select_sweeps(sweeps: list[Sweep], only: str) -> list[Sweep]:
     return chosen
 
 
+def code_commit() -> str:
+    """The git commit of the checkout this code runs from, with a note if it has uncommitted changes;
+    "unknown" for an installed copy that is not a git checkout (or no git)."""
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, check=True,
+                              timeout=30).stdout.strip()
+
+    try:
+        git("ls-files", "--error-unmatch", Path(__file__).name)  # this very file is tracked: a checkout of agora
+        commit = git("rev-parse", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (not run from a git checkout)"
+    return commit + (" with uncommitted changes" if dirty else "")
+
+
+def page_header(title: str, *, command: str, missions: int, reused: int, out: Path,
+                commit: str | None = None, now: datetime | None = None) -> str:
+    """The top of a results page: what wrote it, from which code, when."""
+    now = now or datetime.now(timezone.utc)
+    lines = [f"# {title}", "",
+             "Written by `agora sweep`; do not edit by hand: run the command again to update it.", "",
+             f"- command: `{command}`",
+             f"- commit: `{commit or code_commit()}`",
+             f"- date: {now.strftime('%Y-%m-%d %H:%M UTC')}",
+             f"- missions: {missions}"
+             + (f" ({reused} reused from {out} by --resume: they ran at the commit checked out then, which this "
+                f"page cannot name)" if reused else ""), ""]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
     parser.add_argument("campaign", type=Path, help="campaign TOML file")
     parser.add_argument("--out", type=Path, help="output folder (default runs/<campaign name>)")
@@ -207,6 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", help="run only the sweep of this name, else the sweeps whose name contains it")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the results of missions the output folder already holds (same configuration)")
+    parser.add_argument("--results-page", type=Path, metavar="PAGE.md",
+                        help="also write the results page here (e.g. docs/results/NAME.md); default: only "
+                             "OUT/results.md")
     args = parser.parse_args(argv)
     campaign, defaults, sweeps = load_campaign(args.campaign)
     if args.only:
@@ -263,13 +305,19 @@ def main(argv: list[str] | None = None) -> int:
         writer = csv.DictWriter(f, fieldnames=fieldnames)
         writer.writeheader()
         writer.writerows(rows)
-    text = f"# {campaign.get('name', args.campaign.stem)}\n\n" + "\n".join(
+    text = page_header(campaign.get("name", args.campaign.stem), command=shlex.join(["agora", "sweep", *argv]),
+                       missions=len(configs), reused=len(done), out=out) + "\n" + "\n".join(
         markdown(sweep, [r for r in rows if r["sweep"] == sweep.name and "error" not in r]) for sweep in sweeps)
     if failed:
         text += f"\n{len(failed)} missions failed and are left out:\n" + "".join(f"- {f}\n" for f in failed)
     (out / "results.md").write_text(text, encoding="utf-8")
+    written = [out / "results.csv", out / "results.md"]
+    if args.results_page is not None:
+        args.results_page.parent.mkdir(parents=True, exist_ok=True)
+        args.results_page.write_text(text, encoding="utf-8")
+        written.append(args.results_page)
     print(text)
-    print(f"wrote {out / 'results.csv'} and {out / 'results.md'}", file=sys.stderr)
+    print(f"wrote {', '.join(map(str, written))}", file=sys.stderr)
     return 1 if failed else 0
 
 
