@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -51,9 +52,10 @@ def test_an_installed_plugin_behaviour_is_selected_by_name_and_adopted(tmp_path)
     refused = _agora("run", "--config", str(mission), "--steps", "30", "--out", str(out))
     assert refused.returncode == 2 and "unknown behaviours ['WANDER']" in refused.stderr  # not installed yet
 
-    target = tmp_path / "site"
+    source, target = tmp_path / "agora-wander", tmp_path / "site"
+    shutil.copytree(PLUGIN, source, ignore=shutil.ignore_patterns("build", "*.egg-info"))  # builds leave files
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index",
-                    "--no-build-isolation", "--target", str(target), str(PLUGIN)], check=True, timeout=200)
+                    "--no-build-isolation", "--target", str(target), str(source)], check=True, timeout=200)
     entry_points = next(target.glob("agora_wander-*.dist-info")) / "entry_points.txt"
     assert "[agora.behaviours]" in entry_points.read_text()
 
