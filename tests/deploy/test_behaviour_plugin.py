@@ -14,6 +14,7 @@ import os
 import shutil
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -49,8 +50,11 @@ def behaviour_logs(recording: Path) -> dict[str, list[str]]:
 def test_an_installed_plugin_behaviour_is_selected_by_name_and_adopted(tmp_path):
     mission = PLUGIN / "wander.toml"
     out = tmp_path / "run"
-    refused = _agora("run", "--config", str(mission), "--steps", "30", "--out", str(out))
-    assert refused.returncode == 2 and "unknown behaviours ['WANDER']" in refused.stderr  # not installed yet
+    # Not installed yet, the mission is refused by name (unless someone installed the example into this very
+    # environment, as docs/writing-a-behaviour.md shows: then there is nothing to refuse).
+    if not any(ep.value.startswith("agora_wander") for ep in metadata.entry_points(group="agora.behaviours")):
+        refused = _agora("run", "--config", str(mission), "--steps", "30", "--out", str(out))
+        assert refused.returncode == 2 and "unknown behaviours ['WANDER']" in refused.stderr
 
     source, target = tmp_path / "agora-wander", tmp_path / "site"
     shutil.copytree(PLUGIN, source, ignore=shutil.ignore_patterns("build", "*.egg-info"))  # builds leave files
