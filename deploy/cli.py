@@ -4,6 +4,7 @@
 - ``agora agent KIND``: one actor as a daemon with a Zenoh configuration.
 - ``agora router``: a router-mode Zenoh session for a site.
 - ``agora vision``: the obstacle classifier's dataset, training and test application.
+- ``agora secure init``: a secured mesh (TLS, credentials, access control) in one folder.
 """
 
 from __future__ import annotations
@@ -106,8 +107,14 @@ def _vision_main():  # noqa: ANN202
     return main
 
 
+def _secure_main():  # noqa: ANN202
+    from agora.deploy.secure.init import main
+
+    return main
+
+
 PASSTHROUGH = {"calibrate": _calibrate_main, "calibrate-loop": _calibrate_loop_main, "sweep": _sweep_main,
-               "vision": _vision_main}
+               "vision": _vision_main, "secure": _secure_main}
 
 
 def _passthrough_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
@@ -126,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
     _passthrough_parser(sub, "vision", "the obstacle classifier: make a labelled dataset, train a model, test it")
+    _passthrough_parser(sub, "secure", "secure init DIR --robots N: CA, certificates, credentials, ACL and configs")
     return parser
 
 

@@ -1,0 +1,7 @@
+"""A secured mesh in one command: ``agora secure init`` (issue 26, point 2).
+
+- :mod:`.pki`: the certificate authority and the router's server certificate.
+- :mod:`.acl`: who may do what, derived from the key space (agents/runtime/keys.py).
+- :mod:`.configs`: the router's and each actor's Zenoh configuration.
+- :mod:`.init`: the command writing all of it into one folder.
+"""
