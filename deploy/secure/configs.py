@@ -28,7 +28,8 @@ def router_config(actors: list[Actor], *, mission: str, listen: str, certificate
     return {
         "mode": "router",
         "listen": {"endpoints": [listen]},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        # Nobody to scout for with multicast off: open at once instead of waiting scouting/delay.
+        "scouting": {"delay": 0, "multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
             "link": {"protocols": ["tls"],
                      "tls": {"listen_certificate": str(certificate), "listen_private_key": str(private_key)}},
