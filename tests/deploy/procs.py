@@ -162,13 +162,18 @@ class Mesh:
 
     Use as a context manager: on exit every daemon still running is killed.
     ``on_exit(daemon)`` is called on a reader thread when a daemon's stderr closes.
+    With ``config_dir`` (a folder ``agora secure init`` wrote for ``port``), the router and
+    every daemon start from their own file there (``router.json5``, ``{actor id}.json5``)
+    instead of plain TCP flags.
     """
 
-    def __init__(self, mission: str, *, on_exit: Callable[[Daemon], None] | None = None) -> None:
+    def __init__(self, mission: str, *, on_exit: Callable[[Daemon], None] | None = None,
+                 config_dir: Path | None = None, port: int | None = None) -> None:
         self.mission = mission
         self.on_exit = on_exit
-        self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.port = port or free_port()
+        self.config_dir = config_dir
+        self.endpoint = f"{'tls' if config_dir else 'tcp'}/127.0.0.1:{self.port}"
         self.daemons: dict[str, Daemon] = {}
 
     def __enter__(self) -> Self:
@@ -183,10 +188,16 @@ class Mesh:
             daemon.close()
 
     def start_router(self) -> Daemon:
+        if self.config_dir is not None:
+            return self._start("router", ["router", "--config", str(self.config_dir / "router.json5")])
         return self._start("router", ["router", "--listen", self.endpoint])
 
     def start_agent(self, kind: str, *extra: str, actor_id: str | None = None) -> Daemon:
-        argv = ["agent", kind, "--mission", self.mission, "--connect", self.endpoint, "--mode", "client"]
+        if self.config_dir is not None:
+            zenoh_args = ["--config", str(self.config_dir / f"{actor_id or kind}.json5")]
+        else:
+            zenoh_args = ["--connect", self.endpoint, "--mode", "client"]
+        argv = ["agent", kind, "--mission", self.mission, *zenoh_args]
         if actor_id is not None:
             argv += ["--id", actor_id]
         return self._start(actor_id or kind, argv + list(extra))

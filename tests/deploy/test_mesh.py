@@ -49,9 +49,10 @@ EXIT_S = 5.0
 class MeshGuard:
     """The mesh under test, plus an event set when a daemon exits that the test did not stop."""
 
-    def __init__(self, tag: str) -> None:
+    def __init__(self, tag: str, *, mesh: Mesh | None = None) -> None:
         self.loop = asyncio.get_running_loop()
-        self.mesh = Mesh(f"mesh-{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}", on_exit=self._exited)
+        self.mesh = mesh or Mesh(f"mesh-{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}", on_exit=self._exited)
+        self.mesh.on_exit = self._exited
         self.expected_exits: set[str] = set()
         self.died = asyncio.Event()
 

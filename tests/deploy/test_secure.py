@@ -221,7 +221,9 @@ class Heard:
             item = (bus.suffix(str(sample.key_expr)), sample.payload.to_bytes())
             loop.call_soon_threadsafe(self._add, item)
 
-        bus._declared.append(bus.session.declare_subscriber(bus.key(suffix), on_sample))
+        # In place on Zenoh's thread (indirect=False): a thread per sample would lose the order.
+        bus._declared.append(bus.session.declare_subscriber(
+            bus.key(suffix), zenoh.handlers.Callback(on_sample, None, indirect=False)))
 
     def _add(self, item: tuple[str, bytes]) -> None:
         self.samples.append(item)
