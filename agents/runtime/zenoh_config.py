@@ -17,7 +17,8 @@ CONFIG_DIR = Path(str(resources.files("agora.deploy") / "zenoh"))
 
 
 def shipped_config(name: str) -> Path:
-    """Path of a shipped config: 'embedded', 'router', 'peer', 'client', 'tls-client', ..."""
+    """Path of a shipped config: 'embedded', 'router', 'peer', 'client' (a secured mesh's come from
+    ``agora secure init``)."""
     path = CONFIG_DIR / f"{name}.json5"
     if not path.exists():
         names = sorted(p.stem for p in CONFIG_DIR.glob("*.json5"))
