@@ -263,3 +263,40 @@ async def test_a_robot_publishes_and_holds_a_token_only_on_its_own_keys(
         changed.clear()
         await asyncio.wait_for(changed.wait(), 5.0)
     assert seen == {keys.alive("robot", "r1")}
+
+
+async def test_only_the_conductor_drives_the_clock_and_hears_the_robots_done(
+        as_actor: Callable[[str], Bus], wait_routed: Callable[..., object]) -> None:
+    conductor, world, r1 = as_actor("conductor"), as_actor("world"), as_actor("r1")
+    ticks = Heard(world, keys.CLOCK_TICK)
+    done = Heard(conductor, keys.CLOCK_DONE_ALL)
+    await wait_routed(r1, keys.CLOCK_TICK, "subscriber")
+    await wait_routed(r1, keys.clock_done("r1"), "subscriber")
+
+    r1.session.put(r1.key(keys.CLOCK_TICK), b"forged tick")  # a robot may not clock the mission...
+    r1.session.put(r1.key(keys.clock_done("r2")), b"forged done")  # ...nor report for another robot
+    r1.session.put(r1.key(keys.clock_done("r1")), b"r1 done")
+    assert await done.until((keys.clock_done("r1"), b"r1 done")) == [(keys.clock_done("r1"), b"r1 done")]
+    # Sent once the router has handled r1's puts: had it let r1's tick through, that tick came first.
+    conductor.session.put(conductor.key(keys.CLOCK_TICK), b"tick 1")
+    assert await ticks.until((keys.CLOCK_TICK, b"tick 1")) == [(keys.CLOCK_TICK, b"tick 1")]
+
+    await _serve(world, [keys.clock_commit("world")])
+    assert (await conductor.ask(keys.clock_commit("world"), Ack(), expected=Ack, timeout_s=ASK_S)).detail
+    with pytest.raises(NoResponder):
+        await r1.ask(keys.clock_commit("world"), Ack(), expected=Ack, timeout_s=ASK_S)
+
+
+async def test_the_recorder_hears_every_robot_and_the_worlds_truth(
+        as_actor: Callable[[str], Bus], wait_routed: Callable[..., object]) -> None:
+    recorder, world, r2 = as_actor("recorder"), as_actor("world"), as_actor("r2")
+    heard = Heard(recorder, keys.ALL_ROBOT_STATES)
+    truths = Heard(recorder, keys.ALL_ROBOT_TRUTHS)
+    await wait_routed(r2, keys.robot_state("r2"), "subscriber")
+    await wait_routed(world, keys.robot_truth("r2"), "subscriber")
+
+    r2.session.put(r2.key(keys.robot_truth("r2")), b"r2's own idea of the truth")  # truth is the world's
+    r2.session.put(r2.key(keys.robot_state("r2")), b"r2 state")
+    assert await heard.until((keys.robot_state("r2"), b"r2 state")) == [(keys.robot_state("r2"), b"r2 state")]
+    world.session.put(world.key(keys.robot_truth("r2")), b"truth of r2")  # after r2's puts were handled
+    assert await truths.until((keys.robot_truth("r2"), b"truth of r2")) == [(keys.robot_truth("r2"), b"truth of r2")]
