@@ -33,6 +33,8 @@ from agora.schemas.common import Ack
 from tests.conftest import free_loopback_port
 
 ASK_S = 2.0
+WAIT_S = 5.0
+"""Deadline for a sample or a token to arrive."""
 
 
 def _chunks(key: str) -> list[str]:
@@ -210,29 +212,34 @@ async def test_a_robot_cannot_serve_a_services_key(as_actor: Callable[[str], Bus
 
 
 class Heard:
-    """Raw samples on a key expression, with a change event."""
+    """Raw samples on some key expressions of one Bus, in arrival order, with a change event.
 
-    def __init__(self, bus: Bus, suffix: str) -> None:
+    The subscribers close with the bus.
+    """
+
+    def __init__(self, bus: Bus, *suffixes: str) -> None:
         self.samples: list[tuple[str, bytes]] = []
         self._changed = asyncio.Event()
         loop = asyncio.get_running_loop()
 
         def on_sample(sample: zenoh.Sample) -> None:
-            item = (bus.suffix(str(sample.key_expr)), sample.payload.to_bytes())
-            loop.call_soon_threadsafe(self._add, item)
+            loop.call_soon_threadsafe(self._add, bus.suffix(str(sample.key_expr)), sample.payload.to_bytes())
 
-        # In place on Zenoh's thread (indirect=False): a thread per sample would lose the order.
-        bus._declared.append(bus.session.declare_subscriber(
-            bus.key(suffix), zenoh.handlers.Callback(on_sample, None, indirect=False)))
+        for suffix in suffixes:
+            # In place on Zenoh's thread (indirect=False): a thread per sample would lose the order.
+            bus._declared.append(bus.session.declare_subscriber(
+                bus.key(suffix), zenoh.handlers.Callback(on_sample, None, indirect=False)))
 
-    def _add(self, item: tuple[str, bytes]) -> None:
-        self.samples.append(item)
+    def _add(self, key: str, payload: bytes) -> None:
+        self.samples.append((key, payload))
         self._changed.set()
 
-    async def until(self, item: tuple[str, bytes]) -> list[tuple[str, bytes]]:
-        while item not in self.samples:
-            self._changed.clear()
-            await asyncio.wait_for(self._changed.wait(), 5.0)
+    async def until(self, item: tuple[str, bytes], *, timeout_s: float = WAIT_S) -> list[tuple[str, bytes]]:
+        """Every sample so far, once ``item`` is among them."""
+        async with asyncio.timeout(timeout_s):
+            while item not in self.samples:
+                self._changed.clear()
+                await self._changed.wait()
         return self.samples
 
 
@@ -261,7 +268,7 @@ async def test_a_robot_publishes_and_holds_a_token_only_on_its_own_keys(
     recorder.watch_liveliness(keys.alive_all(), on_token)
     while keys.alive("robot", "r1") not in seen:
         changed.clear()
-        await asyncio.wait_for(changed.wait(), 5.0)
+        await asyncio.wait_for(changed.wait(), WAIT_S)
     assert seen == {keys.alive("robot", "r1")}
 
 

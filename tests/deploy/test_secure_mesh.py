@@ -29,6 +29,7 @@ from agora.deploy.secure import acl
 from agora.schemas.common import Ack
 from agora.schemas.mapping import MapSummary, TeamState
 from tests.deploy.procs import REPO, Mesh, free_port
+from tests.deploy.test_secure import Heard
 from tests.deploy.test_mesh import START_S, LivelinessView, MeshGuard, StateWatch, _mapped_cells, _summary
 
 TEST_S = 90.0
@@ -57,37 +58,6 @@ async def _reaches(bus: Bus, key: str) -> bool:
     except NoResponder:
         return False
     return True
-
-
-class Heard:
-    """Raw samples on some key expressions of one session, in arrival order, with a change event."""
-
-    def __init__(self, bus: Bus, *suffixes: str) -> None:
-        self.samples: list[tuple[str, bytes]] = []
-        self._changed = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        self._subscribers = []
-        for suffix in suffixes:
-            def on_sample(sample: zenoh.Sample) -> None:
-                loop.call_soon_threadsafe(self._add, bus.suffix(str(sample.key_expr)), sample.payload.to_bytes())
-
-            # In place on Zenoh's thread (indirect=False): a thread per sample would lose the order.
-            self._subscribers.append(bus.session.declare_subscriber(
-                bus.key(suffix), zenoh.handlers.Callback(on_sample, None, indirect=False)))
-
-    def _add(self, key: str, payload: bytes) -> None:
-        self.samples.append((key, payload))
-        self._changed.set()
-
-    async def until(self, item: tuple[str, bytes]) -> list[tuple[str, bytes]]:
-        while item not in self.samples:
-            self._changed.clear()
-            await self._changed.wait()
-        return self.samples
-
-    def close(self) -> None:
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
 
 
 @pytest.mark.slow
@@ -157,16 +127,14 @@ async def test_a_mission_on_the_generated_secure_mesh_maps_the_floor_and_confine
                     # r1's credentials publish on r2's keys in vain: the forged samples, sent first,
                     # never arrive; r1's own, sent after them on the same link, does.
                     heard = Heard(watcher, keys.ALL_ROBOT_STATES, keys.ALL_LOOP_CLOSES)
-                    try:
-                        await guard.within(wait_routed(intruder, keys.robot_loop_close("r1"), "subscriber"),
-                                           timeout_s=START_S, what="the watcher's subscription")
-                        sentinel = (keys.robot_loop_close("r1"), f"r1's own {uuid.uuid4().hex}".encode())
-                        for forged in (keys.robot_state("r2"), keys.robot_loop_close("r2")):
-                            intruder.session.put(intruder.key(forged), b"forged by r1")
-                        intruder.session.put(intruder.key(sentinel[0]), sentinel[1])
-                        samples = await guard.within(heard.until(sentinel), timeout_s=10.0, what="r1's own sample")
-                    finally:
-                        heard.close()
+                    await guard.within(wait_routed(intruder, keys.robot_loop_close("r1"), "subscriber"),
+                                       timeout_s=START_S, what="the watcher's subscription")
+                    sentinel = (keys.robot_loop_close("r1"), f"r1's own {uuid.uuid4().hex}".encode())
+                    for forged in (keys.robot_state("r2"), keys.robot_loop_close("r2")):
+                        intruder.session.put(intruder.key(forged), b"forged by r1")
+                    intruder.session.put(intruder.key(sentinel[0]), sentinel[1])
+                    samples = await guard.within(heard.until(sentinel, timeout_s=10.0), timeout_s=15.0,
+                                                 what="r1's own sample")
                     assert not [key for key, _ in samples if "r2" in key.split("/")], samples
 
                     # r1's credentials cannot serve a service's key: a queryable on map/summary goes unheard.
