@@ -188,13 +188,16 @@ async def test_a_robot_asks_on_its_own_keys_and_the_shared_reads_but_not_on_anot
 
     for key in [*acl.robot_requests("r1"), *acl.SHARED_READS]:
         key = key.replace("*", "w1")  # compute/*/profit: worker w1
+        await wait_routed(r1, key, "queryable")
         assert (await r1.ask(key, Ack(), expected=Ack, timeout_s=ASK_S)).detail == key
+    await wait_routed(r1, keys.WORLD_TRUTH, "queryable")
     with pytest.raises(NoResponder):  # ground truth is for the recorder and the conductor, not robots
         await r1.ask(keys.WORLD_TRUTH, Ack(), expected=Ack, timeout_s=ASK_S)
     assert (await as_actor("recorder").ask(keys.WORLD_TRUTH, Ack(), expected=Ack, timeout_s=ASK_S)).detail
 
 
-async def test_a_robot_cannot_serve_a_services_key(as_actor: Callable[[str], Bus]) -> None:
+async def test_a_robot_cannot_serve_a_services_key(as_actor: Callable[[str], Bus],
+                                                   wait_routed: Callable[..., object]) -> None:
     r1, recorder = as_actor("r1"), as_actor("recorder")
     await _serve(r1, [keys.MAP_SUMMARY, keys.TEAM])
     # This query leaves r1 after its declarations, on the same link: once it has been answered
@@ -206,6 +209,7 @@ async def test_a_robot_cannot_serve_a_services_key(as_actor: Callable[[str], Bus
             await recorder.ask(key, Ack(), expected=Ack, timeout_s=ASK_S)
 
     await _serve(as_actor("map-aggregator"), [keys.MAP_SUMMARY])  # the aggregator may
+    await wait_routed(recorder, keys.MAP_SUMMARY, "queryable")
     assert (await recorder.ask(keys.MAP_SUMMARY, Ack(), expected=Ack, timeout_s=ASK_S)).detail == keys.MAP_SUMMARY
     replies = await recorder.ask_all(keys.MAP_SUMMARY, Ack(), timeout_s=ASK_S)
     assert len(replies) == 1, replies
@@ -289,6 +293,8 @@ async def test_only_the_conductor_drives_the_clock_and_hears_the_robots_done(
     assert await ticks.until((keys.CLOCK_TICK, b"tick 1")) == [(keys.CLOCK_TICK, b"tick 1")]
 
     await _serve(world, [keys.clock_commit("world")])
+    await wait_routed(conductor, keys.clock_commit("world"), "queryable")
+    await wait_routed(r1, keys.clock_commit("world"), "queryable")
     assert (await conductor.ask(keys.clock_commit("world"), Ack(), expected=Ack, timeout_s=ASK_S)).detail
     with pytest.raises(NoResponder):
         await r1.ask(keys.clock_commit("world"), Ack(), expected=Ack, timeout_s=ASK_S)
