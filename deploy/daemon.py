@@ -92,21 +92,9 @@ AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "coalition-arbite
                "robot": _robot, "recorder": _recorder}
 
 
-def _session_refused(who: str, exc: zenoh.ZError, *, hint: str) -> int:
-    """One line for a session that could not open (router down, TLS or credentials refused); exit code 1."""
-    print(f"{who}: cannot open a Zenoh session: {str(exc).split(' at /')[0].strip()} ({hint})", file=sys.stderr,
-          flush=True)
-    return 1
-
-
 async def run_agent(args: argparse.Namespace) -> int:
     """Run one actor until a signal or a failure; 0 on a clean stop."""
-    try:
-        bus = Bus.open(config_from_args(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
-    except zenoh.ZError as exc:
-        return _session_refused(f"agora agent {args.kind} {args.id or args.kind}", exc,
-                                hint="is the router up, and are the endpoint, the CA and this actor's "
-                                     "user/password in its config the router's?")
+    bus = Bus.open(config_from_args(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
     try:
         actor = AGENT_KINDS[args.kind](bus, args)
     except BaseException:
@@ -139,12 +127,7 @@ def run_router(args: argparse.Namespace) -> int:
     """A router-mode session (there is no separate router package); stops on SIGINT/SIGTERM."""
     conf = config_from_args(args)
     conf.insert_json5("mode", '"router"')
-    try:
-        session = zenoh.open(conf)
-    except zenoh.ZError as exc:
-        return _session_refused("agora router", exc, hint="is the port free, and are the certificate, key and "
-                                                           "credentials files where the config says?")
-    with session:
+    with zenoh.open(conf) as session:
         asyncio.run(until_stop_signal(lambda: print(f"agora router {session.zid()}: running", file=sys.stderr,
                                                     flush=True)))
     return 0

@@ -82,12 +82,6 @@ async def test_a_mission_on_the_generated_secure_mesh_maps_the_floor_and_confine
             anonymous.insert_json5("transport/auth/usrpwd", "{}")
             with pytest.raises(zenoh.ZError):
                 await asyncio.to_thread(zenoh.open, anonymous)
-            # The same as a daemon: one line and exit code 1.
-            guard.expected_exits.add("r2")
-            refused = mesh.start_agent("robot", "--cfg", "transport/auth/usrpwd:{}", actor_id="r2")
-            assert await asyncio.to_thread(refused.wait_exit, timeout_s=START_S) == 1, refused.report()
-            assert any("cannot open a Zenoh session" in line for line in refused.lines()), refused.report()
-            assert not any("Traceback" in line for line in refused.lines()), refused.report()
 
             async with bus("recorder") as watcher:
                 live = LivelinessView(watcher)
