@@ -7,14 +7,17 @@ denies by default; each actor is a Zenoh user (its name: ``r1``, ``world``,
 - a robot: publish on its own keys (``robots/{rid}/...``, ``clock/done/{rid}``),
   hold its own liveliness token, ask on its own request keys (its id in the key:
   ``map/sync/{rid}``, ``coalitions/{rid}/...``) and ask the shared reads
-  (``map/summary``, ``team``, ``compute/*/profit``, ...). It serves nothing;
+  (``map/summary``, ``team``, ``compute/*/profit``, ...). It serves nothing but
+  its own statistics;
 - a service: serve (declare a queryable and reply on) its own keys and publish
   its events; nobody else may serve them;
 - the recorder and the conductor: listen to what they record or clock, and ask
   what they need.
 
-Messages travelling from the router to a client (egress) are allowed on the
-mission's keys, except queries towards a robot, which serves nothing. Identity
+Every actor also serves its own statistics (``stats/{kind}/{id}``, issue 27, where
+keys.py has that key), which the recorder's and the conductor's credentials may
+ask. Messages travelling from the router to a client (egress) are allowed on the
+mission's keys, except queries towards a robot other than about its statistics. Identity
 in the payload is checked by the receivers (issue 26, point 1); this ACL makes
 the key itself trustworthy: only ``r1``'s credentials can write on ``r1``'s keys.
 """
@@ -100,11 +103,18 @@ def service_publications(kind: str) -> list[str]:
             "coalition-arbiter": [keys.COALITION_EVENTS], "worker": []}[kind]
 
 
+def own_stats(actor_kind: str, actor_id: str) -> list[str]:
+    """The statistics key an actor serves about itself (issue 27), where keys.py has one."""
+    stats: Callable[[str, str], str] | None = getattr(keys, "stats", None)
+    return [stats(actor_kind, actor_id)] if stats is not None else []
+
+
 RECORDER_SUBSCRIPTIONS = (keys.ALL_ROBOT_STATES, keys.ALL_ROBOT_TRUTHS, keys.robot_sensor("*", "*"),
                           keys.ALL_LOOP_CLOSES, *SHARED_PUBLICATIONS)
-RECORDER_REQUESTS = (*SHARED_READS, keys.WORLD_TRUTH)
+RECORDER_REQUESTS = (*SHARED_READS, keys.WORLD_TRUTH, *own_stats("*", "*"))
+"""The recorder's credentials are also an operator's (``agora status``: every actor's statistics)."""
 CONDUCTOR_PUBLICATIONS = (keys.CLOCK_TICK, keys.METRICS)
-CONDUCTOR_REQUESTS = (*SHARED_READS, keys.WORLD_TRUTH, keys.clock_commit("*"))
+CONDUCTOR_REQUESTS = (*SHARED_READS, keys.WORLD_TRUTH, keys.clock_commit("*"), *own_stats("*", "*"))
 
 
 # --------------------------------------------------------------------------- actors and rules
@@ -154,6 +164,7 @@ def ingress_grants(actor: Actor) -> dict[str, list[str]]:
     g = _Grants()
     g.allow("liveliness_token", [keys.alive(actor.kind, actor.actor_id)])
     g.allow(LISTEN_LIVELINESS, [keys.alive_all()])
+    g.allow(SERVE, own_stats(actor.kind, actor.actor_id))
     if actor.kind == "robot":
         g.allow("put", robot_publications(actor.actor_id))
         g.allow("query", [*robot_requests(actor.actor_id), *SHARED_READS])
@@ -198,6 +209,11 @@ def access_control(actors: list[Actor], *, mission: str) -> dict[str, Any]:
         rules.append({"id": rule_id, "permission": "allow", "flows": ["egress"],
                       "messages": list(egress_messages(actor)), "key_exprs": [f"{prefix}/**"]})
         ids.append(rule_id)
+        if "query" not in egress_messages(actor) and own_stats(actor.kind, actor.actor_id):
+            rule_id = f"{actor.name}-asked"  # the one query a robot answers: about itself
+            rules.append({"id": rule_id, "permission": "allow", "flows": ["egress"], "messages": ["query"],
+                          "key_exprs": [f"{prefix}/{k}" for k in own_stats(actor.kind, actor.actor_id)]})
+            ids.append(rule_id)
         subjects.append({"id": actor.name, "usernames": [actor.name]})
         policies.append({"id": actor.name, "rules": ids, "subjects": [actor.name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,

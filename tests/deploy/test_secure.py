@@ -313,3 +313,27 @@ async def test_the_recorder_hears_every_robot_and_the_worlds_truth(
     assert await heard.until((keys.robot_state("r2"), b"r2 state")) == [(keys.robot_state("r2"), b"r2 state")]
     world.session.put(world.key(keys.robot_truth("r2")), b"truth of r2")  # after r2's puts were handled
     assert await truths.until((keys.robot_truth("r2"), b"truth of r2")) == [(keys.robot_truth("r2"), b"truth of r2")]
+
+
+@pytest.mark.skipif(not acl.own_stats("robot", "r1"), reason="keys.py has no stats key on this branch (issue 27)")
+async def test_each_actor_serves_its_own_statistics_to_the_operator_and_no_one_elses(
+        as_actor: Callable[[str], Bus], wait_routed: Callable[..., object]) -> None:
+    r1, r2, recorder = as_actor("r1"), as_actor("r2"), as_actor("recorder")
+    [mine] = acl.own_stats("robot", "r1")
+    [aggregators] = acl.own_stats("map-aggregator", "map-aggregator")
+    await _serve(r2, [mine, aggregators])  # r2 pretends to be r1 and the aggregator: never asked
+    with pytest.raises(NoResponder):  # sent after r2's declarations on its link
+        await r2.ask(keys.TEAM, Ack(), expected=Ack, timeout_s=ASK_S)
+    for key in [mine, aggregators]:
+        with pytest.raises(NoResponder):
+            await recorder.ask(key, Ack(), expected=Ack, timeout_s=ASK_S)
+
+    await _serve(r1, [mine])
+    await wait_routed(recorder, mine, "queryable")
+    assert (await recorder.ask(mine, Ack(), expected=Ack, timeout_s=ASK_S)).detail == mine
+    assert (await as_actor("conductor").ask(mine, Ack(), expected=Ack, timeout_s=ASK_S)).detail == mine
+    await _serve(as_actor("map-aggregator"), [aggregators])
+    await wait_routed(r1, aggregators, "queryable")
+    assert (await recorder.ask(aggregators, Ack(), expected=Ack, timeout_s=ASK_S)).detail == aggregators
+    with pytest.raises(NoResponder):  # robots do not survey the others
+        await r1.ask(aggregators, Ack(), expected=Ack, timeout_s=ASK_S)
