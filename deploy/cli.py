@@ -15,7 +15,9 @@ import sys
 from pathlib import Path
 
 from agora.agents.runtime.signals import EXIT_INTERRUPTED
+from agora.agents.aggregator.journal import JournalDamaged
 from agora.agents.runtime.zenoh_config import add_zenoh_args
+from agora.deploy.journal_command import add_journal_parser
 
 
 def _run_parser(sub: argparse._SubParsersAction) -> None:
@@ -122,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     _run_parser(sub)
     _agent_parser(sub)
     _router_parser(sub)
+    add_journal_parser(sub, argparse.HelpFormatter)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
     _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
@@ -157,6 +160,13 @@ def main(argv: list[str] | None = None) -> int:
             from agora.deploy.daemon import run_router
 
             return run_router(args)
+        if args.command == "journal":
+            from agora.deploy.journal_command import run_journal
+
+            return run_journal(args)
+    except JournalDamaged as exc:  # the aggregator refuses to start from a damaged journal
+        print(f"agora: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

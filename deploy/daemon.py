@@ -93,7 +93,14 @@ AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "coalition-arbite
 
 
 async def run_agent(args: argparse.Namespace) -> int:
-    """Run one actor until a signal or a failure; 0 on a clean stop."""
+    """Run one actor until a signal or a failure; 0 on a clean stop.
+
+    An aggregator's journal is checked before any session opens: a damaged one raises JournalDamaged.
+    """
+    if args.kind == "map-aggregator" and args.journal:
+        from agora.agents.aggregator.journal import Journal
+
+        Journal(args.journal).check()
     bus = Bus.open(config_from_args(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
     try:
         actor = AGENT_KINDS[args.kind](bus, args)

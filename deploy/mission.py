@@ -28,7 +28,7 @@ import numpy as np
 import zenoh
 
 from agora.agents.aggregator.actor import MapAggregator
-from agora.agents.aggregator.journal import Journal
+from agora.agents.aggregator.journal import Journal, JournalDamaged
 from agora.agents.aggregator.store import MapStore
 from agora.agents.arbiter.actor import CoalitionArbiter
 from agora.agents.robot_collaboration import COLLABORATION_BEHAVIOURS
@@ -399,6 +399,8 @@ async def _run_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> N
         if started not in done:
             started.cancel()
             error = task.exception() if not task.cancelled() else None
+            if isinstance(error, JournalDamaged):
+                raise error  # one line for the user: the file and the byte offset
             raise RuntimeError(f"actor {task.get_name()} failed to start: {error}") from error
 
 

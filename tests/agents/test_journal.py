@@ -10,7 +10,7 @@ import pytest
 import zenoh
 
 from agora.agents.aggregator.actor import MapAggregator
-from agora.agents.aggregator.journal import Journal, JournalEntry
+from agora.agents.aggregator.journal import Journal, JournalEntry, encode_record
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus
@@ -77,15 +77,16 @@ async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
         router.close()
 
 
-def test_a_torn_last_record_is_dropped_and_the_rest_replays(tmp_path):
+@pytest.mark.parametrize("kept_bytes", [1, 7, 16, 40])  # inside the marker, the header, just it, the body
+def test_a_torn_last_record_is_dropped_and_the_rest_replays(tmp_path, kept_bytes):
     path = tmp_path / "j.log"
     journal = Journal(path)
     for i, sub in enumerate(SUBMISSIONS[:2]):
         journal.append(JournalEntry(tick=i, submission=sub))
     journal.close()
     whole = path.stat().st_size
-    with path.open("ab") as f:
-        f.write(b"\x00\x00\x10\x00partial")  # a crash in the middle of the third append
+    with path.open("ab") as f:  # a crash in the middle of the third append
+        f.write(encode_record(JournalEntry(tick=2, submission=SUBMISSIONS[2]))[:kept_bytes])
     entries = list(Journal(path).replay())
     assert [e.submission.rid for e in entries] == ["r1", "r2"]
     assert path.stat().st_size == whole
