@@ -10,7 +10,6 @@ mapped fraction and writes the ``[exploration_statistics]`` table of a robot fil
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from agora.deploy import cli_args
 from agora.deploy.experiments import Progress, run_missions
 from agora.deploy.mission import MissionConfig
 from agora.robot_core.motion import default_robot_file
@@ -76,15 +76,15 @@ def with_statistics(robot_toml: str, table: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="agora calibrate", description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", type=int, default=2)
-    parser.add_argument("--seeds", type=int, default=4, help="missions: seeds 0..N-1")
-    parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--floor", default="office")
-    parser.add_argument("--robot-file", type=Path, default=default_robot_file())
-    parser.add_argument("--threshold", type=float, default=0.6, help="explored_threshold to write")
+    parser = cli_args.parser(prog="agora calibrate", description=cli_args.plain(__doc__))
+    parser.add_argument("--robots", type=cli_args.integer(lo=1), default=2, help="robots per mission")
+    parser.add_argument("--seeds", type=cli_args.integer(lo=1), default=4, help="missions: seeds 0..N-1")
+    parser.add_argument("--steps", type=cli_args.integer(lo=1), default=400, help="iterations per mission")
+    parser.add_argument("--floor", default="office", help="floor, as agora run --floor")
+    parser.add_argument("--robot-file", type=Path, default=default_robot_file(), help="the robot file to calibrate")
+    parser.add_argument("--threshold", type=cli_args.number(), default=0.6, help="explored_threshold to write")
     parser.add_argument("--out", type=Path, help="robot file to write (default: print the table)")
-    parser.add_argument("--processes", type=int, default=2)
+    parser.add_argument("--processes", type=cli_args.integer(lo=1), default=2, help="missions at once")
     args = parser.parse_args(argv)
     configs = [MissionConfig(robots=args.robots, steps=args.steps, seed=seed, floor=args.floor, record=False,
                              robot_file=args.robot_file, out=Path("runs/calibrate") / f"seed{seed}",

@@ -15,7 +15,6 @@ sensor, adjusted with ``robot_core.loop_closing.adjust_path``.
 
 from __future__ import annotations
 
-import argparse
 import math
 import re
 import sys
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agora.deploy import cli_args
 from agora.robot_core.estimation import dead_reckon
 from agora.robot_core.geometry import CELL_M, Pose
 from agora.robot_core.loop_closing import (
@@ -160,11 +160,11 @@ def _summary(name: str, values_m: list[float]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="agora calibrate-loop", description=__doc__.splitlines()[0])
+    parser = cli_args.parser(prog="agora calibrate-loop", description=cli_args.plain(__doc__))
     parser.add_argument("--paths", type=int, default=400, help="simulated paths")
     parser.add_argument("--moves", type=int, default=200,
                         help="moves per path (thesis: typically over 100; 200 bring the error to about 12 cells^2)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated paths")
     parser.add_argument("--robot", type=Path, default=default_robot_file(), help="robot file")
     parser.add_argument("--supervisor-error", type=float, default=1.0,
                         help="error magnitude of the supervisor's own estimate [cells^2]")

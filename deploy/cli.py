@@ -1,9 +1,13 @@
-"""The ``agora`` command line.
+"""The ``agora`` command line: simulated missions, daemons across machines, campaigns and tools.
 
 - ``agora run``: a whole simulated mission in one process (the embedded default).
 - ``agora agent KIND``: one actor as a daemon with a Zenoh configuration.
 - ``agora router``: a router-mode Zenoh session for a site.
+- ``agora sweep``: every combination of a campaign's parameters, over seeds.
+- ``agora journal``: check an aggregator's journal, recover its intact records.
 - ``agora vision``: the obstacle classifier's dataset, training and test application.
+
+``agora COMMAND --help`` shows each command's options and their defaults.
 """
 
 from __future__ import annotations
@@ -15,41 +19,48 @@ import sys
 from pathlib import Path
 
 from agora.agents.runtime.signals import EXIT_INTERRUPTED
-from agora.agents.aggregator.journal import JournalDamaged
 from agora.agents.runtime.zenoh_config import add_zenoh_args
+from agora.deploy import cli_args
+from agora.deploy.cli_args import DefaultsHelpFormatter, integer, mission_default, name, number, plain
 from agora.deploy.journal_command import add_journal_parser
 
 
 def _run_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run a simulated mission in one process")
-    p.add_argument("--robots", type=int, help="number of robots (default 4)")
-    p.add_argument("--mode", choices=["independent", "collaboration"], help="exploration mode")
-    p.add_argument("--floor", help="generated floor name (office, office-large, open) or a PNG/PGM path")
-    p.add_argument("--seed", type=int, help="seed of every random choice")
-    p.add_argument("--steps", type=int, help="lockstep iterations")
-    p.add_argument("--workers", type=int, help="compute workers (0: robots compute alone)")
-    p.add_argument("--emax", type=float, help="maximum error the aggregator pays for [cells^2]")
-    p.add_argument("--out", type=Path, help="output folder for metrics.json and recording.rrd")
+    d = mission_default
+    p = sub.add_parser("run", help="run a simulated mission in one process", formatter_class=DefaultsHelpFormatter,
+                       description="Run a whole simulated mission in one process: a Zenoh router on a free "
+                                   "loopback port, every actor with its own session, the lockstep clock. "
+                                   "Writes metrics.json, map.png and recording.rrd to --out. The defaults are "
+                                   "MissionConfig's; a --config file sets any of its fields.")
+    p.add_argument("--robots", type=integer(), help=f"number of robots {d('robots')}")
+    p.add_argument("--mode", choices=["independent", "collaboration"], help=f"exploration mode {d('mode')}")
+    p.add_argument("--floor", help=f"generated floor name (office, office-large, open) or a PNG/PGM path {d('floor')}")
+    p.add_argument("--seed", type=integer(), help=f"seed of every random choice {d('seed')}")
+    p.add_argument("--steps", type=integer(), help=f"lockstep iterations {d('steps')}")
+    p.add_argument("--workers", type=integer(), help=f"compute workers (0: robots compute alone) {d('workers')}")
+    p.add_argument("--emax", type=number(), help=f"maximum error the aggregator pays for [cells^2] {d('emax')}")
+    p.add_argument("--out", type=Path, help=f"output folder for metrics.json and recording.rrd {d('out')}")
     p.add_argument("--live", action="store_true", default=None, help="serve the Rerun web viewer on localhost")
     p.add_argument("--no-record", dest="record", action="store_false", default=None,
                    help="do not write recording.rrd")
     p.add_argument("--sensor", choices=["ideal", "camera"],
-                   help="ideal footprint scans (default) or rendered camera frames the robots classify")
+                   help=f"ideal footprint scans or rendered camera frames the robots classify {d('sensor')}")
     p.add_argument("--routes", choices=["local-maps", "terrain"],
-                   help="wide-area routes over local maps (default) or over the shared map's known free terrain")
-    p.add_argument("--explorers", type=int, metavar="N",
-                   help="--mode collaboration: explorers a supervisor takes (default 1, as fig. 3.2)")
+                   help=f"wide-area routes over local maps or over the shared map's known free terrain {d('routes')}")
+    p.add_argument("--explorers", type=integer(), metavar="N",
+                   help=f"--mode collaboration: explorers a supervisor takes, as fig. 3.2 {d('explorers')}")
     p.add_argument("--obstacle-model", type=Path,
                    help="--sensor camera: the robots' obstacle model file (default: the shipped "
                         "deploy/models/obstacles.msgpack, trained on many scenes)")
     p.add_argument("--robot-model", type=Path,
                    help="--sensor camera --mode collaboration: the robot-recognition model explorers find their "
                         "supervisor in their frames with (default: the shipped deploy/models/robots.msgpack)")
-    p.add_argument("--vision-training-frames", type=int, metavar="N",
+    p.add_argument("--vision-training-frames", type=integer(), metavar="N",
                    help="--sensor camera: instead of a model file, first train a model on N labelled views "
-                        "of this mission's own floor and scene (e.g. 600; default 0: the shipped model)")
-    p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table)")
-    p.add_argument("--baseline", type=int, metavar="N",
+                        f"of this mission's own floor and scene (e.g. 600; 0: the shipped model) "
+                        f"{d('vision_training_frames')}")
+    p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table); flags given win over it")
+    p.add_argument("--baseline", type=integer(lo=1), metavar="N",
                    help="also run the same mission with N robots and show both in the summary")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -57,17 +68,20 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
 def _agent_parser(sub: argparse._SubParsersAction) -> None:
     from agora.deploy.daemon import AGENT_KINDS
 
-    p = sub.add_parser("agent", help="run one actor as a daemon")
-    p.add_argument("kind", choices=sorted(AGENT_KINDS))
-    p.add_argument("--id", help="actor id (robots: r1, r2, ...; workers: w1, ...)")
-    p.add_argument("--mission", default="sim", help="mission name (key prefix agora/{mission})")
-    p.add_argument("--robots", type=int, default=1, help="world: robots r1..rN it hosts")
+    p = sub.add_parser("agent", help="run one actor as a daemon", formatter_class=DefaultsHelpFormatter,
+                       description="Run one actor as a daemon with a Zenoh configuration, free-running "
+                                   "(no lockstep clock); it stops cleanly on SIGINT or SIGTERM.")
+    p.add_argument("kind", choices=sorted(AGENT_KINDS), help="the actor to run")
+    p.add_argument("--id", type=name, help="actor id (robots: r1, r2, ...; workers: w1, ...; default: per kind)")
+    p.add_argument("--mission", type=name, default="sim", help="mission name (key prefix agora/{mission})")
+    p.add_argument("--robots", type=integer(lo=1), default=1, help="world: robots r1..rN it hosts")
     p.add_argument("--floor", default="office", help="world: floor name or image path")
-    p.add_argument("--seed", type=int, default=0, help="world: seed")
-    p.add_argument("--emax", type=float, default=40.0, help="aggregator, arbiter and robots: emax [cells^2]")
-    p.add_argument("--env-cells", type=int, default=504, help="aggregator: environment side [cells]")
+    p.add_argument("--seed", type=integer(lo=0), default=0, help="world: seed")
+    p.add_argument("--emax", type=number(above=0), default=40.0,
+                   help="aggregator, arbiter and robots: emax [cells^2]")
+    p.add_argument("--env-cells", type=integer(lo=1), default=504, help="aggregator: environment side [cells]")
     p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
-    p.add_argument("--period", type=float, default=0.05,
+    p.add_argument("--period", type=number(above=0), default=0.05,
                    help="robot: seconds between iterations; coalition-arbiter: seconds per arbiter tick (running free)")
     p.add_argument("--sensor", choices=["ideal", "camera"], default="ideal",
                    help="world: ideal footprint scans or rendered camera frames")
@@ -75,12 +89,13 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
                    "obstacles.msgpack", help="robot: obstacle model for camera frames (default: the shipped one)")
     p.add_argument("--routes", choices=["local-maps", "terrain"], default="local-maps",
                    help="robot: wide-area routes over local maps or over the shared map's known free terrain")
-    p.add_argument("--save", type=Path, help="recorder: write an .rrd here")
+    p.add_argument("--save", type=Path, help="recorder: write an .rrd here (default: serve the live viewer)")
     add_zenoh_args(p)
 
 
 def _router_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("router", help="run a Zenoh router for a site")
+    p = sub.add_parser("router", help="run a Zenoh router for a site", formatter_class=DefaultsHelpFormatter,
+                       description="Run a router-mode Zenoh session for a site; it stops on SIGINT or SIGTERM.")
     add_zenoh_args(p)
 
 
@@ -113,18 +128,18 @@ PASSTHROUGH = {"calibrate": _calibrate_main, "calibrate-loop": _calibrate_loop_m
 
 
 def _passthrough_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
-    p = sub.add_parser(name, help=help_text, add_help=False)
+    p = sub.add_parser(name, help=help_text, add_help=False, description=help_text)
     p.add_argument("rest", nargs=argparse.REMAINDER)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="agora", description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    parser = cli_args.parser(prog="agora", description=plain(__doc__))
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv: debug)")
     sub = parser.add_subparsers(dest="command", required=True)
     _run_parser(sub)
     _agent_parser(sub)
     _router_parser(sub)
-    add_journal_parser(sub, argparse.HelpFormatter)
+    add_journal_parser(sub, DefaultsHelpFormatter)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
     _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")
     _passthrough_parser(sub, "sweep", "run every combination of a campaign's parameters; write results")
@@ -164,15 +179,19 @@ def main(argv: list[str] | None = None) -> int:
             from agora.deploy.journal_command import run_journal
 
             return run_journal(args)
-    except JournalDamaged as exc:  # the aggregator refuses to start from a damaged journal
-        print(f"agora: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except ValueError as exc:
         print(f"agora: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:
+        from agora.agents.aggregator.journal import JournalDamaged
+
+        if not isinstance(exc, JournalDamaged):
+            raise
+        print(f"agora: {exc}", file=sys.stderr)  # the aggregator refuses to start from a damaged journal
+        return 1
     return 1
 
 

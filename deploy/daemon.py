@@ -11,20 +11,27 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import re
 import sys
+from pathlib import Path
 
-import numpy as np
-import zenoh
+from typing import TYPE_CHECKING
 
-from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.signals import on_stop_signal, until_stop_signal
 from agora.agents.runtime.zenoh_config import config_from_args
+
+if TYPE_CHECKING:  # imported where used: building the command line's parser must stay quick
+    import zenoh
+
+    from agora.agents.runtime.actor import Actor
+    from agora.agents.runtime.bus import Bus
 
 log = logging.getLogger(__name__)
 
 
 def _world(bus: Bus, args: argparse.Namespace) -> Actor:
+    import numpy as np
+
     from agora.robot_core.motion import default_robot_file, load_robot_file
     from agora.sim.floors import floor_from_spec
     from agora.sim.world import WorldActor, WorldState
@@ -92,16 +99,52 @@ AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "coalition-arbite
                "robot": _robot, "recorder": _recorder}
 
 
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
+    """The session's configuration from the Zenoh flags; ValueError in one line if Zenoh refuses them."""
+    import zenoh
+
+    try:
+        return config_from_args(args)
+    except zenoh.ZError as exc:
+        found = re.search(r'msg: "(.*?)(?: at /[^"]*)?"', str(exc))
+        raise ValueError(f"the Zenoh flags are refused: {found.group(1) if found else str(exc).splitlines()[0]}") \
+            from None
+
+
+def check_agent_args(args: argparse.Namespace) -> None:
+    """What argparse cannot check, before a session opens: ValueError (or JournalDamaged) naming the flag."""
+    if args.kind == "map-aggregator":
+        from agora.robot_core.local_map import MapGeometry
+
+        try:
+            MapGeometry(env_cells=args.env_cells)
+        except ValueError as exc:
+            raise ValueError(f"--env-cells: {exc}") from None
+        if args.journal:
+            from agora.agents.aggregator.journal import Journal
+
+            Journal(args.journal).check()  # a damaged journal: the aggregator does not start
+    if args.kind == "world":
+        from agora.sim.floors import floor_generator_names
+
+        if args.floor not in floor_generator_names() and not Path(args.floor).is_file():
+            raise ValueError(f"--floor: {args.floor!r} is neither a generated floor "
+                             f"({', '.join(floor_generator_names())}) nor an image file")
+    if args.kind == "robot" and not args.obstacle_model.is_file():
+        raise ValueError(f"--obstacle-model: {args.obstacle_model} is not a file")
+    if args.kind == "recorder" and args.save is not None and not args.save.parent.is_dir():
+        raise ValueError(f"--save: the folder {args.save.parent} does not exist")
+
+
 async def run_agent(args: argparse.Namespace) -> int:
     """Run one actor until a signal or a failure; 0 on a clean stop.
 
-    An aggregator's journal is checked before any session opens: a damaged one raises JournalDamaged.
+    Its flags are checked first (:func:`check_agent_args`): a bad one raises before any session opens.
     """
-    if args.kind == "map-aggregator" and args.journal:
-        from agora.agents.aggregator.journal import Journal
+    from agora.agents.runtime.bus import Bus
 
-        Journal(args.journal).check()
-    bus = Bus.open(config_from_args(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
+    check_agent_args(args)
+    bus = Bus.open(zenoh_config(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
     try:
         actor = AGENT_KINDS[args.kind](bus, args)
     except BaseException:
@@ -132,7 +175,9 @@ async def run_agent(args: argparse.Namespace) -> int:
 
 def run_router(args: argparse.Namespace) -> int:
     """A router-mode session (there is no separate router package); stops on SIGINT/SIGTERM."""
-    conf = config_from_args(args)
+    import zenoh
+
+    conf = zenoh_config(args)
     conf.insert_json5("mode", '"router"')
     with zenoh.open(conf) as session:
         asyncio.run(until_stop_signal(lambda: print(f"agora router {session.zid()}: running", file=sys.stderr,

@@ -14,15 +14,19 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from agora.agents.aggregator.journal import JournalScan, recover, scan
+from agora.deploy.cli_args import plain
+
+if TYPE_CHECKING:
+    from agora.agents.aggregator.journal import JournalScan
 
 EXIT_DAMAGED = 1
 
 
 def add_journal_parser(sub: argparse._SubParsersAction, formatter: type[argparse.HelpFormatter]) -> None:
     p = sub.add_parser("journal", help="check an aggregator journal for damage, or recover its intact records",
-                       description=__doc__.splitlines()[0], formatter_class=formatter)
+                       description=plain(__doc__), formatter_class=formatter)
     actions = p.add_subparsers(dest="journal_command", required=True)
     check = actions.add_parser("check", help="report the records and any damage (exit 1 when damaged)",
                                formatter_class=formatter)
@@ -54,6 +58,8 @@ def _damage_lines(result: JournalScan) -> list[str]:
 
 
 def check_command(path: Path) -> int:
+    from agora.agents.aggregator.journal import scan
+
     result = scan(path.read_bytes())
     print(f"{path}: {describe_records(result)}; {result.size} bytes")
     for line in _damage_lines(result):
@@ -67,6 +73,8 @@ def check_command(path: Path) -> int:
 
 
 def recover_command(path: Path) -> int:
+    from agora.agents.aggregator.journal import recover
+
     result, aside = recover(path)
     if aside is None:
         print(f"{path}: no damage, nothing to recover ({describe_records(result)})")

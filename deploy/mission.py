@@ -11,13 +11,11 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import hashlib
 import json
 import logging
 import math
 import socket
 import time
-import tomllib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,179 +43,28 @@ from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.agents.worker import Worker
-from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
+from agora.deploy.mission_config import STARTS, MissionConfig, file_digests
 from agora.deploy.vision import environment_model
-from agora.deploy.vision_data import SHIPPED_MODEL, load_model, save_model
+from agora.deploy.vision_data import save_model
 from agora.deploy.vision_metrics import ScoredWorld, score_frames
 from agora.drivers.sim_driver import SimDriver
-from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
 from agora.robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
 from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.geometry import wrap_angle
 from agora.robot_core.local_map import MapGeometry
 from agora.robot_core.loop_params import parse_relative_cov
-from agora.robot_core.motion import default_robot_file, parse_robot_file
-from agora.robot_core.planning.select import planner_for
-from agora.schemas.coalition import MAX_EXPLORERS
-from agora.schemas.compute import Economy
+from agora.robot_core.motion import parse_robot_file
 from agora.sim.conductor import Conductor, MissionOutcome
 from agora.sim.floors import floor_from_spec
 from agora.sim.metrics import loop_close_path_errors, path_overlap
-from agora.sim.world import SENSORS, WorldActor, WorldState
+from agora.sim.world import WorldActor, WorldState
 
 log = logging.getLogger(__name__)
-MODES = ("independent", "collaboration")
-"""INDEPENDENT: no explicit cooperation; COLLABORATION: a Coalition Arbiter clears coalition auctions (5.2.2)."""
-MIN_TRAINING_FRAMES = 10
 MIN_CLASSIFIED_SHARE = 0.2
 """An environment's model classifying less of its held-out views than this is reported as weak."""
 
 
-STARTS = {"scattered": None, "together": 1.5}
-"""Start layouts: how far from the first robot the others may start [m] (None: anywhere)."""
-ROUTES = ("local-maps", "terrain")
-"""How wide-area exploration routes (MissionConfig.routes)."""
-
-
-@dataclass
-class MissionConfig:
-    """Everything that defines a simulated mission (also the ``[mission]`` table of a TOML file)."""
-
-    robots: int = 4
-    mode: str = "independent"
-    floor: str = "office"
-    seed: int = 0
-    steps: int = 300
-    workers: int = 1
-    emax: float = 40.0
-    km: float = 1.0
-    ke: float = 2.0
-    kb: float = 50.0
-    kt: float = 1.0
-    ks: float = 0.1
-    """Share of local-area revenue owed to the wide-area target that led there (4.2.5)."""
-    out: Path = Path("runs/latest")
-    live: bool = False
-    record: bool = True
-    robot_file: Path = field(default_factory=default_robot_file)
-    mission: str = "sim"
-    planner: str = "accurate"
-    """Planner that drives to exploration targets: accurate, hill_climbing or simple (4.2.4)."""
-    estimate_planner: str = ""
-    """Planner whose plans value the targets; empty: the same as ``planner``."""
-    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
-                                   "AVOID_COLLISION")
-    """Behaviours every robot has enabled (AVAILABLE always is)."""
-    start: str = "scattered"
-    """Where robots start: 'scattered' over the floor, or 'together' (deployed within 1.5 m of each other)."""
-    view_leeway_m: float = 0.15
-    """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
-    routes: str = "local-maps"
-    """How WIDE_AREA_EXPLORATION routes to another local map: "local-maps" (A* over the wide-area grid, 4.2.5)
-    or "terrain" (over the shared map's known free ground, so not through walls; ``robot_core.planning.terrain``)."""
-    explorers: int = 1
-    """In collaboration: explorers a supervisor takes (``Proposal.max_explorers``; fig. 3.2 pairs one). More share
-    one standing landmark, so fewer robots stand."""
-    idle_limit: int = 30
-    """A robot with nothing profitable to do for this many iterations stops (0: never)."""
-    metrics_every: int = 25
-    map_every: int = 10
-    log_scans: bool = True
-    sensor: str = "ideal"
-    """What the robots sense: "ideal" footprint scans, or "camera" frames they classify (4.2.3)."""
-    obstacle_model: Path | None = None
-    """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``). None: the shipped
-    one, ``deploy/models/obstacles.msgpack`` (trained once on many scenes), unless ``vision_training_frames``."""
-    vision_training_frames: int = 0
-    """With ``sensor = "camera"`` and no ``obstacle_model``: if > 0, first train a model on this many labelled
-    views of the mission's own floor and scene, as the thesis trained on images of the robots' environment
-    (4.2.3); 0: use the shipped model."""
-    robot_model: Path | None = None
-    """With ``sensor = "camera"`` in collaboration mode: the robot-recognition model file the explorers find
-    their supervisor in their frames with (``agora vision robots-train``, 5.2.1). None: the shipped one,
-    ``deploy/models/robots.msgpack``."""
-    robot_detection: bool = True
-    """With ``sensor = "camera"`` in collaboration mode: False runs no detector, so no robot sees another
-    (for measuring what detection costs)."""
-
-    def __post_init__(self) -> None:
-        self.out = Path(self.out)
-        self.behaviours = tuple(self.behaviours)
-        self.robot_file = Path(self.robot_file)
-        self.obstacle_model = None if self.obstacle_model in (None, "") else Path(self.obstacle_model)
-        self.robot_model = None if self.robot_model in (None, "") else Path(self.robot_model)
-        if self.robots < 1:
-            raise ValueError(f"robots must be at least 1, got {self.robots}")
-        if self.steps < 1:
-            raise ValueError(f"steps must be at least 1, got {self.steps}")
-        if self.workers < 0:
-            raise ValueError(f"workers must be 0 or more, got {self.workers}")
-        if not 1 <= self.explorers <= MAX_EXPLORERS:
-            raise ValueError(f"explorers must be 1 to {MAX_EXPLORERS}, got {self.explorers}")
-        if self.routes not in ROUTES:
-            raise ValueError(f"routes must be one of {', '.join(ROUTES)}, got {self.routes!r}")
-        if self.start not in STARTS:
-            raise ValueError(f"start {self.start!r} is not one of {', '.join(STARTS)}")
-        if not 0.0 < self.view_leeway_m <= 1.0:
-            raise ValueError(f"view_leeway_m must be in (0, 1] m, got {self.view_leeway_m}")
-        if self.emax <= 0:
-            raise ValueError(f"emax must be positive, got {self.emax}")
-        if self.mode not in MODES:
-            raise ValueError(f"unknown mode {self.mode!r}; available: {', '.join(MODES)}")
-        for name in (self.planner, self.estimate_planner or self.planner):
-            planner_for(name)  # a clear error now rather than a failing robot later
-        unknown = set(self.behaviours) - set(default_registry().names())
-        if unknown:
-            raise ValueError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}")
-        if not self.robot_file.exists():
-            raise ValueError(f"robot file {self.robot_file} does not exist")
-        if self.sensor not in SENSORS:
-            raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
-        if self.vision_training_frames != 0 and self.vision_training_frames < MIN_TRAINING_FRAMES:
-            raise ValueError(f"vision_training_frames must be 0 (the shipped model) or at least "
-                             f"{MIN_TRAINING_FRAMES} to train a model for the environment, "
-                             f"got {self.vision_training_frames}")
-        if self.vision_training_frames and self.obstacle_model is not None:
-            raise ValueError("give either obstacle_model or vision_training_frames, not both")
-        if self.sensor == "camera" and not self.vision_training_frames:
-            load_model(self.robots_model)  # a clear error now rather than a robot failing later
-        if self.detects_robots:
-            load_robot_model(self.robot_model_file)
-
-    @property
-    def detects_robots(self) -> bool:
-        """Do the robots find each other in their frames (camera, collaboration, detection on)?"""
-        return self.sensor == "camera" and self.mode == "collaboration" and self.robot_detection
-
-    @property
-    def robot_model_file(self) -> Path:
-        """The robot-recognition model the robots load when they detect robots."""
-        return self.robot_model if self.robot_model is not None else SHIPPED_ROBOT_MODEL
-
-    @property
-    def robots_model(self) -> Path:
-        """The model file the robots load when none is trained for the mission."""
-        return self.obstacle_model if self.obstacle_model is not None else SHIPPED_MODEL
-
-    @property
-    def economy(self) -> Economy:
-        return Economy(km=self.km, emax=self.emax, ke=self.ke, kb=self.kb, kt=self.kt, ks=self.ks)
-
-    @classmethod
-    def from_toml(cls, path: Path, **overrides: Any) -> MissionConfig:
-        """Read the ``[mission]`` table of a TOML file; ``overrides`` (not None) win."""
-        with Path(path).open("rb") as f:
-            table = tomllib.load(f).get("mission", {})
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(table) - known
-        if unknown:
-            raise ValueError(f"{path}: unknown [mission] keys {sorted(unknown)}; known: {sorted(known)}")
-        table.update({k: v for k, v in overrides.items() if v is not None})
-        return cls(**table)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(self).items()}
 
 
 @dataclass
@@ -250,26 +97,6 @@ def free_loopback_port() -> int:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
-
-FILE_FIELDS = ("robot_file", "obstacle_model", "robot_model")
-"""MissionConfig fields that name a file: the file's content is what the mission used, not its path."""
-
-
-def file_digest(path: str | Path | None) -> str | None:
-    """sha256 of a file's content; None for no file or one that cannot be read."""
-    if not path:
-        return None
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except OSError:
-        return None
-
-
-def file_digests(cfg: MissionConfig) -> dict[str, str]:
-    """The digest of each file the configuration names: what ``agora sweep --resume`` compares, wherever the
-    files lie now (the checkout a mission ran in may be gone)."""
-    digests = {key: file_digest(getattr(cfg, key)) for key in FILE_FIELDS}
-    return {key: digest for key, digest in digests.items() if digest is not None}
 
 
 def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[RobotActor]) -> dict[str, Any]:

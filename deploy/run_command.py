@@ -8,16 +8,17 @@ import dataclasses
 import sys
 import time
 
+from typing import TYPE_CHECKING
+
 from agora.agents.runtime.signals import interruptible, until_stop_signal
-from agora.deploy.mission import (
-    MissionConfig,
-    MissionResult,
-    open_mission_recording,
-    run_mission,
-)
+from agora.deploy.mission_config import MissionConfig
+
+if TYPE_CHECKING:
+    from agora.deploy.mission import MissionResult
 
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
+    """The mission the flags and ``--config`` file ask for; ConfigError (a ValueError) naming a bad field."""
     overrides = {name: getattr(args, name) for name in
                  ("robots", "mode", "floor", "seed", "steps", "workers", "emax", "out", "live", "record",
                   "sensor", "obstacle_model", "vision_training_frames", "robot_model", "routes",
@@ -87,7 +88,9 @@ def summary_table(results: list[MissionResult]) -> str:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args)
+    cfg = config_from_args(args)  # every check before the simulator is even imported
+    from agora.deploy.mission import open_mission_recording, run_mission
+
     progress = ProgressLine(cfg.steps, enabled=not args.quiet)
     print(f"agora run: {cfg.robots} robots, floor {cfg.floor}, seed {cfg.seed}, {cfg.steps} steps, "
           f"{cfg.workers} workers, emax {cfg.emax:g}, sensor {cfg.sensor}", file=sys.stderr)

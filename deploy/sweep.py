@@ -12,7 +12,6 @@ its map error as a ratio, and on how many seeds it was ahead.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import itertools
@@ -24,12 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agora.agents.runtime.signals import EXIT_INTERRUPTED
-from agora.deploy.experiments import Progress, run_missions
-from agora.deploy.mission import FILE_FIELDS, MissionConfig, file_digest
+from agora.deploy import cli_args
+from agora.deploy.mission_config import FILE_FIELDS, MissionConfig, file_digest
 
+DEFAULT_PROCESSES = 2
+"""Missions at once when neither --processes nor the campaign's [campaign] processes says."""
 COLUMNS = [  # (report key, column title, format)
     ("avg_map_error", "avg map error", "{:.2f}"),
     ("moves", "moves", "{:.0f}"),
@@ -67,17 +66,55 @@ class Sweep:
         return [dict(zip(keys, values)) for values in itertools.product(*(self.grid[k] for k in keys))]
 
 
+def run_missions(configs: list[MissionConfig], **kwargs: Any) -> Any:
+    """``experiments.run_missions``, imported once the campaign has checked out (it pulls in the simulator)."""
+    from agora.deploy.experiments import run_missions as run
+
+    return run(configs, **kwargs)
+
+
+def _table(path: Path, where: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: {where} must be a table, got {value!r}")
+    return value
+
+
 def load_campaign(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[Sweep]]:
-    with Path(path).open("rb") as f:
-        table = tomllib.load(f)
+    """The campaign, defaults and sweeps of a campaign file; ValueError naming the file and key otherwise."""
+    try:
+        with Path(path).open("rb") as f:
+            table = tomllib.load(f)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the campaign file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
     known = {f.name for f in dataclasses.fields(MissionConfig)}
-    campaign = table.get("campaign", {})
-    defaults = table.get("defaults", {})
+    campaign = _table(path, "[campaign]", table.get("campaign", {}))
+    defaults = _table(path, "[defaults]", table.get("defaults", {}))
+    processes = campaign.get("processes", DEFAULT_PROCESSES)
+    if not isinstance(processes, int) or isinstance(processes, bool) or processes < 1:
+        raise ValueError(f"{path}: [campaign] processes must be an integer of at least 1, got {processes!r}")
+    raw_sweeps = table.get("sweep", [])
+    if not isinstance(raw_sweeps, list):
+        raise ValueError(f"{path}: sweep must be [[sweep]] tables, got {raw_sweeps!r}")
     sweeps = []
-    for i, raw in enumerate(table.get("sweep", [])):
-        sweep = Sweep(name=raw.get("name", f"sweep {i + 1}"), seeds=list(raw.get("seeds", [0])),
-                      base=dict(raw.get("base", {})), grid={k: list(v) for k, v in raw.get("grid", {}).items()},
-                      compare=raw.get("compare"))
+    for i, raw in enumerate(raw_sweeps):
+        raw = _table(path, f"[[sweep]] {i + 1}", raw)
+        name = raw.get("name", f"sweep {i + 1}")
+        where = f"{path}: sweep {name!r}"
+        seeds, grid = raw.get("seeds", [0]), _table(path, f"sweep {name!r}: grid", raw.get("grid", {}))
+        if not isinstance(seeds, list) or not seeds or not all(
+                isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in seeds):
+            raise ValueError(f"{where}: seeds must be a list of integers of 0 or more, got {seeds!r}")
+        for key, values in grid.items():
+            if not isinstance(values, list) or not values:
+                raise ValueError(f"{where}: grid {key} must be a list of values, got {values!r}")
+        compare = raw.get("compare")
+        if compare is not None and not isinstance(compare, str):
+            raise ValueError(f"{where}: compare must name a grid field, got {compare!r}")
+        sweep = Sweep(name=str(name), seeds=list(seeds), base=dict(_table(path, f"sweep {name!r}: base",
+                                                                            raw.get("base", {}))),
+                      grid={k: list(v) for k, v in grid.items()}, compare=compare)
         for key in [*defaults, *sweep.base, *sweep.grid]:
             if key not in known:
                 raise ValueError(f"{path}: sweep {sweep.name!r}: unknown mission field {key!r}")
@@ -91,6 +128,8 @@ def load_campaign(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[Swee
 
 
 def _spread(values: list[float]) -> tuple[float, float]:
+    import numpy as np
+
     arr = np.asarray(values, dtype=float)
     return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
 
@@ -120,6 +159,8 @@ def comparison(sweep: Sweep, rows: list[dict[str, Any]]) -> list[str]:
     assert name is not None
     base, other = sweep.grid[name]
     keys = [k for k in sweep.grid if k != name]
+    import numpy as np
+
     lines = [f"{other} against {base}, seed by seed (the seeds both ran):", "",
              "| " + " | ".join(keys + ["area mapped", "more area on", "avg map error", "lower error on"]) + " |",
              "|" + "---|" * (len(keys) + 4)]
@@ -199,11 +240,12 @@ def select_sweeps(sweeps: list[Sweep], only: str) -> list[Sweep]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
+    parser = cli_args.parser(prog="agora sweep", description=cli_args.plain(__doc__))
     parser.add_argument("campaign", type=Path, help="campaign TOML file")
-    parser.add_argument("--out", type=Path, help="output folder (default runs/<campaign name>)")
-    parser.add_argument("--processes", type=int, help="missions at once (default from the file, else 2)")
-    parser.add_argument("--seeds", type=int, help="use only the first N seeds of each sweep")
+    parser.add_argument("--out", type=Path, help="output folder (default: runs/<campaign name>)")
+    parser.add_argument("--processes", type=cli_args.integer(lo=1),
+                        help="missions at once (default: [campaign] processes, else 2)")
+    parser.add_argument("--seeds", type=cli_args.integer(lo=1), help="use only the first N seeds of each sweep")
     parser.add_argument("--only", help="run only the sweep of this name, else the sweeps whose name contains it")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the results of missions the output folder already holds (same configuration)")
@@ -215,16 +257,19 @@ def main(argv: list[str] | None = None) -> int:
         for sweep in sweeps:
             sweep.seeds = sweep.seeds[:args.seeds]
     out = args.out or Path("runs") / campaign.get("name", args.campaign.stem)
-    out.mkdir(parents=True, exist_ok=True)
     configs, owners = [], []
     for s_index, sweep in enumerate(sweeps):
         for combo in sweep.combinations():
             for seed in sweep.seeds:
                 settings = {"record": False, **defaults, **sweep.base, **combo, "seed": seed,
                             "out": out / "missions" / f"{s_index}-{len(configs)}"}
-                configs.append(MissionConfig(**settings))
+                try:
+                    configs.append(MissionConfig(**settings))
+                except ValueError as exc:
+                    raise ValueError(f"{args.campaign}: sweep {sweep.name!r}: {exc}") from None
                 owners.append((s_index, combo, seed))
-    processes = args.processes or int(campaign.get("processes", 2))
+    out.mkdir(parents=True, exist_ok=True)
+    processes = args.processes or campaign.get("processes", DEFAULT_PROCESSES)
     done = {i: report for i, cfg in enumerate(configs) if args.resume and (report := finished(cfg)) is not None}
     todo = [i for i in range(len(configs)) if i not in done]
     print(f"agora sweep: {_count(len(configs), 'mission')} in {_count(len(sweeps), 'sweep')}, {processes} at a time"
@@ -232,6 +277,8 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict[str, Any]] = [{} for _ in configs]
     label = {id(c): f"{sweeps[owners[i][0]].name}: {owners[i][1]} seed={owners[i][2]}" for i, c in enumerate(configs)}
     failed: list[str] = []
+    from agora.deploy.experiments import Progress
+
     ran = ((todo[j], report) for j, report in run_missions(
         [configs[i] for i in todo], processes=processes, progress=Progress(lambda c: label[id(c)]), keep_going=True))
     missions_done = 0

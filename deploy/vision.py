@@ -39,6 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from agora.deploy import cli_args
 from agora.deploy.robot_model import save_robot_model, train_shipped
 from agora.deploy.vision_data import (  # noqa: F401 - SHIPPED_MODEL is re-exported
     SHIPPED_MODEL,
@@ -274,9 +275,8 @@ def _progress_printer(label: str) -> Callable[[int, int], None]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="agora vision", description=__doc__.split("\n\n")[0],
-                                     epilog=__doc__.split("\n\n", 2)[2],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    doc = cli_args.plain(__doc__)
+    parser = cli_args.parser(prog="agora vision", description=doc.split("\n\n")[0], epilog=doc.split("\n\n", 1)[1])
     sub = parser.add_subparsers(dest="action", required=True)
     d = sub.add_parser("dataset", help="render labelled frames from the simulator")
     d.add_argument("--floor", default="office", help="generated floor name or floor image (as agora run --floor)")
@@ -285,10 +285,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", type=Path, required=True, help="dataset folder (frames are added to it)")
     d.add_argument("--robot-file", type=Path, default=default_robot_file(), help="robot file with the [camera]")
     t = sub.add_parser("train", help="train an obstacle model on a labelled dataset")
-    t.add_argument("dataset", type=Path)
+    t.add_argument("dataset", type=Path, help="dataset folder (NAME.png and NAME.txt pairs)")
     t.add_argument("--out", type=Path, required=True, help="model file to write")
-    t.add_argument("--image-groups", type=int, default=TrainingParams.n_image_groups)
-    t.add_argument("--cell-groups", type=int, default=TrainingParams.n_cell_groups)
+    t.add_argument("--image-groups", type=int, default=TrainingParams.n_image_groups,
+                   help="lighting groups the images are clustered into (table 4.1)")
+    t.add_argument("--cell-groups", type=int, default=TrainingParams.n_cell_groups,
+                   help="appearance groups of image cells per lighting group")
     t.add_argument("--k-error", type=float, default=TrainingParams.k_error, help="error coefficient k of eq. 4.4")
     t.add_argument("--k-nearest", type=int, default=ClassifierParams.k_nearest, help="lighting groups compared")
     t.add_argument("--confidence", default="auto",
@@ -299,10 +301,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="share of wrong cells among classified held-out cells --confidence auto allows")
     t.add_argument("--seed", type=int, default=0, help="seed of the cell subsampling")
     s = sub.add_parser("test", help="test a model on a labelled dataset (fig. 4.7) and draw a contact sheet")
-    s.add_argument("model", type=Path)
-    s.add_argument("dataset", type=Path)
+    s.add_argument("model", type=Path, help="model file (agora vision train --out)")
+    s.add_argument("dataset", type=Path, help="labelled dataset folder")
     s.add_argument("--sheet", type=Path, help="contact sheet PNG (default: DATASET_classified.png beside the dataset)")
-    s.add_argument("--sheet-frames", type=int, default=24)
+    s.add_argument("--sheet-frames", type=int, default=24, help="frames drawn on the contact sheet")
     s.add_argument("--confidence", type=float, help="override the model's confidence margin")
     r = sub.add_parser("robots-train", help="train the robot-recognition model (5.2.1) on simulated views")
     r.add_argument("out", type=Path, help="model file to write (the shipped one: deploy/models/robots.msgpack)")
