@@ -43,6 +43,10 @@ def _default_robot_file() -> Path:
 class ConfigError(ValueError):
     """A mission setting that cannot be used; the message names the field and what it expects."""
 
+    def __init__(self, message: str, *, field: str = "") -> None:
+        super().__init__(message)
+        self.field = field
+
 
 _EXPECTS = {"int": "an integer", "float": "a finite number", "str": "a string", "bool": "true or false",
             "Path": "a file path", "Path | None": "a file path", "tuple[str, ...]": "a list of names"}
@@ -58,7 +62,7 @@ def _checked(name: str, kind: str, value: Any) -> Any:
           "Path | None": lambda v: v is None or isinstance(v, (str, os.PathLike)),
           "tuple[str, ...]": lambda v: isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v)}[kind]
     if not ok(value):
-        raise ConfigError(f"{name} must be {_EXPECTS[kind]}, got {value!r}")
+        raise ConfigError(f"{name} must be {_EXPECTS[kind]}, got {value!r}", field=name)
     if kind == "float":
         return float(value)
     if kind == "Path":
@@ -145,25 +149,25 @@ class MissionConfig:
             value = getattr(self, name)
             if value < least:
                 raise ConfigError(f"{name} must be at least {least}, got {value}" if least
-                                  else f"{name} must be 0 or more, got {value}")
+                                  else f"{name} must be 0 or more, got {value}", field=name)
         if not 1 <= self.explorers <= MAX_EXPLORERS:
-            raise ConfigError(f"explorers must be 1 to {MAX_EXPLORERS}, got {self.explorers}")
+            raise ConfigError(f"explorers must be 1 to {MAX_EXPLORERS}, got {self.explorers}", field="explorers")
         if self.ks > 1.0:
-            raise ConfigError(f"ks must be a share from 0 to 1, got {self.ks}")
+            raise ConfigError(f"ks must be a share from 0 to 1, got {self.ks}", field="ks")
         if self.emax <= 0:
-            raise ConfigError(f"emax must be positive, got {self.emax}")
+            raise ConfigError(f"emax must be positive, got {self.emax}", field="emax")
         if not 0.0 < self.view_leeway_m <= 1.0:
-            raise ConfigError(f"view_leeway_m must be in (0, 1] m, got {self.view_leeway_m}")
+            raise ConfigError(f"view_leeway_m must be in (0, 1] m, got {self.view_leeway_m}", field="view_leeway_m")
         if self.routes not in ROUTES:
-            raise ConfigError(f"routes must be one of {', '.join(ROUTES)}, got {self.routes!r}")
+            raise ConfigError(f"routes must be one of {', '.join(ROUTES)}, got {self.routes!r}", field="routes")
         if self.start not in STARTS:
-            raise ConfigError(f"start {self.start!r} is not one of {', '.join(STARTS)}")
+            raise ConfigError(f"start {self.start!r} is not one of {', '.join(STARTS)}", field="start")
         if self.mode not in MODES:
-            raise ConfigError(f"unknown mode {self.mode!r}; available: {', '.join(MODES)}")
+            raise ConfigError(f"unknown mode {self.mode!r}; available: {', '.join(MODES)}", field="mode")
         if self.vision_training_frames != 0 and self.vision_training_frames < MIN_TRAINING_FRAMES:
             raise ConfigError(f"vision_training_frames must be 0 (the shipped model) or at least "
                               f"{MIN_TRAINING_FRAMES} to train a model for the environment, "
-                              f"got {self.vision_training_frames}")
+                              f"got {self.vision_training_frames}", field="vision_training_frames")
         if self.vision_training_frames and self.obstacle_model is not None:
             raise ConfigError("give either obstacle_model or vision_training_frames, not both")
 
@@ -178,16 +182,17 @@ class MissionConfig:
 
         if self.floor and self.floor not in floor_generator_names() and not Path(self.floor).is_file():
             raise ConfigError(f"floor {self.floor!r} is neither a registered generator "
-                              f"({', '.join(floor_generator_names())}) nor an image file")
+                              f"({', '.join(floor_generator_names())}) nor an image file", field="floor")
         for name in (self.planner, self.estimate_planner or self.planner):
             planner_for(name)
         unknown = set(self.behaviours) - set(default_registry().names())
         if unknown:
-            raise ConfigError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}")
+            raise ConfigError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}",
+                              field="behaviours")
         if not self.robot_file.is_file():
-            raise ConfigError(f"robot_file {self.robot_file} does not exist")
+            raise ConfigError(f"robot_file {self.robot_file} does not exist", field="robot_file")
         if self.sensor not in SENSORS:
-            raise ConfigError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
+            raise ConfigError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}", field="sensor")
         if self.sensor == "camera" and not self.vision_training_frames:
             load_model(self.robots_model)
         if self.detects_robots:
@@ -242,8 +247,15 @@ class MissionConfig:
                 _checked(key, hints[key], value)
             except ConfigError as exc:
                 raise ConfigError(f"{path}: [mission] {exc}") from None
-        table.update({k: v for k, v in overrides.items() if v is not None})
-        return cls(**table)
+        given = {k: v for k, v in overrides.items() if v is not None}
+        from_file = set(table) - set(given)
+        table.update(given)
+        try:
+            return cls(**table)
+        except ConfigError as exc:
+            if exc.field in from_file:
+                raise ConfigError(f"{path}: [mission] {exc}", field=exc.field) from None
+            raise
 
     def as_dict(self) -> dict[str, Any]:
         return {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(self).items()}
