@@ -73,9 +73,13 @@ def check_command(path: Path) -> int:
 
 
 def recover_command(path: Path) -> int:
-    from agora.agents.aggregator.journal import recover
+    from agora.agents.aggregator.journal import NotAJournal, recover
 
-    result, aside = recover(path)
+    try:
+        result, aside = recover(path)
+    except NotAJournal as exc:
+        print(f"agora journal recover: {exc}", file=sys.stderr)
+        return EXIT_DAMAGED
     if aside is None:
         print(f"{path}: no damage, nothing to recover ({describe_records(result)})")
         return 0

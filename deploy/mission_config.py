@@ -1,4 +1,4 @@
-"""The definition of a simulated mission: MissionConfig, its defaults and its checks (3.3).
+"""The definition of a simulated mission: MissionConfig, its defaults and its checks (4.2.1, 4.3).
 
 Light on purpose: checking a configuration imports no simulator, no Zenoh and no
 viewer, so ``agora run`` and ``agora sweep`` refuse a bad flag or TOML value in one

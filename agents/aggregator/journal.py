@@ -24,12 +24,16 @@ marker) and simply ends at the end of the file.
 Replay (:meth:`Journal.replay`) accepts only that: an incomplete *last* record
 is dropped (and cut off the file, so appends follow the last whole record).
 Anything else that is not an intact record (a bad marker, either checksum, an
-absurd length, a body that does not decode, an unknown format version) raises
+absurd length, a body that does not decode, an unknown format version, bytes
+after the last record that do not begin a record, zeros included) raises
 :class:`JournalDamaged` naming the file and the byte offset, and leaves the file
 as it is. :func:`scan` reports every intact record and every damaged stretch
 (it resynchronises on the next marker whose header and body check out);
 :func:`recover` writes the intact records back in place and keeps the original
-beside it as ``FILE.damaged-N``. ``agora journal check|recover`` drive both.
+beside it as ``FILE.damaged-N`` (it refuses a file without a format-1 header: that
+is no journal of this agora's to rewrite). Records after a dropped one replay through
+the same rules without it, so their receipts can differ from the ones first sent
+where they depended on it (an update of a dropped submission, say). ``agora journal check|recover`` drive both.
 """
 
 from __future__ import annotations
@@ -91,6 +95,10 @@ class JournalScan:
     damage: list[Damage] = field(default_factory=list)
     torn_tail: int | None = None
     """Offset of an incomplete last record (what a crash during an append leaves), None if there is none."""
+
+
+class NotAJournal(ValueError):
+    """The file does not start with a format-1 journal header: recover() will not rewrite it."""
 
 
 class JournalDamaged(Exception):
@@ -205,6 +213,8 @@ def recover(path: Path) -> tuple[JournalScan, Path | None]:
     result = scan(data)
     if not result.damage:
         return result, None
+    if result.damage[0].offset == 0 and not data.startswith(FILE_HEADER):
+        raise NotAJournal(f"{path}: {result.damage[0].kind}; left as it is")
     aside = damaged_copy_path(path)
     try:
         os.link(path, aside)

@@ -205,3 +205,26 @@ def test_a_torn_header_is_dropped_and_appends_follow_the_last_whole_record(tmp_p
     journal.append(JournalEntry(tick=RECORDS, submission=_submission(RECORDS)))
     journal.close()
     assert [e.tick for e in Journal(path).replay()][-2:] == [RECORDS - 1, RECORDS]
+
+
+def test_a_file_without_a_journal_header_is_refused_and_never_rewritten(tmp_path):
+    path = tmp_path / "aggregator.journal"
+    _write_journal(path)
+    newer = bytearray(path.read_bytes())
+    newer[8:12] = struct.pack(">I", 2)  # a format this agora does not read
+    path.write_bytes(bytes(newer))
+    with pytest.raises(JournalDamaged, match="byte 0 \\(format version 2; this agora reads 1\\)"):
+        list(Journal(path).replay())
+    proc = _agora("journal", "recover", str(path))
+    assert proc.returncode == 1 and "format version 2" in proc.stderr
+    assert path.read_bytes() == bytes(newer) and not (tmp_path / "aggregator.journal.damaged-1").exists()
+
+
+def test_a_crash_while_the_file_header_was_written_leaves_an_empty_journal(tmp_path):
+    path = tmp_path / "aggregator.journal"
+    path.write_bytes(b"AGORA")
+    journal = Journal(path)
+    assert list(journal.replay()) == [] and path.read_bytes() == b""
+    journal.append(JournalEntry(tick=0, submission=SUBMISSIONS[0]))
+    journal.close()
+    assert [e.submission for e in Journal(path).replay()] == [SUBMISSIONS[0]]
