@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import numbers
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -49,13 +50,13 @@ class ConfigError(ValueError):
 
 
 _EXPECTS = {"int": "an integer", "float": "a finite number", "str": "a string", "bool": "true or false",
-            "Path": "a file path", "Path | None": "a file path", "tuple[str, ...]": "a list of names"}
+            "Path": "a path", "Path | None": "a path", "tuple[str, ...]": "a list of names"}
 
 
 def _checked(name: str, kind: str, value: Any) -> Any:
     """``value`` as field ``name`` of type ``kind`` holds it; ConfigError if it is not of that type."""
-    ok = {"int": lambda v: isinstance(v, int) and not isinstance(v, bool),
-          "float": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+    ok = {"int": lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool),
+          "float": lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v),
           "str": lambda v: isinstance(v, str),
           "bool": lambda v: isinstance(v, bool),
           "Path": lambda v: isinstance(v, (str, os.PathLike)) and str(v) != "",
@@ -63,6 +64,8 @@ def _checked(name: str, kind: str, value: Any) -> Any:
           "tuple[str, ...]": lambda v: isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v)}[kind]
     if not ok(value):
         raise ConfigError(f"{name} must be {_EXPECTS[kind]}, got {value!r}", field=name)
+    if kind == "int":
+        return int(value)  # numpy integers too
     if kind == "float":
         return float(value)
     if kind == "Path":
