@@ -16,7 +16,7 @@ import math
 import numbers
 import os
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -97,7 +97,9 @@ class MissionConfig:
     out: Path = Path("runs/latest")
     live: bool = False
     record: bool = True
-    robot_file: Path = field(default_factory=lambda: _default_robot_file())
+    robot_file: Path | None = None
+    """The robot file (motion model, camera, exploration statistics). None: the shipped one,
+    ``deploy/robots/default.toml``; always a path once the configuration is made."""
     mission: str = "sim"
     planner: str = "accurate"
     """Planner that drives to exploration targets: accurate, hill_climbing or simple (4.2.4)."""
@@ -143,18 +145,16 @@ class MissionConfig:
         for f in dataclasses.fields(self):
             setattr(self, f.name, _checked(f.name, str(f.type), getattr(self, f.name)))
         self._check_ranges()
+        if self.robot_file is None:
+            self.robot_file = _default_robot_file()
         self._check_names()
 
     def _check_ranges(self) -> None:
-        from agora.schemas.coalition import MAX_EXPLORERS
-
         for name, least in AT_LEAST.items():
             value = getattr(self, name)
             if value < least:
                 raise ConfigError(f"{name} must be at least {least}, got {value}" if least
                                   else f"{name} must be 0 or more, got {value}", field=name)
-        if not 1 <= self.explorers <= MAX_EXPLORERS:
-            raise ConfigError(f"explorers must be 1 to {MAX_EXPLORERS}, got {self.explorers}", field="explorers")
         if self.ks > 1.0:
             raise ConfigError(f"ks must be a share from 0 to 1, got {self.ks}", field="ks")
         if self.emax <= 0:
@@ -173,29 +173,40 @@ class MissionConfig:
                               f"got {self.vision_training_frames}", field="vision_training_frames")
         if self.vision_training_frames and self.obstacle_model is not None:
             raise ConfigError("give either obstacle_model or vision_training_frames, not both")
+        from agora.schemas.coalition import MAX_EXPLORERS  # last: the schemas pull in numpy
+
+        if not 1 <= self.explorers <= MAX_EXPLORERS:
+            raise ConfigError(f"explorers must be 1 to {MAX_EXPLORERS}, got {self.explorers}", field="explorers")
 
     def _check_names(self) -> None:
-        """What only the registries know: a clear error now rather than a failing robot later."""
-        from agora.deploy.robot_model import load_robot_model
-        from agora.deploy.vision_data import load_model
-        from agora.robot_core.behaviours import default_registry
-        from agora.robot_core.planning.select import planner_for
+        """What only the registries know: a clear error now rather than a failing robot later.
+
+        Cheapest import first: each registry is imported only once the checks before it have passed."""
         from agora.sim.floors import floor_generator_names
-        from agora.sim.world import SENSORS
 
         if self.floor and self.floor not in floor_generator_names() and not Path(self.floor).is_file():
             raise ConfigError(f"floor {self.floor!r} is neither a registered generator "
                               f"({', '.join(floor_generator_names())}) nor an image file", field="floor")
+        assert self.robot_file is not None
+        if not self.robot_file.is_file():
+            raise ConfigError(f"robot_file {self.robot_file} does not exist", field="robot_file")
+        from agora.robot_core.planning.select import planner_for
+
         for name in (self.planner, self.estimate_planner or self.planner):
             planner_for(name)
+        from agora.robot_core.behaviours import default_registry
+
         unknown = set(self.behaviours) - set(default_registry().names())
         if unknown:
             raise ConfigError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}",
                               field="behaviours")
-        if not self.robot_file.is_file():
-            raise ConfigError(f"robot_file {self.robot_file} does not exist", field="robot_file")
+        from agora.sim.world import SENSORS
+
         if self.sensor not in SENSORS:
             raise ConfigError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}", field="sensor")
+        from agora.deploy.robot_model import load_robot_model
+        from agora.deploy.vision_data import load_model
+
         if self.sensor == "camera" and not self.vision_training_frames:
             load_model(self.robots_model)
         if self.detects_robots:
