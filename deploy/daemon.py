@@ -141,10 +141,11 @@ async def run_agent(args: argparse.Namespace) -> int:
 
     Its flags are checked first (:func:`check_agent_args`): a bad one raises before any session opens.
     """
+    check_agent_args(args)
+    conf = zenoh_config(args)
     from agora.agents.runtime.bus import Bus
 
-    check_agent_args(args)
-    bus = Bus.open(zenoh_config(args), mission=args.mission, name=f"{args.kind}/{args.id or ''}")
+    bus = Bus.open(conf, mission=args.mission, name=f"{args.kind}/{args.id or ''}")
     try:
         actor = AGENT_KINDS[args.kind](bus, args)
     except BaseException:
