@@ -61,7 +61,9 @@ def _checked(name: str, kind: str, value: Any) -> Any:
           "bool": lambda v: isinstance(v, bool),
           "Path": lambda v: isinstance(v, (str, os.PathLike)) and str(v) != "",
           "Path | None": lambda v: v is None or isinstance(v, (str, os.PathLike)),
-          "tuple[str, ...]": lambda v: isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v)}[kind]
+          "tuple[str, ...]": lambda v: isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v)}.get(kind)
+    if ok is None:  # a field of another type: checked in _check_ranges or _check_names, if at all
+        return value
     if not ok(value):
         raise ConfigError(f"{name} must be {_EXPECTS[kind]}, got {value!r}", field=name)
     if kind == "int":
