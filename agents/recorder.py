@@ -65,16 +65,17 @@ class Recorder(Actor):
             # A real deployment has no ground truth: set the frame from the map size.
             self.recording.set_frame(cell_m=self.cell_m, height_cells=self.env_cells)
         b = self.bus
-        b.subscribe(keys.ALL_ROBOT_STATES, self._state, expected=RobotState)
-        b.subscribe(keys.ALL_ROBOT_TRUTHS, self._truth, expected=TruePose)
+        # Samples on robots/{rid}/... naming another robot are dropped and counted (bus.forged).
+        b.subscribe(keys.ALL_ROBOT_STATES, self._state, expected=RobotState, sender="rid")
+        b.subscribe(keys.ALL_ROBOT_TRUTHS, self._truth, expected=TruePose, sender="rid")
         if self.log_scans:
-            b.subscribe(keys.ALL_FOOTPRINTS, self._scan, expected=FootprintScan)
+            b.subscribe(keys.ALL_FOOTPRINTS, self._scan, expected=FootprintScan, sender="rid")
         if self.log_frames:
-            b.subscribe(keys.robot_sensor("*", "camera"), self._frame, expected=CameraFrame)
+            b.subscribe(keys.robot_sensor("*", "camera"), self._frame, expected=CameraFrame, sender="rid")
         b.subscribe(keys.METRICS, self._metrics, expected=Metrics)
         b.subscribe(keys.CLOCK_TICK, self._tick, expected=ClockTick)
         b.subscribe(keys.COALITION_EVENTS, self._coalition, expected=CoalitionEvent)
-        b.subscribe(keys.ALL_LOOP_CLOSES, self._loop_close, expected=LoopCloseReport)
+        b.subscribe(keys.ALL_LOOP_CLOSES, self._loop_close, expected=LoopCloseReport, sender="rid")
 
     async def _state(self, _key: str, s: RobotState) -> None:
         r = self.recording

@@ -28,8 +28,9 @@ import asyncio
 import dataclasses
 import logging
 import math
+import secrets
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,6 +55,7 @@ from agora.schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposa
 from agora.schemas.common import Ack, ClockDone, ClockTick
 from agora.schemas.compute import Economy, ProfitReply, ProfitRequest
 from agora.schemas.mapping import (
+    BlockedReport,
     LocalMapSubmission,
     TeamRequest,
     TeamState,
@@ -79,6 +81,10 @@ BUMPS_KEPT = 40
 """Places the bumper found an obstacle that a robot remembers for planning."""
 ROBOT_BUMP_M = 0.3
 """A bump this near another robot's reported position was that robot."""
+MAX_INCARNATION = 2**63 - 1
+"""Incarnations are drawn from 1..this (they travel as int64)."""
+TEAM_MARGIN_M = 0.5
+"""A team entry this far off the floor (or not finite) is ignored: no robot stands there."""
 
 
 @dataclass(frozen=True)
@@ -110,6 +116,11 @@ class RobotConfig:
     """In collaboration: how many explorers this robot's proposals take as supervisor (fig. 3.2 pairs one)."""
     obstacle_model: str = ""
     """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
+    incarnation: int = 0
+    """The id of this run of the robot, carried by its submissions and state reports so that a restarted robot's
+    data is new data, not resends of the last run's. 0: draw one from the operating system's entropy at start
+    (what a daemon does, as it may be restarted at any time); a lockstep mission passes one derived from its
+    seed so that it reproduces exactly."""
     robot_model: str = ""
     """Robot-recognition model file (``agora vision robots-train``): with camera frames in COLLABORATION mode the
     robot finds its supervisor in its frames itself (5.2.1); empty: it uses the sightings the driver reports."""
@@ -145,7 +156,12 @@ class RobotActor(Collaborating, MapTrading, Actor):
         self.moves = 0
         self.revenue = 0.0
         self.battery_j = self.motion.battery_capacity_j
+        self.incarnation = config.incarnation or secrets.randbelow(MAX_INCARNATION) + 1
         self.seq = 0
+        self.refused_submissions: Counter[str] = Counter()
+        """Submissions the aggregator refused with a typed error (dropped, not resent), by code."""
+        self.step_failures: Counter[str] = Counter()
+        """Iterations that failed with an exception (logged and skipped), by exception type."""
         self.unacked: dict[int, tuple[int, LocalMapSubmission]] = {}
         self.workers: set[str] = set()
         self.worker_turn = 0
@@ -241,6 +257,9 @@ class RobotActor(Collaborating, MapTrading, Actor):
             except DriverError as exc:
                 if not self.stopping:  # while the mission shuts down, the world going first is expected
                     log.warning("%s: %s", self.id, exc)
+            except Exception as exc:  # noqa: BLE001 - one bad iteration never stops the robot
+                self.step_failures[type(exc).__name__] += 1
+                log.error("%s tick %d: the iteration failed; going on", self.id, tick, exc_info=exc)
         await self._report()
         self.step_seconds.append(time.perf_counter() - started)
         if self.config.lockstep:
@@ -407,6 +426,8 @@ class RobotActor(Collaborating, MapTrading, Actor):
     async def _send_outbox(self, ctx: RobotContext) -> None:
         """What behaviours asked to tell others (they do no I/O themselves)."""
         for key, message in ctx.outbox:
+            if isinstance(message, BlockedReport):  # robot_core names the queue; the key carries our id
+                key = keys.map_blocked(self.id)
             expected = CoalitionReceipt if isinstance(message, (Proposal, Bid, LeaveRequest)) else Ack
             try:
                 await self.bus.ask(key, message, expected=expected, timeout_s=self.config.ask_timeout_s)
@@ -426,8 +447,19 @@ class RobotActor(Collaborating, MapTrading, Actor):
         except BusError:
             return []
         gone = set(team.gone)
-        self.team_states = {s.rid: s for s in team.robots if s.rid not in gone}
-        return [(s.rid, s.pose.x_m, s.pose.y_m) for s in team.robots if s.rid != self.id and s.rid not in gone]
+        usable = [s for s in team.robots if s.rid not in gone and self._usable(s)]
+        self.team_states = {s.rid: s for s in usable}
+        return [(s.rid, s.pose.x_m, s.pose.y_m) for s in usable if s.rid != self.id]
+
+    def _usable(self, state: RobotState) -> bool:
+        """Whether a team entry can be planned around: a finite position on (or just off) the floor."""
+        assert self.geometry is not None
+        lo, hi = -TEAM_MARGIN_M, self.geometry.env_m + TEAM_MARGIN_M
+        x_m, y_m = state.pose.x_m, state.pose.y_m
+        if math.isfinite(x_m) and math.isfinite(y_m) and lo <= x_m <= hi and lo <= y_m <= hi:
+            return True
+        log.debug("%s: ignoring the team entry of %s at (%g, %g) m", self.id, state.rid, x_m, y_m)
+        return False
 
     # ------------------------------------------------------------ offloading
 
@@ -459,12 +491,13 @@ class RobotActor(Collaborating, MapTrading, Actor):
                           is_at_destination=self.at_destination,
                           coalition=self.member.coalition.coalition_id if self.member and self.member.coalition
                           else None,
-                          stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason)
+                          stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason,
+                          incarnation=self.incarnation)
 
     async def _report(self) -> None:
         state = self.state()
         try:
-            await self.bus.ask(keys.TEAM_REPORT, state, expected=Ack, timeout_s=self.config.ask_timeout_s)
+            await self.bus.ask(keys.team_report(self.id), state, expected=Ack, timeout_s=self.config.ask_timeout_s)
         except BusError as exc:
             log.debug("%s: state report failed: %s", self.id, exc)
         self.bus.publish(keys.robot_state(self.id), state)

@@ -234,6 +234,7 @@ class Collaborating:
                                                         pose=self.pose, cov=self.cov, current=self.local_map,
                                                         seq=self.seq)
         for submission in updates:
+            submission = dataclasses.replace(submission, incarnation=self.incarnation)
             self.unacked[submission.seq] = (-1, submission)
             self.submitted_fraction[submission.seq] = self.submitted_fraction.get(submission.seq, 0.0)
         self.seq += len(updates)

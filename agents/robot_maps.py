@@ -11,11 +11,12 @@ missing aggregator.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from typing import TYPE_CHECKING
 
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import BusError
+from agora.agents.runtime.bus import BusError, RemoteError
 from agora.robot_core.cells import is_mapped
 from agora.robot_core.local_map import LocalMap
 from agora.robot_core.map_keeping import (
@@ -56,6 +57,7 @@ class MapTrading:
         submission = submission_of(self.local_map, rid=self.id, seq=self.seq, emax=self.config.economy.emax)
         if submission is None:
             return
+        submission = dataclasses.replace(submission, incarnation=self.incarnation)
         self.submitted_fraction[self.seq] = float(is_mapped(self.local_map.grid).mean())
         self.unacked[self.seq] = (-1, submission)
         self.seq += 1
@@ -66,8 +68,18 @@ class MapTrading:
             if sent_tick >= 0 and self.tick - sent_tick < self.config.resend_after_ticks:
                 continue
             try:
-                receipt = await self.bus.ask(keys.MAP_SUBMIT, submission, expected=SubmissionReceipt,
+                receipt = await self.bus.ask(keys.map_submit(self.id), submission, expected=SubmissionReceipt,
                                              timeout_s=self.config.ask_timeout_s)
+            except RemoteError as exc:
+                if exc.error.code == "busy":
+                    log.info("%s: submission %d: aggregator busy; kept for resending", self.id, seq)
+                    return
+                # A typed refusal is final (the aggregator changed nothing and will not change its mind):
+                # resending it would hold back every later submission.
+                log.warning("%s: submission %d refused: %s", self.id, seq, exc)
+                self.unacked.pop(seq, None)
+                self.refused_submissions[exc.error.code] += 1
+                continue
             except BusError as exc:
                 log.info("%s: submission %d not delivered (%s); kept for resending", self.id, seq, exc)
                 return
@@ -75,8 +87,8 @@ class MapTrading:
             self._take_receipt(receipt)
 
     def _take_receipt(self: RobotActor, receipt: SubmissionReceipt) -> None:
-        if receipt.status == "staged" or receipt.seq not in self.unacked:
-            return
+        if receipt.status == "staged" or receipt.seq not in self.unacked or receipt.incarnation != self.incarnation:
+            return  # (a receipt of an earlier run of this robot is not for us)
         _, submission = self.unacked.pop(receipt.seq)
         self.revenue += receipt.revenue
         if receipt.cells_accepted > 0:

@@ -468,8 +468,11 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         actors += services
         await _run_actors(services, tasks)
         robots = []
-        for rid in robot_ids:
+        for number, rid in enumerate(robot_ids):
             robot_bus = bus(rid)
+            # In-process lockstep robots are never restarted alone: a run id from the seed keeps the mission
+            # reproducible (a daemon draws its own, agents/robot.py).
+            incarnation = int(np.random.default_rng([cfg.seed, number]).integers(1, 2**63 - 1))
             robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
                                                  lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
@@ -477,7 +480,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                                  idle_limit=cfg.idle_limit, behaviours=behaviours,
                                                  view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
                                                  routes=cfg.routes, explorers=cfg.explorers,
-                                                 obstacle_model=obstacle_model,
+                                                 obstacle_model=obstacle_model, incarnation=incarnation,
                                                  robot_model=str(cfg.robot_model_file) if cfg.detects_robots
                                                  else "")))
         actors += robots

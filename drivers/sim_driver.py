@@ -37,8 +37,8 @@ class SimDriver:
         deadline = loop.time() + self.timeout_s
         while True:
             try:
-                reply = await self.bus.ask(keys.WORLD_SPAWN, SpawnRequest(rid=self.rid), expected=SpawnReply,
-                                           timeout_s=max(deadline - loop.time(), 0.1))
+                reply = await self.bus.ask(keys.world_request(self.rid, "spawn"), SpawnRequest(rid=self.rid),
+                                           expected=SpawnReply, timeout_s=max(deadline - loop.time(), 0.1))
                 return pose_of(reply.pose), reply.env_cells, reply.cell_m
             except NoResponder as exc:
                 if loop.time() >= deadline:
@@ -49,7 +49,8 @@ class SimDriver:
 
     async def sense(self, tick: int) -> Readings:
         try:
-            reply = await self.bus.ask(keys.WORLD_CAPTURE, CaptureRequest(rid=self.rid, tick=tick),
+            reply = await self.bus.ask(keys.world_request(self.rid, "capture"),
+                                       CaptureRequest(rid=self.rid, tick=tick),
                                        expected=CaptureReply, timeout_s=self.timeout_s)
         except BusError as exc:
             raise DriverError(f"{self.rid}: capture failed: {exc}") from exc
@@ -66,6 +67,6 @@ class SimDriver:
         request = MoveRequest(rid=self.rid, tick=tick, kind=move.kind, direction=move.direction,
                               burst_us=move.burst_us)
         try:
-            await self.bus.ask(keys.WORLD_MOVE, request, expected=Ack, timeout_s=self.timeout_s)
+            await self.bus.ask(keys.world_request(self.rid, "move"), request, expected=Ack, timeout_s=self.timeout_s)
         except BusError as exc:
             raise DriverError(f"{self.rid}: move failed: {exc}") from exc

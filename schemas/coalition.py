@@ -24,6 +24,7 @@ from typing import Literal
 
 import numpy as np
 
+from agora.schemas import checks
 from agora.schemas.codec import message, spec
 from agora.schemas.common import PoseData
 
@@ -82,7 +83,8 @@ class Proposal:
     supervisor: str = spec("proposing robot (the supervisor)")
     seq: int = spec("the supervisor's request counter; (supervisor, seq) is the proposal id", lo=0)
     pose: PoseData = spec("the supervisor's estimated pose")
-    cov_xy_m2: np.ndarray = spec("2x2 location covariance of that pose [m^2]", dtype="<f8", shape=(2, 2))
+    cov_xy_m2: np.ndarray = spec("2x2 location covariance of that pose [m^2]", dtype="<f8", shape=(2, 2),
+                                 check=checks.covariance)
     error_cells2: float = spec("error magnitude of that pose: 1-sigma ellipse area / pi [cells^2]", lo=0.0)
     region: CoalitionRegion = spec("the supervision area the coalition explores")
     expiry_tick: int = spec("the auction ends at the end of this arbiter tick at the latest; "

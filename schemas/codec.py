@@ -4,8 +4,10 @@ A message is a frozen dataclass registered with :func:`message`. On the wire it
 is a msgpack map ``{"v": SCHEMA_VERSION, "t": type name, "d": {field: value}}``.
 numpy arrays travel as raw bytes with dtype and shape (msgpack ext type 1), never
 as lists. Decoding checks the schema version, the type, every field's type,
-array dtypes and shapes, and the ranges declared in field metadata; a failure
-raises :class:`SchemaError` naming the field. Payloads above
+array dtypes and shapes, the ranges declared in field metadata, that every
+integer fits int64, and a field's own ``check`` (pure checks in
+``schemas/checks.py``, e.g. covariances symmetric PSD); a failure raises
+:class:`SchemaError` naming the field. Payloads above
 :data:`MAX_PAYLOAD_BYTES` are refused before they are parsed.
 """
 
@@ -19,6 +21,8 @@ from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 
 import msgpack
 import numpy as np
+
+from agora.schemas import checks
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
@@ -51,9 +55,13 @@ def message(cls: type[T]) -> type[T]:
 
 def spec(doc: str, *, lo: float | None = None, hi: float | None = None,
          dtype: str | None = None, shape: tuple[int | None, ...] | None = None,
-         default: Any = dataclasses.MISSING, default_factory: Any = dataclasses.MISSING) -> Any:
-    """A documented field with optional range, dtype and shape constraints."""
-    meta = {"doc": doc, "lo": lo, "hi": hi, "dtype": dtype, "shape": shape}
+         check: Any = None, default: Any = dataclasses.MISSING, default_factory: Any = dataclasses.MISSING) -> Any:
+    """A documented field with optional range, dtype and shape constraints.
+
+    check: a pure function of the decoded value returning ``None`` or what is wrong
+    (``schemas/checks.py``); the codec refuses the message naming this field.
+    """
+    meta = {"doc": doc, "lo": lo, "hi": hi, "dtype": dtype, "shape": shape, "check": check}
     kwargs: dict[str, Any] = {"metadata": meta}
     if default is not dataclasses.MISSING:
         kwargs["default"] = default
@@ -193,6 +201,8 @@ def _convert(path: str, value: Any, hint: Any, meta: dict[str, Any]) -> Any:
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise SchemaError(path, f"expected an int, got {type(value).__name__}")
+        if (problem := checks.int64(value)) is not None:
+            raise SchemaError(path, problem)
         _check_range(path, value, meta)
         return value
     if hint is float:
@@ -225,7 +235,9 @@ def _build(path: str, data: Any, cls: type[T]) -> T:
             if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
                 continue
             raise SchemaError(sub, "is missing")
-        kwargs[f.name] = _convert(sub, data[f.name], hints[f.name], dict(f.metadata))
+        kwargs[f.name] = value = _convert(sub, data[f.name], hints[f.name], dict(f.metadata))
+        if (check := f.metadata.get("check")) is not None and (problem := check(value)) is not None:
+            raise SchemaError(sub, problem)
     unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
     if unknown:
         # Keys may be of any msgpack type, so sort their text; name the first as the field.

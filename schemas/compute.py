@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agora.schemas import checks
 from agora.schemas.codec import message, spec
 from agora.schemas.coalition import CoalitionRegion
 from agora.schemas.common import PoseData
@@ -62,7 +63,8 @@ class ProfitRequest:
     behaviour: str = spec("behaviour name, e.g. LOCAL_AREA_EXPLORATION")
     rid: str = spec("asking robot")
     pose: PoseData = spec("estimated pose")
-    cov_xy_m2: np.ndarray = spec("2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2))
+    cov_xy_m2: np.ndarray = spec("2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2),
+                                 check=checks.covariance)
     battery: float = spec("remaining battery fraction", lo=0.0, hi=1.0)
     local_index: tuple[int, int] = spec("index of the robot's local map")
     local_cells: np.ndarray = spec("the robot's local map", dtype="|u1", shape=(None, None))
@@ -100,7 +102,7 @@ class ProfitRequest:
                            default="")
     supervisor_pose: PoseData | None = spec("the supervisor's estimated pose", default=None)
     supervisor_cov_xy_m2: np.ndarray | None = spec("its 2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2),
-                                                   default=None)
+                                                   default=None, check=checks.covariance)
     supervisor_ready: bool = spec("the supervisor stands at its landmark spot (is_at_destination)", default=False)
     loop_share: float = spec("share of loop-closing revenue owed to the supervisor (the winning bid)", lo=0.0,
                              hi=1.0, default=0.0)
@@ -111,7 +113,7 @@ class ProfitRequest:
     trail_poses: np.ndarray | None = spec("(N,3) estimated poses of the scans since the last known pose",
                                           dtype="<f8", shape=(None, 3), default=None)
     trail_covs: np.ndarray | None = spec("(N,2,2) their location covariances [m^2]", dtype="<f8",
-                                         shape=(None, 2, 2), default=None)
+                                         shape=(None, 2, 2), default=None, check=checks.covariance)
     trail_cells: np.ndarray | None = spec("(N,) cells each of those scans mapped", dtype="<i4", shape=(None,),
                                           default=None)
     view_leeway_m: float = spec("how close the view centre must come to a local-area target's centre [m]",

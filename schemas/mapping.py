@@ -24,15 +24,18 @@ class ScanRecord:
 @message
 @dataclass(frozen=True)
 class LocalMapSubmission:
-    """A robot's local map offered for sale (2.2.4, 3.2.2). Idempotent by (rid, seq)."""
+    """A robot's local map offered for sale (2.2.4, 3.2.2). Idempotent by (rid, incarnation, seq)."""
 
-    rid: str = spec("submitting robot")
-    seq: int = spec("robot's submission sequence number", lo=0)
+    rid: str = spec("submitting robot (must be the robot of the key map/submit/{rid})")
+    seq: int = spec("robot's submission sequence number, counted from 0 in each run", lo=0)
     index: tuple[int, int] = spec("local map index (i along x, j along y)")
     cells_rle: bytes = spec("run-length-compressed 84x84 uint8 grid")
     scans: list[ScanRecord] = spec("scans drawn into this map", default_factory=list)
     updated: bool = spec("replaces this robot's earlier submissions carrying any of these scan ids, after a "
                          "loop close (5.2.3)", default=False)
+    incarnation: int = spec("the run of the robot that sent it: a nonzero id the robot draws at start, so that a "
+                            "restarted robot's seq 0 is new data, not a resend; 0: the sender does not say",
+                            lo=0, default=0)
 
 
 @message
@@ -52,6 +55,7 @@ class SubmissionReceipt:
                               "(5.2.3)", default_factory=list)
     revenue_revoked: float = spec("revenue taken back for the replaced submissions", lo=0.0, default=0.0)
     cells_revoked: int = spec("cells of the replaced submissions wiped from the global map", lo=0, default=0)
+    incarnation: int = spec("the run of the robot the submission came from", lo=0, default=0)
 
 
 @message
@@ -145,6 +149,10 @@ class MapSummary:
     map_sha256: str = spec("hash of the committed global map", default="")
     replaced_scans: list[ScanRecord] = spec("scans replaced by updated submissions, as first submitted (5.2.3)",
                                             default_factory=list)
+    refusals: dict[str, int] = spec("requests refused with a typed error, by code ('forged', 'malformed', "
+                                    "'unphysical', 'backwards', 'out_of_bounds', ...)", default_factory=dict)
+    errors: dict[str, int] = spec("failures while handling one request, by exception type (the aggregator went "
+                                  "on)", default_factory=dict)
 
 
 @message

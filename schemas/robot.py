@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agora.schemas import checks
 from agora.schemas.codec import message, spec
 from agora.schemas.common import PoseData
 
@@ -15,10 +16,11 @@ from agora.schemas.common import PoseData
 class RobotState:
     """A robot's own view of itself, published every iteration (2.2.3)."""
 
-    rid: str = spec("robot id")
+    rid: str = spec("robot id (must be the robot of the key it travels on)")
     tick: int = spec("iteration number", lo=0)
     pose: PoseData = spec("estimated pose (dead reckoning)")
-    cov_xy_m2: np.ndarray = spec("2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2))
+    cov_xy_m2: np.ndarray = spec("2x2 location covariance [m^2]", dtype="<f8", shape=(2, 2),
+                                 check=checks.covariance)
     error_cells2: float = spec("error magnitude: 1-sigma ellipse area / pi [cells^2]", lo=0.0)
     behaviour: str = spec("current behaviour at the top of the stack")
     target: tuple[float, float] | None = spec("current target point [m], if any", default=None)
@@ -30,6 +32,8 @@ class RobotState:
     plan_m: list[tuple[float, float]] = spec("the path it is following [m], if any", default_factory=list)
     stopped: bool = spec("the robot has stopped for good", default=False)
     stop_reason: str = spec("why it stopped", default="")
+    incarnation: int = spec("the run of the robot (see LocalMapSubmission.incarnation); tick never goes "
+                            "backwards within one", lo=0, default=0)
 
 
 @message
@@ -76,7 +80,8 @@ class RobotSighting:
     theta_rad: float = spec("its heading relative to the observer's [rad]", lo=-7.0, hi=7.0)
     cov_xy_m2: np.ndarray | None = spec("2x2 covariance of (x, y) in the observer's frame [m^2], when the "
                                         "observation gives one (the vision detector); None: the robot file's "
-                                        "[relative_localisation]", dtype="<f8", shape=(2, 2), default=None)
+                                        "[relative_localisation]", dtype="<f8", shape=(2, 2), default=None,
+                                        check=checks.covariance)
 
 
 @message

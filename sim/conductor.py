@@ -67,7 +67,7 @@ class Conductor(Actor):
         self._task: asyncio.Task[None] | None = None
 
     async def on_start(self) -> None:
-        self.bus.subscribe(keys.CLOCK_DONE_ALL, self._on_done, expected=ClockDone)
+        self.bus.subscribe(keys.CLOCK_DONE_ALL, self._on_done, expected=ClockDone, sender="actor")
         self.bus.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
         self._task = asyncio.get_running_loop().create_task(self._conduct())
         self._task.add_done_callback(self._conduct_finished)

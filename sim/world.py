@@ -195,11 +195,14 @@ class WorldActor(Actor):
         self.state = state
         self.lockstep = lockstep
         self.staged: dict[str, Move | None] = {}
+        self.last_tick: dict[str, int] = {}
+        """The latest tick each robot asked about in its current run (a spawn starts a run)."""
 
     async def on_start(self) -> None:
-        self.bus.queryable(keys.WORLD_SPAWN, self._spawn, expected=SpawnRequest)
-        self.bus.queryable(keys.WORLD_CAPTURE, self._capture, expected=CaptureRequest)
-        self.bus.queryable(keys.WORLD_MOVE, self._move, expected=MoveRequest)
+        # world/{rid}/...: a request naming another robot than its key is refused as forged.
+        self.bus.queryable(keys.world_request("*", "spawn"), self._spawn, expected=SpawnRequest, sender="rid")
+        self.bus.queryable(keys.world_request("*", "capture"), self._capture, expected=CaptureRequest, sender="rid")
+        self.bus.queryable(keys.world_request("*", "move"), self._move, expected=MoveRequest, sender="rid")
         self.bus.queryable(keys.WORLD_TRUTH, self._truth)
         self.bus.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
 
@@ -208,18 +211,29 @@ class WorldActor(Actor):
             return ErrorReply(code="unknown_robot", message=f"no robot {rid!r} in this world", field="rid")
         return None
 
+    def _in_order(self, rid: str, tick: int) -> ErrorReply | None:
+        """A robot's ticks never go backwards within one run."""
+        last = self.last_tick.get(rid, 0)
+        if tick < last:
+            return ErrorReply(code="backwards", message=f"tick {tick} of {rid} is below its latest {last}",
+                              field="tick")
+        self.last_tick[rid] = tick
+        return None
+
     async def _spawn(self, _key: str, request: SpawnRequest) -> SpawnReply | ErrorReply:
         error = self._known(request.rid)
         if error:
             return error
+        self.last_tick.pop(request.rid, None)
         return SpawnReply(pose=pose_data(self.state.robots[request.rid].pose),
                           env_cells=self.state.floor.size_cells, cell_m=self.state.floor.cell_m)
 
     async def _capture(self, _key: str, request: CaptureRequest) -> CaptureReply | ErrorReply:
-        return self._known(request.rid) or self.state.capture(request.rid, request.tick)
+        return self._known(request.rid) or self._in_order(request.rid, request.tick) \
+            or self.state.capture(request.rid, request.tick)
 
     async def _move(self, _key: str, request: MoveRequest) -> Ack | ErrorReply:
-        error = self._known(request.rid)
+        error = self._known(request.rid) or self._in_order(request.rid, request.tick)
         if error:
             return error
         if request.kind == "rotate":

@@ -1,7 +1,9 @@
 """The Map Aggregator actor: the team's communication hub (3.2.1, 3.2.2).
 
-Serves ``map/submit``, ``map/area``, ``map/sync/{rid}``, ``map/targets``,
-``map/summary``, ``team`` and ``team/report``. In lockstep, submissions and
+Serves ``map/submit/{rid}``, ``map/area``, ``map/sync/{rid}``, ``map/targets``,
+``map/wide``, ``map/blocked/{rid}``, ``map/summary``, ``team`` and
+``team/report/{rid}``; a request on a robot's key that names another robot is
+refused as ``forged`` (agents/runtime/identity.py). In lockstep, submissions and
 state reports received during tick k are staged and committed at the barrier in
 canonical order (robot id, then sequence number); every read during tick k sees
 the state committed at the end of tick k−1. Running free, they apply at once.
@@ -11,11 +13,13 @@ Liveliness marks robots gone when their token disappears.
 from __future__ import annotations
 
 import logging
+from collections import Counter
 
 import numpy as np
 
+from agora.agents.aggregator import physics
 from agora.agents.aggregator.journal import Journal, JournalEntry
-from agora.agents.aggregator.store import MapStore
+from agora.agents.aggregator.store import MapStore, submission_key
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.bus import Bus
@@ -54,9 +58,13 @@ class MapAggregator(Actor):
         self.staged_submissions: list[LocalMapSubmission] = []
         self.staged_states: dict[str, RobotState] = {}
         self.team: dict[str, RobotState] = {}
+        self.last_report: dict[str, tuple[int, int]] = {}
+        """(incarnation, tick) of each robot's latest accepted state report."""
         self.gone: set[str] = set()
         self.pending_receipts: dict[str, list[SubmissionReceipt]] = {}
         self.bad_requests = 0
+        self.refusals: Counter[str] = Counter()
+        """Requests refused with a typed error, by code."""
         self.blocked: set[tuple[int, int]] = set()
         self.staged_blocked: set[tuple[int, int]] = set()
         self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
@@ -72,33 +80,44 @@ class MapAggregator(Actor):
             if replayed:
                 log.info("replayed %d submissions; map %s", replayed, self.store.map_sha256()[:12])
         b = self.bus
-        b.queryable(keys.MAP_SUBMIT, self._submit, expected=LocalMapSubmission)
+        b.queryable(keys.map_submit("*"), self._submit, expected=LocalMapSubmission, sender="rid")
         b.queryable(keys.MAP_AREA, self._area, expected=MapAreaRequest)
-        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest)
+        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest, sender="rid")
         b.queryable(keys.MAP_TARGETS, self._targets, expected=TargetStatsRequest)
         b.queryable(keys.MAP_SUMMARY, self._summary)
         b.queryable(keys.MAP_WIDE_AREA, self._wide_area, expected=WideAreaRequest)
-        b.queryable(keys.MAP_BLOCKED, self._blocked, expected=BlockedReport)
+        b.queryable(keys.map_blocked("*"), self._blocked, expected=BlockedReport, sender="rid")
         b.queryable(keys.TEAM, self._team)
-        b.queryable(keys.TEAM_REPORT, self._report, expected=RobotState)
+        b.queryable(keys.team_report("*"), self._report, expected=RobotState, sender="rid")
         b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
         b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
 
     def _refuse(self, code: str, message: str, field: str = "") -> ErrorReply:
         self.bad_requests += 1
+        self.refusals[code] += 1
         return ErrorReply(code=code, message=message, field=field)
 
     async def _submit(self, _key: str, sub: LocalMapSubmission) -> SubmissionReceipt | ErrorReply:
         if not self.store.geometry.contains(tuple(sub.index)):
             return self._refuse("out_of_bounds", f"local map {tuple(sub.index)} is outside the map", "index")
-        if (sub.rid, sub.seq) in self.store.receipts:
+        key = submission_key(sub)
+        if key in self.store.receipts:
             return self.store.submit(sub, tick=self.tick)  # a resend: the original receipt
+        staged = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged", incarnation=sub.incarnation)
+        if any(submission_key(s) == key for s in self.staged_submissions):
+            return staged
+        # Within one lockstep tick, staged submissions may arrive in any order (the barrier sorts them);
+        # below what has been decided, a new seq is a run going backwards.
+        latest = self.store.last_seq.get((sub.rid, sub.incarnation), -1)
+        if sub.seq < latest:
+            return self._refuse("backwards", f"seq {sub.seq} of {sub.rid} (run {sub.incarnation}) is new but "
+                                f"below its latest {latest}: a run's seq never goes backwards", "seq")
+        if problem := self.store.physical_problem(sub):
+            return self._refuse("unphysical", problem.message, problem.field)
         if not self.lockstep:
             return self._decide(sub, self.tick)
-        if any(s.rid == sub.rid and s.seq == sub.seq for s in self.staged_submissions):
-            return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
         self.staged_submissions.append(sub)
-        return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
+        return staged
 
     async def _area(self, _key: str, request: MapAreaRequest) -> MapPatch | ErrorReply:
         try:
@@ -107,9 +126,7 @@ class MapAggregator(Actor):
             return self._refuse("out_of_bounds", str(exc))
         return MapPatch(ix0=request.ix0, iy0=request.iy0, cells=cells)
 
-    async def _sync(self, key: str, request: SyncRequest) -> SyncStatus | ErrorReply:
-        if keys.last_chunk(key) != request.rid:
-            return self._refuse("wrong_robot", f"{key} is not the sync key of {request.rid!r}", "rid")
+    async def _sync(self, _key: str, request: SyncRequest) -> SyncStatus | ErrorReply:
         stale, box = self.store.sync(request.rid, tuple(request.index))
         receipts = self.pending_receipts.pop(request.rid, [])
         return SyncStatus(stale=stale, bbox=box if stale else None, receipts=receipts, tick=self.tick)
@@ -148,14 +165,29 @@ class MapAggregator(Actor):
     async def _summary(self, _key: str, _request: object) -> MapSummary:
         c = self.store.counts
         return MapSummary(submissions=c["submissions"], accepted=c["accepted"], refused=c["refused"],
-                          duplicates=c["duplicates"], bad_requests=self.bad_requests + self.bus.bad_payloads,
+                          duplicates=c["duplicates"],
+                          bad_requests=self.bad_requests + self.bus.bad_payloads + self.bus.forged,
                           revenue=dict(sorted(self.store.revenue.items())), scans=list(self.store.scans),
-                          map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans())
+                          map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans(),
+                          refusals=self._refusal_counts(), errors=dict(sorted(self.bus.errors.items())))
+
+    def _refusal_counts(self) -> dict[str, int]:
+        counts = Counter(self.refusals)
+        counts["malformed"] += self.bus.bad_payloads
+        counts["forged"] += self.bus.forged
+        return {code: n for code, n in sorted(counts.items()) if n}
 
     async def _team(self, _key: str, _request: object) -> TeamState:
         return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))
 
-    async def _report(self, _key: str, state: RobotState) -> Ack:
+    async def _report(self, _key: str, state: RobotState) -> Ack | ErrorReply:
+        if problem := physics.state_problem(state, self.store.geometry):
+            return self._refuse("unphysical", problem.message, problem.field)
+        incarnation, tick = self.last_report.get(state.rid, (state.incarnation, -1))
+        if incarnation == state.incarnation and state.tick < tick:
+            return self._refuse("backwards", f"tick {state.tick} of {state.rid} is below its last report's {tick}",
+                                "tick")
+        self.last_report[state.rid] = (state.incarnation, state.tick)
         if self.lockstep:
             self.staged_states[state.rid] = state
         else:
@@ -163,7 +195,7 @@ class MapAggregator(Actor):
         return Ack()
 
     async def _commit(self, _key: str, request: CommitRequest) -> Ack:
-        for sub in sorted(self.staged_submissions, key=lambda s: (s.rid, s.seq)):
+        for sub in sorted(self.staged_submissions, key=submission_key):
             receipt = self._decide(sub, request.tick)
             self.pending_receipts.setdefault(sub.rid, []).append(receipt)
         self.staged_submissions.clear()

@@ -5,8 +5,9 @@
   km·n·(1 − e/emax), cell by cell. A submission whose scans were taken with an
   error above emax, outside the environment, or malformed, is refused with a
   reason and changes nothing.
-- Submissions are idempotent by (robot id, sequence number): a resent one gets
-  the original receipt and is never paid twice.
+- Submissions are idempotent by (robot id, incarnation, sequence number): a
+  resent one gets the original receipt and is never paid twice; a restarted
+  robot (a new incarnation) counts its seq from 0 again, and that is new data.
 - It keeps the global map as compressed local maps (the thesis's set of
   floating local maps), with a decompressed working grid for answering areas.
 - For every robot it keeps the bounding box of what others submitted since that
@@ -34,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agora.agents.aggregator import physics
 from agora.robot_core import rle
 from agora.robot_core.cells import UNMAPPED, decode_error, error_level, merge_cells
 from agora.robot_core.economy import cells_revenue
@@ -53,6 +55,7 @@ class Contribution:
     """What one accepted submission did to the map, so an updated one can undo it (5.2.3)."""
 
     rid: str
+    incarnation: int
     seq: int
     index: tuple[int, int]
     scan_ids: frozenset[int]
@@ -72,7 +75,10 @@ class MapStore:
     economy: Economy
     grid: np.ndarray = field(init=False)
     compressed: dict[tuple[int, int], bytes] = field(default_factory=dict)
-    receipts: dict[tuple[str, int], SubmissionReceipt] = field(default_factory=dict)
+    receipts: dict[tuple[str, int, int], SubmissionReceipt] = field(default_factory=dict)
+    """By submission_key: (robot id, incarnation, seq)."""
+    last_seq: dict[tuple[str, int], int] = field(default_factory=dict)
+    """The highest seq decided per (robot id, incarnation): a run's seq never goes backwards."""
     sync_boxes: dict[str, tuple[int, int, int, int] | None] = field(default_factory=dict)
     scans: list[ScanRecord] = field(default_factory=list)
     revenue: dict[str, float] = field(default_factory=dict)
@@ -107,19 +113,36 @@ class MapStore:
             self._check_update(sub)
         return cells
 
+    def physical_problem(self, sub: LocalMapSubmission) -> physics.Problem | None:
+        """What no robot on this floor could have sent (agents/aggregator/physics.py): scans off the
+        floor, or cells that would improve the committed map and that the submission's own scans do
+        not support. Checked before a submission is staged or logged; it changes nothing."""
+        if problem := physics.scans_problem(sub.scans, self.geometry):
+            return problem
+        side = self.geometry.local_cells
+        try:
+            cells = rle.decompress(sub.cells_rle, shape=(side, side))
+        except ValueError:
+            return None  # malformed: submit() refuses it with a receipt, as before
+        _, improved = merge_cells(self.grid[self.geometry.slice_of(tuple(sub.index))], cells)
+        return physics.unsupported_cells(cells, improved, list(sub.scans), geometry=self.geometry,
+                                         index=tuple(sub.index), error_scale=self.error_scale)
+
     def submit(self, sub: LocalMapSubmission, *, tick: int = 0) -> SubmissionReceipt:
         """Apply one submission and return its receipt (the original one for a resend)."""
-        key = (sub.rid, sub.seq)
+        key = submission_key(sub)
         if key in self.receipts:
             self.counts["duplicates"] += 1
             return self.receipts[key]
         self.counts["submissions"] += 1
+        run = (sub.rid, sub.incarnation)
+        self.last_seq[run] = max(self.last_seq.get(run, -1), sub.seq)
         try:
             incoming = self._validate(sub)
         except Refusal as refusal:
             self.counts["refused"] += 1
             receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="refused", reason=refusal.reason,
-                                        tick=tick)
+                                        tick=tick, incarnation=sub.incarnation)
             self.receipts[key] = receipt
             return receipt
         index = tuple(sub.index)
@@ -140,7 +163,7 @@ class MapStore:
             old.revoked_by = sub.seq
             taken_back += old.revenue
         self.contributions.append(Contribution(
-            rid=sub.rid, seq=sub.seq, index=index, scan_ids=frozenset(s.scan_id for s in sub.scans),
+            rid=sub.rid, incarnation=sub.incarnation, seq=sub.seq, index=index, scan_ids=frozenset(s.scan_id for s in sub.scans),
             scans=list(sub.scans), offered_rle=rle.compress(np.where(offered, incoming, UNMAPPED).astype(np.uint8)),
             set_bits=np.packbits(changed).tobytes(), revenue=revenue))
         if before is not None:
@@ -160,7 +183,7 @@ class MapStore:
         self.counts["accepted"] += 1
         receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="accepted", revenue=net,
                                     cells_accepted=n, tick=tick, revoked=[old.seq for old in replaced],
-                                    revenue_revoked=taken_back, cells_revoked=wiped)
+                                    revenue_revoked=taken_back, cells_revoked=wiped, incarnation=sub.incarnation)
         self.receipts[key] = receipt
         return receipt
 
@@ -170,7 +193,8 @@ class MapStore:
         """The robot's live accepted submissions that share a scan with an updated one."""
         scan_ids = {s.scan_id for s in sub.scans}
         return [c for c in self.contributions
-                if c.rid == sub.rid and c.revoked_by is None and c.scan_ids & scan_ids]
+                if c.rid == sub.rid and c.incarnation == sub.incarnation and c.revoked_by is None
+                and c.scan_ids & scan_ids]
 
     def _check_update(self, sub: LocalMapSubmission) -> None:
         if not sub.scans:
@@ -314,6 +338,11 @@ class MapStore:
 
     def map_sha256(self) -> str:
         return hashlib.sha256(self.grid.tobytes()).hexdigest()
+
+
+def submission_key(sub: LocalMapSubmission) -> tuple[str, int, int]:
+    """What makes a submission the same one: (robot id, incarnation, seq)."""
+    return (sub.rid, sub.incarnation, sub.seq)
 
 
 def _ids(ids: Iterable[int]) -> str:

@@ -83,10 +83,11 @@ class CoalitionArbiter(Actor):
         # The robots alive now are known before the first request is served (and before our token shows).
         for key in await b.alive(keys.alive_all("robot")):
             self.book.robot_alive(keys.last_chunk(key))
-        b.queryable(keys.coalition_requests("propose"), self._request, expected=Proposal)
-        b.queryable(keys.coalition_requests("bid"), self._request, expected=Bid)
-        b.queryable(keys.coalition_requests("leave"), self._request, expected=LeaveRequest)
-        b.queryable(keys.coalition_requests("view"), self._view, expected=ViewRequest)
+        # A request on another robot's key is refused as forged by the bus (agents/runtime/identity.py).
+        b.queryable(keys.coalition_requests("propose"), self._request, expected=Proposal, sender=REQUESTER_FIELD)
+        b.queryable(keys.coalition_requests("bid"), self._request, expected=Bid, sender=REQUESTER_FIELD)
+        b.queryable(keys.coalition_requests("leave"), self._request, expected=LeaveRequest, sender=REQUESTER_FIELD)
+        b.queryable(keys.coalition_requests("view"), self._view, expected=ViewRequest, sender="rid")
         b.queryable(keys.COALITION_SUMMARY, self._summary)
         if self.lockstep:
             b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
@@ -95,18 +96,7 @@ class CoalitionArbiter(Actor):
 
     # ------------------------------------------------------------ requests
 
-    def _forged(self, key: str, rid: str, field: str) -> ErrorReply | None:
-        """A request on another robot's key (``coalitions/{rid}/...``) is refused."""
-        sender = key.split("/")[1] if key.count("/") >= 2 else ""
-        if sender == rid:
-            return None
-        self.book.refused["forged"] += 1
-        return ErrorReply(code="forged", message=f"a request for {rid!r} came on the key of {sender!r}", field=field)
-
     async def _request(self, key: str, request: Request) -> CoalitionReceipt | ErrorReply:
-        forged = self._forged(key, requester(request), REQUESTER_FIELD[type(request)])
-        if forged is not None:
-            return forged
         previous = self.book.previous(request)
         if previous is not None:
             return previous  # a resend: the original receipt, nothing changes
@@ -125,8 +115,8 @@ class CoalitionArbiter(Actor):
         self.staged.append(request)
         return staged
 
-    async def _view(self, key: str, request: ViewRequest) -> OpenProposals | ErrorReply:
-        return self._forged(key, request.rid, "rid") or self.book.view(request.rid, considering=request.considering)
+    async def _view(self, _key: str, request: ViewRequest) -> OpenProposals | ErrorReply:
+        return self.book.view(request.rid, considering=request.considering)
 
     async def _summary(self, _key: str, _request: object) -> ArbiterSummary:
         return self.summary()
@@ -136,6 +126,8 @@ class CoalitionArbiter(Actor):
         refused = dict(s.refused)
         if self.bus.bad_payloads:
             refused["malformed"] = refused.get("malformed", 0) + self.bus.bad_payloads
+        if self.bus.forged:
+            refused["forged"] = refused.get("forged", 0) + self.bus.forged
         return dataclasses.replace(s, refused=dict(sorted(refused.items())))
 
     # ------------------------------------------------------------ the clock

@@ -42,6 +42,9 @@ class Actor:
         """Set once on_start has returned (queryables and subscriptions are declared)."""
         self._timers: list[asyncio.Task[None]] = []
         self.failure: BaseException | None = None
+        """What stopped the actor, if something did (an override of on_failure may set it)."""
+        self.last_failure: BaseException | None = None
+        """The latest failure the actor went on after."""
         bus.dispatch = self._dispatch
         if not bus.name:
             bus.name = f"{self.kind}/{actor_id}"
@@ -55,10 +58,11 @@ class Actor:
         """Release what on_start took (the bus is closed after this)."""
 
     async def on_failure(self, exc: BaseException) -> None:
-        """A mailbox item raised; the default logs and stops the actor."""
-        log.error("%s/%s failed", self.kind, self.id, exc_info=exc)
-        self.failure = exc
-        self.stop()
+        """A mailbox item raised. No actor dies of a peer's data: the default logs the cause,
+        counts it by exception type (``bus.errors``), remembers the last one and goes on."""
+        log.error("%s/%s: an item failed; going on", self.kind, self.id, exc_info=exc)
+        self.bus.errors[type(exc).__name__] += 1
+        self.last_failure = exc
 
     # ------------------------------------------------------------ messaging
 

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections import Counter
 from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
 import zenoh
 
-from agora.agents.runtime import keys
+from agora.agents.runtime import identity, keys
+from agora.agents.runtime.identity import SenderField
 from agora.schemas import SchemaError, decode, encode
 from agora.schemas.common import ErrorReply
 
@@ -64,6 +66,10 @@ class Bus:
         self._declared: list[Any] = []
         self._closed = False
         self.bad_payloads = 0
+        self.forged = 0
+        self.errors: Counter[str] = Counter()
+        """Failures while handling one message, by exception type (the handler's actor goes on)."""
+        """Payloads refused (queries) or dropped (samples) because they named another robot than their key."""
         self._publishers: dict[str, zenoh.Publisher] = {}
         # Where handler work goes: an actor sets this to its bounded mailbox;
         # without one, each handler runs as its own task.
@@ -138,8 +144,13 @@ class Bus:
             self._declared.append(publisher)
         publisher.put(encode(msg))
 
-    def subscribe(self, suffix: str, handler: SampleHandler, *, expected: type | None = None) -> None:
-        """Call ``handler(key_suffix, message)`` on the loop for every valid sample."""
+    def subscribe(self, suffix: str, handler: SampleHandler, *, expected: type | None = None,
+                  sender: SenderField | None = None) -> None:
+        """Call ``handler(key_suffix, message)`` on the loop for every valid sample.
+
+        sender: the payload field naming the robot that sent it; a sample whose robot
+        differs from its key's (:mod:`identity`) is dropped and counted in :attr:`forged`.
+        """
 
         def on_loop(key: str, payload: bytes) -> None:
             try:
@@ -147,6 +158,10 @@ class Bus:
             except SchemaError as exc:
                 self.bad_payloads += 1
                 log.warning("%s: bad sample on %s: %s", self.name, key, exc)
+                return
+            if sender is not None and (refusal := identity.forged(self.suffix(key), msg, sender)) is not None:
+                self.forged += 1
+                log.warning("%s: dropped a forged sample: %s", self.name, refusal.message)
                 return
             self._spawn(lambda: handler(self.suffix(key), msg))
 
@@ -157,33 +172,44 @@ class Bus:
 
     # ------------------------------------------------------------ queries
 
-    def queryable(self, suffix: str, handler: QueryHandler, *, expected: type | None = None) -> None:
+    def queryable(self, suffix: str, handler: QueryHandler, *, expected: type | None = None,
+                  sender: SenderField | None = None) -> None:
         """Serve ``suffix``: ``await handler(key_suffix, request)`` returns the reply message.
 
         A payload that fails validation, or a handler raising :class:`SchemaError`
         or :class:`ValueError`, is answered with an :class:`ErrorReply` via
         ``reply_err``; the handler may also return an ErrorReply itself.
+        sender: the payload field naming the asking robot; a request whose robot differs
+        from its key's gets ``ErrorReply(code="forged")`` (:mod:`identity`), counted in
+        :attr:`forged`, and never reaches the handler.
         """
+
+        async def answer(key: str, payload: bytes | None) -> Any:
+            try:
+                request = decode(payload or b"", expected)
+            except SchemaError as exc:
+                self.bad_payloads += 1
+                return ErrorReply(code="malformed", message=str(exc), field=exc.field)
+            if sender is not None and (refusal := identity.forged(self.suffix(key), request, sender)) is not None:
+                self.forged += 1
+                return refusal
+            try:
+                reply = await handler(self.suffix(key), request)
+            except SchemaError as exc:
+                return ErrorReply(code="malformed", message=str(exc), field=exc.field)
+            except ValueError as exc:
+                return ErrorReply(code="invalid", message=str(exc))
+            except Exception as exc:  # noqa: BLE001 - a bug in a handler: the asker still gets an answer
+                log.exception("%s: handler for %s failed", self.name, key)
+                self.errors[type(exc).__name__] += 1
+                return ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
+            if reply is None:
+                return ErrorReply(code="internal", message=f"the handler of {key} returned nothing")
+            return reply
 
         async def serve(query: zenoh.Query, key: str, payload: bytes | None) -> None:
             try:
-                try:
-                    request = decode(payload or b"", expected)
-                except SchemaError as exc:
-                    self.bad_payloads += 1
-                    reply: Any = ErrorReply(code="malformed", message=str(exc), field=exc.field)
-                else:
-                    try:
-                        reply = await handler(self.suffix(key), request)
-                    except SchemaError as exc:
-                        reply = ErrorReply(code="malformed", message=str(exc), field=exc.field)
-                    except ValueError as exc:
-                        reply = ErrorReply(code="invalid", message=str(exc))
-                    except Exception as exc:  # noqa: BLE001 - a bug in a handler: the asker still gets an answer
-                        log.exception("%s: handler for %s failed", self.name, key)
-                        reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
-                    if reply is None:
-                        reply = ErrorReply(code="internal", message=f"the handler of {key} returned nothing")
+                reply = await answer(key, payload)
                 if self._closed:
                     return
                 if isinstance(reply, ErrorReply):

@@ -1,8 +1,10 @@
 """The key space, in one place (DESIGN.md, 'Key space').
 
 Every key lives under ``agora/{mission}/``; these functions return the suffix
-after that prefix. Keys that belong to one robot carry its id so that access
-control can let each robot write only its own keys.
+after that prefix. Everything a robot originates travels on a key that carries
+its id (:func:`sender` reads it back), so that a receiver can refuse a payload
+that claims another robot's id and access control can let each robot write
+only its own keys.
 """
 
 from __future__ import annotations
@@ -38,14 +40,11 @@ ALL_LOOP_CLOSES = "robots/*/loop_close"
 ALL_ROBOT_TRUTHS = "robots/*/truth"
 ALL_FOOTPRINTS = "robots/*/sensors/footprint"
 
-MAP_SUBMIT = "map/submit"
 MAP_AREA = "map/area"
 MAP_TARGETS = "map/targets"
 MAP_WIDE_AREA = "map/wide"
-MAP_BLOCKED = "map/blocked"
 MAP_SUMMARY = "map/summary"
 TEAM = "team"
-TEAM_REPORT = "team/report"
 TEAM_EVENTS = "team/events"
 """The team state, published whenever a robot goes or comes back (liveliness)."""
 METRICS = "metrics"
@@ -72,8 +71,23 @@ COALITION_SUMMARY = "coalitions/summary"
 COALITION_EVENTS = "coalitions/events"
 
 
+def map_submit(rid: str) -> str:
+    """Where robot ``rid`` offers a local map for sale (``"*"``: what the aggregator serves)."""
+    return f"map/submit/{rid}"
+
+
 def map_sync(rid: str) -> str:
     return f"map/sync/{rid}"
+
+
+def map_blocked(rid: str) -> str:
+    """Where robot ``rid`` reports a wide-area target it found unreachable (4.2.5)."""
+    return f"map/blocked/{rid}"
+
+
+def team_report(rid: str) -> str:
+    """Where robot ``rid`` reports its state to the aggregator's team table."""
+    return f"team/report/{rid}"
 
 
 def compute_profit(wid: str) -> str:
@@ -102,10 +116,37 @@ def clock_commit(actor: str) -> str:
     return f"clock/commit/{actor}"
 
 
-WORLD_SPAWN = "world/spawn"
-WORLD_MOVE = "world/move"
-WORLD_CAPTURE = "world/capture"
+WORLD_REQUESTS = ("spawn", "move", "capture")
+"""What a robot's sim driver asks the world."""
+
+
+def world_request(rid: str, kind: str) -> str:
+    """Where robot ``rid``'s driver asks the world (``"*"``: what the world serves)."""
+    if kind not in WORLD_REQUESTS:
+        raise ValueError(f"world request {kind!r} is not one of {WORLD_REQUESTS}")
+    return f"world/{rid}/{kind}"
+
+
 WORLD_TRUTH = "world/truth"
+
+_SENDER_IN_SECOND = ("robots", "coalitions", "world")
+"""Key roots whose second chunk is the robot id: ``robots/{rid}/...``, ``coalitions/{rid}/...``,
+``world/{rid}/...``."""
+_SENDER_LAST = ("map/submit", "map/sync", "map/blocked", "team/report", "clock/done")
+"""Keys ``{root}/{rid}`` whose last chunk is the robot id."""
+
+
+def sender(key: str) -> str:
+    """The robot id a robot-originated key carries ('' for a key that carries none).
+
+    ``key`` is a suffix after the mission prefix, as bus handlers receive it.
+    """
+    chunks = key.split("/")
+    if len(chunks) >= 3 and chunks[0] in _SENDER_IN_SECOND:
+        return chunks[1]
+    if len(chunks) == 3 and f"{chunks[0]}/{chunks[1]}" in _SENDER_LAST:
+        return chunks[2]
+    return ""
 
 
 def last_chunk(key: str) -> str:

@@ -51,6 +51,13 @@ class ProbeActor(Actor):
 
         self.bus.queryable("ping", ping, expected=Ack)
 
+    async def on_failure(self, exc: BaseException) -> None:
+        # The default logs, counts and goes on; this probe stops instead, to show a failing
+        # actor still ends its process cleanly.
+        await super().on_failure(exc)
+        self.failure = exc
+        self.stop()
+
 
 def _report_session(bus: Bus) -> None:
     print("session closed" if bus.session.is_closed() else "session OPEN", flush=True)

@@ -295,21 +295,22 @@ async def test_on_start_and_on_stop_run_once_each(open_bus: OpenBus, start: Star
     assert actor.hooks == ["start", "stop"]
 
 
-async def test_a_failing_told_item_calls_on_failure_which_by_default_records_it_and_stops(
+async def test_a_failing_told_item_is_logged_counted_and_skipped_and_the_actor_goes_on(
         open_bus: OpenBus, start: Start) -> None:
     actor = Probe(open_bus())
-    run = await start(actor)
+    await start(actor)
     boom = RuntimeError("motor stalled")
 
     def fail() -> None:
         raise boom
 
     actor.tell(fail)
-    await asyncio.wait_for(run, WAIT_S)  # run() returns by itself: the failure stopped it
+    actor.tell(fail)
+    assert await actor.ask(lambda: "alive", timeout_s=WAIT_S) == "alive"  # the items after it still run
 
-    assert actor.failure is boom
-    assert actor.hooks == ["start", "stop"]
-    assert actor.bus.closed
+    assert actor.failure is None and actor.last_failure is boom
+    assert actor.bus.errors == {"RuntimeError": 2}
+    assert not actor.stopping and not actor.bus.closed
 
 
 async def test_an_overridden_on_failure_can_keep_the_actor_running(open_bus: OpenBus, start: Start) -> None:

@@ -30,9 +30,14 @@ GEOMETRY = MapGeometry(env_cells=168)
 def _submission(rid: str, seq: int, index: tuple[int, int], *, error: float, rows: slice) -> LocalMapSubmission:
     grid = np.full((84, 84), UNMAPPED, dtype=np.uint8)
     grid[rows, 10:70] = encode_cells(False, error, error_scale=40.0)
+    # Scans taken all over the local map: the data is what they saw.
+    ox, oy = GEOMETRY.origin_cells(index)
+    spots = [(a, b) for a in range(3) for b in range(3)]
     return LocalMapSubmission(rid=rid, seq=seq, index=index, cells_rle=rle.compress(grid),
-                              scans=[ScanRecord(scan_id=seq, pose=PoseData(x_m=1, y_m=1, theta_rad=0),
-                                                error_cells2=error)])
+                              scans=[ScanRecord(scan_id=10 * seq + k, error_cells2=error,
+                                                pose=PoseData(x_m=(ox + 14 + 28 * a) * GEOMETRY.cell_m,
+                                                              y_m=(oy + 14 + 28 * b) * GEOMETRY.cell_m, theta_rad=0))
+                                     for k, (a, b) in enumerate(spots)])
 
 
 SUBMISSIONS = [_submission("r1", 0, (0, 0), error=8.0, rows=slice(0, 30)),
@@ -56,7 +61,7 @@ async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
     journal_path = tmp_path / "aggregator.journal"
     try:
         actor, task = await _aggregator(endpoint, journal_path)
-        receipts = [await robot.ask(keys.MAP_SUBMIT, s, expected=SubmissionReceipt, timeout_s=5) for s in SUBMISSIONS]
+        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5) for s in SUBMISSIONS]
         assert [r.status for r in receipts] == ["accepted", "accepted", "refused", "accepted"]
         before = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         actor.stop()
@@ -66,7 +71,7 @@ async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
         after = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         assert after.map_sha256 == before.map_sha256 != ""
         assert after.revenue == before.revenue and after.accepted == before.accepted == 3
-        resent = await robot.ask(keys.MAP_SUBMIT, SUBMISSIONS[0], expected=SubmissionReceipt, timeout_s=5)
+        resent = await robot.ask(keys.map_submit(SUBMISSIONS[0].rid), SUBMISSIONS[0], expected=SubmissionReceipt, timeout_s=5)
         assert resent == receipts[0]
         again = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         assert again.revenue == before.revenue and again.duplicates == 1

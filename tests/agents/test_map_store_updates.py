@@ -240,13 +240,13 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
                               lockstep=False, journal=Journal(path))
         task = asyncio.get_running_loop().create_task(actor.run())
         await asyncio.wait_for(actor.started.wait(), 10)
-        await wait_routed(robot, keys.MAP_SUBMIT, "queryable")  # the router has told the robot of it
+        await wait_routed(robot, keys.map_submit("r1"), "queryable")  # the router has told the robot of it
         await wait_routed(robot, keys.MAP_SUMMARY, "queryable")
         return actor, task
 
     try:
         actor, task = await start()
-        receipts = [await robot.ask(keys.MAP_SUBMIT, s, expected=SubmissionReceipt, timeout_s=5) for s in SEQUENCE]
+        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5) for s in SEQUENCE]
         assert [r.status for r in receipts] == ["accepted"] * 4 + ["refused"]
         assert receipts[3].revoked == [0, 1] and receipts[3].revenue_revoked > 0
         before = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
@@ -257,7 +257,7 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
         assert after.map_sha256 == before.map_sha256
         assert after.revenue == pytest.approx(before.revenue)
         assert sorted(s.scan_id for s in after.scans) == [1, 2, 3, 50]
-        resent = await robot.ask(keys.MAP_SUBMIT, SEQUENCE[3], expected=SubmissionReceipt, timeout_s=5)
+        resent = await robot.ask(keys.map_submit(SEQUENCE[3].rid), SEQUENCE[3], expected=SubmissionReceipt, timeout_s=5)
         assert resent == receipts[3]
         actor.stop()
         await asyncio.wait_for(task, 10)
@@ -275,9 +275,9 @@ async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_re
     task = asyncio.get_running_loop().create_task(actor.run())
     try:
         await asyncio.wait_for(actor.started.wait(), 10)
-        await wait_routed(robot, keys.MAP_SUBMIT, "queryable")
+        await wait_routed(robot, keys.map_submit("r1"), "queryable")
         for s in (SEQUENCE[3], SEQUENCE[2], SEQUENCE[1], SEQUENCE[0]):  # reversed
-            staged = await robot.ask(keys.MAP_SUBMIT, s, expected=SubmissionReceipt, timeout_s=5)
+            staged = await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5)
             assert staged.status == "staged"
         await robot.ask(keys.clock_commit(actor.id), CommitRequest(tick=1), expected=Ack, timeout_s=5)
         status = await robot.ask(keys.map_sync("r1"), SyncRequest(rid="r1", index=(1, 1)), expected=SyncStatus,

@@ -35,7 +35,7 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
     task = asyncio.get_running_loop().create_task(actor.run())
     try:
         await asyncio.wait_for(actor.started.wait(), 10)
-        await wait_routed(robot, keys.MAP_SUBMIT, "queryable")
+        await wait_routed(robot, keys.map_submit("r1"), "queryable")
         await wait_routed(robot, keys.MAP_WIDE_AREA, "queryable")
         plain = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1"), expected=WideAreaGrid, timeout_s=5)
         assert plain.terrain is None, "only for a robot that routes over terrain"
@@ -47,9 +47,11 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
         cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
         cells[:, :6 * T] = FREE
         cells[:, 3 * T + 2:3 * T + 4] = OCC  # a wall down terrain column 3 of the map
-        scan = ScanRecord(scan_id=1, pose=PoseData(x_m=0.3, y_m=0.8, theta_rad=0.0), error_cells2=1.0)
-        receipt = await robot.ask(keys.MAP_SUBMIT, LocalMapSubmission(
-            rid="r1", seq=0, index=(0, 0), cells_rle=compress(cells), scans=[scan]),
+        # The robot drove up the strip: scans from two places see all of it.
+        scans = [ScanRecord(scan_id=k, pose=PoseData(x_m=0.3, y_m=y_m, theta_rad=0.0), error_cells2=0.0)
+                 for k, y_m in ((1, 0.4), (2, 1.2))]
+        receipt = await robot.ask(keys.map_submit("r1"), LocalMapSubmission(
+            rid="r1", seq=0, index=(0, 0), cells_rle=compress(cells), scans=scans),
             expected=SubmissionReceipt, timeout_s=5)
         assert receipt.status == "accepted"
         grid = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1", terrain=True), expected=WideAreaGrid,

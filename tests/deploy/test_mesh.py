@@ -131,7 +131,7 @@ class StateWatch:
     def __init__(self, bus: Bus, rid: str) -> None:
         self.latest: RobotState | None = None
         self._changed = asyncio.Event()
-        bus.subscribe(keys.robot_state(rid), self._on_state, expected=RobotState)
+        bus.subscribe(keys.robot_state(rid), self._on_state, expected=RobotState, sender="rid")
 
     def _on_state(self, _key: str, state: RobotState) -> None:
         self.latest = state

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from agora import schemas
+from agora.schemas import checks
 from agora.schemas import MAX_PAYLOAD_BYTES, SCHEMA_VERSION, SchemaError, decode, encode
 from agora.schemas.common import Ack, PoseData
 from agora.schemas.compute import ProfitRequest
@@ -39,6 +40,8 @@ def sample_value(hint: Any, meta: dict[str, Any]) -> Any:
     if hint is np.ndarray:
         dtype = np.dtype(meta.get("dtype") or "<f8")
         shape = tuple(3 if s is None else s for s in (meta.get("shape") or (2,)))
+        if meta.get("check") is checks.covariance:  # a covariance must be symmetric PSD
+            return np.broadcast_to(np.array([[0.25, 0.125], [0.125, 0.5]]), shape).astype(dtype)
         values = np.arange(math.prod(shape)).reshape(shape)
         if dtype.kind == "b":
             return values % 2 == 1
@@ -331,7 +334,8 @@ def test_malformed_array_bodies_are_schema_errors():
 def _submission_of_size(total_bytes: int) -> bytes:
     """A well-formed LocalMapSubmission envelope of exactly total_bytes, packed without encode's check."""
     def pack(n: int) -> bytes:
-        body = {"rid": "r1", "seq": 0, "index": [0, 0], "cells_rle": b"\x01" * n, "scans": [], "updated": False}
+        body = {"rid": "r1", "seq": 0, "index": [0, 0], "cells_rle": b"\x01" * n, "scans": [], "updated": False,
+                "incarnation": 0}
         return msgpack.packb({"v": SCHEMA_VERSION, "t": "LocalMapSubmission", "d": body}, use_bin_type=True)
 
     overhead = len(pack(1 << 17)) - (1 << 17)  # bin32 header from here up
