@@ -195,6 +195,7 @@ class WorldActor(Actor):
         self.state = state
         self.lockstep = lockstep
         self.staged: dict[str, Move | None] = {}
+        self.committed_tick = 0
         self.last_tick: dict[str, int] = {}
         """The latest tick each robot asked about in its current run (a spawn starts a run)."""
 
@@ -255,7 +256,13 @@ class WorldActor(Actor):
     async def _truth(self, _key: str, _request: object) -> WorldTruth:
         return self.state.truth()
 
-    async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+    async def _commit(self, _key: str, request: CommitRequest) -> Ack | ErrorReply:
+        if request.tick < self.committed_tick:
+            return ErrorReply(code="backwards", message=f"commit of tick {request.tick}: tick "
+                              f"{self.committed_tick} is committed already", field="tick")
+        if request.tick == self.committed_tick and request.tick > 0:
+            return Ack(detail=f"committed {request.tick} already")  # a repeated commit changes nothing
+        self.committed_tick = request.tick
         # Canonical order: robot id. A robot that asked for no move this tick idles.
         for rid in sorted(self.state.robots):
             self.state.execute(rid, self.staged.get(rid))

@@ -127,6 +127,8 @@ class MapAggregator(Actor):
         return MapPatch(ix0=request.ix0, iy0=request.iy0, cells=cells)
 
     async def _sync(self, _key: str, request: SyncRequest) -> SyncStatus | ErrorReply:
+        if not self.store.geometry.contains(tuple(request.index)):
+            return self._refuse("out_of_bounds", f"local map {tuple(request.index)} is outside the map", "index")
         stale, box = self.store.sync(request.rid, tuple(request.index))
         receipts = self.pending_receipts.pop(request.rid, [])
         return SyncStatus(stale=stale, bbox=box if stale else None, receipts=receipts, tick=self.tick)
@@ -194,7 +196,10 @@ class MapAggregator(Actor):
             self.team[state.rid] = state
         return Ack()
 
-    async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+    async def _commit(self, _key: str, request: CommitRequest) -> Ack | ErrorReply:
+        if request.tick < self.tick:
+            return self._refuse("backwards", f"commit of tick {request.tick}: tick {self.tick} is committed "
+                                "already", "tick")
         for sub in sorted(self.staged_submissions, key=submission_key):
             receipt = self._decide(sub, request.tick)
             self.pending_receipts.setdefault(sub.rid, []).append(receipt)

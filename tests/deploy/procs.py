@@ -185,11 +185,13 @@ class Mesh:
     def start_router(self) -> Daemon:
         return self._start("router", ["router", "--listen", self.endpoint])
 
-    def start_agent(self, kind: str, *extra: str, actor_id: str | None = None) -> Daemon:
+    def start_agent(self, kind: str, *extra: str, actor_id: str | None = None, name: str | None = None) -> Daemon:
+        """name: the daemon's name in this mesh (default the actor id, else the kind); a restarted
+        actor needs a new one."""
         argv = ["agent", kind, "--mission", self.mission, "--connect", self.endpoint, "--mode", "client"]
         if actor_id is not None:
             argv += ["--id", actor_id]
-        return self._start(actor_id or kind, argv + list(extra))
+        return self._start(name or actor_id or kind, argv + list(extra))
 
     def _start(self, name: str, argv: list[str]) -> Daemon:
         if name in self.daemons:

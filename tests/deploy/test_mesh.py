@@ -145,7 +145,8 @@ class StateWatch:
 
 
 @asynccontextmanager
-async def running_mesh(tag: str) -> AsyncIterator[tuple[MeshGuard, Bus, LivelinessView, StateWatch]]:
+async def running_mesh(tag: str, *, aggregator_args: tuple[str, ...] = ()
+                       ) -> AsyncIterator[tuple[MeshGuard, Bus, LivelinessView, StateWatch]]:
     """Router, then world, aggregator and worker together, then robot r1 once their tokens are up.
 
     The block stops what it started (see MeshGuard.stop); whatever is still running when it ends is killed.
@@ -161,7 +162,7 @@ async def running_mesh(tag: str) -> AsyncIterator[tuple[MeshGuard, Bus, Liveline
                     live = LivelinessView(bus)
                     states = StateWatch(bus, "r1")
                     world = mesh.start_agent("world", "--robots", "1")
-                    aggregator = mesh.start_agent("map-aggregator")
+                    aggregator = mesh.start_agent("map-aggregator", *aggregator_args)
                     worker = mesh.start_agent("worker", actor_id="w1")
                     await asyncio.gather(guard.line(world, "agora agent world world: running"),
                                          guard.line(aggregator, "agora agent map-aggregator map-aggregator: running"),
