@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import os
 import threading
+import time
 from collections import Counter
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
@@ -76,9 +77,9 @@ pytestmark = pytest.mark.slow
 ROBOTS = ["r1", "r2"]
 STRANGERS = ["r9", "ghost"]
 """Robot ids no robot of the mission has: a hostile client may use them on their own keys."""
-EXAMPLES = int(os.environ.get("AGORA_HOSTILE_EXAMPLES", "50"))
-BATCH = 210
-"""EXAMPLES x BATCH >= 10^4 schema-valid hostile messages, besides the malformed ones."""
+EXAMPLES = int(os.environ.get("AGORA_HOSTILE_EXAMPLES", "25"))
+BATCH, MALFORMED, SAMPLES = 400, 40, 60
+"""EXAMPLES x BATCH >= 10^4 schema-valid hostile queries, besides the malformed ones and the samples."""
 TICKS_BEFORE, TICKS_AFTER = 6, 6
 ASK_S = 10.0
 
@@ -172,10 +173,38 @@ Query = tuple[str, Any]
 """A key suffix and a message (or raw bytes) to ask it."""
 
 
-def _forged_pair() -> st.SearchStrategy[tuple[str, str]]:
-    """(the robot the payload names, the robot whose key it travels on): never the same."""
-    ids = st.sampled_from(ROBOTS + STRANGERS)
-    return st.tuples(ids, ids).filter(lambda p: p[0] != p[1])
+class Pick:
+    """Draws for one hostile message, from a seed hypothesis chose (hypothesis draws the kind and the seed of
+    each message; drawing every field through hypothesis would cost more than the mission under test)."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def pick(self, options: list[Any] | tuple[Any, ...]) -> Any:
+        return options[int(self.rng.integers(len(options)))]
+
+    def int(self, lo: int, hi: int) -> int:
+        """An integer in [lo, hi], the ends drawn often (where counters break)."""
+        if self.rng.random() < 0.25:
+            return self.pick([lo, hi])
+        return lo + int(self.rng.integers(0, 2**62)) % (hi - lo + 1)
+
+    def float(self, lo: float, hi: float) -> float:
+        return float(np.exp(self.rng.uniform(np.log(lo), np.log(hi)))) if lo > 0 else float(self.rng.uniform(lo, hi))
+
+    def bool(self) -> bool:
+        return bool(self.rng.integers(2))
+
+    def bytes(self, max_size: int) -> bytes:
+        return self.rng.bytes(int(self.rng.integers(0, max_size + 1)))
+
+    def forged_pair(self) -> tuple[str, str]:
+        """(the robot the payload names, the robot whose key it travels on): never the same."""
+        named, owner = self.rng.choice(ROBOTS + STRANGERS, size=2, replace=False)
+        return str(named), str(owner)
+
+    def off_floor(self) -> float:
+        return self.pick([1e308, -1e308, 1e12, -40.0, self.float(30.0, 1e300)])
 
 
 def _state(rid: str, **changes: Any) -> RobotState:
@@ -193,56 +222,51 @@ def _submission(rid: str, *, index: tuple[int, int] = (5, 5), cells: np.ndarray 
                               scans=scans or [], incarnation=99)
 
 
-OFF_FLOOR = st.one_of(st.sampled_from([1e308, -1e308, 1e12, -40.0]), st.floats(min_value=30.0, max_value=1e300))
-
-
-@st.composite
-def forged_query(draw: st.DrawFn) -> Query:
+def forged_query(draw: Pick) -> Query:
     """A message that would pass on its own key, sent on another robot's."""
-    named, owner = draw(_forged_pair())
-    kind = draw(st.sampled_from(["submit", "sync", "blocked", "report", "propose", "bid", "leave", "view",
-                                 "spawn", "move", "capture"]))
+    named, owner = draw.forged_pair()
+    kind = draw.pick(["submit", "sync", "blocked", "report", "propose", "bid", "leave", "view",
+                                 "spawn", "move", "capture"])
     if kind == "submit":
-        return keys.map_submit(owner), _submission(named, seq=draw(st.integers(0, 2**40)))
+        return keys.map_submit(owner), _submission(named, seq=draw.int(0, 2**40))
     if kind == "sync":
-        return keys.map_sync(owner), SyncRequest(rid=named, index=(draw(st.integers(0, 15)), 3))
+        return keys.map_sync(owner), SyncRequest(rid=named, index=(draw.int(0, 15), 3))
     if kind == "blocked":
-        return keys.map_blocked(owner), BlockedReport(rid=named, index=(2, draw(st.integers(0, 15))))
+        return keys.map_blocked(owner), BlockedReport(rid=named, index=(2, draw.int(0, 15)))
     if kind == "report":
-        return keys.team_report(owner), _state(named, tick=draw(st.integers(0, 2**62)))
+        return keys.team_report(owner), _state(named, tick=draw.int(0, 2**62))
     if kind == "propose":
-        return keys.coalition_request(owner, "propose"), proposal(named, draw(st.integers(1, 99)), expiry=10**6)
+        return keys.coalition_request(owner, "propose"), proposal(named, draw.int(1, 99), expiry=10**6)
     if kind == "bid":
-        return keys.coalition_request(owner, "bid"), bid(named, "r1:1", draw(st.integers(1, 99)))
+        return keys.coalition_request(owner, "bid"), bid(named, "r1:1", draw.int(1, 99))
     if kind == "leave":
         return keys.coalition_request(owner, "leave"), LeaveRequest(rid=named, seq=1, coalition_id="r1:1")
     if kind == "view":
-        return keys.coalition_request(owner, "view"), ViewRequest(rid=named, considering=draw(st.booleans()))
+        return keys.coalition_request(owner, "view"), ViewRequest(rid=named, considering=draw.bool())
     if kind == "spawn":
         return keys.world_request(owner, "spawn"), SpawnRequest(rid=named)
     if kind == "move":
-        return keys.world_request(owner, "move"), MoveRequest(rid=named, tick=draw(st.integers(0, 2**62)),
+        return keys.world_request(owner, "move"), MoveRequest(rid=named, tick=draw.int(0, 2**62),
                                                               kind="forward", direction=0, burst_us=1000)
-    return keys.world_request(owner, "capture"), CaptureRequest(rid=named, tick=draw(st.integers(0, 2**62)))
+    return keys.world_request(owner, "capture"), CaptureRequest(rid=named, tick=draw.int(0, 2**62))
 
 
-@st.composite
-def unphysical_query(draw: st.DrawFn) -> Query:
+def unphysical_query(draw: Pick) -> Query:
     """On the sender's own key, values no robot on this floor could send."""
-    rid = draw(st.sampled_from(STRANGERS))
-    kind = draw(st.integers(0, 9))
+    rid = draw.pick(STRANGERS)
+    kind = draw.int(0, 9)
     if kind == 0:  # the ghost robot of the issue, or anywhere else off the floor
-        return keys.team_report(rid), _state(rid, pose=PoseData(x_m=draw(OFF_FLOOR), y_m=2.0, theta_rad=0.0))
+        return keys.team_report(rid), _state(rid, pose=PoseData(x_m=draw.off_floor(), y_m=2.0, theta_rad=0.0))
     if kind == 1:
-        return keys.team_report(rid), _state(rid, target=(2.0, draw(OFF_FLOOR)))
+        return keys.team_report(rid), _state(rid, target=(2.0, draw.off_floor()))
     if kind == 2:  # not symmetric, or negative definite, or absurdly large
-        a = draw(st.floats(1e-6, 1.0))
-        cov = draw(st.sampled_from([np.array([[a, a], [0.0, a]]), np.array([[a, 2 * a], [2 * a, a]]),
-                                    np.diag([-a, a]), np.diag([1e9, a])]))
+        a = draw.float(1e-6, 1.0)
+        cov = draw.pick([np.array([[a, a], [0.0, a]]), np.array([[a, 2 * a], [2 * a, a]]),
+                                    np.diag([-a, a]), np.diag([1e9, a])])
         return keys.team_report(rid), _state(rid, cov_xy_m2=cov)
     if kind == 3:  # an all-occupied, error-free local map with no scans (issue 26, point 2)
         cells = np.full((84, 84), encode_cells(True, 0.0, error_scale=20.0), dtype=np.uint8)
-        return keys.map_submit(rid), _submission(rid, cells=cells, index=(draw(st.integers(0, 15)), 4))
+        return keys.map_submit(rid), _submission(rid, cells=cells, index=(draw.int(0, 15), 4))
     if kind == 4:  # cells far from every scan that claims to have drawn them
         cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
         cells[70:, 70:] = encode_cells(False, 1.0, error_scale=20.0)
@@ -255,14 +279,14 @@ def unphysical_query(draw: st.DrawFn) -> Query:
         cells[40:44, 40:44] = encode_cells(False, 0.0, error_scale=20.0)
         ox, oy = MapGeometry(env_cells=504).origin_cells((5, 5))
         scan = ScanRecord(scan_id=8, pose=PoseData(x_m=(ox + 42) * 0.02, y_m=(oy + 42) * 0.02, theta_rad=0.0),
-                          error_cells2=draw(st.floats(5.0, 19.0)))
+                          error_cells2=draw.float(5.0, 19.0))
         return keys.map_submit(rid), _submission(rid, cells=cells, scans=[scan])
     if kind == 6:  # scans off the floor
-        scan = ScanRecord(scan_id=9, pose=PoseData(x_m=draw(OFF_FLOOR), y_m=1.0, theta_rad=0.0), error_cells2=1.0)
+        scan = ScanRecord(scan_id=9, pose=PoseData(x_m=draw.off_floor(), y_m=1.0, theta_rad=0.0), error_cells2=1.0)
         return keys.map_submit(rid), _submission(rid, scans=[scan])
     if kind == 7:  # local-map indices outside the grid
-        index = draw(st.sampled_from([(-1, 2), (2, 16), (10**6, 0), (3, -(2**40))]))
-        target = draw(st.sampled_from(["submit", "blocked", "sync", "targets"]))
+        index = draw.pick([(-1, 2), (2, 16), (10**6, 0), (3, -(2**40))])
+        target = draw.pick(["submit", "blocked", "sync", "targets"])
         if target == "submit":
             return keys.map_submit(rid), _submission(rid, index=index)
         if target == "blocked":
@@ -271,16 +295,16 @@ def unphysical_query(draw: st.DrawFn) -> Query:
             return keys.map_sync(rid), SyncRequest(rid=rid, index=index)
         return keys.MAP_TARGETS, TargetStatsRequest(index=index)
     if kind == 8:  # areas outside the map, and robots the world does not have
-        x0 = draw(st.integers(0, 10**6))
-        return draw(st.sampled_from([
+        x0 = draw.int(0, 10**6)
+        return draw.pick([
             (keys.MAP_AREA, MapAreaRequest(ix0=x0, iy0=0, ix1=x0, iy1=10)),
             (keys.MAP_AREA, MapAreaRequest(ix0=0, iy0=0, ix1=505 + x0, iy1=10)),
             (keys.world_request(rid, "spawn"), SpawnRequest(rid=rid)),
             (keys.world_request(rid, "capture"), CaptureRequest(rid=rid, tick=x0)),
             (keys.compute_profit("w1"), replace(sample_message(ProfitRequest), behaviour="TELEPORT")),
-        ]))
+        ])
     # counters going backwards: a commit of a tick that is long past
-    return draw(st.sampled_from([keys.clock_commit("map-aggregator"), keys.clock_commit("world")])), \
+    return draw.pick([keys.clock_commit("map-aggregator"), keys.clock_commit("world")]), \
         CommitRequest(tick=0)
 
 
@@ -292,31 +316,30 @@ def _bad_ndarray(header: list[Any], body: bytes) -> msgpack.ExtType:
     return msgpack.ExtType(1, msgpack.packb(header) + body)
 
 
-@st.composite
-def malformed_payload(draw: st.DrawFn) -> bytes:
-    kind = draw(st.integers(0, 7))
+def malformed_payload(draw: Pick) -> bytes:
+    kind = draw.int(0, 7)
     valid = encode(_state("r9"))
     if kind == 0:
-        return draw(st.binary(min_size=0, max_size=300))
+        return draw.bytes(120)
     if kind == 1:
-        return valid[:draw(st.integers(0, len(valid) - 1))]
+        return valid[:draw.int(0, len(valid) - 1)]
     if kind == 2:
-        return _wire("Ack", {"detail": ""}, version=draw(st.sampled_from([0, 2, -1, "1", None])))
+        return _wire("Ack", {"detail": ""}, version=draw.pick([0, 2, -1, "1", None]))
     if kind == 3:  # NaN and infinity where a number must be finite
-        nan = draw(st.sampled_from([float("nan"), float("inf"), -float("inf")]))
-        return _wire("SyncRequest", {"rid": "r9", "index": [nan, 1]}) if draw(st.booleans()) else \
+        nan = draw.pick([float("nan"), float("inf"), -float("inf")])
+        return _wire("SyncRequest", {"rid": "r9", "index": [nan, 1]}) if draw.bool() else \
             _wire("TargetStatsRequest", {"index": [1, nan]})
     if kind == 4:  # integers beyond int64 (msgpack carries up to uint64)
-        return _wire("CommitRequest", {"tick": draw(st.integers(2**63, 2**64 - 1))})
+        return _wire("CommitRequest", {"tick": draw.int(2**63, 2**64 - 1)})
     if kind == 5:  # ndarray headers that lie
-        ext = draw(st.sampled_from([_bad_ndarray(["<f8", [2, 2]], b"\x00" * 8), _bad_ndarray(["|O", [1]], b"x"),
+        ext = draw.pick([_bad_ndarray(["<f8", [2, 2]], b"\x00" * 8), _bad_ndarray(["|O", [1]], b"x"),
                                     _bad_ndarray(["<f8", [-1, 2]], b""), msgpack.ExtType(1, b"\xc1\x00"),
-                                    _bad_ndarray(["not a dtype", [2]], b"ab")]))
+                                    _bad_ndarray(["not a dtype", [2]], b"ab")])
         return msgpack.packb({"v": SCHEMA_VERSION, "t": "MapPatch", "d": {"ix0": 0, "iy0": 0, "cells": ext}},
                              use_bin_type=True)
     if kind == 6:
-        return _wire(draw(st.sampled_from(["NoSuchMessage", "", "ErrorReply"])), {"x": 1})
-    return _wire("Ack", {"detail": "", "extra": draw(st.integers(-(2**63), 2**64 - 1))})
+        return _wire(draw.pick(["NoSuchMessage", "", "ErrorReply"]), {"x": 1})
+    return _wire("Ack", {"detail": "", "extra": draw.int(-(2**63), 2**64 - 1)})
 
 
 SAMPLE_KEYS = ["robots/{rid}/state", "robots/{rid}/truth", "robots/{rid}/sensors/footprint",
@@ -324,11 +347,10 @@ SAMPLE_KEYS = ["robots/{rid}/state", "robots/{rid}/truth", "robots/{rid}/sensors
                "metrics"]
 
 
-@st.composite
-def hostile_sample(draw: st.DrawFn) -> tuple[str, bytes]:
+def hostile_sample(draw: Pick) -> tuple[str, bytes]:
     """A sample on a subscribed key: forged (another robot's key), out of order, or malformed."""
-    named, owner = draw(_forged_pair())
-    kind = draw(st.integers(0, 6))
+    named, owner = draw.forged_pair()
+    kind = draw.int(0, 6)
     if kind == 0:
         return keys.robot_state(owner), encode(_state(named))
     if kind == 1:
@@ -342,10 +364,10 @@ def hostile_sample(draw: st.DrawFn) -> tuple[str, bytes]:
                                  error_after_cells2=0.5, scans=1, maps=1)
         return keys.robot_loop_close(owner), encode(report)
     if kind == 4:
-        return keys.clock_done(owner), encode(ClockDone(actor=named, tick=draw(st.integers(0, 2**62))))
+        return keys.clock_done(owner), encode(ClockDone(actor=named, tick=draw.int(0, 2**62)))
     if kind == 5:  # a tick from the past, or far ahead: robots step only on the next one
-        return keys.CLOCK_TICK, encode(ClockTick(tick=draw(st.sampled_from([0, 1, 10**9, 2**62]))))
-    return draw(st.sampled_from(SAMPLE_KEYS)).format(rid=owner), draw(malformed_payload())
+        return keys.CLOCK_TICK, encode(ClockTick(tick=draw.pick([0, 1, 10**9, 2**62])))
+    return draw.pick(SAMPLE_KEYS).format(rid=owner), malformed_payload(draw)
 
 
 ALL_QUERYABLES = [keys.map_submit("r1"), keys.map_sync("r1"), keys.map_blocked("r1"), keys.team_report("r1"),
@@ -358,12 +380,25 @@ ALL_QUERYABLES = [keys.map_submit("r1"), keys.map_sync("r1"), keys.map_blocked("
                   keys.clock_commit("coalition-arbiter")]
 
 
-@st.composite
-def batch(draw: st.DrawFn) -> tuple[list[Query], list[tuple[str, bytes]]]:
-    queries = draw(st.lists(st.one_of(forged_query(), unphysical_query()), min_size=BATCH, max_size=BATCH))
-    queries += [(draw(st.sampled_from(ALL_QUERYABLES)), draw(malformed_payload())) for _ in range(20)]
-    samples = draw(st.lists(hostile_sample(), min_size=40, max_size=40))
-    return queries, samples
+KINDS = {"forged": forged_query, "unphysical": unphysical_query}
+SEEDS = st.integers(0, 2**63 - 1)
+
+
+def batch() -> st.SearchStrategy[tuple[list[tuple[str, int]], list[int], list[int]]]:
+    """One round of the attack: BATCH schema-valid hostile queries (kind and seed each), the seeds of
+    MALFORMED malformed queries and of SAMPLES hostile samples."""
+    valid = st.lists(st.tuples(st.sampled_from(sorted(KINDS)), SEEDS), min_size=BATCH, max_size=BATCH)
+    return st.tuples(valid, st.lists(SEEDS, min_size=MALFORMED, max_size=MALFORMED),
+                     st.lists(SEEDS, min_size=SAMPLES, max_size=SAMPLES))
+
+
+def build(drawn: tuple[list[tuple[str, int]], list[int], list[int]]) -> tuple[list[Query], list[tuple[str, bytes]]]:
+    valid, malformed, samples = drawn
+    queries = [KINDS[kind](Pick(seed)) for kind, seed in valid]
+    for seed in malformed:
+        pick = Pick(seed)
+        queries.append((pick.pick(ALL_QUERYABLES), malformed_payload(pick)))
+    return queries, [hostile_sample(Pick(seed)) for seed in samples]
 
 
 # ---------------------------------------------------------------- sending
@@ -395,8 +430,8 @@ async def _hammer(m: Mission, queries: list[Query], samples: list[tuple[str, byt
 
     for suffix, payload in samples:
         m.hostile.session.put(m.hostile.key(suffix), payload)
-    for start in range(0, len(queries), 100):
-        await asyncio.gather(*(one(s, q) for s, q in queries[start:start + 100]))
+    for start in range(0, len(queries), 200):
+        await asyncio.gather(*(one(s, q) for s, q in queries[start:start + 200]))
 
 
 # ---------------------------------------------------------------- the test
@@ -421,16 +456,23 @@ def test_hostile_messages_stop_no_actor_change_no_map_and_every_query_gets_a_typ
         codes: Counter[str] = Counter()
         accepted: list[str] = []
         sent = Counter()
+        trace = [time.perf_counter()]
 
         # Generation only: a failure here is a message that broke the mission, worth seeing as sent.
         @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
                   suppress_health_check=list(HealthCheck), phases=[Phase.generate])
         @given(batch())
-        def attack(messages: tuple[list[Query], list[tuple[str, bytes]]]) -> None:
-            queries, samples = messages
+        def attack(drawn: tuple[list[tuple[str, int]], list[int], list[int]]) -> None:
+            queries, samples = build(drawn)
             sent["queries"] += len(queries)
+            sent["malformed"] += sum(isinstance(q, bytes) for _, q in queries)
             sent["samples"] += len(samples)
+            started = time.perf_counter()
             m.run(_hammer(m, queries, samples, codes, accepted))
+            if os.environ.get("AGORA_HOSTILE_TRACE"):
+                print(f"batch of {len(queries)} queries: {time.perf_counter() - started:.2f} s "
+                      f"(generated in {started - trace[-1]:.2f} s)", flush=True)
+            trace.append(time.perf_counter())
 
         attack()
         # A few oversized payloads: refused before they are parsed.
@@ -441,7 +483,7 @@ def test_hostile_messages_stop_no_actor_change_no_map_and_every_query_gets_a_typ
         after = m.run(_summary(m))
         stopped = [f"{a.kind}/{a.id}" for a in m.actors if a.stopping]
 
-        assert sent["queries"] >= 10_000
+        assert sent["queries"] - sent["malformed"] >= 10_000
         assert not accepted, f"hostile queries that were answered as valid: {accepted[:5]}"
         assert sum(codes.values()) == sent["queries"], "every hostile query got a typed ErrorReply"
         assert codes["forged"] > 1000 and codes["unphysical"] > 500 and codes["malformed"] > 500, codes
@@ -482,11 +524,11 @@ async def test_robots_keep_exploring_whatever_the_team_table_holds(zenoh_router:
     that checked nothing would have): no robot step fails on it, and every robot keeps moving."""
     m = await _start(zenoh_router, "ghost")
     try:
-        await _ticks(m, 2)
         ghost = _state("ghost", pose=PoseData(x_m=1e308, y_m=2.0, theta_rad=0.0))
-        m.aggregator.team["ghost"] = ghost
+        m.aggregator.team["ghost"] = ghost  # before the first tick, when every robot plans its first move
+        await _ticks(m, 2)
         moves = {s.rid: s.moves for s in (await _team(m)).robots if s.rid in ROBOTS}
-        await _ticks(m, 12)
+        await _ticks(m, 10)
         team = await _team(m)
         assert "ghost" in {s.rid for s in team.robots}, "the robots were handed the ghost every tick"
         assert all(r.step_failures == Counter() for r in m.robots), [r.step_failures for r in m.robots]
