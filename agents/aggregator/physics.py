@@ -33,6 +33,8 @@ OFF_FLOOR_MARGIN_M = 0.5
 SENSOR_REACH_M = 1.0
 """Farthest a robot's sensor draws a cell from where it stood [m]; the thesis's camera sees 0.22-0.44 m ahead
 (4.2.3), this leaves room for other sensors and for the cell and pose quantisation."""
+SCAN_BIN_M = 0.1
+"""Scan poses this close together count as one place for the support check [m]."""
 
 
 @dataclass(frozen=True)
@@ -83,16 +85,27 @@ def unsupported_cells(cells: np.ndarray, improved: np.ndarray, scans: list[ScanR
         return Problem("scans", f"{count} cells improve the map but the submission carries no scan that saw them")
     iy, ix = np.nonzero(improved)
     ox, oy = geometry.origin_cells(index)
-    cx = (ix + ox + 0.5) * geometry.cell_m
-    cy = (iy + oy + 0.5) * geometry.cell_m
+    cx = ((ix + ox + 0.5) * geometry.cell_m).astype(np.float32)
+    cy = ((iy + oy + 0.5) * geometry.cell_m).astype(np.float32)
+    # Scans from nearly one place support nearly the same cells: one pose per SCAN_BIN_M square (its best
+    # error), the reach grown by the square's half-diagonal. Robots scan every few centimetres, so this
+    # cuts the work several-fold and never refuses what the scans themselves would support.
     px = np.array([s.pose.x_m for s in scans])
     py = np.array([s.pose.y_m for s in scans])
     err = np.array([s.error_cells2 for s in scans])
+    bins: dict[tuple[int, int], float] = {}
+    for key, e in zip(zip((px // SCAN_BIN_M).astype(np.int64).tolist(), (py // SCAN_BIN_M).astype(np.int64).tolist()),
+                      err.tolist()):
+        bins[key] = min(e, bins.get(key, math.inf))
+    bx = np.array([(k[0] + 0.5) * SCAN_BIN_M for k in bins], dtype=np.float32)
+    by = np.array([(k[1] + 0.5) * SCAN_BIN_M for k in bins], dtype=np.float32)
+    berr = np.array(list(bins.values()))
+    reach2 = (SENSOR_REACH_M + SCAN_BIN_M / math.sqrt(2)) ** 2
     best = np.full(count, np.inf)
-    for start in range(0, len(scans), 64):  # bounded memory: 64 scans x 7056 cells at a time
+    for start in range(0, len(berr), 64):  # bounded memory: 64 places x 7056 cells at a time
         sl = slice(start, start + 64)
-        near = np.hypot(cx[None, :] - px[sl, None], cy[None, :] - py[sl, None]) <= SENSOR_REACH_M
-        best = np.minimum(best, np.where(near, err[sl, None], np.inf).min(axis=0))
+        near = (cx[None, :] - bx[sl, None]) ** 2 + (cy[None, :] - by[sl, None]) ** 2 <= reach2
+        best = np.minimum(best, np.where(near, berr[sl, None], np.inf).min(axis=0))
     if unseen := int(np.count_nonzero(~np.isfinite(best))):
         return Problem("cells_rle", f"{unseen} cells lie farther than {SENSOR_REACH_M:g} m from every scan pose "
                        "of the submission")
