@@ -48,10 +48,11 @@ class Actor:
         """Set once on_start has returned (queryables and subscriptions are declared)."""
         self._timers: list[asyncio.Task[None]] = []
         self.failure: BaseException | None = None
+        """What stopped the actor, if something did (an override of on_failure may set it)."""
+        self.last_failure: BaseException | None = None
+        """The latest failure the actor went on after."""
         self.skipped: Counter[str] = Counter()
         """Timer periods skipped because the last run had not started yet (see :meth:`every`)."""
-        self.errors: Counter[str] = Counter()
-        """Failures by kind, for ``stats``: what went wrong is counted, not only logged."""
         self._started_s = time.monotonic()
         bus.dispatch = self._dispatch
         if not bus.name:
@@ -74,9 +75,10 @@ class Actor:
         return {}
 
     def stats(self) -> ActorStats:
-        errors = dict(self.errors)
-        if self.bus.bad_payloads:
-            errors["bad_payload"] = self.bus.bad_payloads
+        errors = dict(self.bus.errors)  # failures by exception type, the actor having gone on after each
+        for kind, n in (("bad_payload", self.bus.bad_payloads), ("forged", self.bus.forged)):
+            if n:
+                errors[kind] = n
         return ActorStats(kind=self.kind, id=self.id, host=socket.gethostname(), pid=os.getpid(),
                           version=_version(), uptime_s=time.monotonic() - self._started_s,
                           messages_in=self.bus.messages_in, messages_out=self.bus.messages_out,
@@ -88,10 +90,11 @@ class Actor:
         return self.stats()
 
     async def on_failure(self, exc: BaseException) -> None:
-        """A mailbox item raised; the default logs and stops the actor."""
-        log.error("%s/%s failed", self.kind, self.id, exc_info=exc)
-        self.failure = exc
-        self.stop()
+        """A mailbox item raised. No actor dies of a peer's data: the default logs the cause,
+        counts it by exception type (``bus.errors``), remembers the last one and goes on."""
+        log.error("%s/%s: an item failed; going on", self.kind, self.id, exc_info=exc)
+        self.bus.errors[type(exc).__name__] += 1
+        self.last_failure = exc
 
     # ------------------------------------------------------------ messaging
 

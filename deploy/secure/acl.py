@@ -24,7 +24,6 @@ the key itself trustworthy: only ``r1``'s credentials can write on ``r1``'s keys
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,34 +39,16 @@ EVERY_MESSAGE = ("put", "delete", "declare_subscriber", "query", "reply", "decla
 
 # --------------------------------------------------------------------------- the key space, per role
 
-def _per_robot(rid: str, function: str, shared: str) -> list[str]:
-    """``keys.<function>(rid)`` where keys.py gives the request a per-robot key, else the shared key.
-
-    map/submit, team/report and map/blocked still carry no robot id on some branches (identity is in
-    the payload there); the trust work (KEYSPACE.md) moves them to ``map/submit/{rid}`` and so on.
-    """
-    per_robot: Callable[[str], str] | None = getattr(keys, function, None)
-    return [per_robot(rid)] if per_robot is not None else [getattr(keys, shared)]
-
-
-def _world_requests(rid: str) -> list[str]:
-    """What a robot asks the world (sim): ``world/{rid}/{spawn,move,capture}`` or the shared keys."""
-    if hasattr(keys, "world_request"):
-        return [keys.world_request(rid, kind) for kind in keys.WORLD_REQUESTS]
-    return [keys.WORLD_SPAWN, keys.WORLD_MOVE, keys.WORLD_CAPTURE]
-
-
 def robot_publications(rid: str) -> list[str]:
     """Where robot ``rid`` publishes: only keys carrying its id."""
     return [keys.robot_state(rid), keys.robot_sensor(rid, "*"), keys.robot_loop_close(rid), keys.clock_done(rid)]
 
 
 def robot_requests(rid: str) -> list[str]:
-    """Where robot ``rid`` asks in its own name (the keys carrying its id, where keys.py has made them so)."""
-    return [*_per_robot(rid, "map_submit", "MAP_SUBMIT"), keys.map_sync(rid),
-            *_per_robot(rid, "map_blocked", "MAP_BLOCKED"), *_per_robot(rid, "team_report", "TEAM_REPORT"),
+    """Where robot ``rid`` asks in its own name: only keys carrying its id."""
+    return [keys.map_submit(rid), keys.map_sync(rid), keys.map_blocked(rid), keys.team_report(rid),
             *(keys.coalition_request(rid, kind) for kind in keys.COALITION_REQUESTS),
-            *_world_requests(rid)]
+            *(keys.world_request(rid, kind) for kind in keys.WORLD_REQUESTS)]
 
 
 SHARED_READS = (keys.MAP_AREA, keys.MAP_TARGETS, keys.MAP_WIDE_AREA, keys.MAP_SUMMARY, keys.TEAM,
@@ -82,12 +63,11 @@ def service_queryables(kind: str, actor_id: str) -> list[str]:
     """The keys service ``kind``/``actor_id`` serves (declares a queryable on and replies on)."""
     every_robot = "*"
     if kind == "world":
-        return [*_world_requests(every_robot), keys.WORLD_TRUTH, keys.clock_commit(actor_id)]
+        return [*(keys.world_request(every_robot, k) for k in keys.WORLD_REQUESTS), keys.WORLD_TRUTH,
+                keys.clock_commit(actor_id)]
     if kind == "map-aggregator":
-        return [*_per_robot(every_robot, "map_submit", "MAP_SUBMIT"), keys.map_sync(every_robot),
-                *_per_robot(every_robot, "map_blocked", "MAP_BLOCKED"),
-                *_per_robot(every_robot, "team_report", "TEAM_REPORT"),
-                keys.MAP_AREA, keys.MAP_TARGETS, keys.MAP_WIDE_AREA, keys.MAP_SUMMARY, keys.TEAM,
+        return [keys.map_submit(every_robot), keys.map_sync(every_robot), keys.map_blocked(every_robot),
+                keys.team_report(every_robot), keys.MAP_AREA, keys.MAP_TARGETS, keys.MAP_WIDE_AREA, keys.MAP_SUMMARY, keys.TEAM,
                 keys.clock_commit(actor_id)]
     if kind == "coalition-arbiter":
         return [*(keys.coalition_requests(k) for k in keys.COALITION_REQUESTS), keys.COALITION_SUMMARY,
@@ -104,9 +84,8 @@ def service_publications(kind: str) -> list[str]:
 
 
 def own_stats(actor_kind: str, actor_id: str) -> list[str]:
-    """The statistics key an actor serves about itself (issue 27), where keys.py has one."""
-    stats: Callable[[str, str], str] | None = getattr(keys, "stats", None)
-    return [stats(actor_kind, actor_id)] if stats is not None else []
+    """The statistics key an actor serves about itself (``agora status`` asks it)."""
+    return [keys.stats(actor_kind, actor_id)]
 
 
 RECORDER_SUBSCRIPTIONS = (keys.ALL_ROBOT_STATES, keys.ALL_ROBOT_TRUTHS, keys.robot_sensor("*", "*"),

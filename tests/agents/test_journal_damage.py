@@ -174,7 +174,7 @@ async def test_recover_keeps_the_records_around_the_damage_and_a_restarted_aggre
     direct = _map_of(survivors)
     assert summary.map_sha256 == direct.map_sha256() and summary.accepted == RECORDS - 1
     later = SUBMISSIONS[DAMAGED + 3]  # a record after the damage: its robot holds the receipt, resends it
-    receipt = await robot.ask(keys.MAP_SUBMIT, later, expected=SubmissionReceipt, timeout_s=10)
+    receipt = await robot.ask(keys.map_submit(later.rid), later, expected=SubmissionReceipt, timeout_s=10)
     assert receipt.status == "accepted"
     again = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=10)
     assert again.duplicates == 1 and again.revenue == summary.revenue  # kept, so not paid twice

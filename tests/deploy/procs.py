@@ -197,7 +197,9 @@ class Mesh:
             return self._start("router", ["router", "--config", str(self.config_dir / "router.json5")])
         return self._start("router", ["router", "--listen", self.endpoint])
 
-    def start_agent(self, kind: str, *extra: str, actor_id: str | None = None) -> Daemon:
+    def start_agent(self, kind: str, *extra: str, actor_id: str | None = None, name: str | None = None) -> Daemon:
+        """name: the daemon's name in this mesh (default the actor id, else the kind); an actor started
+        again beside its old daemon needs a new one (or use :meth:`restart`)."""
         if self.config_dir is not None:
             zenoh_args = ["--config", str(self.config_dir / f"{actor_id or kind}.json5")]
         else:
@@ -205,7 +207,7 @@ class Mesh:
         argv = ["agent", kind, "--mission", self.mission, *zenoh_args]
         if actor_id is not None:
             argv += ["--id", actor_id]
-        return self._start(actor_id or kind, argv + list(extra))
+        return self._start(name or actor_id or kind, argv + list(extra))
 
     def restart(self, name: str) -> Daemon:
         """Start ``name`` again with the same command line, once its process has ended."""

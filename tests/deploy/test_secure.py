@@ -315,7 +315,6 @@ async def test_the_recorder_hears_every_robot_and_the_worlds_truth(
     assert await truths.until((keys.robot_truth("r2"), b"truth of r2")) == [(keys.robot_truth("r2"), b"truth of r2")]
 
 
-@pytest.mark.skipif(not acl.own_stats("robot", "r1"), reason="keys.py has no stats key on this branch (issue 27)")
 async def test_each_actor_serves_its_own_statistics_to_the_operator_and_no_one_elses(
         as_actor: Callable[[str], Bus], wait_routed: Callable[..., object]) -> None:
     r1, r2, recorder = as_actor("r1"), as_actor("r2"), as_actor("recorder")
