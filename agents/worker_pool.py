@@ -116,7 +116,9 @@ class WorkerPool:
                 self.retried += 1
                 waiting.append(i)
 
-        consumers = [consume(w) for w in self._usable() for _ in range(self.window)]
+        # One slot of each worker in turn, least loaded first: two requests go to two workers.
+        by_load = sorted(self._usable(), key=lambda w: (self.in_flight[w], self.asked[w], w))
+        consumers = [consume(w) for _ in range(self.window) for w in by_load]
         if consumers:
             await asyncio.gather(*consumers)
         for i, reply in enumerate(replies):
