@@ -33,7 +33,7 @@ from agora.robot_core.economy import map_revenue, profit_data, utility
 from agora.robot_core.geometry import Pose, error_magnitude_cells2, in_square, propagate_covariance
 from agora.robot_core.local_map import LocalMap, MapGeometry
 from agora.robot_core.motion import MotionParams, Move, params_from_text
-from agora.robot_core.planning.clearance import move_is_clear
+from agora.robot_core.planning.clearance import ClearanceMap
 from agora.robot_core.planning.hill_climbing import escape_move
 from agora.robot_core.planning.select import plan_for
 from agora.robot_core.planning.simple import view_centre, view_distance_m
@@ -130,8 +130,7 @@ class LocalAreaExploration(Behaviour):
         n, t = geometry.targets_per_axis, geometry.target_cells
         unmapped = (~is_mapped(local.grid)).reshape(n, t, n, t).sum(axis=(1, 3))
 
-        def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
-            return move_is_clear(local, start, end, radius_m=motion.body_radius_m)
+        is_clear = ClearanceMap(local, radius_m=motion.body_radius_m).is_clear  # move_is_clear, dilated once
 
         excluded = {tuple(t) for t in request.excluded_targets}
         view_cells_max = float(view_rays[1].sum())
@@ -264,8 +263,7 @@ class LocalAreaExploration(Behaviour):
         target_m = entry.navigation.target_point
         assert target_m is not None
 
-        def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
-            return move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m)
+        is_clear = ClearanceMap(ctx.local_map, radius_m=ctx.motion.body_radius_m).is_clear
 
         leeway_m = entry.navigation.leeway_m
         plan = plan_for(entry.navigation.navigation_type, ctx.pose, target_m, ctx.motion, leeway_m=leeway_m,

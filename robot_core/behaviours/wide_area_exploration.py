@@ -34,7 +34,7 @@ from agora.robot_core.exploration_stats import parse_exploration_stats
 from agora.robot_core.geometry import error_magnitude_cells2, in_square, propagate_covariance
 from agora.robot_core.local_map import MapGeometry
 from agora.robot_core.motion import MotionParams, Move, params_from_text
-from agora.robot_core.planning.route import coarse_route
+from agora.robot_core.planning.route import coarse_route_steps
 from agora.robot_core.planning.terrain import (
     TERRAIN_CELLS,
     distances_from,
@@ -97,7 +97,10 @@ class Routes:
         self.traversable = traversable
         self.terrain = request.wide_terrain
         cell_m = self.geometry.cell_m
-        if self.terrain is not None:
+        if self.terrain is None:
+            # Every candidate's coarse_route from the one start, in one pass (the same step counts).
+            self.steps = coarse_route_steps(traversable, self.here)
+        else:
             self.side_m = TERRAIN_CELLS * cell_m
             start = terrain_cell(self.pose.x_m, self.pose.y_m, cell_m=cell_m, shape=self.terrain.shape)
             self.distance = distances_from(self.terrain, start)
@@ -117,13 +120,11 @@ class Routes:
         """
         centre = centre_of(self.geometry, index)
         if self.terrain is None:
-            passable = self.traversable.copy()
-            passable[index[1], index[0]] = True
-            route = coarse_route(passable, self.here, index)
-            if route is None:
+            steps = int(self.steps[index[1], index[0]])  # coarse_route with the goal map made traversable
+            if steps < 0:
                 return None
             straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
-            return centre, max(straight, (len(route) - 1) * self.geometry.step_cells * self.geometry.cell_m)
+            return centre, max(straight, steps * self.geometry.step_cells * self.geometry.cell_m)
         area = area_of(self.geometry, index)
         half = area[2] / 2
         xs, ys = self._centres
@@ -171,24 +172,35 @@ def straight_move_increment(motion: MotionParams, heading_rad: float) -> np.ndar
 
 
 def estimate_area(*, mapped_fraction: float, cov: np.ndarray, heading_rad: float,
-                  request: ProfitRequest) -> AreaEstimate:
-    """Fig. 4.16: iterate local-area targets until the area counts as explored, or the error passes emax."""
+                  request: ProfitRequest, step: np.ndarray | None = None) -> AreaEstimate:
+    """Fig. 4.16: iterate local-area targets until the area counts as explored, or the error passes emax.
+
+    step: ``straight_move_increment(motion, heading_rad)`` if the caller has it already.
+    The covariance is carried as four floats: the same IEEE operations as the 2×2
+    arrays (k·step + cov elementwise, the determinant of error_magnitude_cells2),
+    without numpy's per-call overhead in a loop of up to MAX_ESTIMATE_STEPS (issue 28).
+    """
     stats = parse_exploration_stats(request.robot_toml)
-    motion = params_from_text(request.robot_toml)
     geometry = MapGeometry(*request.geometry)
     economy = request.economy
     # Straight moves of one kind add the same J C Jᵀ each (eq. 2.5), so k moves add k times it.
-    step = straight_move_increment(motion, heading_rad)
+    if step is None:
+        step = straight_move_increment(params_from_text(request.robot_toml), heading_rad)
+    (s00, s01), (s10, s11) = np.asarray(step, dtype=np.float64).tolist()
+    (c00, c01), (c10, c11) = np.asarray(cov, dtype=np.float64).tolist()
     total, targets, moves_total, p = 0.0, 0, 0.0, mapped_fraction
-    e = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
+    cell2 = geometry.cell_m * geometry.cell_m
+    e = math.sqrt(max(c00 * c11 - c01 * c10, 0.0)) / cell2  # error_magnitude_cells2
     cells_per_map = geometry.local_cells * geometry.local_cells
+    km, emax = economy.km, economy.emax
     while p < stats.explored_threshold and targets < MAX_ESTIMATE_STEPS:
         cells, moves = stats.per_target(p)
-        cov = cov + round(moves) * step
-        e = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
-        if e > economy.emax or cells <= 0.0:
+        k = float(round(moves))
+        c00, c01, c10, c11 = c00 + k * s00, c01 + k * s01, c10 + k * s10, c11 + k * s11
+        e = math.sqrt(max(c00 * c11 - c01 * c10, 0.0)) / cell2
+        if e > emax or cells <= 0.0:
             break
-        total += map_revenue(cells, e, km=economy.km, emax=economy.emax)
+        total += map_revenue(cells, e, km=km, emax=emax)
         moves_total += moves
         p += cells / cells_per_map
         targets += 1
@@ -249,12 +261,13 @@ class WideAreaExploration(Behaviour):
                 forwards = int(math.ceil(route_m / max_forward))
                 moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
                 heading = math.atan2(goal[1] - pose.y_m, goal[0] - pose.x_m)
-                cov = np.array(request.cov_xy_m2, dtype=np.float64) + forwards * straight_move_increment(motion,
-                                                                                                         heading)
+                increment = straight_move_increment(motion, heading)
+                cov = np.array(request.cov_xy_m2, dtype=np.float64) + forwards * increment
                 e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
                 if e1 > economy.emax:
                     continue
-                area = estimate_area(mapped_fraction=mapped, cov=cov, heading_rad=heading, request=request)
+                area = estimate_area(mapped_fraction=mapped, cov=cov, heading_rad=heading, request=request,
+                                     step=increment)
                 if area.targets == 0:
                     continue
                 # Fig. 4.16: the ratio is the area's expected share over the cost of the trip there.

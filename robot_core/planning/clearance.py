@@ -3,13 +3,21 @@
 A robot only drives over terrain it knows: no cell within its body radius of
 the path may be known occupied or undetermined, the cells must lie in its local
 map, and most of the ground under the body at the destination must be known free.
+
+``ClearanceMap`` answers the same question for many moves over one local map
+(a view planner asks dozens per target): the obstacles are dilated by the body
+disc once, so a line cell far from every obstacle is passed with one look-up,
+and only line cells near one are checked disc cell by disc cell (issue 28).
+The answers are those of ``move_is_clear``, move for move.
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
+from scipy.ndimage import binary_dilation, correlate
 
 from agora.robot_core.bresenham import line_cells
 from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
@@ -29,6 +37,17 @@ def disc_offsets(radius_cells: int) -> np.ndarray:
     offsets = np.column_stack([dx.ravel(), dy.ravel()])[inside]
     offsets.setflags(write=False)
     return offsets
+
+
+@lru_cache(maxsize=8)
+def _disc_mask(radius_cells: int) -> np.ndarray:
+    """The disc of disc_offsets as a (2r+1)² bool mask."""
+    r = radius_cells
+    mask = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
+    offsets = disc_offsets(r)
+    mask[offsets[:, 1] + r, offsets[:, 0] + r] = True
+    mask.setflags(write=False)
+    return mask
 
 
 def _swept_band(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[float, float],
@@ -81,3 +100,104 @@ def passes_near_obstacle(local_map: LocalMap, start_m: tuple[float, float], end_
     band = band[np.all((band >= 0) & (band < side), axis=1)]
     values = local_map.grid[band[:, 1], band[:, 0]]
     return bool(np.any(is_occupied(values)) or np.any(values == UNDETERMINED))
+
+
+def _line(x0: int, y0: int, x1: int, y1: int) -> list[tuple[int, int]]:
+    """bresenham.line_cells as a list of (ix, iy): the same integer formula, without numpy for a few cells."""
+    dx, dy = x1 - x0, y1 - y0
+    n = max(abs(dx), abs(dy))
+    if n == 0:
+        return [(x0, y0)]
+    adx, ady, two_n = abs(dx), abs(dy), 2 * n
+    sx, sy = (dx > 0) - (dx < 0), (dy > 0) - (dy < 0)
+    return [(x0 + sx * ((2 * t * adx + n) // two_n), y0 + sy * ((2 * t * ady + n) // two_n)) for t in range(n + 1)]
+
+
+class ClearanceMap:
+    """move_is_clear and passes_near_obstacle for many moves over one local map and body radius.
+
+    The map must not change while this is in use (a ProfitRequest's, or one
+    iteration's). ``is_clear`` and ``passes_near_obstacle`` return what the
+    functions of the same names return for the same arguments.
+    """
+
+    def __init__(self, local_map: LocalMap, *, radius_m: float) -> None:
+        geometry = local_map.geometry
+        self.local_map = local_map
+        self.radius_m = radius_m
+        self.cell_m = geometry.cell_m
+        self.side = geometry.local_cells
+        self.ix0, self.iy0 = geometry.origin_cells(local_map.index)
+        r = self.r = int(np.ceil(radius_m / geometry.cell_m))
+        grid = local_map.grid
+        self.bad = is_occupied(grid) | (grid == UNDETERMINED)
+        self.offsets = disc_offsets(r)
+        mask = _disc_mask(r)
+        # pad: line cells up to 2r outside the map are looked up; their discs reach r further.
+        pad = self.pad = 2 * r
+        inside = np.pad(self.bad, pad, constant_values=True)  # outside the map stops a move
+        beside = np.pad(self.bad, pad, constant_values=False)  # ... but is no obstacle to pass near
+        self.near_stop = binary_dilation(inside, structure=mask).tolist() if r else inside.tolist()
+        self.near_obstacle = binary_dilation(beside, structure=mask).tolist() if r else beside.tolist()
+        free_count = correlate(is_free(grid).astype(np.int32), mask.astype(np.int32), mode="constant", cval=0)
+        size = len(self.offsets)
+        # Share of the end disc known free, where that disc lies wholly in the map (np.mean of the bools).
+        share = np.full(grid.shape, -1.0)
+        share[r:self.side - r, r:self.side - r] = free_count[r:self.side - r, r:self.side - r] / size
+        self.free_share = share.tolist()
+        self._memo: dict[tuple[float, float, float, float], bool] = {}
+
+    def _cells(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> tuple[tuple[int, int], list]:
+        cell = self.cell_m
+        sx, sy = math.floor(start_m[0] / cell) - self.ix0, math.floor(start_m[1] / cell) - self.iy0
+        ex, ey = math.floor(end_m[0] / cell) - self.ix0, math.floor(end_m[1] / cell) - self.iy0
+        return (sx, sy), _line(sx, sy, ex, ey)
+
+    def _near(self, near: list, line: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        """Line cells whose disc may touch a flagged cell (all of them beyond the padded map)."""
+        pad, limit = self.pad, self.side + 2 * self.pad
+        flagged = []
+        for x, y in line:
+            px, py = x + pad, y + pad
+            if not (0 <= px < limit and 0 <= py < limit) or near[py][px]:
+                flagged.append((x, y))
+        return flagged
+
+    def _band(self, start: tuple[int, int], flagged: list[tuple[int, int]]) -> np.ndarray:
+        band = (np.array(flagged)[:, None, :] + self.offsets[None, :, :]).reshape(-1, 2)
+        return band[((band - np.array(start)) ** 2).sum(axis=1) > self.r * self.r]
+
+    def is_clear(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> bool:
+        """move_is_clear(local_map, start_m, end_m, radius_m=radius_m)."""
+        key = (start_m[0], start_m[1], end_m[0], end_m[1])
+        known = self._memo.get(key)
+        if known is None:
+            known = self._memo[key] = self._is_clear(start_m, end_m)
+        return known
+
+    def _is_clear(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> bool:
+        start, line = self._cells(start_m, end_m)
+        flagged = self._near(self.near_stop, line)
+        if flagged:
+            band = self._band(start, flagged)
+            side = self.side
+            if np.any((band < 0) | (band >= side)):
+                return False
+            if self.bad[band[:, 1], band[:, 0]].any():
+                return False
+        ex, ey = line[-1]
+        if not (0 <= ex < self.side and 0 <= ey < self.side):
+            return False
+        share = self.free_share[ey][ex]
+        return share >= 0.0 and share >= KNOWN_FREE_AT_DESTINATION
+
+    def passes_near_obstacle(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> bool:
+        """passes_near_obstacle(local_map, start_m, end_m, radius_m=radius_m)."""
+        start, line = self._cells(start_m, end_m)
+        flagged = self._near(self.near_obstacle, line)
+        if not flagged:
+            return False
+        band = self._band(start, flagged)
+        side = self.side
+        band = band[np.all((band >= 0) & (band < side), axis=1)]
+        return bool(self.bad[band[:, 1], band[:, 0]].any())

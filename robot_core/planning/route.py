@@ -18,6 +18,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import label
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
 from agora.robot_core.local_map import LocalMap
@@ -39,6 +42,72 @@ def coarse_route(traversable: np.ndarray, start: Cell, goal: Cell) -> list[Cell]
     if grid.ndim != 2 or grid.shape[0] != grid.shape[1]:
         raise ValueError(f"traversable must be a square grid, got shape {grid.shape}")
     return astar(grid, start, goal, diagonal=True)
+
+
+_STEPS = tuple((dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy)
+
+
+def coarse_route_steps(traversable: np.ndarray, start: Cell) -> np.ndarray:
+    """Steps of ``coarse_route`` from start to every local map, in one Dijkstra pass (issue 28).
+
+    Returns an int grid like ``traversable``: at ``[j, i]``, ``len(route) - 1`` of the
+    route ``coarse_route`` finds to ``(i, j)`` when that goal map is made traversable
+    (as WIDE_AREA_EXPLORATION asks for every candidate), or -1 if there is none.
+    The same number, not an approximation: A* returns a cheapest route, and a
+    route's cost a + b·√2 (a straight, b diagonal steps) fixes a and b, so every
+    cheapest route has the same a + b steps. A goal that is not traversable is
+    entered from its cheapest traversable neighbour (no route passes through it,
+    and no cheapest one uses it as a corner: stepping into it is shorter).
+    """
+    open_cells = np.array(traversable, dtype=bool)
+    if open_cells.ndim != 2:
+        raise ValueError(f"traversable must be 2-D, got shape {open_cells.shape}")
+    height, width = open_cells.shape
+    sx, sy = int(start[0]), int(start[1])
+    open_cells[sy, sx] = True
+    index = np.arange(height * width).reshape(height, width)
+    sources, targets, weights = [], [], []
+    for dx, dy in _STEPS:
+        # Every step (x, y) -> (x + dx, y + dy) between open cells, without cutting a corner.
+        ys, ye = max(0, -dy), height - max(0, dy)
+        xs, xe = max(0, -dx), width - max(0, dx)
+        ok = open_cells[ys:ye, xs:xe] & open_cells[ys + dy:ye + dy, xs + dx:xe + dx]
+        if dx and dy:
+            ok &= open_cells[ys:ye, xs + dx:xe + dx] & open_cells[ys + dy:ye + dy, xs:xe]
+        sources.append(index[ys:ye, xs:xe][ok])
+        targets.append(index[ys + dy:ye + dy, xs + dx:xe + dx][ok])
+        weights.append(np.full(int(ok.sum()), math.sqrt(2.0) if dx and dy else 1.0))
+    graph = csr_matrix((np.concatenate(weights), (np.concatenate(sources), np.concatenate(targets))),
+                       shape=(height * width, height * width))
+    reached = dijkstra(graph, indices=sy * width + sx).reshape(height, width)
+    cost = np.where(open_cells, reached, np.inf)
+    for dx, dy in _STEPS:
+        # A goal (x, y) entered from its neighbour (x - dx, y - dy).
+        ys, ye = max(0, dy), height + min(0, dy)
+        xs, xe = max(0, dx), width + min(0, dx)
+        via = reached[ys - dy:ye - dy, xs - dx:xe - dx] + (math.sqrt(2.0) if dx and dy else 1.0)
+        if dx and dy:
+            corner = open_cells[ys:ye, xs - dx:xe - dx] & open_cells[ys - dy:ye - dy, xs:xe]
+            via = np.where(corner, via, np.inf)
+        np.minimum(cost[ys:ye, xs:xe], via, out=cost[ys:ye, xs:xe])
+    return _steps_of(cost)
+
+
+def _steps_of(cost: np.ndarray) -> np.ndarray:
+    """a + b for each cost a + b·√2 (a, b whole numbers ≥ 0), -1 where the cost is infinite."""
+    steps = np.full(cost.shape, -1, dtype=np.int64)
+    finite = np.isfinite(cost)
+    if not finite.any():
+        return steps
+    c = cost[finite]
+    diagonal = np.arange(int(c.max() / math.sqrt(2.0)) + 2)
+    straight = c[:, None] - diagonal[None, :] * math.sqrt(2.0)
+    whole = (np.abs(straight - np.rint(straight)) < 1e-6) & (straight > -1e-6)
+    if not whole.any(axis=1).all():
+        raise AssertionError("a route cost that is not a + b·√2")
+    first = whole.argmax(axis=1)  # the one decomposition (√2 is irrational; costs are far below 1e6)
+    steps[finite] = np.rint(straight[np.arange(len(c)), first]).astype(np.int64) + diagonal[first]
+    return steps
 
 
 def radius_cells(radius_m: float, cell_m: float) -> int:
