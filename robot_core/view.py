@@ -58,4 +58,6 @@ def unmapped_in_view(local_map: LocalMap, pose: Pose, rays: tuple[np.ndarray, np
     # A sample is hidden if an occupied sample lies strictly before it on its ray.
     hidden = np.cumsum(blocking, axis=1) - blocking > 0
     seen = in_footprint & inside & ~hidden & ~is_mapped(values)
-    return int(np.unique(ly[seen] * side + lx[seen]).size)
+    marked = np.zeros(side * side, dtype=bool)  # distinct cells: a mark per cell, not a sort (np.unique)
+    marked[ly[seen] * side + lx[seen]] = True
+    return int(np.count_nonzero(marked))

@@ -229,6 +229,24 @@ def _screen(motion: MotionParams, moves: int, max_pairs: int, max_rotation_steps
                    columns=tuple(all_columns), normals=arrays[0], supports=arrays[1], starts=arrays[2])
 
 
+_TABLES: dict[tuple[int, int, int, int], tuple[MotionParams, _Kinematics, tuple[_Screen, ...]]] = {}
+"""id(motion), ... → (motion, kinematics, screen per move count): hashing a MotionParams (a frozen dataclass
+of calibrations) for the lru caches cost more than a plan's screening; the motion is kept, so its id stays its."""
+
+
+def _tables(motion: MotionParams, max_rotation_steps: int, max_pairs: int,
+            max_moves: int) -> tuple[_Kinematics, tuple[_Screen, ...]]:
+    key = (id(motion), max_rotation_steps, max_pairs, max_moves)
+    entry = _TABLES.get(key)
+    if entry is None or entry[0] is not motion:
+        if len(_TABLES) >= 64:
+            _TABLES.clear()
+        entry = _TABLES[key] = (motion, _kinematics(motion, max_rotation_steps),
+                                tuple(_screen(motion, moves, max_pairs, max_rotation_steps)
+                                      for moves in range(max_moves + 1)))
+    return entry[1], entry[2]
+
+
 def _reach_directions(columns: list[Column]) -> list[Column]:
     """Normals of the sides of the polygon the columns span, and ± their sum's direction.
 
@@ -261,9 +279,23 @@ class _Solver:
         self.tx, self.ty = target
         self.max_iterations = max_iterations
         self.forwards: dict[int, Rel] = {}
+        self._burst_args = (motion.base_move.delta_fwd_m, motion.per_us.delta_fwd_m, motion.max_burst_us)
+
+    def _burst(self, distance_m: float) -> int:
+        """motion.burst_for_distance, inlined (the same operations; it runs ~40 times per target)."""
+        base_m, slope_m, max_burst = self._burst_args
+        shortfall_m = distance_m - base_m
+        if shortfall_m <= 0.0:
+            return 0
+        if slope_m <= 0.0:
+            return max_burst
+        burst_us = math.ceil(shortfall_m / slope_m)
+        if burst_us > 0 and base_m + slope_m * (burst_us - 1) >= distance_m:
+            burst_us -= 1
+        return int(min(max(burst_us, 0), max_burst))
 
     def _forward(self, distance_m: float) -> Rel:
-        burst = self.motion.burst_for_distance(distance_m)
+        burst = self._burst(distance_m)
         linear = self.kin.linear_forward
         if linear is not None:
             (f0, l0, t0), (fk, lk, tk) = linear
@@ -274,8 +306,21 @@ class _Solver:
         return rel
 
     def _error(self, choice: tuple[int, ...], distances: list[float]) -> Column:
-        vx, vy = self.kin.view(self.kin.chain(choice, [self._forward(d) for d in distances]))
-        return (self.tx - vx, self.ty - vy)
+        """target − view(chain(choice, forwards of distances)), with chain and _compose unrolled:
+        the same floating-point operations in the same order."""
+        rotations = self.kin.rotations
+        x = y = theta = 0.0
+        for slot, k in enumerate(choice):
+            if slot:
+                fwd, lat, dtheta = self._forward(distances[slot - 1])
+                c, s = math.cos(theta), math.sin(theta)
+                x, y, theta = x + fwd * c - lat * s, y + fwd * s + lat * c, theta + dtheta
+            if k:
+                fwd, lat, dtheta = rotations[k]
+                c, s = math.cos(theta), math.sin(theta)
+                x, y, theta = x + fwd * c - lat * s, y + fwd * s + lat * c, theta + dtheta
+        view_m = self.kin.view_m
+        return (self.tx - (x + view_m * math.cos(theta)), self.ty - (y + view_m * math.sin(theta)))
 
     def solve(self, choice: tuple[int, ...], view: Column,
               columns: tuple[Column, ...]) -> tuple[list[float], float]:
@@ -400,7 +445,7 @@ def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: Motion
     """
     if leeway_m <= 0.0:
         raise ValueError(f"leeway_m must be > 0, got {leeway_m}")
-    kin = _kinematics(motion, max_rotation_steps)
+    kin, screens = _tables(motion, max_rotation_steps, max_pairs, max_moves)
     # The target in the start pose's frame, where every chain starts at the origin.
     dx, dy = target_m[0] - pose.x_m, target_m[1] - pose.y_m
     c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
@@ -410,7 +455,7 @@ def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: Motion
     for moves in range(max_moves + 1):
         if moves > last_moves:
             break
-        screen = _screen(motion, moves, max_pairs, max_rotation_steps)
+        screen = screens[moves]
         solutions: list[tuple[float, tuple[int, ...], list[float]]] = []
         for k in screen.turns:
             vx, vy = kin.view(kin.rotations[k])
