@@ -28,9 +28,9 @@ import numpy as np
 from agora.robot_core.behaviours.base import Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
 from agora.robot_core.behaviours.follow_path import FAILURES_KEY
 from agora.robot_core.behaviours.local_area_exploration import SESSION_KEY, success_probability
-from agora.robot_core.economy import map_revenue, profit_data, utility
+from agora.robot_core.economy import profit_data, utility
 from agora.robot_core.estimation import move_covariance
-from agora.robot_core.exploration_stats import parse_exploration_stats
+from agora.robot_core.exploration_stats import ExplorationStats, parse_exploration_stats
 from agora.robot_core.geometry import error_magnitude_cells2, in_square, propagate_covariance
 from agora.robot_core.local_map import MapGeometry
 from agora.robot_core.motion import MotionParams, Move, params_from_text
@@ -39,7 +39,6 @@ from agora.robot_core.planning.terrain import (
     TERRAIN_CELLS,
     distances_from,
     frontier,
-    nearest_to,
     terrain_cell,
     terrain_centre,
     waypoints_to,
@@ -107,7 +106,9 @@ class Routes:
             # Where there is unseen ground to drive up to; without the layer, any reached ground.
             self.goals = (self.distance >= 0 if request.wide_unseen is None
                           else frontier(self.distance, request.wide_unseen))
-            rows, cols = np.mgrid[0:self.terrain.shape[0], 0:self.terrain.shape[1]]
+            # The goal cells nearest_to would pick among, in its (row-major) order, found once per request.
+            rows, cols = np.nonzero(self.goals & (self.distance >= 0))
+            self._goal_cells = (rows, cols)
             self._centres = ((cols + 0.5) * self.side_m, (rows + 0.5) * self.side_m)
 
     def to(self, index: tuple[int, int]) -> tuple[tuple[float, float], float] | None:
@@ -128,10 +129,14 @@ class Routes:
         area = area_of(self.geometry, index)
         half = area[2] / 2
         xs, ys = self._centres
-        inside = (np.abs(xs - area[0]) < half) & (np.abs(ys - area[1]) < half)
-        cell = nearest_to(self.distance, inside & self.goals, (centre[0] / self.side_m, centre[1] / self.side_m))
-        if cell is None:
+        inside = np.flatnonzero((np.abs(xs - area[0]) < half) & (np.abs(ys - area[1]) < half))
+        if inside.size == 0:
             return None
+        # nearest_to(distance, inside & goals, centre in terrain cells) over the goal cells alone.
+        rows, cols = self._goal_cells[0][inside], self._goal_cells[1][inside]
+        gap = np.hypot(cols + 0.5 - centre[0] / self.side_m, rows + 0.5 - centre[1] / self.side_m)
+        best = int(np.argmin(gap))
+        cell = (int(cols[best]), int(rows[best]))
         goal = terrain_centre(cell, cell_m=self.geometry.cell_m)
         straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
         on = math.hypot(centre[0] - goal[0], centre[1] - goal[1])
@@ -164,11 +169,20 @@ class AreaEstimate:
     error_cells2: float
 
 
+_LONGEST: dict[int, tuple[MotionParams, float, np.ndarray]] = {}
+"""id(motion) → (motion, longest forward distance, its [d, θ] covariance): the same for every heading."""
+
+
 def straight_move_increment(motion: MotionParams, heading_rad: float) -> np.ndarray:
     """Covariance one longest forward move along ``heading_rad`` adds (eq. 2.5)."""
-    distance = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
-    return propagate_covariance(np.zeros((2, 2)), distance_m=distance, heading_rad=heading_rad,
-                                move_cov=move_covariance(motion, Move.forward(motion.max_burst_us)))
+    entry = _LONGEST.get(id(motion))
+    if entry is None or entry[0] is not motion:
+        if len(_LONGEST) >= 16:
+            _LONGEST.clear()
+        cov = move_covariance(motion, Move.forward(motion.max_burst_us))
+        cov.setflags(write=False)
+        entry = _LONGEST[id(motion)] = (motion, motion.forward_calibration(motion.max_burst_us).delta_fwd_m, cov)
+    return propagate_covariance(np.zeros((2, 2)), distance_m=entry[1], heading_rad=heading_rad, move_cov=entry[2])
 
 
 def estimate_area(*, mapped_fraction: float, cov: np.ndarray, heading_rad: float,
@@ -188,23 +202,44 @@ def estimate_area(*, mapped_fraction: float, cov: np.ndarray, heading_rad: float
         step = straight_move_increment(params_from_text(request.robot_toml), heading_rad)
     (s00, s01), (s10, s11) = np.asarray(step, dtype=np.float64).tolist()
     (c00, c01), (c10, c11) = np.asarray(cov, dtype=np.float64).tolist()
-    total, targets, moves_total, p = 0.0, 0, 0.0, mapped_fraction
+    total, targets, moves_total = 0.0, 0, 0.0
     cell2 = geometry.cell_m * geometry.cell_m
     e = math.sqrt(max(c00 * c11 - c01 * c10, 0.0)) / cell2  # error_magnitude_cells2
-    cells_per_map = geometry.local_cells * geometry.local_cells
     km, emax = economy.km, economy.emax
-    while p < stats.explored_threshold and targets < MAX_ESTIMATE_STEPS:
-        cells, moves = stats.per_target(p)
-        k = float(round(moves))
+    for cells, k, moves in _area_targets(stats, mapped_fraction, geometry.local_cells * geometry.local_cells):
         c00, c01, c10, c11 = c00 + k * s00, c01 + k * s01, c10 + k * s10, c11 + k * s11
         e = math.sqrt(max(c00 * c11 - c01 * c10, 0.0)) / cell2
         if e > emax or cells <= 0.0:
             break
-        total += map_revenue(cells, e, km=km, emax=emax)
+        total += km * cells * (1.0 - e / emax)  # map_revenue: cells > 0 and e <= emax here
         moves_total += moves
-        p += cells / cells_per_map
         targets += 1
     return AreaEstimate(revenue=total, targets=targets, moves=moves_total, error_cells2=e)
+
+
+_AREA_TARGETS: dict[tuple[int, float, int], tuple[ExplorationStats, list[tuple[float, float, float]]]] = {}
+
+
+def _area_targets(stats: ExplorationStats, mapped_fraction: float,
+                  cells_per_map: int) -> list[tuple[float, float, float]]:
+    """(cells, float(round(moves)), moves) of the local-area targets fig. 4.16 iterates from ``mapped_fraction``
+    until the area counts as explored: the part of estimate_area that does not depend on the error, memoised
+    (unexplored areas share a mapped fraction of 0, and areas keep theirs from request to request)."""
+    key = (id(stats), mapped_fraction, cells_per_map)
+    entry = _AREA_TARGETS.get(key)
+    if entry is not None and entry[0] is stats:
+        return entry[1]
+    steps, p = [], mapped_fraction
+    while p < stats.explored_threshold and len(steps) < MAX_ESTIMATE_STEPS:
+        cells, moves = stats.per_target(p)
+        steps.append((cells, float(round(moves)), moves))
+        if cells <= 0.0:
+            break  # estimate_area stops here whatever the error
+        p += cells / cells_per_map
+    if len(_AREA_TARGETS) >= 4096:
+        _AREA_TARGETS.clear()
+    _AREA_TARGETS[key] = (stats, steps)
+    return steps
 
 
 class WideAreaExploration(Behaviour):

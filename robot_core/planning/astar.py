@@ -36,10 +36,25 @@ def _goal_cells(goals: Cell | Iterable[Cell]) -> list[Cell]:
     return sorted({(int(g[0]), int(g[1])) for g in goals})
 
 
+@lru_cache(maxsize=8)
+def _index_grids(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """np.mgrid over the shape, built once per shape (it was a third of a local plan's time)."""
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    yy.setflags(write=False)
+    xx.setflags(write=False)
+    return yy, xx
+
+
 def _heuristic(shape: tuple[int, int], goals: list[Cell], *, diagonal: bool) -> np.ndarray:
     """Distance [steps] from every cell to the nearest goal: octile if diagonal, else Manhattan."""
-    height, width = shape
-    yy, xx = np.mgrid[0:height, 0:width]
+    yy, xx = _index_grids((int(shape[0]), int(shape[1])))
+    if len(goals) == 1:
+        # The chunked pass below with a single goal, without the goal axis: the same values.
+        dx = np.abs(xx - goals[0][0])
+        dy = np.abs(yy - goals[0][1])
+        if diagonal:
+            return np.maximum(dx, dy) + (SQRT2 - 1.0) * np.minimum(dx, dy)
+        return (dx + dy).astype(np.float64)
     best = np.full(shape, np.inf)
     targets = np.asarray(goals, dtype=np.int64)
     for start in range(0, len(targets), _GOAL_CHUNK):

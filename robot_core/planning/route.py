@@ -133,21 +133,12 @@ def reachable_from(passable: np.ndarray, start: Cell) -> np.ndarray:
     """Cells connected to start through passable cells.
 
     4-connected flooding: with no corner cutting, 8-connected A* reaches exactly these.
-    Vectorised: grow the region one step per pass until it stops growing.
+    One connected-component labelling (scipy.ndimage.label) of the passable cells with the start's own.
     """
-    region = np.zeros_like(passable)
-    region[start[1], start[0]] = True
-    while True:
-        grown = region.copy()
-        grown[1:, :] |= region[:-1, :]
-        grown[:-1, :] |= region[1:, :]
-        grown[:, 1:] |= region[:, :-1]
-        grown[:, :-1] |= region[:, 1:]
-        grown &= passable
-        grown[start[1], start[0]] = True
-        if np.array_equal(grown, region):
-            return region
-        region = grown
+    cells = np.array(passable, dtype=bool)
+    cells[start[1], start[0]] = True
+    labels, _ = label(cells)
+    return labels == labels[start[1], start[0]]
 
 
 def _coarsen(passable: np.ndarray, step_cells: int) -> np.ndarray:
