@@ -45,7 +45,7 @@ from agora.robot_core.planning.terrain import (
     terrain_centre,
     waypoints_to,
 )
-from agora.robot_core.view import footprint_rays, unmapped_in_view
+from agora.robot_core._reference.view import footprint_rays, unmapped_in_view
 from agora.robot_core.wire import pose_data, pose_of
 from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 

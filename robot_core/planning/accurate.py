@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -77,6 +77,8 @@ millimetre cannot matter to a camera footprint of 0.22 m, and near-parallel forw
 or a bound can otherwise make the last fraction of a millimetre take many iterations."""
 MAX_HALVINGS = 3
 """A step that does not reduce the error is halved at most this many times."""
+MAX_MEMO_VIEWS = 200_000
+"""Most memoised view centres per platform (a few MB) before the memo starts afresh."""
 
 
 def _relative(motion: MotionParams, move: Move, times: int = 1) -> Rel:
@@ -112,6 +114,8 @@ class _Kinematics:
     linear_forward: tuple[Rel, Rel] | None
     """(effect of burst 0, change per µs) if a forward move's effect is linear in its burst,
     as the calibration of fig. B.2 makes it; None to measure every burst."""
+    views: dict[tuple[tuple[int, ...], tuple[int, ...]], Column] = field(default_factory=dict, compare=False)
+    """(choice, bursts) → view centre from the origin: the solver's memo, shared by every target."""
 
     def chain(self, choice: tuple[int, ...], forwards: list[Rel]) -> State:
         """Pose after the rotations ``choice`` interleaved with ``forwards``, from the origin."""
@@ -294,8 +298,7 @@ class _Solver:
             burst_us -= 1
         return int(min(max(burst_us, 0), max_burst))
 
-    def _forward(self, distance_m: float) -> Rel:
-        burst = self._burst(distance_m)
+    def _forward(self, burst: int) -> Rel:
         linear = self.kin.linear_forward
         if linear is not None:
             (f0, l0, t0), (fk, lk, tk) = linear
@@ -306,21 +309,33 @@ class _Solver:
         return rel
 
     def _error(self, choice: tuple[int, ...], distances: list[float]) -> Column:
-        """target − view(chain(choice, forwards of distances)), with chain and _compose unrolled:
-        the same floating-point operations in the same order."""
-        rotations = self.kin.rotations
-        x = y = theta = 0.0
-        for slot, k in enumerate(choice):
-            if slot:
-                fwd, lat, dtheta = self._forward(distances[slot - 1])
-                c, s = math.cos(theta), math.sin(theta)
-                x, y, theta = x + fwd * c - lat * s, y + fwd * s + lat * c, theta + dtheta
-            if k:
-                fwd, lat, dtheta = rotations[k]
-                c, s = math.cos(theta), math.sin(theta)
-                x, y, theta = x + fwd * c - lat * s, y + fwd * s + lat * c, theta + dtheta
-        view_m = self.kin.view_m
-        return (self.tx - (x + view_m * math.cos(theta)), self.ty - (y + view_m * math.sin(theta)))
+        """target − view(chain(choice, forwards of distances)).
+
+        The view centre depends on the choice and the integer bursts alone, not on the
+        target, so it is memoised per platform (over half the look-ups of a request repeat
+        one: distances held at a bound, the same first steps); chain and _compose are
+        unrolled, with the same floating-point operations in the same order."""
+        key = (choice, tuple([self._burst(d) for d in distances]))
+        views = self.kin.views
+        view = views.get(key)
+        if view is None:
+            rotations = self.kin.rotations
+            bursts = key[1]
+            x = y = theta = 0.0
+            for slot, k in enumerate(choice):
+                if slot:
+                    fwd, lat, dtheta = self._forward(bursts[slot - 1])
+                    c, s = math.cos(theta), math.sin(theta)
+                    x, y, theta = x + fwd * c - lat * s, y + fwd * s + lat * c, theta + dtheta
+                if k:
+                    fwd, lat, dtheta = rotations[k]
+                    c, s = math.cos(theta), math.sin(theta)
+                    x, y, theta = x + fwd * c - lat * s, y + fwd * s + lat * c, theta + dtheta
+            view_m = self.kin.view_m
+            if len(views) >= MAX_MEMO_VIEWS:
+                views.clear()
+            view = views[key] = (x + view_m * math.cos(theta), y + view_m * math.sin(theta))
+        return (self.tx - view[0], self.ty - view[1])
 
     def solve(self, choice: tuple[int, ...], view: Column,
               columns: tuple[Column, ...]) -> tuple[list[float], float]:

@@ -1,0 +1,41 @@
+"""Write a bench's table into docs/results/performance.md: commit, date and command at the top of its section.
+
+Each bench owns one section (between ``<!-- name -->`` markers), so the benches can be re-run one at a time.
+"""
+
+from __future__ import annotations
+
+import datetime
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+DOC = Path(__file__).resolve().parent.parent / "docs" / "results" / "performance.md"
+TITLE = "# Performance (issue 28)\n\nWritten by the bench scripts; each section says how it was made.\n"
+
+
+def _commit() -> str:
+    root = DOC.parent.parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return commit + (" (with uncommitted changes)" if dirty else "")
+
+
+def write_section(name: str, title: str, body: str) -> None:
+    """Replace (or append) section ``name`` of the results file with ``body`` under a header."""
+    command = " ".join(shlex.quote(a) for a in [".venv/bin/python", *sys.argv])
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    section = (f"<!-- {name} -->\n## {title}\n\n- commit: {_commit()}\n- date: {stamp}\n- command: `{command}`\n\n"
+               f"```\n{body.rstrip()}\n```\n<!-- /{name} -->\n")
+    DOC.parent.mkdir(parents=True, exist_ok=True)
+    text = DOC.read_text() if DOC.exists() else TITLE
+    pattern = re.compile(rf"<!-- {re.escape(name)} -->.*?<!-- /{re.escape(name)} -->\n", re.S)
+    text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip() + "\n\n" + section
+    DOC.write_text(text)
