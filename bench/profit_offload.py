@@ -26,10 +26,12 @@ import msgpack
 from results_doc import write_section
 
 from agora.deploy.mission import MissionConfig, run_mission
+from agora.robot_core._reference import accurate as reference_accurate
 from agora.robot_core._reference.profit import local_area_profit, wide_area_profit
 from agora.robot_core._reference.switch import reference_mode
 from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
 from agora.robot_core.behaviours.wide_area_exploration import WideAreaExploration
+from agora.robot_core.planning import accurate
 from agora.schemas.codec import decode
 from agora.schemas.compute import ProfitRequest
 
@@ -39,6 +41,14 @@ PASSES = 3
 
 def recorded_requests() -> list[ProfitRequest]:
     return [decode(blob, ProfitRequest) for blob in msgpack.unpackb(zlib.decompress(FIXTURE.read_bytes()))]
+
+
+def fresh_memos() -> None:
+    """Forget the view planner's memoised view centres (they persist over a mission, not over these passes)."""
+    accurate._TABLES.clear()
+    accurate._kinematics.cache_clear()
+    reference_accurate._kinematics.cache_clear()
+    reference_accurate._screen.cache_clear()
 
 
 def time_requests(requests: list[ProfitRequest]) -> list[str]:
@@ -55,6 +65,7 @@ def time_requests(requests: list[ProfitRequest]) -> list[str]:
         evaluated = 0
         for _ in range(PASSES):
             for label, fn in (("old", old), ("new", new)):
+                fresh_memos()  # no pass profits from the one before
                 fn(chosen[0])  # warm the caches a robot's first request fills
                 started_cpu, started_wall = time.process_time(), time.perf_counter()
                 evaluated = sum(fn(r).evaluated for r in chosen)

@@ -13,7 +13,6 @@ from agora.robot_core._reference.select import plan_for
 from agora.robot_core.behaviours.local_area_exploration import (
     MIN_NEW_CELLS,
     owed_share,
-    predicted_covariance,
     battery_fraction,
     success_probability,
     utility_bound,
@@ -33,9 +32,10 @@ from agora.robot_core.behaviours.wide_area_exploration import (
 from agora.robot_core.cells import is_mapped
 from agora.robot_core.economy import map_revenue, profit_data, utility
 from agora.robot_core.exploration_stats import parse_exploration_stats
-from agora.robot_core.geometry import error_magnitude_cells2, in_square
+from agora.robot_core.geometry import Pose, error_magnitude_cells2, in_square, propagate_covariance
 from agora.robot_core.local_map import LocalMap, MapGeometry
-from agora.robot_core.motion import params_from_text
+from agora.robot_core.motion import MotionParams, Move, params_from_text
+from agora.robot_core.estimation import move_covariance
 from agora.robot_core.planning.terrain import (
     TERRAIN_CELLS,
     distances_from,
@@ -51,6 +51,16 @@ from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
 LAE = "LOCAL_AREA_EXPLORATION"
 WAE = "WIDE_AREA_EXPLORATION"
+
+
+def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], poses: tuple[Pose, ...],
+                         motion: MotionParams) -> np.ndarray:
+    """Covariance after a sequence of planned moves (eq. 2.5), heading from the compass."""
+    headings = [pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
+    for move, heading in zip(moves, headings):
+        cov = propagate_covariance(cov, distance_m=abs(motion.calibration(move).delta_fwd_m),
+                                   heading_rad=heading, move_cov=move_covariance(motion, move))
+    return cov
 
 
 def local_area_profit(request: ProfitRequest) -> ProfitReply:

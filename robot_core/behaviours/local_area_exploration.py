@@ -63,9 +63,25 @@ def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], p
     """Covariance after a sequence of planned moves (eq. 2.5), heading from the compass."""
     headings = [pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
     for move, heading in zip(moves, headings):
-        cov = propagate_covariance(cov, distance_m=abs(motion.calibration(move).delta_fwd_m),
-                                   heading_rad=heading, move_cov=move_covariance(motion, move))
+        distance_m, move_cov = _move_terms(motion, move)
+        cov = propagate_covariance(cov, distance_m=distance_m, heading_rad=heading, move_cov=move_cov)
     return cov
+
+
+_MOVE_TERMS: dict[tuple[int, Move], tuple[MotionParams, float, np.ndarray]] = {}
+
+
+def _move_terms(motion: MotionParams, move: Move) -> tuple[float, np.ndarray]:
+    """(|forward distance|, [d, θ] covariance) of a move, memoised per platform (the same for every pose)."""
+    key = (id(motion), move)
+    entry = _MOVE_TERMS.get(key)
+    if entry is None or entry[0] is not motion:
+        if len(_MOVE_TERMS) >= 4096:
+            _MOVE_TERMS.clear()
+        cov = move_covariance(motion, move)
+        cov.setflags(write=False)
+        entry = _MOVE_TERMS[key] = (motion, abs(motion.calibration(move).delta_fwd_m), cov)
+    return entry[1], entry[2]
 
 
 def battery_fraction(moves: tuple[Move, ...], motion: MotionParams, *, idle_steps: int) -> float:

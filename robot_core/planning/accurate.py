@@ -116,6 +116,10 @@ class _Kinematics:
     as the calibration of fig. B.2 makes it; None to measure every burst."""
     views: dict[tuple[tuple[int, ...], tuple[int, ...]], Column] = field(default_factory=dict, compare=False)
     """(choice, bursts) → view centre from the origin: the solver's memo, shared by every target."""
+    bursts: dict[float, int] = field(default_factory=dict, compare=False)
+    """forward distance → burst_for_distance (distances held at a bound or the median recur)."""
+    turn_views: dict[int, Column] = field(default_factory=dict, compare=False)
+    """k → view centre after k rotation steps (the moves' own, from the origin)."""
 
     def chain(self, choice: tuple[int, ...], forwards: list[Rel]) -> State:
         """Pose after the rotations ``choice`` interleaved with ``forwards``, from the origin."""
@@ -315,7 +319,16 @@ class _Solver:
         target, so it is memoised per platform (over half the look-ups of a request repeat
         one: distances held at a bound, the same first steps); chain and _compose are
         unrolled, with the same floating-point operations in the same order."""
-        key = (choice, tuple([self._burst(d) for d in distances]))
+        memo = self.kin.bursts
+        bursts = []
+        for d in distances:
+            burst = memo.get(d)
+            if burst is None:
+                if len(memo) >= MAX_MEMO_VIEWS:
+                    memo.clear()
+                burst = memo[d] = self._burst(d)
+            bursts.append(burst)
+        key = (choice, tuple(bursts))
         views = self.kin.views
         view = views.get(key)
         if view is None:
@@ -466,6 +479,7 @@ def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: Motion
     c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
     target = (c * dx + s * dy, -s * dx + c * dy)
     solver = _Solver(motion, kin, target, max_iterations=max_iterations)
+    target_column = np.array(target)
     last_moves = max_moves
     for moves in range(max_moves + 1):
         if moves > last_moves:
@@ -473,12 +487,15 @@ def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: Motion
         screen = screens[moves]
         solutions: list[tuple[float, tuple[int, ...], list[float]]] = []
         for k in screen.turns:
-            vx, vy = kin.view(kin.rotations[k])
+            view = kin.turn_views.get(k)
+            if view is None:
+                view = kin.turn_views[k] = kin.view(kin.rotations[k])
+            vx, vy = view
             error = math.hypot(target[0] - vx, target[1] - vy)
             if error <= leeway_m:
                 solutions.append((error, (k,), []))
         if screen.choices:
-            excess = screen.normals @ np.array(target) - screen.supports
+            excess = screen.normals @ target_column - screen.supports
             hopeful = np.maximum.reduceat(excess, screen.starts) <= leeway_m + LINEAR_MARGIN_M
             for i in np.flatnonzero(hopeful):
                 choice = screen.choices[i]
