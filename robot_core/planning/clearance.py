@@ -136,9 +136,8 @@ class ClearanceMap:
         # pad: line cells up to 2r outside the map are looked up; their discs reach r further.
         pad = self.pad = 2 * r
         inside = np.pad(self.bad, pad, constant_values=True)  # outside the map stops a move
-        beside = np.pad(self.bad, pad, constant_values=False)  # ... but is no obstacle to pass near
         self.near_stop = binary_dilation(inside, structure=mask).tolist() if r else inside.tolist()
-        self.near_obstacle = binary_dilation(beside, structure=mask).tolist() if r else beside.tolist()
+        self._near_obstacle: list | None = None  # built on first use (view planners never ask)
         free_count = correlate(is_free(grid).astype(np.int32), mask.astype(np.int32), mode="constant", cval=0)
         size = len(self.offsets)
         # Share of the end disc known free, where that disc lies wholly in the map (np.mean of the bools).
@@ -193,8 +192,13 @@ class ClearanceMap:
 
     def passes_near_obstacle(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> bool:
         """passes_near_obstacle(local_map, start_m, end_m, radius_m=radius_m)."""
+        if self._near_obstacle is None:
+            # Outside the map is no obstacle to pass near.
+            beside = np.pad(self.bad, self.pad, constant_values=False)
+            mask = _disc_mask(self.r)
+            self._near_obstacle = (binary_dilation(beside, structure=mask) if self.r else beside).tolist()
         start, line = self._cells(start_m, end_m)
-        flagged = self._near(self.near_obstacle, line)
+        flagged = self._near(self._near_obstacle, line)
         if not flagged:
             return False
         band = self._band(start, flagged)
