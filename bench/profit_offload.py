@@ -9,7 +9,7 @@ process (the in-process worker included), and must end with the same map.
 
 The thesis: about 10^2 µs per local-area target on a 2014 x86 machine, 10^5 µs on the robots' ARM.
 
-    .venv/bin/python bench/profit_offload.py [--steps 100] [--no-missions]
+    .venv/bin/python bench/profit_offload.py [--steps 100] [--no-missions] [--zero-workers]
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import zlib
 from pathlib import Path
 
 import msgpack
-from results_doc import write_section
+from results_doc import patient_lockstep, write_section
 
 from agora.deploy.mission import MissionConfig, run_mission
 from agora.robot_core._reference import accurate as reference_accurate
@@ -104,23 +104,25 @@ def profit_cpu(totals: dict[str, float]):
             cls.calculate_profit = method
 
 
-async def missions(steps: int) -> list[str]:
+async def missions(steps: int, *, zero_workers: bool) -> list[str]:
     rows = [f"{'4 robots, ' + str(steps) + ' steps':<28} {'CPU ms/robot-iter':>17} {'profit CPU ms':>13} "
-            f"{'wall s':>7} {'ticks/s':>8} {'step ms':>8} {'offloaded':>9} {'same map':>8}"]
-    variants = (("old path, 1 worker", True, 1), ("new path, 1 worker", False, 1), ("new path, 0 workers", False, 0))
+            f"{'wall s':>7} {'ticks':>5} {'ticks/s':>8} {'step ms':>8} {'offloaded':>9} {'same map':>8}"]
+    variants = [("old path, 1 worker", True, 1), ("new path, 1 worker", False, 1)]
+    if zero_workers:
+        variants.append(("new path, 0 workers", False, 0))
     first_hash = None
     with tempfile.TemporaryDirectory() as tmp:
         for n, (name, old, workers) in enumerate(variants):
             totals: dict[str, float] = {}
             cfg = MissionConfig(robots=4, steps=steps, workers=workers, record=False, out=Path(tmp) / str(n))
-            with reference_mode() if old else contextlib.nullcontext(), profit_cpu(totals):
+            with reference_mode() if old else contextlib.nullcontext(), profit_cpu(totals), patient_lockstep():
                 started = time.process_time()
                 report = (await run_mission(cfg)).report
                 cpu = time.process_time() - started
             iterations = max(report["iterations"] * cfg.robots, 1)
             first_hash = first_hash or report["map_sha256"]
             rows.append(f"{name:<28} {cpu / iterations * 1e3:>17.1f} {totals.get('profit', 0.0) / iterations * 1e3:>13.1f} "
-                        f"{report['wall_s']:>7.1f} {report['ticks_per_s']:>8.2f} {report['robot_step_ms_mean']:>8.2f} "
+                        f"{report['wall_s']:>7.1f} {report['iterations']:>5} {report['ticks_per_s']:>8.2f} {report['robot_step_ms_mean']:>8.2f} "
                         f"{report['profit_offloaded']:>9} {'yes' if report['map_sha256'] == first_hash else 'NO':>8}")
     rows.append("CPU ms/robot-iter: the whole process (robots, worker, aggregator, world, Zenoh) over robots x "
                 "iterations; profit CPU: inside calculate_profit of the two exploration behaviours")
@@ -128,10 +130,10 @@ async def missions(steps: int) -> list[str]:
     return rows
 
 
-async def main(steps: int, with_missions: bool) -> None:
+async def main(steps: int, with_missions: bool, zero_workers: bool) -> None:
     rows = time_requests(recorded_requests())
     if with_missions:
-        rows += [""] + await missions(steps)
+        rows += [""] + await missions(steps, zero_workers=zero_workers)
     text = "\n".join(rows)
     print(text)
     write_section("profit_offload", "calculate_profit: old evaluation path beside the new (bench/profit_offload.py)",
@@ -142,5 +144,6 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--no-missions", action="store_true", help="time the recorded requests only")
+    parser.add_argument("--zero-workers", action="store_true", help="also run the new path with 0 workers")
     args = parser.parse_args()
-    asyncio.run(main(args.steps, not args.no_missions))
+    asyncio.run(main(args.steps, not args.no_missions, args.zero_workers))

@@ -5,11 +5,13 @@ Each bench owns one section (between ``<!-- name -->`` markers), so the benches 
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import re
 import shlex
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "results" / "performance.md"
@@ -39,3 +41,25 @@ def write_section(name: str, title: str, body: str) -> None:
     pattern = re.compile(rf"<!-- {re.escape(name)} -->.*?<!-- /{re.escape(name)} -->\n", re.S)
     text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip() + "\n\n" + section
     DOC.write_text(text)
+
+
+@contextlib.contextmanager
+def patient_lockstep(done_timeout_s: float = 900.0) -> Iterator[None]:
+    """Missions whose conductor waits up to ``done_timeout_s`` for a robot's tick (default 5 s).
+
+    On a loaded machine a tick of the old evaluation path can take longer than 5 s, and the conductor then
+    goes on without the robots, which ends the mission early and makes old and new incomparable.
+    """
+    import agora.deploy.mission as mission
+
+    original = mission.Conductor
+
+    def conductor(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        kwargs.setdefault("done_timeout_s", done_timeout_s)
+        return original(*args, **kwargs)
+
+    mission.Conductor = conductor
+    try:
+        yield
+    finally:
+        mission.Conductor = original

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results_doc import write_section
+from results_doc import patient_lockstep, write_section
 
 from agora.deploy.mission import MissionConfig, run_mission
 from agora.robot_core._reference.switch import reference_mode
@@ -40,7 +40,7 @@ async def main(steps: int, only_default: bool) -> None:
         for i, (name, overrides, old) in enumerate(variants):
             settings = {"steps": steps, "record": False, "out": Path(tmp) / str(i), **overrides}
             cfg = MissionConfig(**settings)
-            with reference_mode() if old else contextlib.nullcontext():
+            with reference_mode() if old else contextlib.nullcontext(), patient_lockstep():
                 started = time.process_time()
                 report = (await run_mission(cfg)).report
                 cpu = time.process_time() - started

@@ -50,7 +50,7 @@ from functools import lru_cache
 import numpy as np
 
 from agora.robot_core.geometry import Pose
-from agora.robot_core.motion import MotionParams, Move
+from agora.robot_core.motion import MotionParams, Move, MoveCalibration
 from agora.robot_core.planning.simple import ClearFn, ViewPlan, view_distance_m
 
 State = tuple[float, float, float]
@@ -120,6 +120,8 @@ class _Kinematics:
     """forward distance → burst_for_distance (distances held at a bound or the median recur)."""
     turn_views: dict[int, Column] = field(default_factory=dict, compare=False)
     """k → view centre after k rotation steps (the moves' own, from the origin)."""
+    calibrations: dict[Move, MoveCalibration] = field(default_factory=dict, compare=False)
+    """move → motion.calibration(move), for rebuilding plans through expected_pose."""
 
     def chain(self, choice: tuple[int, ...], forwards: list[Rel]) -> State:
         """Pose after the rotations ``choice`` interleaved with ``forwards``, from the origin."""
@@ -420,8 +422,10 @@ def _bounded_step(columns: tuple[Column, ...], distances: list[float], ex: float
 
 
 def _build_plan(pose: Pose, choice: tuple[int, ...], distances: list[float], motion: MotionParams,
-                target_m: tuple[float, float]) -> tuple[list[Move], list[Pose], float]:
+                target_m: tuple[float, float],
+                calibrations: dict[Move, MoveCalibration] | None = None) -> tuple[list[Move], list[Pose], float]:
     """The actual moves of a solution, their poses through expected_pose, and the view error [m]."""
+    calibrations = {} if calibrations is None else calibrations
     moves: list[Move] = []
     poses: list[Pose] = []
     current = pose
@@ -430,7 +434,12 @@ def _build_plan(pose: Pose, choice: tuple[int, ...], distances: list[float], mot
         if slot:
             slot_moves.insert(0, Move.forward(motion.burst_for_distance(distances[slot - 1])))
         for move in slot_moves:
-            current = motion.expected_pose(current, move)
+            # motion.expected_pose(current, move), with the move's calibration memoised per platform.
+            cal = calibrations.get(move)
+            if cal is None:
+                cal = calibrations[move] = motion.calibration(move)
+            current = current.moved(forward_m=cal.delta_fwd_m, lateral_m=cal.delta_lat_m,
+                                    dtheta_rad=cal.delta_orient_rad)
             moves.append(move)
             poses.append(current)
     view = view_distance_m(motion)
@@ -497,7 +506,7 @@ def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: Motion
         if screen.choices:
             excess = screen.normals @ target_column - screen.supports
             hopeful = np.maximum.reduceat(excess, screen.starts) <= leeway_m + LINEAR_MARGIN_M
-            for i in np.flatnonzero(hopeful):
+            for i in np.flatnonzero(hopeful).tolist():
                 choice = screen.choices[i]
                 distances, error = solver.solve(choice, screen.views[i], screen.columns[i])
                 if error <= leeway_m:
@@ -506,7 +515,7 @@ def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: Motion
             last_moves = min(last_moves, moves + max_detour_moves)
         # is_clear (a map look-up per move) is asked in order of view error, until one passes.
         for _, choice, distances in sorted(solutions, key=lambda solution: solution[0]):
-            plan_moves, poses, error = _build_plan(pose, choice, distances, motion, target_m)
+            plan_moves, poses, error = _build_plan(pose, choice, distances, motion, target_m, kin.calibrations)
             if error <= leeway_m and _forwards_clear(pose, plan_moves, poses, is_clear):
                 return ViewPlan(moves=tuple(plan_moves), poses=tuple(poses), view_error_m=error)
     return None
