@@ -31,7 +31,7 @@ from agora.robot_core._reference.profit import local_area_profit, wide_area_prof
 from agora.robot_core._reference.switch import reference_mode
 from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
 from agora.robot_core.behaviours.wide_area_exploration import WideAreaExploration
-from agora.robot_core.planning import accurate
+from agora.robot_core.planning import accurate, ik_solver
 from agora.schemas.codec import decode
 from agora.schemas.compute import ProfitRequest
 
@@ -46,7 +46,7 @@ def recorded_requests() -> list[ProfitRequest]:
 def fresh_memos() -> None:
     """Forget the view planner's memoised view centres (they persist over a mission, not over these passes)."""
     accurate._TABLES.clear()
-    accurate._kinematics.cache_clear()
+    ik_solver.kinematics.cache_clear()
     reference_accurate._kinematics.cache_clear()
     reference_accurate._screen.cache_clear()
 

@@ -27,12 +27,16 @@ def _commit() -> str:
                                capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
-    return commit + (" (with uncommitted changes)" if dirty else "")
+    changed = sorted({line[3:] for line in dirty.splitlines()})
+    return commit + (f" (with uncommitted changes to {', '.join(changed)})" if changed else "")
 
 
 def write_section(name: str, title: str, body: str) -> None:
     """Replace (or append) section ``name`` of the results file with ``body`` under a header."""
-    command = " ".join(shlex.quote(a) for a in [".venv/bin/python", *sys.argv])
+    root = DOC.parent.parent.parent
+    script = Path(sys.argv[0]).resolve()
+    shown = str(script.relative_to(root)) if script.is_relative_to(root) else sys.argv[0]
+    command = " ".join(shlex.quote(a) for a in [".venv/bin/python", shown, *sys.argv[1:]])
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     section = (f"<!-- {name} -->\n## {title}\n\n- commit: {_commit()}\n- date: {stamp}\n- command: `{command}`\n\n"
                f"```\n{body.rstrip()}\n```\n<!-- /{name} -->\n")

@@ -17,7 +17,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import binary_dilation, correlate
+from scipy.ndimage import binary_dilation
 
 from agora.robot_core.bresenham import line_cells
 from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
@@ -136,15 +136,23 @@ class ClearanceMap:
         # pad: line cells up to 2r outside the map are looked up; their discs reach r further.
         pad = self.pad = 2 * r
         inside = np.pad(self.bad, pad, constant_values=True)  # outside the map stops a move
-        self.near_stop = binary_dilation(inside, structure=mask).tolist() if r else inside.tolist()
-        self._near_obstacle: list | None = None  # built on first use (view planners never ask)
-        free_count = correlate(is_free(grid).astype(np.int32), mask.astype(np.int32), mode="constant", cval=0)
-        size = len(self.offsets)
-        # Share of the end disc known free, where that disc lies wholly in the map (np.mean of the bools).
-        share = np.full(grid.shape, -1.0)
-        share[r:self.side - r, r:self.side - r] = free_count[r:self.side - r, r:self.side - r] / size
-        self.free_share = share.tolist()
+        self.near_stop = binary_dilation(inside, structure=mask) if r else inside
+        self._near_obstacle: np.ndarray | None = None  # built on first use (view planners never ask)
+        self._free_share: dict[tuple[int, int], float] = {}
         self._memo: dict[tuple[float, float, float, float], bool] = {}
+
+    def _share_free(self, ex: int, ey: int) -> float:
+        """Share of the end disc at local cell (ex, ey) known free, as move_is_clear takes it; -1 if the
+        disc leaves the map."""
+        share = self._free_share.get((ex, ey))
+        if share is None:
+            end_disc = self.offsets + np.array([ex, ey])
+            if np.any((end_disc < 0) | (end_disc >= self.side)):
+                share = -1.0
+            else:
+                share = float(np.mean(is_free(self.local_map.grid[end_disc[:, 1], end_disc[:, 0]])))
+            self._free_share[(ex, ey)] = share
+        return share
 
     def _cells(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> tuple[tuple[int, int], list]:
         cell = self.cell_m
@@ -152,13 +160,13 @@ class ClearanceMap:
         ex, ey = math.floor(end_m[0] / cell) - self.ix0, math.floor(end_m[1] / cell) - self.iy0
         return (sx, sy), _line(sx, sy, ex, ey)
 
-    def _near(self, near: list, line: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    def _near(self, near: np.ndarray, line: list[tuple[int, int]]) -> list[tuple[int, int]]:
         """Line cells whose disc may touch a flagged cell (all of them beyond the padded map)."""
         pad, limit = self.pad, self.side + 2 * self.pad
         flagged = []
         for x, y in line:
             px, py = x + pad, y + pad
-            if not (0 <= px < limit and 0 <= py < limit) or near[py][px]:
+            if not (0 <= px < limit and 0 <= py < limit) or near[py, px]:
                 flagged.append((x, y))
         return flagged
 
@@ -187,7 +195,7 @@ class ClearanceMap:
         ex, ey = line[-1]
         if not (0 <= ex < self.side and 0 <= ey < self.side):
             return False
-        share = self.free_share[ey][ex]
+        share = self._share_free(ex, ey)
         return share >= 0.0 and share >= KNOWN_FREE_AT_DESTINATION
 
     def passes_near_obstacle(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> bool:
@@ -196,7 +204,7 @@ class ClearanceMap:
             # Outside the map is no obstacle to pass near.
             beside = np.pad(self.bad, self.pad, constant_values=False)
             mask = _disc_mask(self.r)
-            self._near_obstacle = (binary_dilation(beside, structure=mask) if self.r else beside).tolist()
+            self._near_obstacle = binary_dilation(beside, structure=mask) if self.r else beside
         start, line = self._cells(start_m, end_m)
         flagged = self._near(self._near_obstacle, line)
         if not flagged:
