@@ -138,21 +138,17 @@ class ClearanceMap:
         inside = np.pad(self.bad, pad, constant_values=True)  # outside the map stops a move
         self.near_stop = binary_dilation(inside, structure=mask) if r else inside
         self._near_obstacle: np.ndarray | None = None  # built on first use (view planners never ask)
-        self._free_share: dict[tuple[int, int], float] = {}
+        self._free_flat = is_free(grid).ravel()
+        self._disc_flat = self.offsets[:, 1] * self.side + self.offsets[:, 0]
         self._memo: dict[tuple[float, float, float, float], bool] = {}
 
     def _share_free(self, ex: int, ey: int) -> float:
-        """Share of the end disc at local cell (ex, ey) known free, as move_is_clear takes it; -1 if the
-        disc leaves the map."""
-        share = self._free_share.get((ex, ey))
-        if share is None:
-            end_disc = self.offsets + np.array([ex, ey])
-            if np.any((end_disc < 0) | (end_disc >= self.side)):
-                share = -1.0
-            else:
-                share = float(np.mean(is_free(self.local_map.grid[end_disc[:, 1], end_disc[:, 0]])))
-            self._free_share[(ex, ey)] = share
-        return share
+        """Share of the end disc at local cell (ex, ey) known free, as move_is_clear takes it (np.mean of
+        the bools: count / size); -1 if the disc leaves the map (it reaches r cells along each axis)."""
+        r, side = self.r, self.side
+        if not (r <= ex < side - r and r <= ey < side - r):
+            return -1.0
+        return int(np.count_nonzero(self._free_flat[ey * side + ex + self._disc_flat])) / len(self._disc_flat)
 
     def _cells(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> tuple[tuple[int, int], list]:
         cell = self.cell_m
