@@ -24,10 +24,11 @@ def _commit() -> str:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
                                 text=True, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, check=True).stdout.strip()
+                               capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
-    changed = sorted({line[3:] for line in dirty.splitlines()})
+    ours = str(DOC.relative_to(root))  # the results file itself: the other bench may just have written it
+    changed = sorted({line[3:] for line in dirty.splitlines() if line[3:] and line[3:] != ours})
     return commit + (f" (with uncommitted changes to {', '.join(changed)})" if changed else "")
 
 

@@ -1,0 +1,1 @@
+"""The Map Aggregator (3.2.2)."""

@@ -1,0 +1,199 @@
+"""The Map Aggregator actor: the team's communication hub (3.2.1, 3.2.2).
+
+Serves ``map/submit``, ``map/area``, ``map/sync/{rid}``, ``map/targets``,
+``map/summary``, ``team`` and ``team/report``. In lockstep, submissions and
+state reports received during tick k are staged and committed at the barrier in
+canonical order (robot id, then sequence number); every read during tick k sees
+the state committed at the end of tick k−1. Running free, they apply at once.
+Liveliness marks robots gone when their token disappears.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from agora.agents.aggregator.journal import Journal, JournalEntry
+from agora.agents.aggregator.store import MapStore
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.robot_core.planning.terrain import known_free_terrain, unseen_terrain
+from agora.schemas.common import Ack, CommitRequest, ErrorReply
+from agora.schemas.mapping import (
+    BlockedReport,
+    LocalMapSubmission,
+    MapAreaRequest,
+    MapPatch,
+    MapSummary,
+    SubmissionReceipt,
+    SyncRequest,
+    SyncStatus,
+    TargetStats,
+    TargetStatsRequest,
+    TeamState,
+    WideAreaGrid,
+    WideAreaRequest,
+)
+from agora.schemas.robot import RobotState
+
+log = logging.getLogger(__name__)
+
+
+class MapAggregator(Actor):
+    kind = "map-aggregator"
+
+    def __init__(self, bus: Bus, store: MapStore, *, lockstep: bool, actor_id: str = "map-aggregator",
+                 journal: Journal | None = None) -> None:
+        super().__init__(bus, actor_id)
+        self.store = store
+        self.journal = journal
+        self.lockstep = lockstep
+        self.tick = 0
+        self.staged_submissions: list[LocalMapSubmission] = []
+        self.staged_states: dict[str, RobotState] = {}
+        self.team: dict[str, RobotState] = {}
+        self.gone: set[str] = set()
+        self.pending_receipts: dict[str, list[SubmissionReceipt]] = {}
+        self.bad_requests = 0
+        self.blocked: set[tuple[int, int]] = set()
+        self.staged_blocked: set[tuple[int, int]] = set()
+        self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._terrain_cache: tuple[int, np.ndarray, np.ndarray] | None = None
+
+    async def on_start(self) -> None:
+        if self.journal is not None:
+            replayed = 0
+            for entry in self.journal.replay():
+                self.store.submit(entry.submission, tick=entry.tick)
+                self.tick = max(self.tick, entry.tick)
+                replayed += 1
+            if replayed:
+                log.info("replayed %d submissions; map %s", replayed, self.store.map_sha256()[:12])
+        b = self.bus
+        b.queryable(keys.MAP_SUBMIT, self._submit, expected=LocalMapSubmission)
+        b.queryable(keys.MAP_AREA, self._area, expected=MapAreaRequest)
+        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest)
+        b.queryable(keys.MAP_TARGETS, self._targets, expected=TargetStatsRequest)
+        b.queryable(keys.MAP_SUMMARY, self._summary)
+        b.queryable(keys.MAP_WIDE_AREA, self._wide_area, expected=WideAreaRequest)
+        b.queryable(keys.MAP_BLOCKED, self._blocked, expected=BlockedReport)
+        b.queryable(keys.TEAM, self._team)
+        b.queryable(keys.TEAM_REPORT, self._report, expected=RobotState)
+        b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
+        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
+
+    def _refuse(self, code: str, message: str, field: str = "") -> ErrorReply:
+        self.bad_requests += 1
+        return ErrorReply(code=code, message=message, field=field)
+
+    async def _submit(self, _key: str, sub: LocalMapSubmission) -> SubmissionReceipt | ErrorReply:
+        if not self.store.geometry.contains(tuple(sub.index)):
+            return self._refuse("out_of_bounds", f"local map {tuple(sub.index)} is outside the map", "index")
+        if (sub.rid, sub.seq) in self.store.receipts:
+            return self.store.submit(sub, tick=self.tick)  # a resend: the original receipt
+        if not self.lockstep:
+            return self._decide(sub, self.tick)
+        if any(s.rid == sub.rid and s.seq == sub.seq for s in self.staged_submissions):
+            return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
+        self.staged_submissions.append(sub)
+        return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
+
+    async def _area(self, _key: str, request: MapAreaRequest) -> MapPatch | ErrorReply:
+        try:
+            cells = self.store.area(request.ix0, request.iy0, request.ix1, request.iy1)
+        except ValueError as exc:
+            return self._refuse("out_of_bounds", str(exc))
+        return MapPatch(ix0=request.ix0, iy0=request.iy0, cells=cells)
+
+    async def _sync(self, key: str, request: SyncRequest) -> SyncStatus | ErrorReply:
+        if keys.last_chunk(key) != request.rid:
+            return self._refuse("wrong_robot", f"{key} is not the sync key of {request.rid!r}", "rid")
+        stale, box = self.store.sync(request.rid, tuple(request.index))
+        receipts = self.pending_receipts.pop(request.rid, [])
+        return SyncStatus(stale=stale, bbox=box if stale else None, receipts=receipts, tick=self.tick)
+
+    async def _targets(self, _key: str, request: TargetStatsRequest) -> TargetStats | ErrorReply:
+        if not self.store.geometry.contains(tuple(request.index)):
+            return self._refuse("out_of_bounds", f"local map {tuple(request.index)} is outside the map", "index")
+        return TargetStats(index=tuple(request.index), mapped_fraction=self.store.target_stats(tuple(request.index)))
+
+    async def _wide_area(self, _key: str, request: WideAreaRequest) -> WideAreaGrid:
+        accepted = self.store.counts["accepted"]
+        if self._wide_cache is None or self._wide_cache[0] != accepted:
+            self._wide_cache = (accepted, *self.store.wide_area())
+        _, mapped, occupied = self._wide_cache
+        terrain = unseen = None
+        if request.terrain:
+            if self._terrain_cache is None or self._terrain_cache[0] != accepted:
+                grid = self.store.grid
+                self._terrain_cache = (accepted, known_free_terrain(grid), unseen_terrain(grid))
+            _, terrain, unseen = self._terrain_cache
+        blocked = np.zeros(mapped.shape, dtype=bool)
+        for i, j in self.blocked:
+            blocked[j, i] = True
+        return WideAreaGrid(mapped_fraction=mapped, occupied_fraction=occupied, blocked=blocked, tick=self.tick,
+                            terrain=terrain, unseen=unseen)
+
+    async def _blocked(self, _key: str, report: BlockedReport) -> Ack | ErrorReply:
+        if not self.store.geometry.contains(tuple(report.index)):
+            return self._refuse("out_of_bounds", f"local map {tuple(report.index)} is outside the map", "index")
+        if self.lockstep:
+            self.staged_blocked.add(tuple(report.index))
+        else:
+            self.blocked.add(tuple(report.index))
+        return Ack()
+
+    async def _summary(self, _key: str, _request: object) -> MapSummary:
+        c = self.store.counts
+        return MapSummary(submissions=c["submissions"], accepted=c["accepted"], refused=c["refused"],
+                          duplicates=c["duplicates"], bad_requests=self.bad_requests + self.bus.bad_payloads,
+                          revenue=dict(sorted(self.store.revenue.items())), scans=list(self.store.scans),
+                          map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans())
+
+    async def _team(self, _key: str, _request: object) -> TeamState:
+        return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))
+
+    async def _report(self, _key: str, state: RobotState) -> Ack:
+        if self.lockstep:
+            self.staged_states[state.rid] = state
+        else:
+            self.team[state.rid] = state
+        return Ack()
+
+    async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+        for sub in sorted(self.staged_submissions, key=lambda s: (s.rid, s.seq)):
+            receipt = self._decide(sub, request.tick)
+            self.pending_receipts.setdefault(sub.rid, []).append(receipt)
+        self.staged_submissions.clear()
+        for rid in sorted(self.staged_states):
+            self.team[rid] = self.staged_states[rid]
+        self.staged_states.clear()
+        self.blocked |= self.staged_blocked
+        self.staged_blocked.clear()
+        self.tick = request.tick
+        return Ack(detail=f"committed {request.tick}")
+
+    def _decide(self, sub: LocalMapSubmission, tick: int) -> SubmissionReceipt:
+        """Log, then apply: what was answered is always in the journal."""
+        if self.journal is not None:
+            self.journal.append(JournalEntry(tick=tick, submission=sub))
+        return self.store.submit(sub, tick=tick)
+
+    async def on_stop(self) -> None:
+        if self.journal is not None:
+            self.journal.close()
+
+    async def _robot_liveliness(self, key: str, alive: bool) -> None:
+        rid = keys.last_chunk(key)
+        if alive:
+            changed = rid in self.gone
+            self.gone.discard(rid)
+            self.store.register(rid)
+        else:
+            changed = rid not in self.gone
+            self.gone.add(rid)
+            log.info("robot %s is gone", rid)
+        if changed:
+            self.bus.publish(keys.TEAM_EVENTS, await self._team("", None))

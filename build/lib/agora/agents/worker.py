@@ -1,0 +1,43 @@
+"""A compute worker (4.2.2): evaluates behaviours' calculate_profit for robots.
+
+It serves ``compute/{wid}/profit``: a ProfitRequest in, the ProfitReply the
+behaviour computes, out. The function is pure, so the answer is bit-identical
+to the one the robot would compute itself; only ``worker`` tells who did it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.base import BehaviourRegistry
+from agora.schemas.common import ErrorReply
+from agora.schemas.compute import ProfitReply, ProfitRequest
+
+
+class Worker(Actor):
+    kind = "worker"
+
+    def __init__(self, bus: Bus, wid: str, *, registry: BehaviourRegistry | None = None) -> None:
+        super().__init__(bus, wid)
+        self.registry = registry or default_registry()
+        self.served = 0
+        self.busy_s = 0.0
+
+    async def on_start(self) -> None:
+        self.bus.queryable(keys.compute_profit(self.id), self._profit, expected=ProfitRequest)
+
+    async def _profit(self, _key: str, request: ProfitRequest) -> ProfitReply | ErrorReply:
+        try:
+            behaviour = self.registry.create(request.behaviour)
+        except ValueError as exc:
+            return ErrorReply(code="unknown_behaviour", message=str(exc), field="behaviour")
+        started = time.perf_counter()
+        reply = behaviour.calculate_profit(request)
+        self.busy_s += time.perf_counter() - started
+        self.served += 1
+        return dataclasses.replace(reply, worker=self.id)

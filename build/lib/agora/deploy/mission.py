@@ -1,0 +1,537 @@
+"""A whole simulated mission in one process, on the embedded default.
+
+A router-mode Zenoh session listens on a free loopback port inside this
+process (multicast off, nothing leaves the machine); every actor (world,
+aggregator, workers, robots, recorder, conductor) opens its own client session
+to it, exactly as it would across machines. The conductor runs the lockstep
+clock; the outcome is written to ``metrics.json`` and ``recording.rrd``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import socket
+import time
+import tomllib
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import zenoh
+
+from agora.agents.aggregator.actor import MapAggregator
+from agora.agents.aggregator.journal import Journal
+from agora.agents.aggregator.store import MapStore
+from agora.agents.arbiter.actor import CoalitionArbiter
+from agora.agents.robot_collaboration import COLLABORATION_BEHAVIOURS
+from agora.agents.recorder import Recorder
+from agora.agents.recording import (
+    Recording,
+    RecordingTarget,
+    open_recording,
+    render_map,
+    robot_colour,
+)
+from agora.agents.robot import RobotActor, RobotConfig
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.agents.worker import Worker
+from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
+from agora.deploy.vision import environment_model
+from agora.deploy.vision_data import SHIPPED_MODEL, load_model, save_model
+from agora.deploy.vision_metrics import ScoredWorld, score_frames
+from agora.drivers.sim_driver import SimDriver
+from agora.robot_core.behaviours import default_registry
+from agora.robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
+from agora.robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
+from agora.robot_core.cells import UNMAPPED
+from agora.robot_core.geometry import wrap_angle
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.loop_params import parse_relative_cov
+from agora.robot_core.motion import default_robot_file, parse_robot_file
+from agora.robot_core.planning.select import planner_for
+from agora.schemas.coalition import MAX_EXPLORERS
+from agora.schemas.compute import Economy
+from agora.sim.conductor import Conductor, MissionOutcome
+from agora.sim.floors import floor_from_spec
+from agora.sim.metrics import loop_close_path_errors, path_overlap
+from agora.sim.world import SENSORS, WorldActor, WorldState
+
+log = logging.getLogger(__name__)
+MODES = ("independent", "collaboration")
+"""INDEPENDENT: no explicit cooperation; COLLABORATION: a Coalition Arbiter clears coalition auctions (5.2.2)."""
+MIN_TRAINING_FRAMES = 10
+MIN_CLASSIFIED_SHARE = 0.2
+"""An environment's model classifying less of its held-out views than this is reported as weak."""
+
+
+STARTS = {"scattered": None, "together": 1.5}
+"""Start layouts: how far from the first robot the others may start [m] (None: anywhere)."""
+ROUTES = ("local-maps", "terrain")
+"""How wide-area exploration routes (MissionConfig.routes)."""
+
+
+@dataclass
+class MissionConfig:
+    """Everything that defines a simulated mission (also the ``[mission]`` table of a TOML file)."""
+
+    robots: int = 4
+    mode: str = "independent"
+    floor: str = "office"
+    seed: int = 0
+    steps: int = 300
+    workers: int = 1
+    emax: float = 40.0
+    km: float = 1.0
+    ke: float = 2.0
+    kb: float = 50.0
+    kt: float = 1.0
+    ks: float = 0.1
+    """Share of local-area revenue owed to the wide-area target that led there (4.2.5)."""
+    out: Path = Path("runs/latest")
+    live: bool = False
+    record: bool = True
+    robot_file: Path = field(default_factory=default_robot_file)
+    mission: str = "sim"
+    planner: str = "accurate"
+    """Planner that drives to exploration targets: accurate, hill_climbing or simple (4.2.4)."""
+    estimate_planner: str = ""
+    """Planner whose plans value the targets; empty: the same as ``planner``."""
+    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
+                                   "AVOID_COLLISION")
+    """Behaviours every robot has enabled (AVAILABLE always is)."""
+    start: str = "scattered"
+    """Where robots start: 'scattered' over the floor, or 'together' (deployed within 1.5 m of each other)."""
+    view_leeway_m: float = 0.15
+    """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
+    routes: str = "local-maps"
+    """How WIDE_AREA_EXPLORATION routes to another local map: "local-maps" (A* over the wide-area grid, 4.2.5)
+    or "terrain" (over the shared map's known free ground, so not through walls; ``robot_core.planning.terrain``)."""
+    explorers: int = 1
+    """In collaboration: explorers a supervisor takes (``Proposal.max_explorers``; fig. 3.2 pairs one). More share
+    one standing landmark, so fewer robots stand."""
+    idle_limit: int = 30
+    """A robot with nothing profitable to do for this many iterations stops (0: never)."""
+    metrics_every: int = 25
+    map_every: int = 10
+    log_scans: bool = True
+    sensor: str = "ideal"
+    """What the robots sense: "ideal" footprint scans, or "camera" frames they classify (4.2.3)."""
+    obstacle_model: Path | None = None
+    """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``). None: the shipped
+    one, ``deploy/models/obstacles.msgpack`` (trained once on many scenes), unless ``vision_training_frames``."""
+    vision_training_frames: int = 0
+    """With ``sensor = "camera"`` and no ``obstacle_model``: if > 0, first train a model on this many labelled
+    views of the mission's own floor and scene, as the thesis trained on images of the robots' environment
+    (4.2.3); 0: use the shipped model."""
+    robot_model: Path | None = None
+    """With ``sensor = "camera"`` in collaboration mode: the robot-recognition model file the explorers find
+    their supervisor in their frames with (``agora vision robots-train``, 5.2.1). None: the shipped one,
+    ``deploy/models/robots.msgpack``."""
+    robot_detection: bool = True
+    """With ``sensor = "camera"`` in collaboration mode: False runs no detector, so no robot sees another
+    (for measuring what detection costs)."""
+
+    def __post_init__(self) -> None:
+        self.out = Path(self.out)
+        self.behaviours = tuple(self.behaviours)
+        self.robot_file = Path(self.robot_file)
+        self.obstacle_model = None if self.obstacle_model in (None, "") else Path(self.obstacle_model)
+        self.robot_model = None if self.robot_model in (None, "") else Path(self.robot_model)
+        if self.robots < 1:
+            raise ValueError(f"robots must be at least 1, got {self.robots}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be at least 1, got {self.steps}")
+        if self.workers < 0:
+            raise ValueError(f"workers must be 0 or more, got {self.workers}")
+        if not 1 <= self.explorers <= MAX_EXPLORERS:
+            raise ValueError(f"explorers must be 1 to {MAX_EXPLORERS}, got {self.explorers}")
+        if self.routes not in ROUTES:
+            raise ValueError(f"routes must be one of {', '.join(ROUTES)}, got {self.routes!r}")
+        if self.start not in STARTS:
+            raise ValueError(f"start {self.start!r} is not one of {', '.join(STARTS)}")
+        if not 0.0 < self.view_leeway_m <= 1.0:
+            raise ValueError(f"view_leeway_m must be in (0, 1] m, got {self.view_leeway_m}")
+        if self.emax <= 0:
+            raise ValueError(f"emax must be positive, got {self.emax}")
+        if self.mode not in MODES:
+            raise ValueError(f"unknown mode {self.mode!r}; available: {', '.join(MODES)}")
+        for name in (self.planner, self.estimate_planner or self.planner):
+            planner_for(name)  # a clear error now rather than a failing robot later
+        unknown = set(self.behaviours) - set(default_registry().names())
+        if unknown:
+            raise ValueError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}")
+        if not self.robot_file.exists():
+            raise ValueError(f"robot file {self.robot_file} does not exist")
+        if self.sensor not in SENSORS:
+            raise ValueError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
+        if self.vision_training_frames != 0 and self.vision_training_frames < MIN_TRAINING_FRAMES:
+            raise ValueError(f"vision_training_frames must be 0 (the shipped model) or at least "
+                             f"{MIN_TRAINING_FRAMES} to train a model for the environment, "
+                             f"got {self.vision_training_frames}")
+        if self.vision_training_frames and self.obstacle_model is not None:
+            raise ValueError("give either obstacle_model or vision_training_frames, not both")
+        if self.sensor == "camera" and not self.vision_training_frames:
+            load_model(self.robots_model)  # a clear error now rather than a robot failing later
+        if self.detects_robots:
+            load_robot_model(self.robot_model_file)
+
+    @property
+    def detects_robots(self) -> bool:
+        """Do the robots find each other in their frames (camera, collaboration, detection on)?"""
+        return self.sensor == "camera" and self.mode == "collaboration" and self.robot_detection
+
+    @property
+    def robot_model_file(self) -> Path:
+        """The robot-recognition model the robots load when they detect robots."""
+        return self.robot_model if self.robot_model is not None else SHIPPED_ROBOT_MODEL
+
+    @property
+    def robots_model(self) -> Path:
+        """The model file the robots load when none is trained for the mission."""
+        return self.obstacle_model if self.obstacle_model is not None else SHIPPED_MODEL
+
+    @property
+    def economy(self) -> Economy:
+        return Economy(km=self.km, emax=self.emax, ke=self.ke, kb=self.kb, kt=self.kt, ks=self.ks)
+
+    @classmethod
+    def from_toml(cls, path: Path, **overrides: Any) -> MissionConfig:
+        """Read the ``[mission]`` table of a TOML file; ``overrides`` (not None) win."""
+        with Path(path).open("rb") as f:
+            table = tomllib.load(f).get("mission", {})
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(table) - known
+        if unknown:
+            raise ValueError(f"{path}: unknown [mission] keys {sorted(unknown)}; known: {sorted(known)}")
+        table.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**table)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclass
+class MissionResult:
+    config: MissionConfig
+    outcome: MissionOutcome
+    report: dict[str, Any]
+    live_url: str | None = None
+    robot_logs: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    """Per robot: the local-area target records (for calibration and the planner report)."""
+
+
+def write_map_png(path: Path, outcome: MissionOutcome) -> None:
+    """The final map as a picture: the global map over the faint true floor, robots where they really are."""
+    grid = np.asarray(outcome.global_map)
+    truth = np.asarray(outcome.truth.occupied)[::-1]
+    image = render_map(grid).copy()
+    image[truth & (grid[::-1] == UNMAPPED)] = (96, 96, 150)  # walls nobody has mapped yet
+    cell_m = outcome.truth.cell_m
+    for rid, pose in sorted(outcome.truth.poses.items()):
+        centre = (int(pose.x_m / cell_m), image.shape[0] - 1 - int(pose.y_m / cell_m))
+        cv2.circle(image, centre, 6, robot_colour(rid), -1)
+    scale = max(1, 800 // max(image.shape[:2]))
+    image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+
+
+def free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+FILE_FIELDS = ("robot_file", "obstacle_model", "robot_model")
+"""MissionConfig fields that name a file: the file's content is what the mission used, not its path."""
+
+
+def file_digest(path: str | Path | None) -> str | None:
+    """sha256 of a file's content; None for no file or one that cannot be read."""
+    if not path:
+        return None
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def file_digests(cfg: MissionConfig) -> dict[str, str]:
+    """The digest of each file the configuration names: what ``agora sweep --resume`` compares, wherever the
+    files lie now (the checkout a mission ran in may be gone)."""
+    digests = {key: file_digest(getattr(cfg, key)) for key in FILE_FIELDS}
+    return {key: digest for key, digest in digests.items() if digest is not None}
+
+
+def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[RobotActor]) -> dict[str, Any]:
+    """The contents of metrics.json."""
+    m = outcome.metrics
+    moves = dict(sorted(outcome.truth.moves.items()))
+    steps = [s for r in robots for s in r.step_seconds]
+    targets = [t for r in robots for t in r.memory.get(TARGET_LOG_KEY, [])]
+    reached = [t for t in targets if t["outcome"] == "success"]
+    wide = [t for r in robots for t in r.memory.get(WIDE_LOG_KEY, [])]
+    sold = [(r.id, index, fraction) for r in robots for index, fraction in r.sold_maps]
+    fractions = [fraction for _, _, fraction in sold]
+    loops = [loop for r in robots if r.member is not None for loop in r.member.loops]
+    return {
+        "area_mapped": m["area_mapped"],
+        "avg_map_error": m["avg_map_error"],
+        "avg_position_error_cells": m["avg_position_error_cells"],
+        "scans_adjusted": int(m.get("scans_adjusted", 0)),
+        "loop_closes": len(loops),
+        "avg_error_reduction": float(np.mean([l.error_before_cells2 - l.error_after_cells2 for l in loops]))
+        if loops else 0.0,
+        "scan_error_before_adjustment_m": m.get("scan_error_before_adjustment_m", 0.0),
+        "scan_error_adjusted_m": m.get("scan_error_adjusted_m", 0.0),
+        **loop_close_path_errors([t for r in robots if r.member is not None for t in r.member.closed_trails],
+                                 outcome.truth.scan_poses),
+        "occupancy_agreement": m["occupancy_agreement"],
+        "mapped_cells": int(m["mapped_cells"]),
+        "moves": sum(moves.values()),
+        "moves_per_robot": moves,
+        "iterations": outcome.ticks,
+        "local_maps_submitted": outcome.summary.submissions,
+        "local_maps_accepted": outcome.summary.accepted,
+        "local_maps_refused": outcome.summary.refused,
+        "revenue": dict(sorted(outcome.summary.revenue.items())),
+        "map_sha256": outcome.summary.map_sha256,
+        "wall_s": outcome.wall_s,
+        "ticks_per_s": outcome.ticks / max(sum(outcome.tick_seconds), 1e-9),
+        "robot_step_ms_mean": 1000.0 * float(np.mean(steps)) if steps else 0.0,
+        "profit_offloaded": sum(r.offloaded for r in robots),
+        "profit_local": sum(r.computed_locally for r in robots),
+        "stop_reason": outcome.stop_reason,
+        "local_area_targets": len(targets),
+        "local_area_targets_reached": len(reached),
+        "planner_estimated_moves": float(np.mean([t["estimated_moves"] for t in reached])) if reached else 0.0,
+        "planner_actual_moves": float(np.mean([t["actual_moves"] for t in reached])) if reached else 0.0,
+        "wide_area_targets": len(wide),
+        "local_maps": len(fractions),
+        "distinct_local_maps": len({(rid, index) for rid, index, _ in sold}),
+        "avg_local_map_explored": float(np.mean(fractions)) if fractions else 0.0,
+        "path_overlap": path_overlap(outcome.truth.visited),
+        "revenue_by_behaviour": _sum_dicts(r.revenue_by_behaviour for r in robots),
+        "robots_stopped": {r.id: r.stopped_reason for r in robots if r.stopped_reason},
+        "config": cfg.as_dict(),
+        "file_sha256": file_digests(cfg),
+    }
+
+
+def _obstacle_model(cfg: MissionConfig) -> tuple[str, dict[str, Any]]:
+    """The model file the robots load ("" for the ideal sensor), and how it was trained if for this mission."""
+    if cfg.sensor != "camera":
+        return "", {}
+    if not cfg.vision_training_frames:
+        return str(cfg.robots_model), {}
+    trained = environment_model(cfg.floor, seed=cfg.seed, frames=cfg.vision_training_frames,
+                                robot_file=cfg.robot_file)
+    path = cfg.out / "obstacles.msgpack"
+    save_model(trained.model, path)
+    if trained.calibration is not None:
+        scored = sum(trained.calibration.counts.values())
+        share = trained.calibration.classified / scored if scored else 0.0
+        if share < MIN_CLASSIFIED_SHARE:
+            log.warning("the obstacle model trained for this environment classifies only %.1f %% of the cells of "
+                        "its held-out views (margin %.2f); the robots will map little: try more "
+                        "--vision-training-frames", 100 * share, trained.model.params.confidence)
+    return str(path), {"frames": cfg.vision_training_frames, "confidence": trained.model.params.confidence,
+                       "held_out": trained.calibration.as_dict() if trained.calibration else {}}
+
+
+def detection_report(cfg: MissionConfig, world: WorldState, robots: list[RobotActor]) -> dict[str, Any]:
+    """metrics.json's ``robot_detection``: where the robots' sightings of each other came from (5.2.1)."""
+    finders = [r.finder for r in robots if r.finder is not None]
+    errors_m, heading_errors_rad, not_in_view = [], [], 0
+    for finder in finders:
+        for scan_id, seen in finder.detections:
+            truth = world.true_relative.get((scan_id, seen.rid))
+            if truth is None:
+                not_in_view += 1
+                continue
+            errors_m.append(math.hypot(seen.x_m - truth.x_m, seen.y_m - truth.y_m))
+            heading_errors_rad.append(abs(wrap_angle(seen.theta_rad - truth.theta_rad)))
+    return {"robot_model": str(cfg.robot_model_file) if cfg.detects_robots else "",
+            "world_sightings": world.sightings_given,
+            "truly_in_view": sum(world.in_view.values()),
+            "frames_searched": sum(f.searched for f in finders),
+            "frames_skipped": sum(f.skipped for f in finders),
+            "detections": sum(sum(f.found.values()) for f in finders),
+            "detections_not_truly_in_view": not_in_view,
+            "searched_truly_in_view": sum((key in world.true_relative) for f in finders for key in f.looked),
+            "position_error_m_max": max(errors_m, default=0.0),
+            "position_error_m_mean": float(np.mean(errors_m)) if errors_m else 0.0,
+            "heading_error_rad_max": max(heading_errors_rad, default=0.0)}
+
+
+def classification_report(world: ScoredWorld, robots: list[RobotActor]) -> dict[str, Any]:
+    """metrics.json's ``classification``: fig. 4.7's counts for the robots' frames, scored against the truth."""
+    outcomes, frames = score_frames(world, [c for r in robots for c in r.classified])
+    return {"frames_scored": frames, "frames_classified": sum(len(r.classified) for r in robots),
+            **outcomes.as_dict()}
+
+
+def _sum_dicts(dicts: Iterable[dict[str, float]]) -> dict[str, float]:
+    total: dict[str, float] = {}
+    for d in dicts:
+        for key, value in d.items():
+            total[key] = total.get(key, 0.0) + value
+    return dict(sorted(total.items()))
+
+
+async def _run_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> None:
+    """Start actors and wait until each has declared its keys (or raise if one failed)."""
+    loop = asyncio.get_running_loop()
+    for actor in actors:
+        task = loop.create_task(actor.run(), name=f"{actor.kind}/{actor.id}")
+        tasks.append(task)
+        started = loop.create_task(actor.started.wait())
+        done, _ = await asyncio.wait({started, task}, return_when=asyncio.FIRST_COMPLETED)
+        if started not in done:
+            started.cancel()
+            error = task.exception() if not task.cancelled() else None
+            raise RuntimeError(f"actor {task.get_name()} failed to start: {error}") from error
+
+
+def open_mission_recording(cfg: MissionConfig) -> Recording | None:
+    """The recording a mission logs to: recording.rrd and/or the live viewer, or None."""
+    if not (cfg.record or cfg.live):
+        return None
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    target = RecordingTarget(save_path=cfg.out / "recording.rrd" if cfg.record else None, live=cfg.live,
+                             web_port=0, grpc_port=0)
+    return open_recording(target, recording_id=f"{cfg.mission}-seed{cfg.seed}")
+
+
+async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, float]], None] | None = None,
+                      recording: Recording | None = None) -> MissionResult:
+    """Run one simulated mission on the embedded default and write its outputs.
+
+    Without ``recording`` the mission opens (and closes) its own as ``cfg`` says;
+    a recording passed in stays open, so a live viewer can outlive the mission.
+    """
+    started = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    floor = floor_from_spec(cfg.floor, rng)
+    robot_toml = cfg.robot_file.read_text(encoding="utf-8")
+    motion = parse_robot_file(robot_toml, source=str(cfg.robot_file))
+    robot_ids = [f"r{i + 1}" for i in range(cfg.robots)]
+    collaborating = cfg.mode == "collaboration"
+    # Robots see each other (5.2.1) only where it matters: closing loops on a supervisor.
+    world_kind = ScoredWorld if cfg.sensor == "camera" else WorldState
+    world_state: WorldState = world_kind.create(
+        floor, motion, robot_ids, seed=cfg.seed, sensor=cfg.sensor, together_m=STARTS[cfg.start],
+        relative_cov_m2=parse_relative_cov(robot_toml) if collaborating else None)
+    behaviours = cfg.behaviours + (COLLABORATION_BEHAVIOURS if collaborating else ())
+    geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    obstacle_model, vision_training = _obstacle_model(cfg)
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    router = zenoh.open(router_config(endpoint))
+    buses: list[Bus] = []
+    actors: list[Actor] = []
+    tasks: list[asyncio.Task[None]] = []
+    own_recording = recording is None
+    try:
+        def bus(name: str) -> Bus:
+            b = Bus.open(client_config(endpoint), mission=cfg.mission, name=name)
+            buses.append(b)
+            return b
+
+        services: list[Actor] = [
+            WorldActor(bus("world"), world_state, lockstep=True),
+            MapAggregator(bus("map-aggregator"), MapStore(geometry, cfg.economy), lockstep=True,
+                          journal=Journal(cfg.out / "aggregator.journal", fresh=True)),
+        ]
+        services += [Worker(bus(f"worker/w{i + 1}"), f"w{i + 1}") for i in range(cfg.workers)]
+        committers = ["world", "map-aggregator"]
+        arbiter: CoalitionArbiter | None = None
+        if cfg.mode == "collaboration":
+            arbiter = CoalitionArbiter(bus("coalition-arbiter"), economy=cfg.economy, lockstep=True,
+                                       cell_m=floor.cell_m)
+            services.append(arbiter)
+            committers.append(arbiter.id)
+        if own_recording:
+            recording = open_mission_recording(cfg)
+        if recording is not None:
+            services.append(Recorder(bus("recorder"), recording, env_cells=floor.size_cells, cell_m=floor.cell_m,
+                                     map_every=cfg.map_every, log_scans=cfg.log_scans))
+        actors += services
+        await _run_actors(services, tasks)
+        robots = []
+        for rid in robot_ids:
+            robot_bus = bus(rid)
+            robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
+                                     RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
+                                                 lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
+                                                 estimate_planner=cfg.estimate_planner or cfg.planner,
+                                                 idle_limit=cfg.idle_limit, behaviours=behaviours,
+                                                 view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
+                                                 routes=cfg.routes, explorers=cfg.explorers,
+                                                 obstacle_model=obstacle_model,
+                                                 robot_model=str(cfg.robot_model_file) if cfg.detects_robots
+                                                 else "")))
+        actors += robots
+        await _run_actors(robots, tasks)
+        conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
+                              committers=committers, error_scale=cfg.emax,
+                              env_cells=floor.size_cells, metrics_every=cfg.metrics_every, progress=progress)
+        actors.append(conductor)
+        await _run_actors([conductor], tasks)
+        outcome = await _await_outcome(conductor, tasks)
+        for actor in services:
+            if isinstance(actor, Recorder):
+                final_tick = int(outcome.metrics["tick"])
+                await actor.ask(lambda r=actor: r.finish(final_tick, outcome.metrics), timeout_s=30.0)
+        report = build_report(cfg, outcome, robots)
+        if arbiter is not None:
+            summary = await arbiter.ask(arbiter.summary, timeout_s=10.0)
+            report["coalitions"] = dataclasses.asdict(summary)
+        if isinstance(world_state, ScoredWorld):
+            report["classification"] = classification_report(world_state, robots)
+            report["classification"]["obstacle_model"] = obstacle_model
+            if vision_training:
+                report["classification"]["environment_training"] = vision_training
+        if collaborating:
+            report["robot_detection"] = detection_report(cfg, world_state, robots)
+        report["wall_s"] = time.perf_counter() - started
+        (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        write_map_png(cfg.out / "map.png", outcome)
+        return MissionResult(config=cfg, outcome=outcome, report=report,
+                             live_url=recording.live_url if recording else None,
+                             robot_logs={r.id: list(r.memory.get(TARGET_LOG_KEY, [])) for r in robots})
+    finally:
+        for actor in reversed(actors):
+            actor.stop()
+        if tasks:
+            results = await asyncio.gather(*tasks, return_exceptions=True)
+            for task, result in zip(tasks, results):
+                if isinstance(result, BaseException) and not isinstance(result, asyncio.CancelledError):
+                    log.error("actor %s ended with %r", task.get_name(), result)
+        for b in buses:
+            b.close()  # idempotent; covers actors that never ran
+        if own_recording and recording is not None:
+            recording.close()
+        router.close()
+
+
+async def _await_outcome(conductor: Conductor, tasks: list[asyncio.Task[None]]) -> MissionOutcome:
+    """The conductor's outcome, or the failure of any actor that ended early."""
+    while True:
+        done, _ = await asyncio.wait([conductor.outcome, *[t for t in tasks if not t.done()]],
+                                     return_when=asyncio.FIRST_COMPLETED)
+        if conductor.outcome.done():
+            return conductor.outcome.result()
+        for task in done:
+            if isinstance(task, asyncio.Task):
+                error = task.exception() if not task.cancelled() else None
+                raise RuntimeError(f"actor {task.get_name()} stopped during the mission") from error

@@ -1,0 +1,277 @@
+"""``agora sweep FILE.toml``: every combination of a campaign's parameters, over seeds.
+
+A campaign file has a ``[campaign]`` table (name, processes), ``[defaults]``
+(MissionConfig fields for every run) and one ``[[sweep]]`` table per experiment
+with ``seeds``, a ``base`` (fields for this sweep) and a ``grid`` (field → list of
+values; every combination runs, once per seed). It writes ``results.csv`` (one
+row per run) and ``results.md`` (per sweep, the thesis's columns as mean ± spread
+over seeds) and prints the markdown. A sweep with ``compare = "FIELD"`` (a grid field of two values, such as
+``mode``) also gets a table of the second value against the first, seed by seed: how much more area it mapped,
+its map error as a ratio, and on how many seeds it was ahead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import itertools
+import json
+import signal
+import sys
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agora.agents.runtime.signals import EXIT_INTERRUPTED
+from agora.deploy.experiments import Progress, run_missions
+from agora.deploy.mission import FILE_FIELDS, MissionConfig, file_digest
+
+COLUMNS = [  # (report key, column title, format)
+    ("avg_map_error", "avg map error", "{:.2f}"),
+    ("moves", "moves", "{:.0f}"),
+    ("area_mapped", "area mapped", "{:.3f}"),
+    ("area_per_robot", "area per robot", "{:.3f}"),
+    ("wide_area_targets", "wide-area targets", "{:.1f}"),
+    ("local_maps", "local maps sold", "{:.1f}"),
+    ("distinct_local_maps", "distinct local maps", "{:.1f}"),
+    ("avg_local_map_explored", "avg local-map area explored", "{:.3f}"),
+    ("path_overlap", "path overlap", "{:.3f}"),
+    ("iterations", "iterations", "{:.0f}"),
+    ("loop_closes", "loop closes", "{:.1f}"),
+    ("avg_error_reduction", "avg error reduction", "{:.2f}"),
+    ("scan_error_before_adjustment_m", "scan error before adj. [m]", "{:.3f}"),
+    ("scan_error_adjusted_m", "scan error adjusted [m]", "{:.3f}"),
+    ("known_start_dead_reckoning_m", "known-start paths: dead reckoning [m]", "{:.3f}"),
+    ("known_start_adjusted_m", "known-start paths: adjusted [m]", "{:.3f}"),
+    ("known_start_exact_end_m", "known-start paths: end known exactly [m]", "{:.3f}"),
+    ("end_dead_reckoning_m", "path end before close [m]", "{:.3f}"),
+    ("end_corrected_m", "path end after close [m]", "{:.3f}"),
+]
+
+
+@dataclass
+class Sweep:
+    name: str
+    seeds: list[int]
+    base: dict[str, Any]
+    grid: dict[str, list[Any]]
+    compare: str | None = None
+    """A grid field of two values: the results compare the second against the first, seed by seed."""
+
+    def combinations(self) -> list[dict[str, Any]]:
+        keys = list(self.grid)
+        return [dict(zip(keys, values)) for values in itertools.product(*(self.grid[k] for k in keys))]
+
+
+def load_campaign(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[Sweep]]:
+    with Path(path).open("rb") as f:
+        table = tomllib.load(f)
+    known = {f.name for f in dataclasses.fields(MissionConfig)}
+    campaign = table.get("campaign", {})
+    defaults = table.get("defaults", {})
+    sweeps = []
+    for i, raw in enumerate(table.get("sweep", [])):
+        sweep = Sweep(name=raw.get("name", f"sweep {i + 1}"), seeds=list(raw.get("seeds", [0])),
+                      base=dict(raw.get("base", {})), grid={k: list(v) for k, v in raw.get("grid", {}).items()},
+                      compare=raw.get("compare"))
+        for key in [*defaults, *sweep.base, *sweep.grid]:
+            if key not in known:
+                raise ValueError(f"{path}: sweep {sweep.name!r}: unknown mission field {key!r}")
+        if sweep.compare is not None and len(sweep.grid.get(sweep.compare, [])) != 2:
+            raise ValueError(f"{path}: sweep {sweep.name!r}: compare = {sweep.compare!r} must name a grid field "
+                             f"with two values (the grid has {', '.join(map(repr, sweep.grid)) or 'none'})")
+        sweeps.append(sweep)
+    if not sweeps:
+        raise ValueError(f"{path}: no [[sweep]] tables")
+    return campaign, defaults, sweeps
+
+
+def _spread(values: list[float]) -> tuple[float, float]:
+    arr = np.asarray(values, dtype=float)
+    return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+
+
+def markdown(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
+    keys = list(sweep.grid)
+    lines = [f"### {sweep.name}", "", f"{len(sweep.seeds)} seeds per row; mean ± standard deviation.", "",
+             "| " + " | ".join(keys + [title for _, title, _ in COLUMNS]) + " |",
+             "|" + "---|" * (len(keys) + len(COLUMNS))]
+    for combo in sweep.combinations():
+        mine = [r for r in rows if all(r[k] == combo[k] for k in keys)]
+        cells = [str(combo[k]) for k in keys]
+        if len(mine) != len(sweep.seeds):
+            cells[-1 if cells else 0:] = [f"{cells[-1] if cells else ''} ({len(mine)} of {len(sweep.seeds)} seeds)"]
+        for key, _, fmt in COLUMNS:
+            mean, sd = _spread([float(r[key]) for r in mine])
+            cells.append(f"{fmt.format(mean)} ± {fmt.format(sd)}")
+        lines.append("| " + " | ".join(cells) + " |")
+    if sweep.compare is not None:
+        lines += ["", *comparison(sweep, rows)]
+    return "\n".join(lines) + "\n"
+
+
+def comparison(sweep: Sweep, rows: list[dict[str, Any]]) -> list[str]:
+    """Markdown lines: the second value of ``sweep.compare`` against the first, over the seeds both ran."""
+    name = sweep.compare
+    assert name is not None
+    base, other = sweep.grid[name]
+    keys = [k for k in sweep.grid if k != name]
+    lines = [f"{other} against {base}, seed by seed (the seeds both ran):", "",
+             "| " + " | ".join(keys + ["area mapped", "more area on", "avg map error", "lower error on"]) + " |",
+             "|" + "---|" * (len(keys) + 4)]
+    for group in dict.fromkeys(tuple(c[k] for k in keys) for c in sweep.combinations()):
+        mine = [r for r in rows if all(r[k] == g for k, g in zip(keys, group))]
+        first = {r["seed"]: r for r in mine if r[name] == base}
+        second = {r["seed"]: r for r in mine if r[name] == other}
+        seeds = sorted(set(first) & set(second))
+        if not seeds:
+            continue
+        cells = [str(g) for g in group]
+        for key, more_is_better, digits in (("area_mapped", True, 3), ("avg_map_error", False, 2)):
+            before = float(np.mean([first[s][key] for s in seeds]))
+            after = float(np.mean([second[s][key] for s in seeds]))
+            better = sum(second[s][key] > first[s][key] if more_is_better else second[s][key] < first[s][key]
+                         for s in seeds)
+            change = ("n/a" if before <= 0 else f"{100 * (after / before - 1):+.0f} %" if more_is_better
+                      else f"{after / before:.2f}×")
+            cells += [f"{after:.{digits}f} against {before:.{digits}f} ({change})", f"{better} of {len(seeds)} seeds"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def finished(cfg: MissionConfig) -> dict[str, Any] | None:
+    """The report of a mission already run into ``cfg.out`` with this very configuration, if any."""
+    path = cfg.out / "metrics.json"
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    stored = report.get("config")
+    if not isinstance(stored, dict):
+        return None
+    wanted = json.loads(json.dumps(cfg.as_dict()))
+    defaults = json.loads(json.dumps(MissionConfig(out=cfg.out).as_dict()))
+    digests = report.get("file_sha256")
+    digests = digests if isinstance(digests, dict) else {}
+    # A field the stored mission predates counts as equal when it has its default value now.
+    same = all(_same_value(k, stored[k], v, digests.get(k)) if k in stored else v == defaults.get(k)
+               for k, v in wanted.items())
+    return report if same else None
+
+
+def _same_value(key: str, stored: Any, wanted: Any, digest: str | None = None) -> bool:
+    """Equal values; for a file field, files of the same content, by the digest the mission stored (the
+    default robot file of another checkout of the project, say, which may be gone by now: a campaign
+    resumed from a fresh clone must not run again, and one whose robot file was edited must)."""
+    if key in FILE_FIELDS and digest is not None:
+        return file_digest(wanted) == digest
+    if stored == wanted:
+        return True
+    if key not in FILE_FIELDS:
+        return False
+    before = file_digest(stored)  # a mission that predates the stored digests
+    return before is not None and before == file_digest(wanted)
+
+
+def _raise_interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
+def select_sweeps(sweeps: list[Sweep], only: str) -> list[Sweep]:
+    """The sweep named ``only``; without one, every sweep whose name contains it.
+
+    Names in a campaign often extend one another ("until exhaustion", "until exhaustion, 8 robots"), so an
+    exact name picks that sweep alone. Raises ValueError when nothing matches, naming the sweeps there are."""
+    exact = [s for s in sweeps if s.name == only]
+    chosen = exact or [s for s in sweeps if only in s.name]
+    if not chosen:
+        names = ", ".join(repr(s.name) for s in sweeps)
+        raise ValueError(f"no sweep is named or contains {only!r}; the campaign has {names}")
+    return chosen
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="agora sweep", description=__doc__.splitlines()[0])
+    parser.add_argument("campaign", type=Path, help="campaign TOML file")
+    parser.add_argument("--out", type=Path, help="output folder (default runs/<campaign name>)")
+    parser.add_argument("--processes", type=int, help="missions at once (default from the file, else 2)")
+    parser.add_argument("--seeds", type=int, help="use only the first N seeds of each sweep")
+    parser.add_argument("--only", help="run only the sweep of this name, else the sweeps whose name contains it")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the results of missions the output folder already holds (same configuration)")
+    args = parser.parse_args(argv)
+    campaign, defaults, sweeps = load_campaign(args.campaign)
+    if args.only:
+        sweeps = select_sweeps(sweeps, args.only)
+    if args.seeds:
+        for sweep in sweeps:
+            sweep.seeds = sweep.seeds[:args.seeds]
+    out = args.out or Path("runs") / campaign.get("name", args.campaign.stem)
+    out.mkdir(parents=True, exist_ok=True)
+    configs, owners = [], []
+    for s_index, sweep in enumerate(sweeps):
+        for combo in sweep.combinations():
+            for seed in sweep.seeds:
+                settings = {"record": False, **defaults, **sweep.base, **combo, "seed": seed,
+                            "out": out / "missions" / f"{s_index}-{len(configs)}"}
+                configs.append(MissionConfig(**settings))
+                owners.append((s_index, combo, seed))
+    processes = args.processes or int(campaign.get("processes", 2))
+    done = {i: report for i, cfg in enumerate(configs) if args.resume and (report := finished(cfg)) is not None}
+    todo = [i for i in range(len(configs)) if i not in done]
+    print(f"agora sweep: {_count(len(configs), 'mission')} in {_count(len(sweeps), 'sweep')}, {processes} at a time"
+          + (f"; {len(done)} done already" if done else ""), file=sys.stderr)
+    rows: list[dict[str, Any]] = [{} for _ in configs]
+    label = {id(c): f"{sweeps[owners[i][0]].name}: {owners[i][1]} seed={owners[i][2]}" for i, c in enumerate(configs)}
+    failed: list[str] = []
+    ran = ((todo[j], report) for j, report in run_missions(
+        [configs[i] for i in todo], processes=processes, progress=Progress(lambda c: label[id(c)]), keep_going=True))
+    missions_done = 0
+    # ``kill`` on the sweep (SIGTERM to this process alone) stops it as Ctrl-C does: queued missions are
+    # dropped and the workers' running missions closed (``run_missions``).
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        for i, report in itertools.chain(done.items(), ran):
+            missions_done += 1
+            s_index, combo, seed = owners[i]
+            robots = configs[i].robots
+            if "error" in report:
+                failed.append(f"{label[id(configs[i])]}: {report['error']}")
+                rows[i] = {"sweep": sweeps[s_index].name, **combo, "seed": seed, "robots": robots,
+                           "error": report["error"]}
+                continue
+            rows[i] = {"sweep": sweeps[s_index].name, **combo, "seed": seed, "robots": robots,
+                       **{k: report[k] for k, _, _ in COLUMNS if k in report},
+                       "area_per_robot": report["area_mapped"] / robots, "map_sha256": report["map_sha256"],
+                       "stop_reason": report["stop_reason"], "wall_s": report["wall_s"]}
+    except KeyboardInterrupt:
+        print(f"agora sweep: interrupted with {missions_done} of {len(configs)} missions done; "
+              f"'agora sweep {args.campaign} --out {out} --resume' carries on", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    fieldnames = list(dict.fromkeys(k for row in rows for k in row))
+    with (out / "results.csv").open("w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=fieldnames)
+        writer.writeheader()
+        writer.writerows(rows)
+    text = f"# {campaign.get('name', args.campaign.stem)}\n\n" + "\n".join(
+        markdown(sweep, [r for r in rows if r["sweep"] == sweep.name and "error" not in r]) for sweep in sweeps)
+    if failed:
+        text += f"\n{len(failed)} missions failed and are left out:\n" + "".join(f"- {f}\n" for f in failed)
+    (out / "results.md").write_text(text, encoding="utf-8")
+    print(text)
+    print(f"wrote {out / 'results.csv'} and {out / 'results.md'}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Drivers: the robot's hardware interface (simulated or real)."""

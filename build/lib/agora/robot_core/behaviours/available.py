@@ -1,0 +1,10 @@
+"""AVAILABLE (2.2.2): the bottom of the stack; the robot waits to adopt something."""
+
+from __future__ import annotations
+
+from agora.robot_core.behaviours.base import Behaviour
+
+
+class Available(Behaviour):
+    name = "AVAILABLE"
+    level = "high"

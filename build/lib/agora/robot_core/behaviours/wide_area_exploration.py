@@ -1,0 +1,446 @@
+"""WIDE_AREA_EXPLORATION (4.2.5): go to another local map worth exploring.
+
+Targets are local maps. calculate_profit estimates, for each nearby local map
+that is not explored yet and not reported unreachable, the route over the
+wide-area grid (local maps with known free terrain), the moves and the error on
+arrival, and then, with the iterative estimate of fig. 4.16 over the
+platform's exploration statistics, the revenue the local-area targets there
+will earn. The wide-area target's gross profit is the share ks of that
+revenue, which those local-area targets will owe it (revenue sharing).
+
+Once adopted, the behaviour pushes FOLLOW_PATH towards the target area and
+re-checks en route (explored by another robot meanwhile; a path much longer
+than planned). On arrival it opens an exploration session: local-area targets
+whose centre lies in that local map attribute ks of their revenue to it, until
+another session replaces it or the robot leaves the area, through the
+behaviour control's profit-allocated and local-map-changed handlers. A target that
+cannot be reached is reported to the aggregator, which keeps one bit per area.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agora.robot_core.behaviours.base import Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from agora.robot_core.behaviours.follow_path import FAILURES_KEY
+from agora.robot_core.behaviours.local_area_exploration import SESSION_KEY, success_probability
+from agora.robot_core.economy import profit_data, utility
+from agora.robot_core.estimation import move_covariance
+from agora.robot_core.exploration_stats import ExplorationStats, parse_exploration_stats
+from agora.robot_core.geometry import error_magnitude_cells2, in_square, propagate_covariance
+from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.motion import MotionParams, Move, params_from_text
+from agora.robot_core.planning.route import coarse_route_steps
+from agora.robot_core.planning.terrain import (
+    TERRAIN_CELLS,
+    distances_from,
+    frontier,
+    terrain_cell,
+    terrain_centre,
+    waypoints_to,
+)
+from agora.robot_core.wire import pose_of
+from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from agora.schemas.mapping import BlockedReport
+
+MIN_DISTANCE_MAPS = 2
+"""Nearer local maps overlap the robot's own by two thirds or more: local-area exploration covers them."""
+SEARCH_RADIUS_MAPS = 4
+"""Local maps within this many grid steps are considered first (computation stays bounded)."""
+WIDER_RADIUS_FACTOR = 2
+"""Over known terrain, with nothing worth going to within a radius, the search widens by this factor, up to the
+whole grid: a robot in a room it has explored would otherwise stand idle while a doorway leads on to unexplored
+ground. Over local maps it does not: far routes over them mostly go through walls."""
+MAX_ESTIMATE_STEPS = 60
+ROTATIONS_PER_FORWARD = 0.9
+"""Rotations needed per forward move along a route: FOLLOW_PATH made 155 rotations to 176 forward moves in a
+one-robot mission on the office floor (seed 0, ks 0.3)."""
+OVERRUN = 3.0
+"""Give up when the trip takes this many times the planned moves."""
+FAILED_KEY = "wide_area_exploration.failed"
+"""Targets not offered again for FAILED_MEMORY_TICKS, with the tick: trips that failed, and areas reached (the
+robot was brought there; exploring there is local-area exploration's now, and a robot that left such an area
+unexplored should not be sent back to it at once)."""
+FAILED_MEMORY_TICKS = 200
+
+
+def search_radii(maps_per_axis: int, *, widen: bool) -> list[int]:
+    """The radii [grid steps] searched in turn, each only if the nearer ones offered nothing."""
+    radii = [SEARCH_RADIUS_MAPS]
+    while widen and radii[-1] < maps_per_axis - 1:
+        radii.append(min(radii[-1] * WIDER_RADIUS_FACTOR, maps_per_axis - 1))
+    return radii
+
+
+def ring(here: tuple[int, int], inner: int, outer: int, maps_per_axis: int) -> list[tuple[int, int]]:
+    """Local maps ``(i, j)`` more than ``inner`` and at most ``outer`` grid steps from ``here`` (Chebyshev),
+    row by row."""
+    n = maps_per_axis
+    return [(i, j) for j in range(max(0, here[1] - outer), min(n, here[1] + outer + 1))
+            for i in range(max(0, here[0] - outer), min(n, here[0] + outer + 1))
+            if max(abs(i - here[0]), abs(j - here[1])) > inner]
+
+
+class Routes:
+    """The way to each candidate area: over known terrain when the request carries the aggregator's terrain cells
+    (``robot_core.planning.terrain``), else over local maps (A* over the traversable ones)."""
+
+    def __init__(self, request: ProfitRequest, traversable: np.ndarray) -> None:
+        self.geometry = MapGeometry(*request.geometry)
+        self.pose = pose_of(request.pose)
+        self.here = tuple(request.local_index)
+        self.traversable = traversable
+        self.terrain = request.wide_terrain
+        cell_m = self.geometry.cell_m
+        if self.terrain is None:
+            # Every candidate's coarse_route from the one start, in one pass (the same step counts).
+            self.steps = coarse_route_steps(traversable, self.here)
+        else:
+            self.side_m = TERRAIN_CELLS * cell_m
+            start = terrain_cell(self.pose.x_m, self.pose.y_m, cell_m=cell_m, shape=self.terrain.shape)
+            self.distance = distances_from(self.terrain, start)
+            # Where there is unseen ground to drive up to; without the layer, any reached ground.
+            self.goals = (self.distance >= 0 if request.wide_unseen is None
+                          else frontier(self.distance, request.wide_unseen))
+            # The goal cells nearest_to would pick among, in its (row-major) order, found once per request.
+            rows, cols = np.nonzero(self.goals & (self.distance >= 0))
+            self._goal_cells = (rows, cols)
+            self._centres = ((cols + 0.5) * self.side_m, (rows + 0.5) * self.side_m)
+
+    def to(self, index: tuple[int, int]) -> tuple[tuple[float, float], float] | None:
+        """(goal [m], trip length [m]) to local map ``index``, or None if no route is known.
+
+        Over terrain, the goal is the reached terrain cell next to unseen ground in the map's area nearest its
+        centre; None if the area has none (its unknown ground lies beyond walls, say). The trip runs on from the
+        goal to the map's centre, as over local maps: priced only up to a goal on the area's near edge, every
+        area beside known ground would be a few moves' trip for a whole area's revenue.
+        """
+        centre = centre_of(self.geometry, index)
+        if self.terrain is None:
+            steps = int(self.steps[index[1], index[0]])  # coarse_route with the goal map made traversable
+            if steps < 0:
+                return None
+            straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
+            return centre, max(straight, steps * self.geometry.step_cells * self.geometry.cell_m)
+        area = area_of(self.geometry, index)
+        half = area[2] / 2
+        xs, ys = self._centres
+        inside = np.flatnonzero((np.abs(xs - area[0]) < half) & (np.abs(ys - area[1]) < half))
+        if inside.size == 0:
+            return None
+        # nearest_to(distance, inside & goals, centre in terrain cells) over the goal cells alone.
+        rows, cols = self._goal_cells[0][inside], self._goal_cells[1][inside]
+        gap = np.hypot(cols + 0.5 - centre[0] / self.side_m, rows + 0.5 - centre[1] / self.side_m)
+        best = int(np.argmin(gap))
+        cell = (int(cols[best]), int(rows[best]))
+        goal = terrain_centre(cell, cell_m=self.geometry.cell_m)
+        straight = math.hypot(centre[0] - self.pose.x_m, centre[1] - self.pose.y_m)
+        on = math.hypot(centre[0] - goal[0], centre[1] - goal[1])
+        return goal, max(straight, float(self.distance[cell[1], cell[0]]) * self.side_m + on)
+
+    def waypoints(self, goal: tuple[float, float]) -> list[tuple[float, float]]:
+        """The way to a goal ``to`` gave, over terrain ([] over local maps: FOLLOW_PATH drives straight for it)."""
+        if self.terrain is None:
+            return []
+        cell = terrain_cell(*goal, cell_m=self.geometry.cell_m, shape=self.terrain.shape)
+        return waypoints_to(self.distance, cell, cell_m=self.geometry.cell_m)
+
+
+def _traversable(request: ProfitRequest) -> np.ndarray:
+    """Local maps the robot may route through: some terrain known, mostly free, not blocked."""
+    mapped = request.wide_mapped
+    occupied = request.wide_occupied
+    blocked = request.wide_blocked
+    assert mapped is not None and occupied is not None and blocked is not None
+    return (mapped > 0.05) & (occupied < 0.5) & ~blocked
+
+
+@dataclass(frozen=True)
+class AreaEstimate:
+    """What exploring an area is expected to bring (fig. 4.16)."""
+
+    revenue: float
+    targets: int
+    moves: float
+    error_cells2: float
+
+
+_LONGEST: dict[int, tuple[MotionParams, float, np.ndarray]] = {}
+"""id(motion) → (motion, longest forward distance, its [d, θ] covariance): the same for every heading."""
+
+
+def straight_move_increment(motion: MotionParams, heading_rad: float) -> np.ndarray:
+    """Covariance one longest forward move along ``heading_rad`` adds (eq. 2.5)."""
+    entry = _LONGEST.get(id(motion))
+    if entry is None or entry[0] is not motion:
+        if len(_LONGEST) >= 16:
+            _LONGEST.clear()
+        cov = move_covariance(motion, Move.forward(motion.max_burst_us))
+        cov.setflags(write=False)
+        entry = _LONGEST[id(motion)] = (motion, motion.forward_calibration(motion.max_burst_us).delta_fwd_m, cov)
+    return propagate_covariance(np.zeros((2, 2)), distance_m=entry[1], heading_rad=heading_rad, move_cov=entry[2])
+
+
+def estimate_area(*, mapped_fraction: float, cov: np.ndarray, heading_rad: float,
+                  request: ProfitRequest, step: np.ndarray | None = None) -> AreaEstimate:
+    """Fig. 4.16: iterate local-area targets until the area counts as explored, or the error passes emax.
+
+    step: ``straight_move_increment(motion, heading_rad)`` if the caller has it already.
+    The covariance is carried as four floats: the same IEEE operations as the 2×2
+    arrays (k·step + cov elementwise, the determinant of error_magnitude_cells2),
+    without numpy's per-call overhead in a loop of up to MAX_ESTIMATE_STEPS (issue 28).
+    """
+    stats = parse_exploration_stats(request.robot_toml)
+    geometry = MapGeometry(*request.geometry)
+    economy = request.economy
+    # Straight moves of one kind add the same J C Jᵀ each (eq. 2.5), so k moves add k times it.
+    if step is None:
+        step = straight_move_increment(params_from_text(request.robot_toml), heading_rad)
+    (s00, s01), (s10, s11) = np.asarray(step, dtype=np.float64).tolist()
+    (c00, c01), (c10, c11) = np.asarray(cov, dtype=np.float64).tolist()
+    total, targets, moves_total = 0.0, 0, 0.0
+    cell2 = geometry.cell_m * geometry.cell_m
+    e = math.sqrt(max(c00 * c11 - c01 * c10, 0.0)) / cell2  # error_magnitude_cells2
+    km, emax = economy.km, economy.emax
+    for cells, k, moves in _area_targets(stats, mapped_fraction, geometry.local_cells * geometry.local_cells):
+        c00, c01, c10, c11 = c00 + k * s00, c01 + k * s01, c10 + k * s10, c11 + k * s11
+        e = math.sqrt(max(c00 * c11 - c01 * c10, 0.0)) / cell2
+        if e > emax or cells <= 0.0:
+            break
+        total += km * cells * (1.0 - e / emax)  # map_revenue: cells > 0 and e <= emax here
+        moves_total += moves
+        targets += 1
+    return AreaEstimate(revenue=total, targets=targets, moves=moves_total, error_cells2=e)
+
+
+_AREA_TARGETS: dict[tuple[int, float, int], tuple[ExplorationStats, list[tuple[float, float, float]]]] = {}
+
+
+def _area_targets(stats: ExplorationStats, mapped_fraction: float,
+                  cells_per_map: int) -> list[tuple[float, float, float]]:
+    """(cells, float(round(moves)), moves) of the local-area targets fig. 4.16 iterates from ``mapped_fraction``
+    until the area counts as explored: the part of estimate_area that does not depend on the error, memoised
+    (unexplored areas share a mapped fraction of 0, and areas keep theirs from request to request)."""
+    key = (id(stats), mapped_fraction, cells_per_map)
+    entry = _AREA_TARGETS.get(key)
+    if entry is not None and entry[0] is stats:
+        return entry[1]
+    steps, p = [], mapped_fraction
+    while p < stats.explored_threshold and len(steps) < MAX_ESTIMATE_STEPS:
+        cells, moves = stats.per_target(p)
+        steps.append((cells, float(round(moves)), moves))
+        if cells <= 0.0:
+            break  # estimate_area stops here whatever the error
+        p += cells / cells_per_map
+    if len(_AREA_TARGETS) >= 4096:
+        _AREA_TARGETS.clear()
+    _AREA_TARGETS[key] = (stats, steps)
+    return steps
+
+
+class WideAreaExploration(Behaviour):
+    name = "WIDE_AREA_EXPLORATION"
+    level = "high"
+    profit_centric = True
+
+    def profit_request(self, ctx: RobotContext) -> ProfitRequest:
+        request = ctx.profit_request(self.name)
+        if ctx.wide_area is None:
+            return request
+        failed: dict[tuple[int, int], int] = ctx.memory.setdefault(FAILED_KEY, {})
+        blocked = np.array(ctx.wide_area.blocked, dtype=bool)
+        for (i, j), tick in list(failed.items()):
+            if ctx.tick - tick > FAILED_MEMORY_TICKS:
+                del failed[(i, j)]
+            else:
+                blocked[j, i] = True
+        return dataclasses.replace(request, wide_mapped=ctx.wide_area.mapped_fraction,
+                                   wide_occupied=ctx.wide_area.occupied_fraction, wide_blocked=blocked,
+                                   wide_terrain=ctx.wide_area.terrain, wide_unseen=ctx.wide_area.unseen)
+
+    def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
+        if request.wide_mapped is None:
+            return ProfitReply(behaviour=self.name, utility=0.0)
+        geometry = MapGeometry(*request.geometry)
+        motion = params_from_text(request.robot_toml)
+        stats = parse_exploration_stats(request.robot_toml)
+        economy = request.economy
+        pose = pose_of(request.pose)
+        e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
+        traversable = _traversable(request)
+        here = tuple(request.local_index)
+        n = geometry.maps_per_axis
+        step_m = geometry.step_cells * geometry.cell_m
+        max_forward = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
+        best: tuple[float, ProfitReply] | None = None
+        evaluated = 0
+        routes = Routes(request, traversable)
+        inner = -1
+        for radius in search_radii(n, widen=routes.terrain is not None):
+            for i, j in ring(here, inner, radius, n):
+                mapped = float(request.wide_mapped[j, i])
+                far_enough = max(abs(i - here[0]), abs(j - here[1])) >= MIN_DISTANCE_MAPS
+                if not far_enough or request.wide_blocked[j, i] or mapped >= stats.explored_threshold:
+                    continue
+                evaluated += 1
+                route = routes.to((i, j))
+                if route is None:
+                    continue
+                goal, route_m = route
+                if request.region is not None and not in_square(centre_of(geometry, (i, j)), request.region):
+                    continue  # in a coalition, only areas inside its supervision area (4.2.5, adopt)
+                forwards = int(math.ceil(route_m / max_forward))
+                moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
+                heading = math.atan2(goal[1] - pose.y_m, goal[0] - pose.x_m)
+                increment = straight_move_increment(motion, heading)
+                cov = np.array(request.cov_xy_m2, dtype=np.float64) + forwards * increment
+                e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
+                if e1 > economy.emax:
+                    continue
+                area = estimate_area(mapped_fraction=mapped, cov=cov, heading_rad=heading, request=request,
+                                     step=increment)
+                if area.targets == 0:
+                    continue
+                # Fig. 4.16: the ratio is the area's expected share over the cost of the trip there.
+                energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j
+                          + moves * motion.battery_idle_j)
+                profit = profit_data(gross=economy.ks * area.revenue,
+                                     probability=success_probability(goal, pose, list(request.others_m)),
+                                     delta_error_cells2=e1 - e0, delta_battery=energy / motion.battery_capacity_j,
+                                     ticks=moves, economy=economy)
+                value = utility(profit)
+                if best is not None and value <= best[0]:
+                    continue
+                best = (value, ProfitReply(
+                    behaviour=self.name, utility=value, profit=profit,
+                    navigation=NavigationData(target_point=goal, navigation_type="follow_path",
+                                              leeway_m=0.5 * step_m),
+                    target=(i, j), extra={"planned_moves": float(moves), "expected_error_cells2": e1,
+                                          "area_revenue": area.revenue, "area_targets": float(area.targets)}))
+            if best is not None and best[0] > 0.0:
+                break
+            inner = radius
+        if best is None or best[0] <= 0.0:
+            return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
+        reply = best[1]
+        navigation = dataclasses.replace(reply.navigation,
+                                         waypoints_m=routes.waypoints(reply.navigation.target_point))
+        return dataclasses.replace(reply, navigation=navigation, evaluated=evaluated)
+
+    # ------------------------------------------------------------ execution
+
+    def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
+        entry = super().adopt(ctx, reply)
+        entry.data["planned_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
+        entry.data["moves_at_adoption"] = ctx.moves
+        return entry
+
+    def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
+        """En route (4.2.5): arrived once inside the target area; give up a trip that cannot get there."""
+        assert entry.target is not None
+        target = tuple(entry.target)
+        if tuple(ctx.local_map.index) == target:
+            return Check(Outcome.SUCCESS, f"arrived in local map {target}")
+        if in_square((ctx.pose.x_m, ctx.pose.y_m), area_of(ctx.local_map.geometry, target)):
+            # Its local-area targets are now in the robot's own local map (which overlaps it by 2/3 or more).
+            return Check(Outcome.SUCCESS, f"inside the area of local map {target}")
+        moved = ctx.moves > entry.data.get("moves_at_adoption", ctx.moves)
+        if entry.data.get("legs", 0) and ctx.memory.get(FAILURES_KEY, 0) > entry.data["failures_at_leg"]:
+            if not moved:
+                entry.data["unreachable"] = True
+                return Check(Outcome.FAILURE, "no path to the target area")
+            return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
+        if ctx.wide_area is not None:
+            i, j = target
+            stats = parse_exploration_stats(ctx.robot_toml)
+            if ctx.wide_area.mapped_fraction[j, i] >= stats.explored_threshold:
+                return Check(Outcome.FAILURE, "explored by another robot meanwhile")
+        used = ctx.moves - entry.data.get("moves_at_adoption", ctx.moves)
+        if used > OVERRUN * max(entry.data.get("planned_moves", 1), 4):
+            return Check(Outcome.FAILURE, f"the trip took {used} moves, planned {entry.data.get('planned_moves')}")
+        if entry.data.get("legs", 0) and ctx.moves == entry.data.get("moves_at_last_leg"):
+            # FOLLOW_PATH ended at the edge of known terrain without moving, short of the area.
+            return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
+        entry.data["legs"] = entry.data.get("legs", 0) + 1
+        entry.data["moves_at_last_leg"] = ctx.moves
+        entry.data["failures_at_leg"] = ctx.memory.get(FAILURES_KEY, 0)
+        return Check(Outcome.REQUIRE, "travel to the target area", require="FOLLOW_PATH",
+                     navigation=entry.navigation)
+
+    def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        """Open the exploration session: local-area targets in the target area owe ks of their revenue (4.2.5).
+
+        The session covers the targets whose centre lies in the wide-area target's local map, however the
+        robot's own local map re-centres while it explores there. It ends when another session replaces it,
+        or when the robot's local map no longer overlaps the area (handleLocalMapChanged): it has left.
+        """
+        assert entry.target is not None
+        index, ks = tuple(entry.target), ctx.economy.ks
+        ctx.memory.setdefault(STATS_KEY, []).append(index)
+        ctx.memory.setdefault(FAILED_KEY, {})[index] = ctx.tick  # reached: not a wide-area target for a while
+        geometry = ctx.local_map.geometry
+        session = {"index": index, "ks": ks, "tick": ctx.tick, "open": True, "area": area_of(geometry, index)}
+        ctx.memory[SESSION_KEY] = session
+
+        def current() -> bool:
+            return ctx.memory.get(SESSION_KEY) is session
+
+        def on_profit_allocated(allocation: dict[str, float], local_index: tuple[int, int]) -> bool:
+            if not current():
+                return True  # replaced by a newer session: done
+            if not session["open"] and tuple(local_index) != session.get("left_from"):
+                return False  # closed: only the map it was left from is still to be paid for
+            share = ks * area_overlap(geometry, tuple(local_index), index) * allocation.get(LAE, 0.0)
+            if share > 0.0:
+                allocation[LAE] = allocation.get(LAE, 0.0) - share
+                allocation[self.name] = allocation.get(self.name, 0.0) + share
+            return not session["open"]  # the last payment of a closed session ends the handler
+
+        def on_local_map_changed(old: tuple[int, int], new: tuple[int, int]) -> bool:
+            if not current() or not session["open"]:
+                return True
+            if area_overlap(geometry, tuple(new), index) > 0.0:
+                return False  # still exploring in (or next to) the area
+            session["open"], session["left_from"] = False, tuple(old)
+            return True
+
+        ctx.handlers.register("profit_allocated", on_profit_allocated)
+        ctx.handlers.register("local_map_changed", on_local_map_changed)
+        return StackOp.POP
+
+    def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
+        if entry.target is not None:
+            ctx.memory.setdefault(FAILED_KEY, {})[tuple(entry.target)] = ctx.tick
+            if entry.data.get("unreachable"):
+                ctx.outbox.append(("map/blocked", BlockedReport(rid=ctx.rid, index=tuple(entry.target))))
+        return StackOp.POP
+
+
+STATS_KEY = "wide_area_exploration.targets"
+"""The wide-area targets the robot got to (a session opened), in order: table 4.4's "N wide-area targets"."""
+LAE = "LOCAL_AREA_EXPLORATION"
+
+
+def area_overlap(geometry: MapGeometry, submitted: tuple[int, int], area: tuple[int, int]) -> float:
+    """Fraction of local map ``submitted`` that lies in local map ``area`` (what of its revenue the area earned)."""
+    side = geometry.local_cells
+    dx = max(0, side - abs(submitted[0] - area[0]) * geometry.step_cells)
+    dy = max(0, side - abs(submitted[1] - area[1]) * geometry.step_cells)
+    return dx * dy / (side * side)
+
+
+def centre_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float]:
+    """Centre of a local map [m] (the middle of its central block)."""
+    ix0, iy0 = geometry.origin_cells(index)
+    half = geometry.local_cells / 2
+    return ((ix0 + half) * geometry.cell_m, (iy0 + half) * geometry.cell_m)
+
+
+def area_of(geometry: MapGeometry, index: tuple[int, int]) -> tuple[float, float, float]:
+    """The square a local map covers: centre x, y and side [m]."""
+    x_m, y_m = centre_of(geometry, index)
+    return (x_m, y_m, geometry.local_cells * geometry.cell_m)

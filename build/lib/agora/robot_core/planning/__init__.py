@@ -1,0 +1,1 @@
+"""Motion planning for motion-constrained robots (4.2.4)."""

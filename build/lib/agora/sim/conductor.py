@@ -1,0 +1,177 @@
+"""The conductor (sim only): the lockstep clock of DESIGN.md.
+
+For each tick k it publishes ``clock/tick`` k, waits until every robot has
+published ``clock/done/{rid}`` for k (re-publishing the tick if one is slow to
+answer, and giving up on a robot whose liveliness token is gone), then asks
+each committer (world, aggregator) to commit what was staged during k, in
+canonical order. So reads during tick k see the state of the end of tick k−1,
+and the same seed and configuration give the same map however messages
+interleave. After the last tick it sends a final tick on which robots hand in
+their unsold local maps, commits once more and gathers the metrics.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from agora.agents.runtime import keys
+from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.bus import Bus
+from agora.schemas.common import Ack, ClockDone, ClockTick, CommitRequest, Metrics
+from agora.schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamState
+from agora.schemas.robot import RobotState
+from agora.schemas.sim import WorldTruth
+from agora.sim.metrics import loop_closing_metrics, map_metrics, position_error_cells
+
+log = logging.getLogger(__name__)
+Progress = Callable[[int, dict[str, float]], None]
+
+
+@dataclass
+class MissionOutcome:
+    ticks: int
+    metrics: dict[str, float]
+    summary: MapSummary
+    truth: WorldTruth
+    team: list[RobotState]
+    global_map: object
+    wall_s: float
+    stop_reason: str
+    tick_seconds: list[float] = field(default_factory=list)
+
+
+class Conductor(Actor):
+    kind = "conductor"
+
+    def __init__(self, bus: Bus, *, robots: list[str], steps: int, committers: list[str], error_scale: float,
+                 env_cells: int, metrics_every: int = 25, progress: Progress | None = None,
+                 done_timeout_s: float = 5.0, stop_when_exhausted: bool = True) -> None:
+        super().__init__(bus, "conductor")
+        self.robots = sorted(robots)
+        self.steps = steps
+        self.committers = committers
+        self.error_scale = error_scale
+        self.env_cells = env_cells
+        self.metrics_every = metrics_every
+        self.progress = progress
+        self.done_timeout_s = done_timeout_s
+        self.stop_when_exhausted = stop_when_exhausted
+        self.done: dict[int, set[str]] = {}
+        self._done_event = asyncio.Event()
+        self.gone: set[str] = set()
+        self.outcome: asyncio.Future[MissionOutcome] = asyncio.get_running_loop().create_future()
+        self._task: asyncio.Task[None] | None = None
+
+    async def on_start(self) -> None:
+        self.bus.subscribe(keys.CLOCK_DONE_ALL, self._on_done, expected=ClockDone)
+        self.bus.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
+        self._task = asyncio.get_running_loop().create_task(self._conduct())
+        self._task.add_done_callback(self._conduct_finished)
+
+    def _conduct_finished(self, task: asyncio.Task[None]) -> None:
+        if not self.outcome.done():
+            if task.cancelled() or self.stopping:  # stopped from outside: no outcome, no error
+                self.outcome.cancel()
+            elif task.exception() is not None:
+                self.outcome.set_exception(task.exception())
+
+    async def on_stop(self) -> None:
+        if self._task is not None and not self._task.done():
+            self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)  # before the bus closes under it
+
+    async def _on_done(self, _key: str, msg: ClockDone) -> None:
+        self.done.setdefault(msg.tick, set()).add(msg.actor)
+        self._done_event.set()
+
+    async def _robot_liveliness(self, key: str, alive: bool) -> None:
+        rid = keys.last_chunk(key)
+        (self.gone.discard if alive else self.gone.add)(rid)
+        self._done_event.set()
+
+    async def wait_for_robots(self, *, timeout_s: float = 30.0) -> None:
+        """Until every robot holds its liveliness token (it is subscribed by then)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            alive = {keys.last_chunk(k) for k in await self.bus.alive(keys.alive_all("robot"))}
+            if set(self.robots) <= alive:
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"robots not alive after {timeout_s} s: {sorted(set(self.robots) - alive)}")
+            if not await self.sleep(0.02):
+                raise asyncio.CancelledError
+
+    async def _run_tick(self, tick: int, *, final: bool = False) -> None:
+        self.bus.publish(keys.CLOCK_TICK, ClockTick(tick=tick, final=final))
+        deadline = time.monotonic() + self.done_timeout_s
+        while True:
+            waiting = set(self.robots) - self.done.get(tick, set()) - self.gone
+            if not waiting:
+                break
+            self._done_event.clear()
+            try:
+                await asyncio.wait_for(self._done_event.wait(), 0.5)
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    log.warning("tick %d: no done from %s; going on without them", tick, sorted(waiting))
+                    self.gone |= waiting
+                    break
+                self.bus.publish(keys.CLOCK_TICK, ClockTick(tick=tick, final=final))
+        self.done.pop(tick, None)
+        for committer in self.committers:
+            await self.bus.ask(keys.clock_commit(committer), CommitRequest(tick=tick), expected=Ack,
+                               timeout_s=10.0)
+
+    async def gather(self, tick: int) -> tuple[dict[str, float], MapSummary, WorldTruth, list[RobotState], object]:
+        side = self.env_cells
+        patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=0, iy0=0, ix1=side, iy1=side),
+                                   expected=MapPatch, timeout_s=10.0)
+        summary = await self.bus.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=10.0)
+        truth = await self.bus.ask(keys.WORLD_TRUTH, Ack(), expected=WorldTruth, timeout_s=10.0)
+        team = await self.bus.ask(keys.TEAM, Ack(), expected=TeamState, timeout_s=10.0)
+        metrics = map_metrics(patch.cells, truth.occupied, error_scale=self.error_scale)
+        metrics["avg_position_error_cells"] = position_error_cells(summary.scans, truth.scan_poses,
+                                                                   cell_m=truth.cell_m)
+        metrics.update(loop_closing_metrics(summary, truth))
+        metrics["tick"] = float(tick)
+        return metrics, summary, truth, list(team.robots), patch.cells
+
+    async def _conduct(self) -> None:
+        started = time.perf_counter()
+        await self.wait_for_robots()
+        tick_seconds = []
+        stop_reason = f"{self.steps} steps"
+        tick = 0
+        for tick in range(1, self.steps + 1):
+            t0 = time.perf_counter()
+            await self._run_tick(tick)
+            tick_seconds.append(time.perf_counter() - t0)
+            if self.metrics_every and tick % self.metrics_every == 0:
+                metrics, _, _, team, _ = await self.gather(tick)
+                self.bus.publish(keys.METRICS, _metrics_message(metrics))
+                if self.progress and tick < self.steps:
+                    self.progress(tick, metrics)
+                if self.stop_when_exhausted and team and all(s.stopped for s in team):
+                    stop_reason = "every robot stopped"
+                    break
+            if set(self.robots) <= self.gone:
+                stop_reason = "every robot is gone"
+                break
+        await self._run_tick(tick + 1, final=True)
+        metrics, summary, truth, team, grid = await self.gather(tick + 1)
+        self.bus.publish(keys.METRICS, _metrics_message(metrics))
+        if self.progress:  # the final figures, with the handed-in maps
+            self.progress(tick, metrics)
+        outcome = MissionOutcome(ticks=tick, metrics=metrics, summary=summary, truth=truth, team=team,
+                                 global_map=grid, wall_s=time.perf_counter() - started, stop_reason=stop_reason,
+                                 tick_seconds=tick_seconds)
+        if not self.outcome.done():
+            self.outcome.set_result(outcome)
+
+
+def _metrics_message(metrics: dict[str, float]) -> Metrics:
+    return Metrics(values=dict(metrics))
