@@ -23,7 +23,7 @@ import zlib
 from pathlib import Path
 
 import msgpack
-from results_doc import patient_lockstep, write_section
+from results_doc import patient_lockstep, warm_up, write_section
 
 from agora.deploy.mission import MissionConfig, run_mission
 from agora.robot_core._reference import accurate as reference_accurate
@@ -112,6 +112,7 @@ async def missions(steps: int, *, zero_workers: bool) -> list[str]:
         variants.append(("new path, 0 workers", False, 0))
     first_hash = None
     with tempfile.TemporaryDirectory() as tmp:
+        await warm_up(Path(tmp) / "warm-up")
         for n, (name, old, workers) in enumerate(variants):
             totals: dict[str, float] = {}
             cfg = MissionConfig(robots=4, steps=steps, workers=workers, record=False, out=Path(tmp) / str(n))

@@ -68,3 +68,12 @@ def patient_lockstep(done_timeout_s: float = 900.0) -> Iterator[None]:
         yield
     finally:
         mission.Conductor = original
+
+
+async def warm_up(out: Path) -> None:
+    """One short mission first, unmeasured: the first mission of a process pays one-off costs (imports,
+    generated code, caches) that would otherwise be charged to whichever row runs first."""
+    from agora.deploy.mission import MissionConfig, run_mission
+
+    with patient_lockstep():
+        await run_mission(MissionConfig(robots=2, steps=3, record=False, out=out))

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from results_doc import patient_lockstep, write_section
+from results_doc import patient_lockstep, warm_up, write_section
 
 from agora.deploy.mission import MissionConfig, run_mission
 from agora.robot_core._reference.switch import reference_mode
@@ -37,6 +37,7 @@ async def main(steps: int, only_default: bool) -> None:
     rows = []
     variants = VARIANTS[:2] if only_default else VARIANTS
     with tempfile.TemporaryDirectory() as tmp:
+        await warm_up(Path(tmp) / "warm-up")
         for i, (name, overrides, old) in enumerate(variants):
             settings = {"steps": steps, "record": False, "out": Path(tmp) / str(i), **overrides}
             cfg = MissionConfig(**settings)
