@@ -33,7 +33,7 @@ from agora.robot_core.economy import map_revenue, profit_data, utility
 from agora.robot_core.geometry import Pose, error_magnitude_cells2, in_square, propagate_covariance
 from agora.robot_core.local_map import LocalMap, MapGeometry
 from agora.robot_core.motion import MotionParams, Move, params_from_text
-from agora.robot_core.planning.clearance import move_is_clear
+from agora.robot_core.planning.clearance import ClearanceMap
 from agora.robot_core.planning.hill_climbing import escape_move
 from agora.robot_core.planning.select import plan_for
 from agora.robot_core.planning.simple import view_centre, view_distance_m
@@ -63,9 +63,25 @@ def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], p
     """Covariance after a sequence of planned moves (eq. 2.5), heading from the compass."""
     headings = [pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
     for move, heading in zip(moves, headings):
-        cov = propagate_covariance(cov, distance_m=abs(motion.calibration(move).delta_fwd_m),
-                                   heading_rad=heading, move_cov=move_covariance(motion, move))
+        distance_m, move_cov = _move_terms(motion, move)
+        cov = propagate_covariance(cov, distance_m=distance_m, heading_rad=heading, move_cov=move_cov)
     return cov
+
+
+_MOVE_TERMS: dict[tuple[int, Move], tuple[MotionParams, float, np.ndarray]] = {}
+
+
+def _move_terms(motion: MotionParams, move: Move) -> tuple[float, np.ndarray]:
+    """(|forward distance|, [d, θ] covariance) of a move, memoised per platform (the same for every pose)."""
+    key = (id(motion), move)
+    entry = _MOVE_TERMS.get(key)
+    if entry is None or entry[0] is not motion:
+        if len(_MOVE_TERMS) >= 4096:
+            _MOVE_TERMS.clear()
+        cov = move_covariance(motion, move)
+        cov.setflags(write=False)
+        entry = _MOVE_TERMS[key] = (motion, abs(motion.calibration(move).delta_fwd_m), cov)
+    return entry[1], entry[2]
 
 
 def battery_fraction(moves: tuple[Move, ...], motion: MotionParams, *, idle_steps: int) -> float:
@@ -130,8 +146,7 @@ class LocalAreaExploration(Behaviour):
         n, t = geometry.targets_per_axis, geometry.target_cells
         unmapped = (~is_mapped(local.grid)).reshape(n, t, n, t).sum(axis=(1, 3))
 
-        def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
-            return move_is_clear(local, start, end, radius_m=motion.body_radius_m)
+        is_clear = ClearanceMap(local, radius_m=motion.body_radius_m).is_clear  # move_is_clear, dilated once
 
         excluded = {tuple(t) for t in request.excluded_targets}
         view_cells_max = float(view_rays[1].sum())
@@ -264,8 +279,7 @@ class LocalAreaExploration(Behaviour):
         target_m = entry.navigation.target_point
         assert target_m is not None
 
-        def is_clear(start: tuple[float, float], end: tuple[float, float]) -> bool:
-            return move_is_clear(ctx.local_map, start, end, radius_m=ctx.motion.body_radius_m)
+        is_clear = ClearanceMap(ctx.local_map, radius_m=ctx.motion.body_radius_m).is_clear
 
         leeway_m = entry.navigation.leeway_m
         plan = plan_for(entry.navigation.navigation_type, ctx.pose, target_m, ctx.motion, leeway_m=leeway_m,
