@@ -145,6 +145,7 @@ class MapSummary:
     map_sha256: str = spec("hash of the committed global map", default="")
     replaced_scans: list[ScanRecord] = spec("scans replaced by updated submissions, as first submitted (5.2.3)",
                                             default_factory=list)
+    busy: int = spec("requests answered busy: over a client's budget (backpressure)", lo=0, default=0)
 
 
 @message

@@ -40,6 +40,15 @@ from agora.schemas.robot import RobotState
 
 log = logging.getLogger(__name__)
 
+STAGED_PER_ROBOT = 16
+"""Submissions of one robot id staged within one tick; more are answered ``busy`` (the robot
+keeps them and resends). An honest robot hands in one or two per tick; the bound keeps a
+flooding client from filling memory and the commit with work."""
+
+PENDING_RECEIPTS_PER_ROBOT = 256
+"""Receipts kept for a robot until its next sync; older ones are dropped (a robot that never
+syncs cannot grow memory; one that missed a receipt resends and gets it again)."""
+
 
 class MapAggregator(Actor):
     kind = "map-aggregator"
@@ -57,6 +66,8 @@ class MapAggregator(Actor):
         self.gone: set[str] = set()
         self.pending_receipts: dict[str, list[SubmissionReceipt]] = {}
         self.bad_requests = 0
+        self.staged_busy = 0
+        self._staged_per_robot: dict[str, int] = {}
         self.blocked: set[tuple[int, int]] = set()
         self.staged_blocked: set[tuple[int, int]] = set()
         self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
@@ -74,7 +85,7 @@ class MapAggregator(Actor):
         b = self.bus
         b.queryable(keys.MAP_SUBMIT, self._submit, expected=LocalMapSubmission)
         b.queryable(keys.MAP_AREA, self._area, expected=MapAreaRequest)
-        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest)
+        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest, client_chunk=2)
         b.queryable(keys.MAP_TARGETS, self._targets, expected=TargetStatsRequest)
         b.queryable(keys.MAP_SUMMARY, self._summary)
         b.queryable(keys.MAP_WIDE_AREA, self._wide_area, expected=WideAreaRequest)
@@ -97,6 +108,11 @@ class MapAggregator(Actor):
             return self._decide(sub, self.tick)
         if any(s.rid == sub.rid and s.seq == sub.seq for s in self.staged_submissions):
             return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
+        if self._staged_per_robot.get(sub.rid, 0) >= STAGED_PER_ROBOT:
+            self.staged_busy += 1
+            return ErrorReply(code="busy", message=f"{STAGED_PER_ROBOT} submissions of {sub.rid!r} already "
+                              f"staged in tick {self.tick + 1}; resend later", field="rid")
+        self._staged_per_robot[sub.rid] = self._staged_per_robot.get(sub.rid, 0) + 1
         self.staged_submissions.append(sub)
         return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged")
 
@@ -150,7 +166,8 @@ class MapAggregator(Actor):
         return MapSummary(submissions=c["submissions"], accepted=c["accepted"], refused=c["refused"],
                           duplicates=c["duplicates"], bad_requests=self.bad_requests + self.bus.bad_payloads,
                           revenue=dict(sorted(self.store.revenue.items())), scans=list(self.store.scans),
-                          map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans())
+                          map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans(),
+                          busy=self.bus.busy_replies + self.staged_busy)
 
     async def _team(self, _key: str, _request: object) -> TeamState:
         return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))
@@ -165,8 +182,11 @@ class MapAggregator(Actor):
     async def _commit(self, _key: str, request: CommitRequest) -> Ack:
         for sub in sorted(self.staged_submissions, key=lambda s: (s.rid, s.seq)):
             receipt = self._decide(sub, request.tick)
-            self.pending_receipts.setdefault(sub.rid, []).append(receipt)
+            pending = self.pending_receipts.setdefault(sub.rid, [])
+            pending.append(receipt)
+            del pending[:-PENDING_RECEIPTS_PER_ROBOT]
         self.staged_submissions.clear()
+        self._staged_per_robot.clear()
         for rid in sorted(self.staged_states):
             self.team[rid] = self.staged_states[rid]
         self.staged_states.clear()
@@ -176,10 +196,14 @@ class MapAggregator(Actor):
         return Ack(detail=f"committed {request.tick}")
 
     def _decide(self, sub: LocalMapSubmission, tick: int) -> SubmissionReceipt:
-        """Log, then apply: what was answered is always in the journal."""
-        if self.journal is not None:
+        """Apply, then log what was accepted, before anyone hears of it: what was answered is
+        always in the journal. A refusal changed nothing and is not kept (a client sending
+        garbage cannot grow the journal)."""
+        duplicate = (sub.rid, sub.seq) in self.store.receipts
+        receipt = self.store.submit(sub, tick=tick)
+        if self.journal is not None and not duplicate and receipt.status == "accepted":
             self.journal.append(JournalEntry(tick=tick, submission=sub))
-        return self.store.submit(sub, tick=tick)
+        return receipt
 
     async def on_stop(self) -> None:
         if self.journal is not None:

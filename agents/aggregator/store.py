@@ -118,10 +118,8 @@ class MapStore:
             incoming = self._validate(sub)
         except Refusal as refusal:
             self.counts["refused"] += 1
-            receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="refused", reason=refusal.reason,
-                                        tick=tick)
-            self.receipts[key] = receipt
-            return receipt
+            # Not kept: a refusal changed nothing, and a resend is judged afresh.
+            return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="refused", reason=refusal.reason, tick=tick)
         index = tuple(sub.index)
         region = self.geometry.slice_of(index)
         replaced = self._replaced_by(sub) if sub.updated else []

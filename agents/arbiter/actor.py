@@ -83,10 +83,10 @@ class CoalitionArbiter(Actor):
         # The robots alive now are known before the first request is served (and before our token shows).
         for key in await b.alive(keys.alive_all("robot")):
             self.book.robot_alive(keys.last_chunk(key))
-        b.queryable(keys.coalition_requests("propose"), self._request, expected=Proposal)
-        b.queryable(keys.coalition_requests("bid"), self._request, expected=Bid)
-        b.queryable(keys.coalition_requests("leave"), self._request, expected=LeaveRequest)
-        b.queryable(keys.coalition_requests("view"), self._view, expected=ViewRequest)
+        b.queryable(keys.coalition_requests("propose"), self._request, client_chunk=1, expected=Proposal)
+        b.queryable(keys.coalition_requests("bid"), self._request, client_chunk=1, expected=Bid)
+        b.queryable(keys.coalition_requests("leave"), self._request, client_chunk=1, expected=LeaveRequest)
+        b.queryable(keys.coalition_requests("view"), self._view, expected=ViewRequest, client_chunk=1)
         b.queryable(keys.COALITION_SUMMARY, self._summary)
         if self.lockstep:
             b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)

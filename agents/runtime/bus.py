@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from agora.agents.runtime import keys
+from agora.agents.runtime.budget import DEFAULT_BUDGET, Budget, Gate, client_of
 from agora.schemas import SchemaError, decode, encode
 from agora.schemas.common import ErrorReply
 
@@ -64,6 +65,10 @@ class Bus:
         self._declared: list[Any] = []
         self._closed = False
         self.bad_payloads = 0
+        self.gates: dict[str, Gate] = {}
+        """The admission gate of each queryable, by suffix (see :mod:`budget`)."""
+        self.mailbox_busy = 0
+        """Queries refused because the owner's mailbox was full."""
         self._publishers: dict[str, zenoh.Publisher] = {}
         # Where handler work goes: an actor sets this to its bounded mailbox;
         # without one, each handler runs as its own task.
@@ -157,15 +162,29 @@ class Bus:
 
     # ------------------------------------------------------------ queries
 
-    def queryable(self, suffix: str, handler: QueryHandler, *, expected: type | None = None) -> None:
+    @property
+    def busy_replies(self) -> int:
+        """Queries answered ``busy``: over a client's or a queryable's budget, or a full mailbox."""
+        return self.mailbox_busy + sum(gate.busy for gate in self.gates.values())
+
+    def queryable(self, suffix: str, handler: QueryHandler, *, expected: type | None = None,
+                  client_chunk: int | None = None, budget: Budget = DEFAULT_BUDGET) -> None:
         """Serve ``suffix``: ``await handler(key_suffix, request)`` returns the reply message.
 
         A payload that fails validation, or a handler raising :class:`SchemaError`
         or :class:`ValueError`, is answered with an :class:`ErrorReply` via
         ``reply_err``; the handler may also return an ErrorReply itself.
-        """
 
-        async def serve(query: zenoh.Query, key: str, payload: bytes | None) -> None:
+        Backpressure: ``client_chunk`` is the position, in the key relative to the
+        mission, of the chunk that names the asking client (1 for
+        ``coalitions/{rid}/bid``, 2 for ``map/sync/{rid}``); each client then has its
+        own in-flight count and rate from ``budget``. Every query also counts against
+        the queryable's total in flight. A query over budget is answered
+        ``ErrorReply(code="busy")`` at once, before it is decoded or queued.
+        """
+        gate = self.gates[suffix] = Gate(budget)
+
+        async def serve(query: zenoh.Query, key: str, payload: bytes | None, client: str | None) -> None:
             try:
                 try:
                     request = decode(payload or b"", expected)
@@ -193,15 +212,29 @@ class Bus:
             except zenoh.ZError as exc:
                 log.debug("%s: reply on %s failed: %s", self.name, key, exc)
             finally:
+                gate.release(client)
+                query.drop()
+
+        def refuse_busy(query: zenoh.Query, key: str, reason: str) -> None:
+            try:
+                query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: {reason}")))
+            except zenoh.ZError as exc:
+                log.debug("%s: busy reply on %s failed: %s", self.name, key, exc)
+            finally:
                 query.drop()
 
         def on_loop(query: zenoh.Query, key: str, payload: bytes | None) -> None:
             if self._closed:
                 query.drop()
                 return
-            if not self._spawn(lambda: serve(query, key, payload)):
-                query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: mailbox full")))
-                query.drop()
+            client = client_of(self.suffix(key), client_chunk)
+            if (reason := gate.admit(client)) is not None:
+                refuse_busy(query, key, reason)
+                return
+            if not self._spawn(lambda: serve(query, key, payload, client)):
+                gate.release(client)
+                self.mailbox_busy += 1
+                refuse_busy(query, key, "mailbox full")
 
         def on_query(query: zenoh.Query) -> None:
             payload = query.payload.to_bytes() if query.payload is not None else None

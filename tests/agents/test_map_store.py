@@ -201,12 +201,16 @@ def test_a_resend_gets_the_original_receipt_and_is_never_paid_twice():
     assert fresh.cells_accepted == ROOM_CELLS and s.revenue["r1"] == pytest.approx(first.revenue + fresh.revenue)
 
 
-def test_a_resent_refusal_stays_refused():
+def test_a_refusal_is_not_kept_so_a_resend_is_judged_afresh():
     s = store()
     first = s.submit(submission("r1", 0, (5, 5), local(ROOM, error=1.0), error=1.0))
-    again = s.submit(submission("r1", 0, (1, 1), local(ROOM, error=1.0), error=1.0))
-    assert again == first and again.status == "refused"
-    assert s.counts["duplicates"] == 1 and s.revenue == {}
+    assert first.status == "refused" and s.receipts == {}  # garbage leaves nothing behind
+    again = s.submit(submission("r1", 0, (5, 5), local(ROOM, error=1.0), error=1.0))
+    assert again == first and s.revenue == {}
+    # Refused garbage under a (rid, seq) does not claim it: the real submission is bought.
+    real = s.submit(submission("r1", 0, (1, 1), local(ROOM, error=1.0), error=1.0))
+    assert real.status == "accepted" and real.cells_accepted == ROOM_CELLS
+    assert s.counts == {"submissions": 3, "accepted": 1, "refused": 2, "duplicates": 0}
 
 
 # ---------------------------------------------------------------- sync
