@@ -15,6 +15,10 @@ from agora.deploy.mission import (
     open_mission_recording,
     run_mission,
 )
+from agora.sim.conductor import MissionStalled
+
+EXIT_STALLED = 3
+"""Exit code of a mission that could not go on (a service gone or silent; every robot gone)."""
 
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
@@ -96,7 +100,11 @@ def run_command(args: argparse.Namespace) -> int:
     try:
         if recording is not None and recording.live_url:
             print(f"live viewer: {recording.live_url}", file=sys.stderr, flush=True)
-        results = [asyncio.run(interruptible(run_mission(cfg, progress=progress, recording=recording)))]
+        try:
+            results = [asyncio.run(interruptible(run_mission(cfg, progress=progress, recording=recording)))]
+        except MissionStalled as exc:
+            print(f"agora run: the mission cannot go on: {exc}", file=sys.stderr)
+            return EXIT_STALLED
         if args.baseline:
             base = dataclasses.replace(cfg, robots=args.baseline, record=False, live=False, out=cfg.out / "baseline")
             print(f"baseline: the same mission with {base.robots} robot(s)", file=sys.stderr, flush=True)
@@ -113,6 +121,10 @@ def run_command(args: argparse.Namespace) -> int:
     finally:
         if recording is not None:
             recording.close()
+    if results[0].report["stop_reason"] == "every robot is gone":
+        print("agora run: the mission cannot go on: every robot is gone (their liveliness tokens went)",
+              file=sys.stderr)
+        return EXIT_STALLED
     return 0
 
 

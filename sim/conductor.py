@@ -1,10 +1,17 @@
 """The conductor (sim only): the lockstep clock of DESIGN.md.
 
 For each tick k it publishes ``clock/tick`` k, waits until every robot has
-published ``clock/done/{rid}`` for k (re-publishing the tick if one is slow to
-answer, and giving up on a robot whose liveliness token is gone), then asks
-each committer (world, aggregator) to commit what was staged during k, in
-canonical order. So reads during tick k see the state of the end of tick k−1,
+published ``clock/done/{rid}`` for k, then asks each committer (world,
+aggregator) to commit what was staged during k, in canonical order.
+
+A live robot is never dropped: a robot whose liveliness token is present is
+waited for however late it is (the tick is re-published in case it missed it,
+and a warning says who is late, at most every few seconds); a robot is dropped
+the moment its token goes (a killed process at once, a frozen one after the
+Zenoh lease), and taken back if it comes back. The committers' and the reads'
+asks are retried with growing deadlines while their owner is alive; a mission
+that cannot go on (a committer gone, or silent past ``patience_s``) ends with
+:class:`MissionStalled`, whose message is one line saying why. So reads during tick k see the state of the end of tick k−1,
 and the same seed and configuration give the same map however messages
 interleave. After the last tick it sends a final tick on which robots hand in
 their unsold local maps, commits once more and gathers the metrics.
@@ -17,10 +24,11 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.bus import Bus, BusError, NoResponder, RemoteError
 from agora.schemas.common import Ack, ClockDone, ClockTick, CommitRequest, Metrics
 from agora.schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamState
 from agora.schemas.robot import RobotState
@@ -29,6 +37,16 @@ from agora.sim.metrics import loop_closing_metrics, map_metrics, position_error_
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, dict[str, float]], None]
+T = TypeVar("T")
+
+REPUBLISH_S = 0.5
+"""While robots are late, the tick is published again this often (one may have missed it)."""
+WARN_EVERY_S = 5.0
+"""At most one warning line per this many seconds about the same wait."""
+
+
+class MissionStalled(RuntimeError):
+    """The mission cannot go on; the message says why in one line."""
 
 
 @dataclass
@@ -49,7 +67,8 @@ class Conductor(Actor):
 
     def __init__(self, bus: Bus, *, robots: list[str], steps: int, committers: list[str], error_scale: float,
                  env_cells: int, metrics_every: int = 25, progress: Progress | None = None,
-                 done_timeout_s: float = 5.0, stop_when_exhausted: bool = True) -> None:
+                 ask_timeout_s: float = 10.0, patience_s: float = 600.0,
+                 stop_when_exhausted: bool = True) -> None:
         super().__init__(bus, "conductor")
         self.robots = sorted(robots)
         self.steps = steps
@@ -58,8 +77,15 @@ class Conductor(Actor):
         self.env_cells = env_cells
         self.metrics_every = metrics_every
         self.progress = progress
-        self.done_timeout_s = done_timeout_s
+        self.ask_timeout_s = ask_timeout_s
+        """The first deadline of a commit or read; it doubles on every retry."""
+        self.patience_s = patience_s
+        """How long a service that is alive but silent is waited for before the mission stops."""
+        self.waited_s: dict[str, float] = {}
+        """Per robot, the longest it was waited for (seconds past the others)."""
         self.stop_when_exhausted = stop_when_exhausted
+        self.readers = ("map-aggregator", "world")
+        """The actor ids owning the keys the metrics are read from (aggregator, world)."""
         self.done: dict[int, set[str]] = {}
         self._done_event = asyncio.Event()
         self.gone: set[str] = set()
@@ -106,33 +132,79 @@ class Conductor(Actor):
                 raise asyncio.CancelledError
 
     async def _run_tick(self, tick: int, *, final: bool = False) -> None:
-        self.bus.publish(keys.CLOCK_TICK, ClockTick(tick=tick, final=final))
-        deadline = time.monotonic() + self.done_timeout_s
+        message = ClockTick(tick=tick, final=final)
+        self.bus.publish(keys.CLOCK_TICK, message)
+        started = time.monotonic()
+        warned = started
+        republished = started
         while True:
             waiting = set(self.robots) - self.done.get(tick, set()) - self.gone
             if not waiting:
                 break
             self._done_event.clear()
             try:
-                await asyncio.wait_for(self._done_event.wait(), 0.5)
+                await asyncio.wait_for(self._done_event.wait(), REPUBLISH_S)
             except TimeoutError:
-                if time.monotonic() > deadline:
-                    log.warning("tick %d: no done from %s; going on without them", tick, sorted(waiting))
-                    self.gone |= waiting
-                    break
-                self.bus.publish(keys.CLOCK_TICK, ClockTick(tick=tick, final=final))
+                pass
+            now = time.monotonic()
+            if now - republished >= REPUBLISH_S:
+                self.bus.publish(keys.CLOCK_TICK, message)
+                republished = now
+            if now - warned >= WARN_EVERY_S:
+                late = sorted(set(self.robots) - self.done.get(tick, set()) - self.gone)
+                if late:
+                    log.warning("tick %d: waiting %.0f s for %s (alive, no done yet)", tick, now - started,
+                                ", ".join(late))
+                warned = now
+        late_s = time.monotonic() - started
+        for rid in set(self.robots) - self.gone:
+            self.waited_s[rid] = max(self.waited_s.get(rid, 0.0), late_s)
         self.done.pop(tick, None)
         for committer in self.committers:
-            await self.bus.ask(keys.clock_commit(committer), CommitRequest(tick=tick), expected=Ack,
-                               timeout_s=10.0)
+            await self._ask_service(keys.clock_commit(committer), CommitRequest(tick=tick), expected=Ack,
+                                    owner=committer)
+
+    async def _ask_service(self, suffix: str, msg: Any, *, expected: type[T], owner: str) -> T:
+        """Ask a service, retrying with a doubling deadline while ``owner`` (an actor id) is alive;
+        raise :class:`MissionStalled` once it is gone or silent for longer than ``patience_s``."""
+        started = time.monotonic()
+        timeout_s = self.ask_timeout_s
+        while True:
+            try:
+                return await self.bus.ask(suffix, msg, expected=expected, timeout_s=timeout_s)
+            except RemoteError as exc:
+                if exc.error.code != "busy":
+                    raise MissionStalled(f"{owner} refused {suffix}: {exc}") from exc
+                problem: BusError = exc
+            except BusError as exc:
+                problem = exc
+            waited_s = time.monotonic() - started
+            if not await self._owner_alive(owner):
+                raise MissionStalled(f"{owner} is gone (no liveliness token) while asked for {suffix} "
+                                     f"after {waited_s:.0f} s: {problem}") from problem
+            if waited_s >= self.patience_s:
+                raise MissionStalled(f"{owner} is alive but gave no answer to {suffix} for {waited_s:.0f} s "
+                                     f"(patience {self.patience_s:g} s): {problem}") from problem
+            log.warning("%s: %s; %s is alive, asking again (deadline %.0f s)", suffix, problem, owner,
+                        timeout_s * 2)
+            timeout_s *= 2
+            if isinstance(problem, (NoResponder, RemoteError)) and not await self.sleep(min(1.0, timeout_s)):
+                raise asyncio.CancelledError
+
+    async def _owner_alive(self, owner: str) -> bool:
+        try:
+            return bool(await self.bus.alive(f"alive/*/{owner}", timeout_s=self.ask_timeout_s))
+        except BusError:
+            return True  # no answer about it is not news of its end
 
     async def gather(self, tick: int) -> tuple[dict[str, float], MapSummary, WorldTruth, list[RobotState], object]:
         side = self.env_cells
-        patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=0, iy0=0, ix1=side, iy1=side),
-                                   expected=MapPatch, timeout_s=10.0)
-        summary = await self.bus.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=10.0)
-        truth = await self.bus.ask(keys.WORLD_TRUTH, Ack(), expected=WorldTruth, timeout_s=10.0)
-        team = await self.bus.ask(keys.TEAM, Ack(), expected=TeamState, timeout_s=10.0)
+        aggregator, world = self.readers
+        patch = await self._ask_service(keys.MAP_AREA, MapAreaRequest(ix0=0, iy0=0, ix1=side, iy1=side),
+                                        expected=MapPatch, owner=aggregator)
+        summary = await self._ask_service(keys.MAP_SUMMARY, Ack(), expected=MapSummary, owner=aggregator)
+        truth = await self._ask_service(keys.WORLD_TRUTH, Ack(), expected=WorldTruth, owner=world)
+        team = await self._ask_service(keys.TEAM, Ack(), expected=TeamState, owner=aggregator)
         metrics = map_metrics(patch.cells, truth.occupied, error_scale=self.error_scale)
         metrics["avg_position_error_cells"] = position_error_cells(summary.scans, truth.scan_poses,
                                                                    cell_m=truth.cell_m)

@@ -195,6 +195,7 @@ class WorldActor(Actor):
         self.state = state
         self.lockstep = lockstep
         self.staged: dict[str, Move | None] = {}
+        self.committed_tick = 0
 
     async def on_start(self) -> None:
         self.bus.queryable(keys.WORLD_SPAWN, self._spawn, expected=SpawnRequest)
@@ -242,6 +243,9 @@ class WorldActor(Actor):
         return self.state.truth()
 
     async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+        if request.tick <= self.committed_tick:  # the conductor asking again after a late answer
+            return Ack(detail=f"committed {request.tick}")
+        self.committed_tick = request.tick
         # Canonical order: robot id. A robot that asked for no move this tick idles.
         for rid in sorted(self.state.robots):
             self.state.execute(rid, self.staged.get(rid))

@@ -67,6 +67,7 @@ class MapAggregator(Actor):
         self.pending_receipts: dict[str, list[SubmissionReceipt]] = {}
         self.bad_requests = 0
         self.staged_busy = 0
+        self.committed_tick = 0
         self._staged_per_robot: dict[str, int] = {}
         self.blocked: set[tuple[int, int]] = set()
         self.staged_blocked: set[tuple[int, int]] = set()
@@ -180,6 +181,9 @@ class MapAggregator(Actor):
         return Ack()
 
     async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+        if request.tick <= self.committed_tick:  # the conductor asking again after a late answer
+            return Ack(detail=f"committed {request.tick}")
+        self.committed_tick = request.tick
         for sub in sorted(self.staged_submissions, key=lambda s: (s.rid, s.seq)):
             receipt = self._decide(sub, request.tick)
             pending = self.pending_receipts.setdefault(sub.rid, [])

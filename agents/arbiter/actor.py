@@ -73,6 +73,7 @@ class CoalitionArbiter(Actor):
         self.staged: list[Request] = []
         self.staged_gone: set[str] = set()
         self.late_refusals = 0
+        self.committed_tick = 0
         """Staged requests that an earlier request of the same barrier ruled out (logged, not answered)."""
         self.events_published = 0
         self._alive_changed = asyncio.Event()
@@ -141,6 +142,9 @@ class CoalitionArbiter(Actor):
     # ------------------------------------------------------------ the clock
 
     async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+        if request.tick <= self.committed_tick:  # the conductor asking again after a late answer
+            return Ack(detail=f"committed {request.tick}")
+        self.committed_tick = request.tick
         self.book.tick = request.tick
         events: list[CoalitionEvent] = []
         for rid in sorted(self.staged_gone):
