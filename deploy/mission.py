@@ -413,11 +413,13 @@ def open_mission_recording(cfg: MissionConfig) -> Recording | None:
 
 
 async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, float]], None] | None = None,
-                      recording: Recording | None = None) -> MissionResult:
+                      recording: Recording | None = None, endpoint: str | None = None) -> MissionResult:
     """Run one simulated mission on the embedded default and write its outputs.
 
     Without ``recording`` the mission opens (and closes) its own as ``cfg`` says;
     a recording passed in stays open, so a live viewer can outlive the mission.
+    ``endpoint`` is where the embedded router listens (default: a free loopback
+    port), for a client from outside the process to join (bench/flood.py).
     """
     started = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
@@ -435,7 +437,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
     cfg.out.mkdir(parents=True, exist_ok=True)
     obstacle_model, vision_training = _obstacle_model(cfg)
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
     router = zenoh.open(router_config(endpoint))
     buses: list[Bus] = []
     actors: list[Actor] = []

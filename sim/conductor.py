@@ -40,7 +40,10 @@ Progress = Callable[[int, dict[str, float]], None]
 T = TypeVar("T")
 
 REPUBLISH_S = 0.5
-"""While robots are late, the tick is published again this often (one may have missed it)."""
+"""While robots are late, the tick is published again after this long (one may have missed it) ..."""
+REPUBLISH_MAX_S = 8.0
+"""... then after twice as long each time, up to this: every robot answers a repeated tick with
+its done again, and on a busy machine a fixed short period would flood the conductor with them."""
 WARN_EVERY_S = 5.0
 """At most one warning line per this many seconds about the same wait."""
 
@@ -137,6 +140,7 @@ class Conductor(Actor):
         started = time.monotonic()
         warned = started
         republished = started
+        republish_s = REPUBLISH_S
         while True:
             waiting = set(self.robots) - self.done.get(tick, set()) - self.gone
             if not waiting:
@@ -147,9 +151,10 @@ class Conductor(Actor):
             except TimeoutError:
                 pass
             now = time.monotonic()
-            if now - republished >= REPUBLISH_S:
+            if now - republished >= republish_s:
                 self.bus.publish(keys.CLOCK_TICK, message)
                 republished = now
+                republish_s = min(2 * republish_s, REPUBLISH_MAX_S)
             if now - warned >= WARN_EVERY_S:
                 late = sorted(set(self.robots) - self.done.get(tick, set()) - self.gone)
                 if late:

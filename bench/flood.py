@@ -1,0 +1,235 @@
+"""Backpressure (issue 26, point 7): honest robots' ticks/s with and without one flooding client.
+
+Runs the same lockstep mission twice in this process: unflooded, then flooded by a
+client in a process of its own that joins the mission's router and floods the Map
+Aggregator's ``map/submit`` as fast as it can (a window of asks in flight, up to
+``--rate`` per second): valid submissions for the first half of the mission's ticks,
+then invalid ones (schema-valid refusals and garbage bytes) for the second half. The
+flooder speaks as a client id of its own (``flood``); once robot requests travel on
+keys carrying the robot id (KEYSPACE.md), it is budgeted as that client.
+Prints, per run, the honest robots' ticks per wall second and per CPU second of the
+mission process, the slowdown, the flooder's counts (sent, busy, accepted, refused,
+malformed), the aggregator's busy replies, the journal's size and the process's peak
+memory. Goal: flooded at most 20 % slower.
+
+    .venv/bin/python bench/flood.py [--robots 4 --steps 120 --rate 400]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FLOOD_RID = "flood"
+WINDOW = 32
+"""Asks the flooder keeps in flight."""
+
+
+@dataclass
+class Run:
+    label: str
+    ticks: int
+    wall_s: float
+    cpu_s: float
+    busy: int
+    journal_bytes: int
+    peak_rss_mb: float
+    accepted: int
+    flood: dict[str, int]
+
+    @property
+    def ticks_per_wall_s(self) -> float:
+        return self.ticks / self.wall_s
+
+    @property
+    def ticks_per_cpu_s(self) -> float:
+        return self.ticks / self.cpu_s
+
+
+# ---------------------------------------------------------------- the flooding client (own process)
+
+
+def _submissions(kind: str, seq: int):
+    from agora.robot_core import rle
+    from agora.robot_core.cells import UNMAPPED, encode_cells
+    from agora.schemas.common import PoseData
+    from agora.schemas.mapping import LocalMapSubmission, ScanRecord
+
+    grid = np.full((84, 84), UNMAPPED, dtype=np.uint8)
+    error = 1.0 if kind == "valid" else 1e6  # invalid: far above any emax (refused, changes nothing)
+    grid[10:40, 10:40] = encode_cells(False, min(error, 40.0), error_scale=40.0)
+    scan = ScanRecord(scan_id=seq, pose=PoseData(x_m=0.5, y_m=0.5, theta_rad=0.0), error_cells2=error)
+    return LocalMapSubmission(rid=FLOOD_RID, seq=seq, index=(0, 0), cells_rle=rle.compress(grid), scans=[scan])
+
+
+async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: float) -> None:
+    """Flood map/submit until the mission's last tick; print the counts as one JSON line."""
+    from agora.agents.runtime import keys
+    from agora.agents.runtime.bus import Bus, BusError, RemoteError
+    from agora.agents.runtime.zenoh_config import client_config
+    from agora.schemas.common import ClockTick
+    from agora.schemas.mapping import SubmissionReceipt
+
+    bus = Bus.open(client_config(endpoint), mission=mission, name="flooder")
+    counts: Counter[str] = Counter()
+    tick = 0
+    finished = asyncio.Event()
+    submit_key = keys.map_submit(FLOOD_RID) if hasattr(keys, "map_submit") else keys.MAP_SUBMIT
+
+    def on_tick(_key: str, msg: ClockTick) -> None:
+        nonlocal tick
+        tick = max(tick, msg.tick)
+        if msg.final or msg.tick >= steps:
+            finished.set()
+
+    async def one(seq: int) -> None:
+        invalid = tick > steps // 2
+        counts["sent"] += 1
+        try:
+            if invalid and seq % 2:
+                await bus.ask(submit_key, None, expected=SubmissionReceipt, timeout_s=5.0)  # no payload: malformed
+                return
+            receipt = await bus.ask(submit_key, _submissions("invalid" if invalid else "valid", seq),
+                                    expected=SubmissionReceipt, timeout_s=5.0)
+            counts[f"receipt {receipt.status}"] += 1
+        except RemoteError as exc:
+            counts[exc.error.code] += 1
+        except BusError as exc:
+            counts[type(exc).__name__] += 1
+
+    try:
+        bus.subscribe(keys.CLOCK_TICK, on_tick, expected=ClockTick)
+        print("ready", flush=True)
+        while tick < 1:
+            await asyncio.sleep(0.01)
+        started = time.monotonic()
+        pending: set[asyncio.Task[None]] = set()
+        seq = 0
+        while not finished.is_set():
+            if len(pending) >= WINDOW:
+                _, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+                continue
+            due_s = started + seq / rate_per_s - time.monotonic()
+            if due_s > 0:
+                await asyncio.sleep(due_s)
+            pending.add(asyncio.ensure_future(one(seq)))
+            seq += 1
+        counts["seconds"] = round(time.monotonic() - started)
+        if pending:
+            await asyncio.wait(pending, timeout=10.0)
+    finally:
+        bus.close()
+    print(json.dumps(dict(counts)), flush=True)
+
+
+# ---------------------------------------------------------------- the missions (this process)
+
+
+def _rss_kb() -> int:
+    """This process's resident memory now [KiB] (Linux)."""
+    for line in Path("/proc/self/status").read_text(encoding="utf-8").splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def _free_endpoint() -> str:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
+async def run_once(args: argparse.Namespace, out: Path, *, flooded: bool) -> Run:
+    from agora.deploy.mission import MissionConfig, run_mission
+
+    cfg = MissionConfig(robots=args.robots, steps=args.steps, workers=1, seed=args.seed, record=False, out=out,
+                        metrics_every=0)
+    endpoint = _free_endpoint()
+    flooder = None
+    if flooded:
+        flooder = subprocess.Popen([sys.executable, __file__, "--client", endpoint, cfg.mission,
+                                    "--steps", str(args.steps), "--rate", str(args.rate)],
+                                   stdout=subprocess.PIPE, text=True)
+    peak_kb = [0]
+
+    async def sample_rss() -> None:
+        while True:
+            peak_kb[0] = max(peak_kb[0], _rss_kb())
+            await asyncio.sleep(0.25)
+
+    sampler = asyncio.get_running_loop().create_task(sample_rss())
+    cpu0 = time.process_time()
+    try:
+        result = await run_mission(cfg, endpoint=endpoint)
+    finally:
+        cpu_s = time.process_time() - cpu0
+        sampler.cancel()
+        counts: dict[str, int] = {}
+        if flooder is not None:
+            try:
+                lines = flooder.communicate(timeout=60)[0].strip().splitlines()
+                counts = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {}
+            except subprocess.TimeoutExpired:
+                flooder.kill()
+    report = result.report
+    summary = result.outcome.summary
+    return Run(label="flooded" if flooded else "unflooded", ticks=report["iterations"],
+               wall_s=sum(result.outcome.tick_seconds), cpu_s=cpu_s, busy=summary.busy,
+               journal_bytes=(out / "aggregator.journal").stat().st_size,
+               peak_rss_mb=peak_kb[0] / 1024,
+               accepted=summary.accepted, flood=counts)
+
+
+async def measure(args: argparse.Namespace) -> tuple[Run, Run]:
+    with tempfile.TemporaryDirectory() as tmp:
+        base = await run_once(args, Path(tmp) / "base", flooded=False)
+        flooded = await run_once(args, Path(tmp) / "flood", flooded=True)
+    return base, flooded
+
+
+def table(base: Run, flooded: Run) -> list[str]:
+    slow_wall = 1 - flooded.ticks_per_wall_s / base.ticks_per_wall_s
+    slow_cpu = 1 - flooded.ticks_per_cpu_s / base.ticks_per_cpu_s
+    rows = [f"{'run':<10} {'ticks':>6} {'ticks/s wall':>13} {'ticks/CPU s':>12} {'accepted':>9} {'busy':>6} "
+            f"{'journal KB':>11} {'peak RSS MB':>12}"]
+    for run in (base, flooded):
+        rows.append(f"{run.label:<10} {run.ticks:>6} {run.ticks_per_wall_s:>13.2f} {run.ticks_per_cpu_s:>12.2f} "
+                    f"{run.accepted:>9} {run.busy:>6} {run.journal_bytes / 1024:>11.1f} {run.peak_rss_mb:>12.1f}")
+    rows.append(f"slowdown: {slow_wall:+.1%} wall, {slow_cpu:+.1%} CPU (goal: at most 20 % slower)")
+    sent = flooded.flood.get("sent", 0)
+    seconds = max(flooded.flood.get("seconds", 0), 1)
+    detail = ", ".join(f"{k} {v}" for k, v in sorted(flooded.flood.items()) if k not in ("sent", "seconds"))
+    rows.append(f"flooder: {sent} asks in {seconds} s ({sent / seconds:.0f}/s): {detail}")
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, default=4)
+    parser.add_argument("--steps", type=int, default=120)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--rate", type=float, default=400.0, help="flooder's asks per second at most")
+    parser.add_argument("--client", nargs=2, metavar=("ENDPOINT", "MISSION"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.client:
+        asyncio.run(flood_client(*args.client, steps=args.steps, rate_per_s=args.rate))
+        return
+    base, flooded = asyncio.run(measure(args))
+    print(f"{args.robots} robots, {args.steps} steps, seed {args.seed}; flood of map/submit up to "
+          f"{args.rate:g}/s, {WINDOW} in flight: valid for ticks 1-{args.steps // 2}, then invalid")
+    print("\n".join(table(base, flooded)))
+
+
+if __name__ == "__main__":
+    main()
