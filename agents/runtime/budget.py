@@ -16,6 +16,7 @@ clients' natural rate differs.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -57,7 +58,8 @@ class _Client:
 
 @dataclass
 class Gate:
-    """Admission control of one queryable (not thread-safe: use it on the loop only)."""
+    """Admission control of one queryable. Thread-safe: Zenoh's threads admit (so a query over
+    budget is refused there, without waking the asyncio loop), the loop releases."""
 
     budget: Budget = DEFAULT_BUDGET
     clock: Callable[[], float] = time.monotonic
@@ -65,9 +67,14 @@ class Gate:
     busy: int = 0
     """Queries refused for being over budget."""
     _clients: dict[str, _Client] = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def admit(self, client: str | None) -> str | None:
         """Take a slot for a query of ``client`` (None: no identity); the reason if refused."""
+        with self._lock:
+            return self._admit(client)
+
+    def _admit(self, client: str | None) -> str | None:
         b = self.budget
         if self.inflight >= b.inflight_total:
             return self._refuse(f"{self.inflight} queries in flight (at most {b.inflight_total})")
@@ -87,9 +94,10 @@ class Gate:
 
     def release(self, client: str | None) -> None:
         """Give back the slot :meth:`admit` took (once per admitted query)."""
-        self.inflight = max(0, self.inflight - 1)
-        if client is not None and (state := self._clients.get(client)) is not None:
-            state.inflight = max(0, state.inflight - 1)
+        with self._lock:
+            self.inflight = max(0, self.inflight - 1)
+            if client is not None and (state := self._clients.get(client)) is not None:
+                state.inflight = max(0, state.inflight - 1)
 
     @property
     def clients(self) -> int:

@@ -111,14 +111,15 @@ class Bus:
         self._publishers.clear()
         self.session.close()
 
-    def _hand_over(self, fn: Callable[..., Any], *args: Any) -> None:
-        """Called on Zenoh's threads: schedule ``fn`` on the loop and return."""
+    def _hand_over(self, fn: Callable[..., Any], *args: Any) -> bool:
+        """Called on Zenoh's threads: schedule ``fn`` on the loop and return (False if it is closed)."""
         if self._closed or self.loop.is_closed():
-            return
+            return False
         try:
             self.loop.call_soon_threadsafe(fn, *args)
         except RuntimeError:  # the loop closed between the check and the call
-            pass
+            return False
+        return True
 
     def _spawn(self, work: Callable[[], Awaitable[None] | None]) -> bool:
         """Run handler work through the owner's mailbox; False if it was full."""
@@ -180,7 +181,8 @@ class Bus:
         ``coalitions/{rid}/bid``, 2 for ``map/sync/{rid}``); each client then has its
         own in-flight count and rate from ``budget``. Every query also counts against
         the queryable's total in flight. A query over budget is answered
-        ``ErrorReply(code="busy")`` at once, before it is decoded or queued.
+        ``ErrorReply(code="busy")`` at once, on Zenoh's thread: it is never decoded,
+        queued or seen by the loop.
         """
         gate = self.gates[suffix] = Gate(budget)
 
@@ -223,13 +225,10 @@ class Bus:
             finally:
                 query.drop()
 
-        def on_loop(query: zenoh.Query, key: str, payload: bytes | None) -> None:
+        def on_loop(query: zenoh.Query, key: str, payload: bytes | None, client: str | None) -> None:
             if self._closed:
+                gate.release(client)
                 query.drop()
-                return
-            client = client_of(self.suffix(key), client_chunk)
-            if (reason := gate.admit(client)) is not None:
-                refuse_busy(query, key, reason)
                 return
             if not self._spawn(lambda: serve(query, key, payload, client)):
                 gate.release(client)
@@ -237,8 +236,16 @@ class Bus:
                 refuse_busy(query, key, "mailbox full")
 
         def on_query(query: zenoh.Query) -> None:
+            # On Zenoh's thread: a query over budget is answered here, and never reaches the loop.
+            key = str(query.key_expr)
+            client = client_of(self.suffix(key), client_chunk)
+            if (reason := gate.admit(client)) is not None:
+                refuse_busy(query, key, reason)
+                return
             payload = query.payload.to_bytes() if query.payload is not None else None
-            self._hand_over(on_loop, query, str(query.key_expr), payload)
+            if not self._hand_over(on_loop, query, key, payload, client):
+                gate.release(client)
+                query.drop()
 
         self._declared.append(self.session.declare_queryable(self.key(suffix), _direct(on_query)))
 
