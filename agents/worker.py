@@ -12,11 +12,17 @@ import time
 
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
+from agora.agents.runtime.budget import Budget
 from agora.agents.runtime.bus import Bus
 from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import BehaviourRegistry
 from agora.schemas.common import ErrorReply
 from agora.schemas.compute import ProfitReply, ProfitRequest
+
+
+PROFIT_BUDGET = Budget(inflight_total=64)
+"""A profit request costs milliseconds and carries no identity to budget by, so the queue is
+kept short: past 64 waiting, a robot is told busy at once and evaluates locally (4.2.2)."""
 
 
 class Worker(Actor):
@@ -29,7 +35,7 @@ class Worker(Actor):
         self.busy_s = 0.0
 
     async def on_start(self) -> None:
-        self.bus.queryable(keys.compute_profit(self.id), self._profit, expected=ProfitRequest)
+        self.bus.queryable(keys.compute_profit(self.id), self._profit, expected=ProfitRequest, budget=PROFIT_BUDGET)
 
     async def _profit(self, _key: str, request: ProfitRequest) -> ProfitReply | ErrorReply:
         try:
