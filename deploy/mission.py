@@ -61,7 +61,7 @@ from agora.robot_core.motion import default_robot_file, parse_robot_file
 from agora.robot_core.planning.select import planner_for
 from agora.schemas.coalition import MAX_EXPLORERS
 from agora.schemas.compute import Economy
-from agora.sim.conductor import Conductor, MissionOutcome
+from agora.sim.conductor import Conductor, MissionOutcome, MissionStalled
 from agora.sim.floors import floor_from_spec
 from agora.sim.metrics import loop_close_path_errors, path_overlap
 from agora.sim.world import SENSORS, WorldActor, WorldState
@@ -399,7 +399,7 @@ async def _run_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> N
         if started not in done:
             started.cancel()
             error = task.exception() if not task.cancelled() else None
-            raise RuntimeError(f"actor {task.get_name()} failed to start: {error}") from error
+            raise MissionStalled(f"actor {task.get_name()} failed to start: {error!r}") from error
 
 
 def open_mission_recording(cfg: MissionConfig) -> Recording | None:
@@ -536,4 +536,4 @@ async def _await_outcome(conductor: Conductor, tasks: list[asyncio.Task[None]]) 
         for task in done:
             if isinstance(task, asyncio.Task):
                 error = task.exception() if not task.cancelled() else None
-                raise RuntimeError(f"actor {task.get_name()} stopped during the mission") from error
+                raise MissionStalled(f"actor {task.get_name()} stopped during the mission: {error!r}") from error

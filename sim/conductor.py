@@ -130,7 +130,8 @@ class Conductor(Actor):
             if set(self.robots) <= alive:
                 return
             if time.monotonic() > deadline:
-                raise TimeoutError(f"robots not alive after {timeout_s} s: {sorted(set(self.robots) - alive)}")
+                raise MissionStalled(f"robots not alive after {timeout_s:g} s: "
+                                     f"{', '.join(sorted(set(self.robots) - alive))}")
             if not await self.sleep(0.02):
                 raise asyncio.CancelledError
 
@@ -191,8 +192,8 @@ class Conductor(Actor):
                 raise MissionStalled(f"{owner} is alive but gave no answer to {suffix} for {waited_s:.0f} s "
                                      f"(patience {self.patience_s:g} s): {problem}") from problem
             log.warning("%s: %s; %s is alive, asking again (deadline %.0f s)", suffix, problem, owner,
-                        timeout_s * 2)
-            timeout_s *= 2
+                        min(2 * timeout_s, self.patience_s))
+            timeout_s = min(2 * timeout_s, self.patience_s)
             if isinstance(problem, (NoResponder, RemoteError)) and not await self.sleep(min(1.0, timeout_s)):
                 raise asyncio.CancelledError
 
