@@ -34,6 +34,8 @@ import numpy as np
 FLOOD_RID = "flood"
 WINDOW = 32
 """Asks the flooder keeps in flight."""
+ORPHAN_S = 120.0
+"""The flooder gives up once no tick has come for this long (its mission ended without it)."""
 
 
 @dataclass
@@ -87,9 +89,12 @@ async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: f
     finished = asyncio.Event()
     submit_key = keys.map_submit(FLOOD_RID) if hasattr(keys, "map_submit") else keys.MAP_SUBMIT
 
+    last_tick_s = time.monotonic()
+
     def on_tick(_key: str, msg: ClockTick) -> None:
-        nonlocal tick
+        nonlocal tick, last_tick_s
         tick = max(tick, msg.tick)
+        last_tick_s = time.monotonic()
         if msg.final or msg.tick >= steps:
             finished.set()
 
@@ -117,6 +122,9 @@ async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: f
         pending: set[asyncio.Task[None]] = set()
         seq = 0
         while not finished.is_set():
+            if time.monotonic() - last_tick_s > ORPHAN_S:  # the mission is gone: stop, do not flood a void
+                counts["orphaned"] += 1
+                break
             if len(pending) >= WINDOW:
                 _, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
                 continue
