@@ -55,7 +55,7 @@ from agora.robot_core.geometry import wrap_angle
 from agora.robot_core.local_map import MapGeometry
 from agora.robot_core.loop_params import parse_relative_cov
 from agora.robot_core.motion import parse_robot_file
-from agora.sim.conductor import Conductor, MissionOutcome
+from agora.sim.conductor import Conductor, MissionOutcome, MissionStalled
 from agora.sim.floors import floor_from_spec
 from agora.sim.metrics import loop_close_path_errors, path_overlap
 from agora.sim.world import WorldActor, WorldState
@@ -228,7 +228,7 @@ async def _run_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> N
             error = task.exception() if not task.cancelled() else None
             if isinstance(error, JournalDamaged):
                 raise error  # one line for the user: the file and the byte offset
-            raise RuntimeError(f"actor {task.get_name()} failed to start: {error}") from error
+            raise MissionStalled(f"actor {task.get_name()} failed to start: {error!r}") from error
 
 
 def open_mission_recording(cfg: MissionConfig) -> Recording | None:
@@ -242,11 +242,13 @@ def open_mission_recording(cfg: MissionConfig) -> Recording | None:
 
 
 async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, float]], None] | None = None,
-                      recording: Recording | None = None) -> MissionResult:
+                      recording: Recording | None = None, endpoint: str | None = None) -> MissionResult:
     """Run one simulated mission on the embedded default and write its outputs.
 
     Without ``recording`` the mission opens (and closes) its own as ``cfg`` says;
     a recording passed in stays open, so a live viewer can outlive the mission.
+    ``endpoint`` is where the embedded router listens (default: a free loopback
+    port), for a client from outside the process to join (bench/flood.py).
     """
     started = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
@@ -264,7 +266,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
     cfg.out.mkdir(parents=True, exist_ok=True)
     obstacle_model, vision_training = _obstacle_model(cfg)
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
     router = zenoh.open(router_config(endpoint))
     buses: list[Bus] = []
     actors: list[Actor] = []
@@ -366,4 +368,4 @@ async def _await_outcome(conductor: Conductor, tasks: list[asyncio.Task[None]]) 
         for task in done:
             if isinstance(task, asyncio.Task):
                 error = task.exception() if not task.cancelled() else None
-                raise RuntimeError(f"actor {task.get_name()} stopped during the mission") from error
+                raise MissionStalled(f"actor {task.get_name()} stopped during the mission: {error!r}") from error

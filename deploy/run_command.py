@@ -16,6 +16,9 @@ from agora.deploy.mission_config import MissionConfig
 if TYPE_CHECKING:
     from agora.deploy.mission import MissionResult
 
+EXIT_STALLED = 3
+"""Exit code of a mission that could not go on (a service gone or silent; every robot gone)."""
+
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
     """The mission the flags and ``--config`` file ask for; ConfigError (a ValueError) naming a bad field."""
@@ -90,6 +93,7 @@ def summary_table(results: list[MissionResult]) -> str:
 def run_command(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)  # every check before the simulator is even imported
     from agora.deploy.mission import open_mission_recording, run_mission
+    from agora.sim.conductor import MissionStalled
 
     progress = ProgressLine(cfg.steps, enabled=not args.quiet)
     print(f"agora run: {cfg.robots} robots, floor {cfg.floor}, seed {cfg.seed}, {cfg.steps} steps, "
@@ -99,7 +103,11 @@ def run_command(args: argparse.Namespace) -> int:
     try:
         if recording is not None and recording.live_url:
             print(f"live viewer: {recording.live_url}", file=sys.stderr, flush=True)
-        results = [asyncio.run(interruptible(run_mission(cfg, progress=progress, recording=recording)))]
+        try:
+            results = [asyncio.run(interruptible(run_mission(cfg, progress=progress, recording=recording)))]
+        except MissionStalled as exc:
+            print(f"agora run: the mission cannot go on: {exc}", file=sys.stderr)
+            return EXIT_STALLED
         if args.baseline:
             base = dataclasses.replace(cfg, robots=args.baseline, record=False, live=False, out=cfg.out / "baseline")
             print(f"baseline: the same mission with {base.robots} robot(s)", file=sys.stderr, flush=True)
@@ -116,6 +124,10 @@ def run_command(args: argparse.Namespace) -> int:
     finally:
         if recording is not None:
             recording.close()
+    if results[0].report["stop_reason"] == "every robot is gone":
+        print("agora run: the mission cannot go on: every robot is gone (their liveliness tokens went)",
+              file=sys.stderr)
+        return EXIT_STALLED
     return 0
 
 

@@ -153,6 +153,7 @@ class MapSummary:
                                     "'unphysical', 'backwards', 'out_of_bounds', ...)", default_factory=dict)
     errors: dict[str, int] = spec("failures while handling one request, by exception type (the aggregator went "
                                   "on)", default_factory=dict)
+    busy: int = spec("requests answered busy: over a client's budget (backpressure)", lo=0, default=0)
 
 
 @message

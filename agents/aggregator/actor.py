@@ -44,6 +44,15 @@ from agora.schemas.robot import RobotState
 
 log = logging.getLogger(__name__)
 
+STAGED_PER_ROBOT = 16
+"""Submissions of one robot id staged within one tick; more are answered ``busy`` (the robot
+keeps them and resends). An honest robot hands in one or two per tick; the bound keeps a
+flooding client from filling memory and the commit with work."""
+
+PENDING_RECEIPTS_PER_ROBOT = 256
+"""Receipts kept for a robot until its next sync; older ones are dropped (a robot that never
+syncs cannot grow memory; one that missed a receipt resends and gets it again)."""
+
 
 class MapAggregator(Actor):
     kind = "map-aggregator"
@@ -65,6 +74,9 @@ class MapAggregator(Actor):
         self.bad_requests = 0
         self.refusals: Counter[str] = Counter()
         """Requests refused with a typed error, by code."""
+        self.staged_busy = 0
+        self.committed_tick = 0
+        self._staged_per_robot: dict[str, int] = {}
         self.blocked: set[tuple[int, int]] = set()
         self.staged_blocked: set[tuple[int, int]] = set()
         self._wide_cache: tuple[int, np.ndarray, np.ndarray] | None = None
@@ -80,15 +92,15 @@ class MapAggregator(Actor):
             if replayed:
                 log.info("replayed %d submissions; map %s", replayed, self.store.map_sha256()[:12])
         b = self.bus
-        b.queryable(keys.map_submit("*"), self._submit, expected=LocalMapSubmission, sender="rid")
+        b.queryable(keys.map_submit("*"), self._submit, expected=LocalMapSubmission, sender="rid", client_chunk=2)
         b.queryable(keys.MAP_AREA, self._area, expected=MapAreaRequest)
-        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest, sender="rid")
+        b.queryable(keys.map_sync("*"), self._sync, expected=SyncRequest, sender="rid", client_chunk=2)
         b.queryable(keys.MAP_TARGETS, self._targets, expected=TargetStatsRequest)
         b.queryable(keys.MAP_SUMMARY, self._summary)
         b.queryable(keys.MAP_WIDE_AREA, self._wide_area, expected=WideAreaRequest)
-        b.queryable(keys.map_blocked("*"), self._blocked, expected=BlockedReport, sender="rid")
+        b.queryable(keys.map_blocked("*"), self._blocked, expected=BlockedReport, sender="rid", client_chunk=2)
         b.queryable(keys.TEAM, self._team)
-        b.queryable(keys.team_report("*"), self._report, expected=RobotState, sender="rid")
+        b.queryable(keys.team_report("*"), self._report, expected=RobotState, sender="rid", client_chunk=2)
         b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
         b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
 
@@ -116,6 +128,11 @@ class MapAggregator(Actor):
             return self._refuse("unphysical", problem.message, problem.field)
         if not self.lockstep:
             return self._decide(sub, self.tick)
+        if self._staged_per_robot.get(sub.rid, 0) >= STAGED_PER_ROBOT:
+            self.staged_busy += 1
+            return ErrorReply(code="busy", message=f"{STAGED_PER_ROBOT} submissions of {sub.rid!r} already "
+                              f"staged in tick {self.tick + 1}; resend later", field="rid")
+        self._staged_per_robot[sub.rid] = self._staged_per_robot.get(sub.rid, 0) + 1
         self.staged_submissions.append(sub)
         return staged
 
@@ -181,7 +198,8 @@ class MapAggregator(Actor):
                           bad_requests=self.bad_requests + self.bus.bad_payloads + self.bus.forged,
                           revenue=dict(sorted(self.store.revenue.items())), scans=list(self.store.scans),
                           map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans(),
-                          refusals=self._refusal_counts(), errors=dict(sorted(self.bus.errors.items())))
+                          refusals=self._refusal_counts(), errors=dict(sorted(self.bus.errors.items())),
+                          busy=self.bus.busy_replies + self.staged_busy)
 
     def _refusal_counts(self) -> dict[str, int]:
         counts = Counter(self.refusals)
@@ -210,10 +228,16 @@ class MapAggregator(Actor):
         if request.tick < self.tick:
             return self._refuse("backwards", f"commit of tick {request.tick}: tick {self.tick} is committed "
                                 "already", "tick")
+        if request.tick <= self.committed_tick:  # the conductor asking again after a late answer
+            return Ack(detail=f"committed {request.tick}")
+        self.committed_tick = request.tick
         for sub in sorted(self.staged_submissions, key=submission_key):
             receipt = self._decide(sub, request.tick)
-            self.pending_receipts.setdefault(sub.rid, []).append(receipt)
+            pending = self.pending_receipts.setdefault(sub.rid, [])
+            pending.append(receipt)
+            del pending[:-PENDING_RECEIPTS_PER_ROBOT]
         self.staged_submissions.clear()
+        self._staged_per_robot.clear()
         for rid in sorted(self.staged_states):
             self.team[rid] = self.staged_states[rid]
         self.staged_states.clear()
@@ -223,10 +247,14 @@ class MapAggregator(Actor):
         return Ack(detail=f"committed {request.tick}")
 
     def _decide(self, sub: LocalMapSubmission, tick: int) -> SubmissionReceipt:
-        """Log, then apply: what was answered is always in the journal."""
-        if self.journal is not None:
+        """Apply, then log what was accepted, before anyone hears of it: what was answered is
+        always in the journal. A refusal changed nothing and is not kept (a client sending
+        garbage cannot grow the journal)."""
+        duplicate = (sub.rid, sub.seq) in self.store.receipts
+        receipt = self.store.submit(sub, tick=tick)
+        if self.journal is not None and not duplicate and receipt.status == "accepted":
             self.journal.append(JournalEntry(tick=tick, submission=sub))
-        return self.store.submit(sub, tick=tick)
+        return receipt
 
     async def on_stop(self) -> None:
         if self.journal is not None:

@@ -73,6 +73,7 @@ class CoalitionArbiter(Actor):
         self.staged: list[Request] = []
         self.staged_gone: set[str] = set()
         self.late_refusals = 0
+        self.committed_tick = 0
         """Staged requests that an earlier request of the same barrier ruled out (logged, not answered)."""
         self.events_published = 0
         self._alive_changed = asyncio.Event()
@@ -84,10 +85,13 @@ class CoalitionArbiter(Actor):
         for key in await b.alive(keys.alive_all("robot")):
             self.book.robot_alive(keys.last_chunk(key))
         # A request on another robot's key is refused as forged by the bus (agents/runtime/identity.py).
-        b.queryable(keys.coalition_requests("propose"), self._request, expected=Proposal, sender=REQUESTER_FIELD)
-        b.queryable(keys.coalition_requests("bid"), self._request, expected=Bid, sender=REQUESTER_FIELD)
-        b.queryable(keys.coalition_requests("leave"), self._request, expected=LeaveRequest, sender=REQUESTER_FIELD)
-        b.queryable(keys.coalition_requests("view"), self._view, expected=ViewRequest, sender="rid")
+        b.queryable(keys.coalition_requests("propose"), self._request, expected=Proposal, sender=REQUESTER_FIELD,
+                    client_chunk=1)
+        b.queryable(keys.coalition_requests("bid"), self._request, expected=Bid, sender=REQUESTER_FIELD,
+                    client_chunk=1)
+        b.queryable(keys.coalition_requests("leave"), self._request, expected=LeaveRequest, sender=REQUESTER_FIELD,
+                    client_chunk=1)
+        b.queryable(keys.coalition_requests("view"), self._view, expected=ViewRequest, sender="rid", client_chunk=1)
         b.queryable(keys.COALITION_SUMMARY, self._summary)
         if self.lockstep:
             b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
@@ -139,6 +143,9 @@ class CoalitionArbiter(Actor):
     # ------------------------------------------------------------ the clock
 
     async def _commit(self, _key: str, request: CommitRequest) -> Ack:
+        if request.tick <= self.committed_tick:  # the conductor asking again after a late answer
+            return Ack(detail=f"committed {request.tick}")
+        self.committed_tick = request.tick
         self.book.tick = request.tick
         events: list[CoalitionEvent] = []
         for rid in sorted(self.staged_gone):

@@ -21,6 +21,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from agora.agents.runtime import identity, keys
+from agora.agents.runtime.budget import DEFAULT_BUDGET, Budget, Gate, client_of
 from agora.agents.runtime.identity import SenderField
 from agora.schemas import SchemaError, decode, encode
 from agora.schemas.common import ErrorReply
@@ -74,6 +75,10 @@ class Bus:
         """Payloads refused (queries) or dropped (samples) because they named another robot than their key."""
         self.errors: Counter[str] = Counter()
         """Failures while handling one message, by exception type (the handler's actor goes on)."""
+        self.gates: dict[str, Gate] = {}
+        """The admission gate of each queryable, by suffix (see :mod:`budget`)."""
+        self.mailbox_busy = 0
+        """Queries refused because the owner's mailbox was full."""
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._serving: set[asyncio.Task[None]] = set()
         # Where handler work goes: an actor sets this to its bounded mailbox;
@@ -117,14 +122,15 @@ class Bus:
         self._publishers.clear()
         self.session.close()
 
-    def _hand_over(self, fn: Callable[..., Any], *args: Any) -> None:
-        """Called on Zenoh's threads: schedule ``fn`` on the loop and return."""
+    def _hand_over(self, fn: Callable[..., Any], *args: Any) -> bool:
+        """Called on Zenoh's threads: schedule ``fn`` on the loop and return (False if it is closed)."""
         if self._closed or self.loop.is_closed():
-            return
+            return False
         try:
             self.loop.call_soon_threadsafe(fn, *args)
         except RuntimeError:  # the loop closed between the check and the call
-            pass
+            return False
+        return True
 
     def _spawn(self, work: Callable[[], Awaitable[None] | None]) -> bool:
         """Run handler work through the owner's mailbox; False if it was full."""
@@ -179,8 +185,14 @@ class Bus:
 
     # ------------------------------------------------------------ queries
 
+    @property
+    def busy_replies(self) -> int:
+        """Queries answered ``busy``: over a client's or a queryable's budget, or a full mailbox."""
+        return self.mailbox_busy + sum(gate.busy for gate in self.gates.values())
+
     def queryable(self, suffix: str, handler: QueryHandler, *, expected: type | None = None,
-                  sender: SenderField | None = None, in_place: bool = False) -> None:
+                  sender: SenderField | None = None, client_chunk: int | None = None,
+                  budget: Budget = DEFAULT_BUDGET, in_place: bool = False) -> None:
         """Serve ``suffix``: ``await handler(key_suffix, request)`` returns the reply message.
 
         A payload that fails validation, or a handler raising :class:`SchemaError`
@@ -191,9 +203,18 @@ class Bus:
         from its key's gets ``ErrorReply(code="forged")`` (:mod:`identity`), counted in
         :attr:`forged`, and never reaches the handler.
 
+        Backpressure: ``client_chunk`` is the position, in the key relative to the
+        mission, of the chunk that names the asking client (1 for
+        ``coalitions/{rid}/bid``, 2 for ``map/sync/{rid}``); each client then has its
+        own in-flight count and rate from ``budget``. Every query also counts against
+        the queryable's total in flight. A query over budget is answered
+        ``ErrorReply(code="busy")`` at once, on Zenoh's thread: it is never decoded,
+        queued or seen by the loop.
+
         in_place: serve on the loop at once rather than through the owner's mailbox, for a
         handler that only reads (an actor's stats are answered while it is busy).
         """
+        gate = self.gates[suffix] = Gate(budget)
 
         async def answer(key: str, payload: bytes | None) -> Any:
             try:
@@ -218,7 +239,7 @@ class Bus:
                 return ErrorReply(code="internal", message=f"the handler of {key} returned nothing")
             return reply
 
-        async def serve(query: zenoh.Query, key: str, payload: bytes | None) -> None:
+        async def serve(query: zenoh.Query, key: str, payload: bytes | None, client: str | None) -> None:
             try:
                 reply = await answer(key, payload)
                 if self._closed:
@@ -231,25 +252,44 @@ class Bus:
             except zenoh.ZError as exc:
                 log.debug("%s: reply on %s failed: %s", self.name, key, exc)
             finally:
+                gate.release(client)
                 query.drop()
 
-        def on_loop(query: zenoh.Query, key: str, payload: bytes | None) -> None:
+        def refuse_busy(query: zenoh.Query, key: str, reason: str) -> None:
+            try:
+                query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: {reason}")))
+            except zenoh.ZError as exc:
+                log.debug("%s: busy reply on %s failed: %s", self.name, key, exc)
+            finally:
+                query.drop()
+
+        def on_loop(query: zenoh.Query, key: str, payload: bytes | None, client: str | None) -> None:
             if self._closed:
+                gate.release(client)
                 query.drop()
                 return
             self.messages_in += 1
             if in_place:
-                task = self.loop.create_task(serve(query, key, payload))
+                task = self.loop.create_task(serve(query, key, payload, client))
                 self._serving.add(task)  # held until done: the loop keeps only weak references
                 task.add_done_callback(self._serving.discard)
                 task.add_done_callback(_log_task_failure)
-            elif not self._spawn(lambda: serve(query, key, payload)):
-                query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: mailbox full")))
-                query.drop()
+            elif not self._spawn(lambda: serve(query, key, payload, client)):
+                gate.release(client)
+                self.mailbox_busy += 1
+                refuse_busy(query, key, "mailbox full")
 
         def on_query(query: zenoh.Query) -> None:
+            # On Zenoh's thread: a query over budget is answered here, and never reaches the loop.
+            key = str(query.key_expr)
+            client = client_of(self.suffix(key), client_chunk)
+            if (reason := gate.admit(client)) is not None:
+                refuse_busy(query, key, reason)
+                return
             payload = query.payload.to_bytes() if query.payload is not None else None
-            self._hand_over(on_loop, query, str(query.key_expr), payload)
+            if not self._hand_over(on_loop, query, key, payload, client):
+                gate.release(client)
+                query.drop()
 
         self._declared.append(self.session.declare_queryable(self.key(suffix), _direct(on_query)))
 

@@ -1,1 +1,0 @@
-"""The Map Aggregator (3.2.2)."""

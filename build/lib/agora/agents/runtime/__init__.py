@@ -1,1 +1,0 @@
-"""The actor runtime: a Zenoh bus, actors with bounded mailboxes, the key space."""

@@ -1,1 +1,0 @@
-"""Drivers: the robot's hardware interface (simulated or real)."""

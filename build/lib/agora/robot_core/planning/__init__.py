@@ -1,1 +1,0 @@
-"""Motion planning for motion-constrained robots (4.2.4)."""
