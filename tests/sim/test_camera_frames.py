@@ -81,7 +81,8 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
         tasks.append(asyncio.get_running_loop().create_task(recorder.run()))
         await asyncio.wait_for(recorder.started.wait(), 10)
         listener.subscribe(keys.robot_sensor("*", "camera"), hear, expected=CameraFrame)
-        await wait_routed(robot_bus, keys.robot_sensor("r1", "camera"), "subscriber")
+        for sensor in ("camera", "compass", "odometry"):  # the recorder's subscriptions reach the robot's router
+            await wait_routed(robot_bus, keys.robot_sensor("r1", sensor), "subscriber")
         driver = SimDriver(robot_bus, "r1")
         await driver.start()
         readings = [await driver.sense(tick) for tick in range(3)]
