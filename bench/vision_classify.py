@@ -12,7 +12,7 @@ given) and prints their ticks per second (``--mission-steps 0``: skip). The
 thesis: ~100 ms per image on the robots' ARM.
 
     PYTHONPATH=. .venv/bin/python bench/vision_classify.py [--model deploy/models/obstacles.msgpack]
-        [--seeds 900 901 902 903 904] [--open-seeds 905 906] [--floor-files ../shared/floors/*.pgm]
+        [--seeds 900 901 902 903 904] [--open-seeds 905 906] [--floor-files FLOORS/*.pgm]
         [--frames 40] [--repeat 5] [--mission-steps 100 --mission-seed 907]
 """
 

@@ -115,19 +115,22 @@ def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str, *, li
     add_zenoh_args(p)
 
 
-def _open(args: argparse.Namespace) -> Bus:
+def _open(args: argparse.Namespace, command: str) -> Bus | None:
+    """A client session to the mesh (the local router by default); None, with one line said, if none answers."""
     if not args.connect and not args.config:
         args.connect = [DEFAULT_ROUTER]
     if not args.mode:
         args.mode = "client"
-    return Bus.open(config_from_args(args), mission=args.mission, name="agora/status")
+    try:
+        return Bus.open(config_from_args(args), mission=args.mission, name=f"agora/{command}")
+    except zenoh.ZError as exc:
+        print(f"agora {command}: cannot reach the mesh: {zenoh_reason(exc)}", file=sys.stderr)
+        return None
 
 
 async def status(args: argparse.Namespace) -> int:
-    try:
-        bus = _open(args)
-    except zenoh.ZError as exc:
-        print(f"agora status: cannot reach the mesh: {zenoh_reason(exc)}", file=sys.stderr)
+    bus = _open(args, "status")
+    if bus is None:
         return 1
     try:
         entries = await survey(bus, timeout_s=args.timeout)
@@ -141,10 +144,8 @@ async def top(args: argparse.Namespace) -> int:
     """The status table, refreshed until Ctrl-C or SIGTERM."""
     stop = asyncio.Event()
     on_stop_signal(stop.set)
-    try:
-        bus = _open(args)
-    except zenoh.ZError as exc:
-        print(f"agora top: cannot reach the mesh: {zenoh_reason(exc)}", file=sys.stderr)
+    bus = _open(args, "top")
+    if bus is None:
         return 1
     try:
         while not stop.is_set():

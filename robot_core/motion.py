@@ -222,7 +222,7 @@ class MotionParams:
 def default_robot_file() -> Path:
     """Path of ``deploy/robots/default.toml`` (robot platform 2 of the thesis)."""
     # Found through the package's location rather than imported: robot_core
-    # must not import deploy (DESIGN.md, layering), it only reads its data file.
+    # must not import deploy (docs/architecture.md, layering), it only reads its data file.
     return Path(__file__).resolve().parent.parent / "deploy" / "robots" / "default.toml"
 
 

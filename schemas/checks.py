@@ -1,4 +1,4 @@
-"""Pure checks of what a value on the wire may physically be (DESIGN.md, 'Values are physical').
+"""Pure checks of what a value on the wire may physically be (docs/architecture.md, the trust model).
 
 Generic, floor-independent checks used by the codec (``spec(check=...)``) on
 every decode: integers within int64, covariances symmetric positive

@@ -1,4 +1,4 @@
-"""The conductor (sim only): the lockstep clock of DESIGN.md.
+"""The conductor (sim only): the lockstep clock (docs/architecture.md).
 
 For each tick k it publishes ``clock/tick`` k, waits until every robot has
 published ``clock/done/{rid}`` for k, then asks each committer (world,

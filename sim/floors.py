@@ -324,7 +324,7 @@ def floor_generator_names() -> list[str]:
 
 
 LARGE_OFFICE_CELLS = 728
-"""The larger office's side: 14.56 m, about twice the default office's area (DESIGN.md: with 8 robots
+"""The larger office's side: 14.56 m, about twice the default office's area (with 8 robots
 the area bar of table 5.5 applies on a floor they do not fill)."""
 
 

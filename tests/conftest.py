@@ -87,7 +87,7 @@ async def open_bus(zenoh_router: str, mission: str) -> AsyncIterator[Callable[..
 
 @pytest.fixture
 async def asyncio_debug() -> AsyncIterator[None]:
-    """Asyncio debug mode for the test's loop (STYLE.md: debug mode is on in tests).
+    """Asyncio debug mode for the test's loop (debug mode is on in tests).
 
     In debug mode a loop method called from a Zenoh thread instead of through
     ``call_soon_threadsafe`` raises, so a bridge that skipped it fails loudly.

@@ -1,4 +1,4 @@
-"""What no robot on this floor could send (DESIGN.md, 'Values are physical'; 2.2.4, 3.2.2).
+"""What no robot on this floor could send (docs/architecture.md, the trust model; 2.2.4, 3.2.2).
 
 Pure checks that need the floor's geometry, so they live with the service that
 knows it (generic ones, finite numbers, PSD covariances and int64 counters, are

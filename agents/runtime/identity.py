@@ -1,4 +1,4 @@
-"""Identity comes from the key, never from the payload (DESIGN.md, 'Reliability and security').
+"""Identity comes from the key, never from the payload (docs/architecture.md, the trust model).
 
 Everything a robot originates travels on a key that carries its id
 (:func:`agora.agents.runtime.keys.sender`). A payload that names another robot

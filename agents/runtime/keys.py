@@ -1,4 +1,4 @@
-"""The key space, in one place (DESIGN.md, 'Key space').
+"""The key space, in one place (docs/architecture.md, the key space).
 
 Every key lives under ``agora/{mission}/``; these functions return the suffix
 after that prefix. Everything a robot originates travels on a key that carries

@@ -1,5 +1,5 @@
-"""A secured mesh in one command: ``agora secure init`` (issue 26, point 2; DESIGN.md,
-'Reliability and security').
+"""A secured mesh in one command: ``agora secure init`` (docs/deploying-securely.md;
+docs/architecture.md, the trust model).
 
 - :mod:`.pki`: the certificate authority and the router's server certificate.
 - :mod:`.acl`: who may do what, derived from the key space (agents/runtime/keys.py).

@@ -6,7 +6,7 @@ are mapped and mostly free, so a route over local maps goes through the wall.
 The Map Aggregator therefore also publishes its map as terrain cells of
 TERRAIN_CELLS map cells a side (0.14 m), each passable when at least half of it
 is mapped free and none of it is occupied or undetermined. A door (at least 0.4
-m, DESIGN.md's floors) stays at least two terrain cells wide; a wall closes the
+m on the generated floors) stays at least two terrain cells wide; a wall closes the
 terrain cells it runs through. Routes follow only the ground robots have
 mapped, as a robot drives only over terrain it knows (2.2.4). It also publishes
 the terrain cells nobody has seen yet (mostly unmapped, nothing occupied): a

@@ -5,7 +5,7 @@ Router, world, map aggregator, worker and one robot each run as a real
 Zenoh clients to the router; the test joins the mesh with its own client Bus.
 It sees the robot move and earn, the aggregator's map grow, and every process
 stop cleanly on SIGINT; and, with the robot killed outright, the aggregator
-marking it gone from liveliness alone (DESIGN.md, 'Reliability').
+marking it gone from liveliness alone (docs/architecture.md, the trust model).
 
 Synchronisation is on lines the processes print, on liveliness tokens, on
 robot state samples and on query replies, each with a deadline; never on sleep.

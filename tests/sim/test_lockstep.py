@@ -1,4 +1,4 @@
-"""Lockstep determinism (DESIGN.md): same seed and configuration ⇒ same map and metrics,
+"""Lockstep determinism (docs/architecture.md): same seed and configuration ⇒ same map and metrics,
 however many workers answer and however messages interleave."""
 
 from __future__ import annotations
