@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from agora.robot_core._reference.bresenham import line_cells
+from agora.robot_core.bresenham import line_cells  # unchanged by the speed-ups: no copy needed
 
 Cell = tuple[int, int]
 

@@ -11,7 +11,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from agora.robot_core._reference.bresenham import line_cells
+from agora.robot_core.bresenham import line_cells  # unchanged by the speed-ups: no copy needed
 from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
 from agora.robot_core.local_map import LocalMap
 
