@@ -5,6 +5,7 @@
 - ``agora router``: a router-mode Zenoh session for a site.
 - ``agora sweep``: every combination of a campaign's parameters, over seeds.
 - ``agora journal``: check an aggregator's journal, recover its intact records.
+- ``agora map save``: a running deployment's map as map_server files.
 - ``agora vision``: the obstacle classifier's dataset, training and test application.
 - ``agora secure init``: a secured mesh (TLS, credentials, access control) in one folder.
 - ``agora up``, ``agora status``, ``agora top``: launch plans and what runs on the mesh.
@@ -25,6 +26,7 @@ from agora.agents.runtime.zenoh_config import add_zenoh_args
 from agora.deploy import cli_args
 from agora.deploy.cli_args import DefaultsHelpFormatter, integer, mission_default, name, number, plain
 from agora.deploy.journal_command import add_journal_parser
+from agora.deploy.map_command import add_map_parser
 
 
 def _run_parser(sub: argparse._SubParsersAction) -> None:
@@ -36,7 +38,8 @@ def _run_parser(sub: argparse._SubParsersAction) -> None:
                                    "MissionConfig's; a --config file sets any of its fields.")
     p.add_argument("--robots", type=integer(), help=f"number of robots {d('robots')}")
     p.add_argument("--mode", choices=["independent", "collaboration"], help=f"exploration mode {d('mode')}")
-    p.add_argument("--floor", help=f"generated floor name (office, office-large, open) or a PNG/PGM path {d('floor')}")
+    p.add_argument("--floor", help="generated floor name (office, office-large, open), a ROS map_server YAML "
+                   f"or a PNG/PGM path {d('floor')}")
     p.add_argument("--seed", type=integer(), help=f"seed of every random choice {d('seed')}")
     p.add_argument("--steps", type=integer(), help=f"lockstep iterations {d('steps')}")
     p.add_argument("--workers", type=integer(), help=f"compute workers (0: robots compute alone) {d('workers')}")
@@ -77,7 +80,7 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--id", type=name, help="actor id (robots: r1, r2, ...; workers: w1, ...; default: per kind)")
     p.add_argument("--mission", type=name, default="sim", help="mission name (key prefix agora/{mission})")
     p.add_argument("--robots", type=integer(lo=1), default=1, help="world: robots r1..rN it hosts")
-    p.add_argument("--floor", default="office", help="world: floor name or image path")
+    p.add_argument("--floor", default="office", help="world: floor name, map_server YAML or image path")
     p.add_argument("--seed", type=integer(lo=0), default=0, help="world: seed")
     p.add_argument("--emax", type=number(above=0), default=40.0,
                    help="aggregator, arbiter and robots: emax [cells^2]")
@@ -150,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     _agent_parser(sub)
     _router_parser(sub)
     add_journal_parser(sub, DefaultsHelpFormatter)
+    add_map_parser(sub, DefaultsHelpFormatter)
     from agora.deploy import launch, status
 
     status.add_parser(sub, "status", "list every live actor on the mesh with its stats", live=False)
@@ -203,6 +207,10 @@ def main(argv: list[str] | None = None) -> int:
             from agora.deploy.journal_command import run_journal
 
             return run_journal(args)
+        if args.command == "map":
+            from agora.deploy.map_command import run_map
+
+            return asyncio.run(run_map(args))
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import zenoh
 
@@ -35,14 +34,13 @@ from agora.agents.recording import (
     Recording,
     RecordingTarget,
     open_recording,
-    render_map,
-    robot_colour,
 )
 from agora.agents.robot import RobotActor, RobotConfig
 from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.agents.worker import Worker
+from agora.deploy.map_export import map_picture, write_map_server, write_picture
 from agora.deploy.mission_config import STARTS, MissionConfig, file_digests
 from agora.deploy.vision import environment_model
 from agora.deploy.vision_data import save_model
@@ -50,7 +48,6 @@ from agora.deploy.vision_metrics import ScoredWorld, score_frames
 from agora.drivers.sim_driver import SimDriver
 from agora.robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
 from agora.robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
-from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.geometry import wrap_angle
 from agora.robot_core.local_map import MapGeometry
 from agora.robot_core.loop_params import parse_relative_cov
@@ -58,7 +55,7 @@ from agora.robot_core.motion import parse_robot_file
 from agora.sim.conductor import Conductor, MissionOutcome, MissionStalled
 from agora.sim.floors import floor_from_spec
 from agora.sim.metrics import loop_close_path_errors, path_overlap
-from agora.sim.world import WorldActor, WorldState
+from agora.sim.world import WorldActor, WorldState, true_paths
 
 log = logging.getLogger(__name__)
 MIN_CLASSIFIED_SHARE = 0.2
@@ -77,19 +74,14 @@ class MissionResult:
     """Per robot: the local-area target records (for calibration and the planner report)."""
 
 
-def write_map_png(path: Path, outcome: MissionOutcome) -> None:
-    """The final map as a picture: the global map over the faint true floor, robots where they really are."""
+def write_maps(out: Path, outcome: MissionOutcome, *, origin_m: tuple[float, float]) -> None:
+    """The final map as ``map.yaml`` + ``map.pgm`` (map_server) and as a picture, ``map.png``."""
     grid = np.asarray(outcome.global_map)
-    truth = np.asarray(outcome.truth.occupied)[::-1]
-    image = render_map(grid).copy()
-    image[truth & (grid[::-1] == UNMAPPED)] = (96, 96, 150)  # walls nobody has mapped yet
-    cell_m = outcome.truth.cell_m
-    for rid, pose in sorted(outcome.truth.poses.items()):
-        centre = (int(pose.x_m / cell_m), image.shape[0] - 1 - int(pose.y_m / cell_m))
-        cv2.circle(image, centre, 6, robot_colour(rid), -1)
-    scale = max(1, 800 // max(image.shape[:2]))
-    image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    truth = outcome.truth
+    write_map_server(out / "map.yaml", grid, cell_m=truth.cell_m, origin_m=origin_m)
+    ends = {rid: (pose.x_m, pose.y_m) for rid, pose in truth.poses.items()}
+    write_picture(out / "map.png", map_picture(grid, cell_m=truth.cell_m, truth_occupied=np.asarray(truth.occupied),
+                                               paths_m=true_paths(truth), ends_m=ends))
 
 
 def free_loopback_port() -> int:
@@ -339,7 +331,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
             report["robot_detection"] = detection_report(cfg, world_state, robots)
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        write_map_png(cfg.out / "map.png", outcome)
+        write_maps(cfg.out, outcome, origin_m=floor.origin_m)
         return MissionResult(config=cfg, outcome=outcome, report=report,
                              live_url=recording.live_url if recording else None,
                              robot_logs={r.id: list(r.memory.get(TARGET_LOG_KEY, [])) for r in robots})

@@ -115,7 +115,7 @@ def run_command(args: argparse.Namespace) -> int:
                 run_mission(base, progress=ProgressLine(base.steps, enabled=not args.quiet)))))
         print(summary_table(results))
         print(f"stopped after {results[0].report['iterations']} iterations: {results[0].report['stop_reason']}")
-        outputs = [str(cfg.out / "metrics.json"), str(cfg.out / "map.png")]
+        outputs = [str(cfg.out / name) for name in ("metrics.json", "map.png", "map.yaml")]
         if cfg.record:
             outputs.append(str(cfg.out / "recording.rrd"))
         print(f"wrote {', '.join(outputs)}", flush=True)

@@ -115,7 +115,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str, *, li
     add_zenoh_args(p)
 
 
-def _open(args: argparse.Namespace, command: str) -> Bus | None:
+def open_mesh(args: argparse.Namespace, command: str) -> Bus | None:
     """A client session to the mesh (the local router by default); None, with one line said, if none answers."""
     if not args.connect and not args.config:
         args.connect = [DEFAULT_ROUTER]
@@ -129,7 +129,7 @@ def _open(args: argparse.Namespace, command: str) -> Bus | None:
 
 
 async def status(args: argparse.Namespace) -> int:
-    bus = _open(args, "status")
+    bus = open_mesh(args, "status")
     if bus is None:
         return 1
     try:
@@ -144,7 +144,7 @@ async def top(args: argparse.Namespace) -> int:
     """The status table, refreshed until Ctrl-C or SIGTERM."""
     stop = asyncio.Event()
     on_stop_signal(stop.set)
-    bus = _open(args, "top")
+    bus = open_mesh(args, "top")
     if bus is None:
         return 1
     try:

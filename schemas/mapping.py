@@ -154,6 +154,8 @@ class MapSummary:
     errors: dict[str, int] = spec("failures while handling one request, by exception type (the aggregator went "
                                   "on)", default_factory=dict)
     busy: int = spec("requests answered busy: over a client's budget (backpressure)", lo=0, default=0)
+    env_cells: int = spec("side of the square global map [cells] (0: not told)", lo=0, default=0)
+    cell_m: float = spec("side of one cell [m] (0: not told)", lo=0.0, default=0.0)
 
 
 @message

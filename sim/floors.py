@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from agora.robot_core.geometry import Pose
+from agora.sim.ros_map import MapYaml, free_pixels, read_map_yaml
 
 CELL_M = 0.02
 LOCAL_GRID_STEP_CELLS = 28
@@ -38,6 +39,9 @@ class Floor:
     """bool [iy, ix], True where the floor is blocked; read-only."""
     cell_m: float = CELL_M
     """Side of one cell [m]."""
+    origin_m: tuple[float, float] = (0.0, 0.0)
+    """Map-frame position of the grid's lower-left corner [m] (a ROS map's ``origin``); the
+    simulation runs in grid coordinates, exported maps carry this."""
 
     def __post_init__(self) -> None:
         occupied = np.array(self.occupied, dtype=bool, copy=True)
@@ -229,79 +233,65 @@ def generate_open_floor(rng: np.random.Generator, *, size_cells: int = 504, cell
 # --- ROS map_server floors ---------------------------------------------------
 
 
-def _read_map_yaml(path: Path) -> dict[str, float]:
-    """The flat ``key: value`` numbers of a map_server YAML (no PyYAML needed)."""
-    wanted = {"resolution", "negate", "occupied_thresh", "free_thresh"}
-    values: dict[str, float] = {}
-    for line_no, raw in enumerate(path.read_text().splitlines(), start=1):
-        line = raw.split("#", 1)[0].strip()
-        if ":" not in line:
-            continue
-        key, _, value = line.partition(":")
-        key = key.strip()
-        if key in wanted:
-            try:
-                values[key] = float(value.strip().strip("'\""))
-            except ValueError as exc:
-                raise ValueError(f"{path}:{line_no}: {key} must be a number, got {value.strip()!r}") from exc
-    return values
-
-
 def load_floor(path: str | Path, *, m_per_px: float | None = None, cell_m: float = CELL_M) -> Floor:
-    """Load a floor image (PGM/PNG) as ground truth, ROS map_server style.
+    """Load a floor plan as ground truth, ROS map_server style (``agora.sim.ros_map``).
 
-    Resolution and thresholds come from the sibling ``<stem>.yaml`` if it
-    exists (``m_per_px`` overrides its resolution), else ``m_per_px`` is
-    required. Every pixel that is not free (occupancy probability below
-    ``free_thresh``) is occupied, unknown included. Cells are sampled at their
-    centres when upsampling and max-pooled when downsampling, so thin walls
-    survive. Rows are flipped so the image top is +y, and the grid is padded
-    with occupied cells (right and top) to a square whose side is a multiple
-    of 28 cells. The YAML ``origin`` is ignored: the floor's origin is the
-    bottom-left corner of the image.
+    ``path`` is a map_server YAML (its ``image`` is read relative to it; resolution,
+    origin, negate, thresholds and mode are honoured), or an image whose sibling
+    ``<stem>.yaml`` gives them, or a bare image with ``m_per_px``. ``m_per_px``
+    overrides the YAML's resolution. Every pixel that is not free (unknown
+    included) is occupied. Cells are sampled at their centres when upsampling and
+    max-pooled when downsampling, so thin walls survive. Rows are flipped so the
+    image top is +y; the floor keeps the YAML's origin (the map-frame position of
+    its lower-left corner), which exported maps carry. The grid is still padded
+    with occupied cells (right and top) to a square whose side is a multiple of
+    28 cells: the aggregator's grid is square.
     """
     path = Path(path)
-    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        raise ValueError(f"cannot read floor image {path}")
-    meta = {"negate": 0.0, "occupied_thresh": 0.65, "free_thresh": 0.196}
-    yaml_path = path.with_suffix(".yaml")
-    if yaml_path.exists():
-        meta.update(_read_map_yaml(yaml_path))
-    if m_per_px is not None:
-        meta["resolution"] = float(m_per_px)
-    if "resolution" not in meta:
-        raise ValueError(
-            f"floor {path}: no resolution; pass m_per_px or add {yaml_path.name} with 'resolution:'"
-        )
-    resolution = meta["resolution"]
-    if not resolution > 0:
-        raise ValueError(f"floor {path}: resolution must be > 0, got {resolution}")
-    pixels = image.astype(np.float64) / 255.0
-    probability = pixels if meta["negate"] else 1.0 - pixels
-    occupied_px = ~(probability < meta["free_thresh"])
-    occupied_px = occupied_px[::-1]  # image row 0 is the top: +y
-
-    h_px, w_px = occupied_px.shape
-    ny = int(round(h_px * resolution / cell_m))
-    nx = int(round(w_px * resolution / cell_m))
-    if resolution < cell_m:
-        # Max-pool: a cell is occupied if any pixel in it is.
-        cells = np.zeros((ny, nx), dtype=bool)
-        py, px = np.nonzero(occupied_px)
-        cy = np.minimum((py * resolution / cell_m).astype(np.int64), ny - 1)
-        cx = np.minimum((px * resolution / cell_m).astype(np.int64), nx - 1)
-        cells[cy, cx] = True
+    if path.suffix.lower() in (".yaml", ".yml"):
+        meta = read_map_yaml(path)
+    elif path.with_suffix(".yaml").exists():
+        meta = read_map_yaml(path.with_suffix(".yaml"), image_path=path)
+    elif m_per_px is not None:
+        meta = MapYaml(image=path, resolution_m=float(m_per_px))
     else:
-        # Nearest: the pixel under each cell centre (cv2.resize INTER_NEAREST, made exact).
-        sy = np.minimum(((np.arange(ny) + 0.5) * cell_m / resolution).astype(np.int64), h_px - 1)
-        sx = np.minimum(((np.arange(nx) + 0.5) * cell_m / resolution).astype(np.int64), w_px - 1)
-        cells = occupied_px[np.ix_(sy, sx)]
+        raise ValueError(f"floor {path}: no resolution; pass m_per_px or add {path.stem}.yaml with 'resolution:'")
+    if m_per_px is not None:
+        meta = replace(meta, resolution_m=float(m_per_px))
+    if not meta.resolution_m > 0:
+        raise ValueError(f"floor {path}: resolution must be > 0, got {meta.resolution_m}")
+    if meta.origin_yaw_rad != 0.0:
+        raise ValueError(f"floor {path}: a rotated origin (yaw {meta.origin_yaw_rad}) is not supported")
+    image = cv2.imread(str(meta.image), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise ValueError(f"cannot read floor image {meta.image}")
+    occupied_px = ~free_pixels(image, meta)[::-1]  # image row 0 is the top: +y
+    cells = _resample(occupied_px, resolution_m=meta.resolution_m, cell_m=cell_m)
+    ny, nx = cells.shape
     step = LOCAL_GRID_STEP_CELLS
     side = int(math.ceil(max(ny, nx) / step)) * step
     padded = np.ones((side, side), dtype=bool)
     padded[:ny, :nx] = cells
-    return Floor(name=path.stem, occupied=padded, cell_m=cell_m)
+    return Floor(name=meta.image.stem, occupied=padded, cell_m=cell_m, origin_m=meta.origin_m)
+
+
+def _resample(occupied_px: np.ndarray, *, resolution_m: float, cell_m: float) -> np.ndarray:
+    """Pixels of ``resolution_m`` to cells of ``cell_m``: max-pooled when shrinking, nearest when growing."""
+    h_px, w_px = occupied_px.shape
+    ny = int(round(h_px * resolution_m / cell_m))
+    nx = int(round(w_px * resolution_m / cell_m))
+    if resolution_m < cell_m:
+        # Max-pool: a cell is occupied if any pixel in it is.
+        cells = np.zeros((ny, nx), dtype=bool)
+        py, px = np.nonzero(occupied_px)
+        cy = np.minimum((py * resolution_m / cell_m).astype(np.int64), ny - 1)
+        cx = np.minimum((px * resolution_m / cell_m).astype(np.int64), nx - 1)
+        cells[cy, cx] = True
+        return cells
+    # Nearest: the pixel under each cell centre (cv2.resize INTER_NEAREST, made exact).
+    sy = np.minimum(((np.arange(ny) + 0.5) * cell_m / resolution_m).astype(np.int64), h_px - 1)
+    sx = np.minimum(((np.arange(nx) + 0.5) * cell_m / resolution_m).astype(np.int64), w_px - 1)
+    return occupied_px[np.ix_(sy, sx)]
 
 
 # --- registry ---------------------------------------------------------------
@@ -347,7 +337,7 @@ def floor_from_spec(spec: str, rng: np.random.Generator) -> Floor:
         return load_floor(name)
     raise ValueError(
         f"floor {spec!r} is neither a registered generator ({', '.join(floor_generator_names())}) "
-        "nor an image file"
+        "nor a map file (a map_server YAML or an image)"
     )
 
 

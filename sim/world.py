@@ -56,6 +56,21 @@ def robot_seed(seed: int, rid: str) -> list[int]:
     return [seed, zlib.crc32(rid.encode())]
 
 
+SCAN_SLOT_SHIFT = 24
+"""A scan id is ``slot << 24 | n``: the robot's place among the sorted robot ids, then its n-th scan."""
+
+
+def true_paths(truth: WorldTruth) -> dict[str, list[tuple[float, float]]]:
+    """Each robot's true path [m] through the poses of its scans, in the order it took them."""
+    rids = sorted(truth.poses)
+    paths: dict[str, list[tuple[float, float]]] = {rid: [] for rid in rids}
+    for scan_id in sorted(truth.scan_poses):
+        slot = scan_id >> SCAN_SLOT_SHIFT
+        if slot < len(rids):
+            pose = truth.scan_poses[scan_id]
+            paths[rids[slot]].append((pose.x_m, pose.y_m))
+    return paths
+
 @dataclass
 class TrueRobot:
     pose: Pose
@@ -123,7 +138,7 @@ class WorldState:
     def capture(self, rid: str, tick: int) -> CaptureReply:
         robot = self.robots[rid]
         m = self.motion
-        scan_id = (robot.slot << 24) | robot.scans
+        scan_id = (robot.slot << SCAN_SLOT_SHIFT) | robot.scans
         robot.scans += 1
         self.scan_poses[scan_id] = robot.pose
         scan, frame = None, None

@@ -199,7 +199,8 @@ class MapAggregator(Actor):
                           revenue=dict(sorted(self.store.revenue.items())), scans=list(self.store.scans),
                           map_sha256=self.store.map_sha256(), replaced_scans=self.store.replaced_scans(),
                           refusals=self._refusal_counts(), errors=dict(sorted(self.bus.errors.items())),
-                          busy=self.bus.busy_replies + self.staged_busy)
+                          busy=self.bus.busy_replies + self.staged_busy,
+                          env_cells=self.store.geometry.env_cells, cell_m=self.store.geometry.cell_m)
 
     def _refusal_counts(self) -> dict[str, int]:
         counts = Counter(self.refusals)

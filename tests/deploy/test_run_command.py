@@ -13,7 +13,13 @@ import cv2
 import numpy as np
 import pytest
 
+from agora.agents.aggregator.journal import Journal
+from agora.agents.aggregator.store import MapStore
 from agora.agents.recording import read_entity_paths, read_scalar_series
+from agora.robot_core.cells import is_free
+from agora.robot_core.local_map import MapGeometry
+from agora.schemas.compute import Economy
+from agora.sim.floors import load_floor
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
@@ -36,6 +42,15 @@ def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
     picture = cv2.imread(str(out / "map.png"))
     assert picture is not None and min(picture.shape[:2]) >= 504
     assert len(np.unique(picture.reshape(-1, 3), axis=0)) > 3  # a map, not a blank image
+    # map.yaml + map.pgm read back as the aggregator's cells (its journal, replayed, is its map)
+    store = MapStore(MapGeometry(), Economy(emax=report["config"]["emax"]))
+    for entry in Journal(out / "aggregator.journal").replay():
+        store.submit(entry.submission, tick=entry.tick)
+    assert store.map_sha256() == report["map_sha256"]
+    exported = load_floor(out / "map.yaml")
+    free = is_free(store.area(0, 0, 504, 504))
+    assert free.any()
+    np.testing.assert_array_equal(~exported.occupied, free)
     assert report["iterations"] == 30 and set(report["revenue"]) == {"r1", "r2"}
     assert 0 < report["area_mapped"] < 1 and report["moves"] > 0
     robot_file = Path(report["config"]["robot_file"])  # what `agora sweep --resume` compares
