@@ -60,6 +60,8 @@ from agora.sim.world import WorldActor, WorldState, true_paths
 log = logging.getLogger(__name__)
 MIN_CLASSIFIED_SHARE = 0.2
 """An environment's model classifying less of its held-out views than this is reported as weak."""
+SERIES_KEYS = ("tick", "area_mapped", "avg_map_error", "avg_position_error_cells")
+"""The curves metrics.json keeps under ``series``: the conductor's figures every ``metrics_every`` ticks."""
 
 
 
@@ -141,6 +143,7 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
         "path_overlap": path_overlap(outcome.truth.visited),
         "revenue_by_behaviour": _sum_dicts(r.revenue_by_behaviour for r in robots),
         "robots_stopped": {r.id: r.stopped_reason for r in robots if r.stopped_reason},
+        "series": {key: [float(h.get(key, 0.0)) for h in outcome.history] for key in SERIES_KEYS},
         "config": cfg.as_dict(),
         "file_sha256": file_digests(cfg),
     }

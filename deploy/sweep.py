@@ -4,8 +4,8 @@ A campaign file has a ``[campaign]`` table (name, processes), ``[defaults]``
 (MissionConfig fields for every run) and one ``[[sweep]]`` table per experiment
 with ``seeds``, a ``base`` (fields for this sweep) and a ``grid`` (field → list of
 values; every combination runs, once per seed). It writes ``results.csv`` (one
-row per run) and ``results.md`` (per sweep, the thesis's columns as mean ± spread
-over seeds) and prints the markdown; ``--results-page PATH`` writes the same page to PATH as well (the
+row per run), ``results.md`` (per sweep, the thesis's columns that apply, as mean ±
+spread over seeds) and the figures of ``agora.deploy.sweep_plots`` beside it, and prints the markdown; ``--results-page PATH`` writes the same page to PATH as well (the
 project keeps its campaign results under ``docs/results/``). The page opens with the command, the commit of
 the code that ran and the date, so that a table can always be traced to what made it. A sweep with ``compare = "FIELD"`` (a grid field of two values, such as
 ``mode``) also gets a table of the second value against the first, seed by seed: how much more area it mapped,
@@ -19,10 +19,12 @@ import dataclasses
 import itertools
 import json
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -139,22 +141,29 @@ def _spread(values: list[float]) -> tuple[float, float]:
     return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
 
 
-def markdown(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
+def markdown(sweep: Sweep, rows: list[dict[str, Any]], figures: Sequence[str] = ()) -> str:
+    """The sweep's table (the columns that apply to it: a metric no mission of it has is left out), its
+    comparison for a ``compare`` sweep, and links to its ``figures`` (file names beside the page)."""
+    from agora.deploy.sweep_plots import applies
+
     keys = list(sweep.grid)
+    columns = [c for c in COLUMNS if applies(c[0], rows)] or COLUMNS
     lines = [f"### {sweep.name}", "", f"{len(sweep.seeds)} seeds per row; mean ± standard deviation.", "",
-             "| " + " | ".join(keys + [title for _, title, _ in COLUMNS]) + " |",
-             "|" + "---|" * (len(keys) + len(COLUMNS))]
+             "| " + " | ".join(keys + [title for _, title, _ in columns]) + " |",
+             "|" + "---|" * (len(keys) + len(columns))]
     for combo in sweep.combinations():
         mine = [r for r in rows if all(r[k] == combo[k] for k in keys)]
         cells = [str(combo[k]) for k in keys]
         if len(mine) != len(sweep.seeds):
             cells[-1 if cells else 0:] = [f"{cells[-1] if cells else ''} ({len(mine)} of {len(sweep.seeds)} seeds)"]
-        for key, _, fmt in COLUMNS:
-            mean, sd = _spread([float(r[key]) for r in mine])
+        for key, _, fmt in columns:
+            mean, sd = _spread([float(r.get(key, 0.0)) for r in mine])
             cells.append(f"{fmt.format(mean)} ± {fmt.format(sd)}")
         lines.append("| " + " | ".join(cells) + " |")
     if sweep.compare is not None:
         lines += ["", *comparison(sweep, rows)]
+    if figures:
+        lines += ["", *(f"![{sweep.name}: {Path(name).stem}]({name})" for name in figures)]
     return "\n".join(lines) + "\n"
 
 
@@ -277,6 +286,24 @@ def page_header(title: str, *, command: str, missions: int, reused: int, out: Pa
     return "\n".join(lines) + "\n"
 
 
+def _ran(rows: list[dict[str, Any]], sweep: Sweep) -> list[dict[str, Any]]:
+    """The sweep's missions that ran to the end."""
+    return [r for r in rows if r.get("sweep") == sweep.name and "error" not in r]
+
+
+def write_figures(campaign: str, sweeps: list[Sweep], rows: list[dict[str, Any]],
+                  series: list[dict[str, list[float]]], out: Path) -> dict[str, list[Path]]:
+    """Each sweep's figures in ``out``, named after the campaign and the sweep (``agora.deploy.sweep_plots``)."""
+    from agora.deploy.sweep_plots import slug, sweep_figures
+
+    made: dict[str, list[Path]] = {}
+    for sweep in sweeps:
+        mine = [(r, s) for r, s in zip(rows, series, strict=True) if r.get("sweep") == sweep.name and "error" not in r]
+        made[sweep.name] = sweep_figures(sweep, [r for r, _ in mine], [s for _, s in mine],
+                                         out, prefix=f"{slug(campaign)}-")
+    return made
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = cli_args.parser(prog="agora sweep", description=cli_args.plain(__doc__))
@@ -288,6 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", help="run only the sweep of this name, else the sweeps whose name contains it")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the results of missions the output folder already holds (same configuration)")
+    parser.add_argument("--no-plots", action="store_true", help="write the tables only, no figures")
     parser.add_argument("--results-page", type=Path, metavar="PAGE.md",
                         help="also write the results page here (e.g. docs/results/NAME.md); default: only "
                              "OUT/results.md")
@@ -317,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"agora sweep: {_count(len(configs), 'mission')} in {_count(len(sweeps), 'sweep')}, {processes} at a time"
           + (f"; {len(done)} done already" if done else ""), file=sys.stderr)
     rows: list[dict[str, Any]] = [{} for _ in configs]
+    series: list[dict[str, list[float]]] = [{} for _ in configs]
     label = {id(c): f"{sweeps[owners[i][0]].name}: {owners[i][1]} seed={owners[i][2]}" for i, c in enumerate(configs)}
     failed: list[str] = []
     from agora.deploy.experiments import Progress
@@ -341,6 +370,7 @@ def main(argv: list[str] | None = None) -> int:
                        **{k: report[k] for k, _, _ in COLUMNS if k in report},
                        "area_per_robot": report["area_mapped"] / robots, "map_sha256": report["map_sha256"],
                        "stop_reason": report["stop_reason"], "wall_s": report["wall_s"]}
+            series[i] = report.get("series", {})
     except KeyboardInterrupt:
         print(f"agora sweep: interrupted with {missions_done} of {len(configs)} missions done; "
               f"'agora sweep {args.campaign} --out {out} --resume' carries on", file=sys.stderr)
@@ -352,16 +382,21 @@ def main(argv: list[str] | None = None) -> int:
         writer = csv.DictWriter(f, fieldnames=fieldnames)
         writer.writeheader()
         writer.writerows(rows)
-    text = page_header(campaign.get("name", args.campaign.stem), command=shlex.join(["agora", "sweep", *argv]),
+    name = campaign.get("name", args.campaign.stem)
+    figures = {s.name: [] for s in sweeps} if args.no_plots else write_figures(name, sweeps, rows, series, out)
+    text = page_header(name, command=shlex.join(["agora", "sweep", *argv]),
                        missions=len(configs), reused=len(done), out=out) + "\n" + "\n".join(
-        markdown(sweep, [r for r in rows if r["sweep"] == sweep.name and "error" not in r]) for sweep in sweeps)
+        markdown(sweep, _ran(rows, sweep), [p.name for p in figures[sweep.name]]) for sweep in sweeps)
     if failed:
         text += f"\n{len(failed)} missions failed and are left out:\n" + "".join(f"- {f}\n" for f in failed)
     (out / "results.md").write_text(text, encoding="utf-8")
-    written = [out / "results.csv", out / "results.md"]
+    pictures = [p for made in figures.values() for p in made]
+    written = [out / "results.csv", out / "results.md", *pictures]
     if args.results_page is not None:
         args.results_page.parent.mkdir(parents=True, exist_ok=True)
         args.results_page.write_text(text, encoding="utf-8")
+        for picture in pictures:  # the page links its figures by name: they go beside it too
+            shutil.copyfile(picture, args.results_page.parent / picture.name)
         written.append(args.results_page)
     print(text)
     print(f"wrote {', '.join(map(str, written))}", file=sys.stderr)

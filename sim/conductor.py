@@ -63,6 +63,8 @@ class MissionOutcome:
     wall_s: float
     stop_reason: str
     tick_seconds: list[float] = field(default_factory=list)
+    history: list[dict[str, float]] = field(default_factory=list)
+    """The metrics every ``metrics_every`` ticks and at the end (each with its ``tick``): the mission's curves."""
 
 
 class Conductor(Actor):
@@ -221,7 +223,8 @@ class Conductor(Actor):
     async def _conduct(self) -> None:
         started = time.perf_counter()
         await self.wait_for_robots()
-        tick_seconds = []
+        tick_seconds: list[float] = []
+        history: list[dict[str, float]] = []
         stop_reason = f"{self.steps} steps"
         tick = 0
         for tick in range(1, self.steps + 1):
@@ -230,6 +233,7 @@ class Conductor(Actor):
             tick_seconds.append(time.perf_counter() - t0)
             if self.metrics_every and tick % self.metrics_every == 0:
                 metrics, _, _, team, _ = await self.gather(tick)
+                history.append(metrics)
                 self.bus.publish(keys.METRICS, _metrics_message(metrics))
                 if self.progress and tick < self.steps:
                     self.progress(tick, metrics)
@@ -246,7 +250,7 @@ class Conductor(Actor):
             self.progress(tick, metrics)
         outcome = MissionOutcome(ticks=tick, metrics=metrics, summary=summary, truth=truth, team=team,
                                  global_map=grid, wall_s=time.perf_counter() - started, stop_reason=stop_reason,
-                                 tick_seconds=tick_seconds)
+                                 tick_seconds=tick_seconds, history=[*history, metrics])
         if not self.outcome.done():
             self.outcome.set_result(outcome)
 

@@ -53,6 +53,9 @@ def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
     np.testing.assert_array_equal(~exported.occupied, free)
     assert report["iterations"] == 30 and set(report["revenue"]) == {"r1", "r2"}
     assert 0 < report["area_mapped"] < 1 and report["moves"] > 0
+    series = report["series"]  # the curves `agora sweep` draws: every 25 ticks and the end
+    assert series["tick"] == sorted(series["tick"]) and len(series["tick"]) == 2
+    assert series["area_mapped"][-1] == pytest.approx(report["area_mapped"])
     robot_file = Path(report["config"]["robot_file"])  # what `agora sweep --resume` compares
     assert report["file_sha256"] == {"robot_file": hashlib.sha256(robot_file.read_bytes()).hexdigest()}
 

@@ -136,10 +136,13 @@ def test_markdown_has_one_line_per_combination_with_mean_and_standard_deviation(
     assert two_robots["avg map error"] == f"{mean:.2f} ± {sd:.2f}" == "2.33 ± 1.53"
 
 
-def _fake_runs(monkeypatch, *, failing: int | None = None) -> list:
+def _fake_runs(monkeypatch, *, failing: int | None = None, plots: bool = False) -> list:
     """Run sweep.main with missions replaced by made-up reports; returns the configs it asked for.
-    Mission ``failing`` (an index) fails, as a crashed mission does under keep_going."""
+    Mission ``failing`` (an index) fails, as a crashed mission does under keep_going. Figures are
+    drawn only with ``plots`` (matplotlib takes seconds a figure; the tables are what most tests check)."""
     asked: list = []
+    if not plots:
+        monkeypatch.setattr(sweep, "write_figures", lambda _campaign, sweeps, *_: {s.name: [] for s in sweeps})
 
     def run_missions(configs, *, processes, progress, keep_going=False):
         assert keep_going  # one failed mission must not lose the campaign
