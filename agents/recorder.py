@@ -4,7 +4,8 @@ On a ``tick`` timeline it logs the global map as an image (every
 ``map_every`` ticks and at the end), true and estimated poses with covariance
 ellipses, targets, true paths, each robot's behaviour, revenue, battery and
 error, footprint scans, camera frames, compass and odometry readings and the mission metrics. It only reads the bus; the
-logging itself is :mod:`agents.recording`.
+logging itself is :mod:`agents.recording`. Given a ``bag``, it writes the map, poses, paths and metrics to a
+ROS 2 bag as well (:mod:`agents.bag`).
 """
 
 from __future__ import annotations
@@ -12,9 +13,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 
+from agora.agents.bag import MissionBag
 from agora.agents.recording import Recording
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
@@ -43,9 +46,15 @@ class Recorder(Actor):
     kind = "recorder"
 
     def __init__(self, bus: Bus, recording: Recording, *, env_cells: int, cell_m: float, map_every: int = 10,
-                 actor_id: str = "recorder", log_scans: bool = True, log_frames: bool = True) -> None:
+                 actor_id: str = "recorder", log_scans: bool = True, log_frames: bool = True,
+                 bag_path: Path | None = None, origin_m: tuple[float, float] = (0.0, 0.0)) -> None:
+        """bag_path: also write a ROS 2 bag there (opened on start, finished on stop); origin_m: where the
+        grid's corner lies in the map frame (a ROS floor's origin)."""
         super().__init__(bus, actor_id, mailbox_size=4096)
         self.recording = recording
+        self.bag_path = bag_path
+        self.origin_m = origin_m
+        self.bag: MissionBag | None = None
         self.env_cells = env_cells
         self.cell_m = cell_m
         self.map_every = map_every
@@ -68,6 +77,8 @@ class Recorder(Actor):
         """(tick, entity): global maps to log once a loop close's updated maps are committed (fig. 5.8)."""
 
     async def on_start(self) -> None:
+        if self.bag_path is not None:
+            self.bag = MissionBag(self.bag_path, cell_m=self.cell_m, origin_m=self.origin_m)
         try:
             truth = await self.bus.ask(keys.WORLD_TRUTH, Ack(), expected=WorldTruth, timeout_s=5.0)
             self.recording.log_floor(truth.occupied, cell_m=truth.cell_m)
@@ -89,6 +100,10 @@ class Recorder(Actor):
         b.subscribe(keys.COALITION_EVENTS, self._coalition, expected=CoalitionEvent)
         b.subscribe(keys.ALL_LOOP_CLOSES, self._loop_close, expected=LoopCloseReport, sender="rid")
 
+    async def on_stop(self) -> None:
+        if self.bag is not None:
+            self.bag.close()
+
     async def _state(self, _key: str, s: RobotState) -> None:
         r = self.recording
         self.estimated[s.rid] = (s.pose.x_m, s.pose.y_m)
@@ -96,6 +111,9 @@ class Recorder(Actor):
             self._log_coalition(s.tick, self.coalitions[s.coalition])
         r.log_pose(s.tick, s.rid, kind="estimated", x_m=s.pose.x_m, y_m=s.pose.y_m, theta_rad=s.pose.theta_rad,
                    cov_xy_m2=s.cov_xy_m2)
+        if self.bag is not None:
+            self.bag.estimated_pose(s.tick, s.rid, x_m=s.pose.x_m, y_m=s.pose.y_m, theta_rad=s.pose.theta_rad,
+                                    cov_xy_m2=s.cov_xy_m2)
         r.log_robot_status(s.tick, s.rid, behaviour=s.behaviour, revenue=s.revenue, battery=s.battery,
                            error_cells2=s.error_cells2)
         if s.plan_m or s.rid in self.had_plan:
@@ -111,6 +129,8 @@ class Recorder(Actor):
     async def _truth(self, _key: str, t: TruePose) -> None:
         r = self.recording
         r.log_pose(t.tick, t.rid, kind="true", x_m=t.pose.x_m, y_m=t.pose.y_m, theta_rad=t.pose.theta_rad)
+        if self.bag is not None:
+            self.bag.true_pose(t.tick, t.rid, x_m=t.pose.x_m, y_m=t.pose.y_m, theta_rad=t.pose.theta_rad)
         self.true_poses[t.rid] = t.pose
         path = self.paths.setdefault(t.rid, [])
         if not path or path[-1] != (t.pose.x_m, t.pose.y_m):
@@ -171,13 +191,19 @@ class Recorder(Actor):
 
     async def _metrics(self, _key: str, m: Metrics) -> None:
         tick = int(m.values.get("tick", self.last_tick))
-        self.recording.log_metrics(tick, {k: v for k, v in m.values.items() if k != "tick"})
+        self._log_metrics(tick, m.values)
         await self.log_map(tick)
 
     async def finish(self, tick: int, metrics: dict[str, float]) -> None:
         """Log the final figures and map; everything queued before this call is logged first."""
-        self.recording.log_metrics(tick, {k: v for k, v in metrics.items() if k != "tick"})
+        self._log_metrics(tick, metrics)
         await self.log_map(tick)
+
+    def _log_metrics(self, tick: int, values: dict[str, float]) -> None:
+        figures = {k: v for k, v in values.items() if k != "tick"}
+        self.recording.log_metrics(tick, figures)
+        if self.bag is not None:
+            self.bag.metrics(tick, figures)
 
     async def _tick(self, _key: str, t: ClockTick) -> None:
         self.last_tick = t.tick
@@ -196,4 +222,6 @@ class Recorder(Actor):
             log.info("recorder: no map at tick %d: %s", tick, exc)
             return
         self.recording.log_map(tick, patch.cells, entity=entity)
+        if self.bag is not None and entity == "world/map":
+            self.bag.occupancy_map(tick, patch.cells)
         self.logged_maps += 1

@@ -288,9 +288,10 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
             committers.append(arbiter.id)
         if own_recording:
             recording = open_mission_recording(cfg)
-        if recording is not None:
+        if recording is not None:  # the ROS 2 bag goes with the recording file
             services.append(Recorder(bus("recorder"), recording, env_cells=floor.size_cells, cell_m=floor.cell_m,
-                                     map_every=cfg.map_every, log_scans=cfg.log_scans))
+                                     map_every=cfg.map_every, log_scans=cfg.log_scans, origin_m=floor.origin_m,
+                                     bag_path=cfg.out / "mission.mcap" if cfg.record else None))
         actors += services
         await _run_actors(services, tasks)
         robots = []

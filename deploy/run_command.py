@@ -117,7 +117,7 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"stopped after {results[0].report['iterations']} iterations: {results[0].report['stop_reason']}")
         outputs = [str(cfg.out / name) for name in ("metrics.json", "map.png", "map.yaml")]
         if cfg.record:
-            outputs.append(str(cfg.out / "recording.rrd"))
+            outputs += [str(cfg.out / "recording.rrd"), str(cfg.out / "mission.mcap")]
         print(f"wrote {', '.join(outputs)}", flush=True)
         if recording is not None and recording.live_url:
             wait_for_signal(f"the live viewer stays up at {recording.live_url}; Ctrl-C to quit")

@@ -59,6 +59,8 @@ def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
     robot_file = Path(report["config"]["robot_file"])  # what `agora sweep --resume` compares
     assert report["file_sha256"] == {"robot_file": hashlib.sha256(robot_file.read_bytes()).hexdigest()}
 
+    _check_bag(out, report)
+
     entities = read_entity_paths(out / "recording.rrd")
     for rid in ("r1", "r2"):
         assert {f"robots/{rid}/pose/estimated", f"robots/{rid}/pose/true",
@@ -101,3 +103,28 @@ def test_the_shipped_mission_file_is_valid():
 
     shipped = MissionConfig.from_toml(Path(__file__).parents[2] / "deploy" / "missions" / "default.toml")
     assert shipped == MissionConfig()
+
+
+def _check_bag(out: Path, report: dict) -> None:
+    """mission.mcap, read by rosbags (an independent reader) as ROS 2 Humble types: every topic with its
+    type, a pose a tick per robot, and the last /map the same cells as map.yaml."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([out / "mission.mcap"], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        maps = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                if c.topic == "/map"]
+    assert types["/map"] == "nav_msgs/msg/OccupancyGrid" and types["/tf"] == "tf2_msgs/msg/TFMessage"
+    for rid in ("r1", "r2"):
+        assert types[f"/{rid}/pose"] == "geometry_msgs/msg/PoseWithCovarianceStamped"
+        assert types[f"/{rid}/true_pose"] == "geometry_msgs/msg/PoseStamped"
+        assert types[f"/{rid}/path"] == "nav_msgs/msg/Path"
+        assert counts[f"/{rid}/pose"] >= report["iterations"]
+    assert types["/metrics/area_mapped"] == "std_msgs/msg/Float64"
+    assert counts["/map"] == len(maps) >= 3  # every 10 ticks and the end
+    last = maps[-1]
+    assert (last.info.width, last.info.height, last.info.resolution) == (504, 504, pytest.approx(0.02))
+    exported = load_floor(out / "map.yaml")
+    np.testing.assert_array_equal(last.data.reshape(504, 504) == 0, ~exported.occupied)
