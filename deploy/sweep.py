@@ -73,11 +73,16 @@ class Sweep:
         return [dict(zip(keys, values)) for values in itertools.product(*(self.grid[k] for k in keys))]
 
 
-def run_missions(configs: list[MissionConfig], **kwargs: Any) -> Any:
-    """``experiments.run_missions``, imported once the campaign has checked out (it pulls in the simulator)."""
+def run_missions(configs: list[MissionConfig], *, cluster: str | None = None, processes: int, **kwargs: Any) -> Any:
+    """``experiments.run_missions`` (local processes) or, with ``cluster``, ``cluster.run_missions`` (a Dask
+    scheduler's workers); imported once the campaign has checked out (they pull in the simulator)."""
+    if cluster:
+        from agora.deploy.cluster import run_missions as on_cluster
+
+        return on_cluster(configs, address=cluster, **kwargs)
     from agora.deploy.experiments import run_missions as run
 
-    return run(configs, **kwargs)
+    return run(configs, processes=processes, **kwargs)
 
 
 def _table(path: Path, where: str, value: Any) -> dict[str, Any]:
@@ -157,6 +162,9 @@ def markdown(sweep: Sweep, rows: list[dict[str, Any]], figures: Sequence[str] = 
         if len(mine) != len(sweep.seeds):
             cells[-1 if cells else 0:] = [f"{cells[-1] if cells else ''} ({len(mine)} of {len(sweep.seeds)} seeds)"]
         for key, _, fmt in columns:
+            if not mine:  # every mission of this combination failed
+                cells.append("–")
+                continue
             mean, sd = _spread([float(r.get(key, 0.0)) for r in mine])
             cells.append(f"{fmt.format(mean)} ± {fmt.format(sd)}")
         lines.append("| " + " | ".join(cells) + " |")
@@ -315,6 +323,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", help="run only the sweep of this name, else the sweeps whose name contains it")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the results of missions the output folder already holds (same configuration)")
+    parser.add_argument("--cluster", metavar="ADDRESS",
+                        help="run the missions on the Dask scheduler at ADDRESS (tcp://HOST:8786), or on a local "
+                             "cluster of N processes (local:N); needs pip install 'agora[cluster]'")
     parser.add_argument("--no-plots", action="store_true", help="write the tables only, no figures")
     parser.add_argument("--results-page", type=Path, metavar="PAGE.md",
                         help="also write the results page here (e.g. docs/results/NAME.md); default: only "
@@ -342,7 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     processes = args.processes or campaign.get("processes", DEFAULT_PROCESSES)
     done = {i: report for i, cfg in enumerate(configs) if args.resume and (report := finished(cfg)) is not None}
     todo = [i for i in range(len(configs)) if i not in done]
-    print(f"agora sweep: {_count(len(configs), 'mission')} in {_count(len(sweeps), 'sweep')}, {processes} at a time"
+    where = f"on the Dask cluster {args.cluster}" if args.cluster else f"{processes} at a time"
+    print(f"agora sweep: {_count(len(configs), 'mission')} in {_count(len(sweeps), 'sweep')}, {where}"
           + (f"; {len(done)} done already" if done else ""), file=sys.stderr)
     rows: list[dict[str, Any]] = [{} for _ in configs]
     series: list[dict[str, list[float]]] = [{} for _ in configs]
@@ -351,7 +363,8 @@ def main(argv: list[str] | None = None) -> int:
     from agora.deploy.experiments import Progress
 
     ran = ((todo[j], report) for j, report in run_missions(
-        [configs[i] for i in todo], processes=processes, progress=Progress(lambda c: label[id(c)]), keep_going=True))
+        [configs[i] for i in todo], processes=processes, progress=Progress(lambda c: label[id(c)]), keep_going=True,
+        cluster=args.cluster))
     missions_done = 0
     # ``kill`` on the sweep (SIGTERM to this process alone) stops it as Ctrl-C does: queued missions are
     # dropped and the workers' running missions closed (``run_missions``).

@@ -144,7 +144,7 @@ def _fake_runs(monkeypatch, *, failing: int | None = None, plots: bool = False) 
     if not plots:
         monkeypatch.setattr(sweep, "write_figures", lambda _campaign, sweeps, *_: {s.name: [] for s in sweeps})
 
-    def run_missions(configs, *, processes, progress, keep_going=False):
+    def run_missions(configs, *, processes, progress, keep_going=False, cluster=None):
         assert keep_going  # one failed mission must not lose the campaign
         asked.extend(configs)
         for i, cfg in enumerate(configs):

@@ -34,7 +34,7 @@ grid = { mode = ["independent", "collaboration"] }
 
 
 def _runs(monkeypatch) -> None:
-    def run_missions(configs, *, processes, progress, keep_going=False):
+    def run_missions(configs, *, processes, progress, keep_going=False, cluster=None):
         for i, cfg in enumerate(configs):
             together = cfg.mode == "collaboration"
             report = {**fake_report(cfg.seed), "loop_closes": 3.0 if together else 0.0,
