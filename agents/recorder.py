@@ -42,6 +42,16 @@ AFTER_TICKS = 2
 TARGET_SIZE_M = 0.28
 
 
+def _describe(event: CoalitionEvent) -> str:
+    """One line for the market log: who won an auction for what, or why a coalition ended."""
+    explorers = ", ".join(event.members) or "no explorer"
+    if event.kind in ("formed", "joined"):
+        return f"coalition {event.coalition_id} {event.kind}: {event.supervisor} supervises {explorers}"
+    if event.kind == "unfilled":
+        return f"auction {event.coalition_id} closed without a coalition ({event.reason})"
+    return f"coalition {event.coalition_id} {event.kind}: {event.reason}" + (f" ({event.cause})" if event.cause else "")
+
+
 class Recorder(Actor):
     kind = "recorder"
 
@@ -73,6 +83,8 @@ class Recorder(Actor):
         self.logged_maps = 0
         self.estimated: dict[str, tuple[float, float]] = {}
         self.coalitions: dict[str, CoalitionEvent] = {}
+        self.revenue: dict[str, float] = {}
+        """Each robot's revenue as last reported: what it earned since is a sale."""
         self.maps_after: list[tuple[int, str]] = []
         """(tick, entity): global maps to log once a loop close's updated maps are committed (fig. 5.8)."""
 
@@ -82,6 +94,8 @@ class Recorder(Actor):
         try:
             truth = await self.bus.ask(keys.WORLD_TRUTH, Ack(), expected=WorldTruth, timeout_s=5.0)
             self.recording.log_floor(truth.occupied, cell_m=truth.cell_m)
+            for rid, pose in sorted(truth.poses.items()):  # every robot on the floor from the first tick
+                self.recording.log_pose(0, rid, kind="true", x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad)
         except BusError:
             # A real deployment has no ground truth: set the frame from the map size.
             self.recording.set_frame(cell_m=self.cell_m, height_cells=self.env_cells)
@@ -116,6 +130,10 @@ class Recorder(Actor):
                                     cov_xy_m2=s.cov_xy_m2)
         r.log_robot_status(s.tick, s.rid, behaviour=s.behaviour, revenue=s.revenue, battery=s.battery,
                            error_cells2=s.error_cells2)
+        earned = s.revenue - self.revenue.get(s.rid, 0.0)
+        self.revenue[s.rid] = s.revenue
+        if earned > 0:
+            r.log_sale(s.tick, s.rid, revenue=earned, total=s.revenue)
         if s.plan_m or s.rid in self.had_plan:
             r.log_plan(s.tick, s.rid, [tuple(p) for p in s.plan_m])
             (self.had_plan.add if s.plan_m else self.had_plan.discard)(s.rid)
@@ -148,6 +166,7 @@ class Recorder(Actor):
         self.recording.log_scan(scan.tick, scan.rid, world, scan.occupied)
 
     async def _coalition(self, _key: str, event: CoalitionEvent) -> None:
+        self.recording.log_market_event(event.tick, _describe(event))
         if event.kind in ("formed", "joined", "left"):
             self.coalitions[event.coalition_id] = event
             self._log_coalition(event.tick, event)

@@ -44,7 +44,7 @@ from rerun.chunk import RrdReader
 from agora.robot_core.cells import FREE_BASE, MAX_LEVEL, UNDETERMINED, UNMAPPED
 
 HEADING_ARROW_M = 0.1  # length of the heading arrow drawn at each pose [m]
-POSE_RADIUS_UI = 4.0  # pose marker radius [ui points], so robots stay visible at any zoom
+POSE_RADIUS_UI = 6.0  # pose marker radius [ui points], so robots stay visible at any zoom
 LIVE_STARTUP_TIMEOUT_S = 15.0  # how long open_recording waits for the live servers [s]
 
 UNMAPPED_RGB, UNDETERMINED_RGB = (64, 64, 64), (160, 80, 200)
@@ -120,18 +120,38 @@ def robot_colour(rid: str) -> tuple[int, int, int]:
     return int(red * 255), int(green * 255), int(blue * 255)
 
 
+METRIC_PLOTS = (  # (view title, metrics under /metrics): one unit to a plot
+    ("area mapped (fraction of the floor)", ("area_mapped", "occupancy_agreement")),
+    ("cells mapped", ("mapped_cells",)),
+    ("map error [cells²]", ("avg_map_error",)),
+    ("position error [cells]", ("avg_position_error_cells",)),
+    ("scan error [m]", ("scan_error_before_adjustment_m", "scan_error_adjusted_m")),
+    ("scans adjusted", ("scans_adjusted",)),
+)
+ROBOT_PLOTS = (  # (view title, the scalar under /robots/{rid}/)
+    ("revenue", "revenue"), ("battery (fraction)", "battery"), ("pose error [cells²]", "error_cells2"),
+)
+
+
 def default_blueprint(camera_robots: Sequence[str] = ()) -> rrb.Blueprint:
-    """One 2D view of the floor, map and robots; time series for metrics and robot status.
+    """The floor (map, robots, targets, paths, coalitions) on the left; on the right the market (sales,
+    coalition events, behaviours on the timeline) and the figures, one unit to a plot, in tabs.
 
     camera_robots: robots whose camera frames are logged; each gets a view of
     its camera in tabs under the floor.
     """
     floor = rrb.Spatial2DView(name="floor", origin="/", contents=[
-        "+ /world/**", "+ /robots/*/pose/**", "+ /robots/*/target", "+ /robots/*/path",
-        "+ /robots/*/sensors/footprint"])
-    plots = rrb.Vertical(rrb.TimeSeriesView(name="metrics", origin="/metrics"),
-                         rrb.TimeSeriesView(name="robots", origin="/robots"),
-                         rrb.TextLogView(name="behaviours", origin="/robots"))
+        "+ /world/**", "+ /robots/*/pose/**", "+ /robots/*/target", "+ /robots/*/path", "+ /robots/*/plan",
+        "+ /robots/*/loop_close/**", "+ /robots/*/sensors/footprint", "+ /coalitions/**"])
+    mission = [rrb.TimeSeriesView(name=title, origin="/metrics", contents=[f"+ /metrics/{m}" for m in names])
+               for title, names in METRIC_PLOTS]
+    robots = [rrb.TimeSeriesView(name=title, origin="/robots", contents=[f"+ /robots/*/{name}"])
+              for title, name in ROBOT_PLOTS]
+    market = rrb.Vertical(
+        rrb.TimeSeriesView(name="revenue per sale", origin="/market", contents=["+ /market/sales/**"]),
+        rrb.TextLogView(name="market: sales and coalitions", origin="/market"),
+        rrb.TextLogView(name="behaviours", origin="/robots"), row_shares=[2, 2, 1], name="market")
+    plots = rrb.Tabs(market, rrb.Grid(*mission, name="mission"), rrb.Vertical(*robots, name="robots"))
     left: rrb.Container | rrb.View = floor
     if camera_robots:
         cameras = rrb.Tabs(*[rrb.Spatial2DView(name=f"{rid} camera", origin=f"/robots/{rid}/sensors/camera")
@@ -224,7 +244,7 @@ class Recording:
         shade = shade if kind == "estimated" else tuple((c + 255) // 2 for c in shade)
         self._log(tick, entity,
                   rr.Points2D([centre], radii=rr.Radius.ui_points(POSE_RADIUS_UI), colors=[shade],
-                              labels=[f"{rid} ({kind})"], show_labels=False),
+                              labels=[rid if kind == "true" else f"{rid} (estimated)"], show_labels=kind == "true"),
                   rr.Arrows2D(origins=[centre], vectors=[heading], colors=[shade]))
         if cov_xy_m2 is not None:
             ring = centre + self._vector(covariance_ellipse(cov_xy_m2))
@@ -284,6 +304,16 @@ class Recording:
                       rr.TextLog(behaviour, level=rr.TextLogLevel.INFO, color=robot_colour(rid)))
         for name, value in (("revenue", revenue), ("battery", battery), ("error_cells2", error_cells2)):
             self._log(tick, f"robots/{rid}/{name}", rr.Scalars(float(value)))
+
+    def log_sale(self, tick: int, rid: str, *, revenue: float, total: float) -> None:
+        """Revenue a robot earned at this tick (its map sales, 3.2.2), as a scalar and a market log line."""
+        self._log(tick, f"market/sales/{rid}", rr.Scalars(float(revenue)))
+        self._log(tick, "market/log", rr.TextLog(f"{rid} sold map data for {revenue:.1f} (total {total:.1f})",
+                                                 level=rr.TextLogLevel.INFO, color=robot_colour(rid)))
+
+    def log_market_event(self, tick: int, text: str) -> None:
+        """A coalition auction's outcome or a coalition's end, on the market's log (5.2.2)."""
+        self._log(tick, "market/log", rr.TextLog(text, level=rr.TextLogLevel.INFO, color=(255, 200, 0)))
 
     def log_metrics(self, tick: int, metrics: dict[str, float]) -> None:
         """Each metric as a scalar under ``metrics/{name}``."""
@@ -460,3 +490,13 @@ def read_scalar_series(path: Path, entity: str) -> list[tuple[int, float]]:
         series.extend((int(t), float(v[0])) for t, v in zip(ticks, values, strict=True)
                       if t is not None and v)
     return sorted(series)
+
+
+def read_entity_ticks(path: Path, entity: str) -> list[int]:
+    """The ticks at which anything was logged to ``entity``, sorted."""
+    wanted = "/" + entity.lstrip("/")
+    ticks: list[int] = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == wanted and "tick" in chunk.timeline_names:
+            ticks.extend(int(t) for t in chunk.to_record_batch().column("tick").to_pylist() if t is not None)
+    return sorted(ticks)

@@ -20,6 +20,7 @@ from agora.agents.recording import (
     UNMAPPED_RGB,
     RecordingTarget,
     covariance_ellipse,
+    default_blueprint,
     open_recording,
     read_entity_paths,
     read_scalar_series,
@@ -214,3 +215,32 @@ def test_a_followed_path_is_drawn_and_cleared(tmp_path: Path) -> None:
         rec.log_plan(1, "r1", [(0.5, 0.5), (0.8, 0.6), (1.0, 1.0)])
         rec.log_plan(2, "r1", [])
     assert "robots/r1/plan" in read_entity_paths(path)
+
+
+def _views(container: object) -> list[object]:
+    """Every view in a blueprint container, depth first."""
+    found: list[object] = []
+    for item in getattr(container, "contents", ()):
+        found += _views(item) if isinstance(getattr(item, "contents", None), tuple) else [item]
+    return found
+
+
+def test_the_blueprint_plots_each_unit_alone_and_every_mission_figure_somewhere() -> None:
+    from agora.schemas.mapping import MapSummary
+    from agora.schemas.sim import WorldTruth
+    from agora.sim.metrics import loop_closing_metrics, map_metrics
+
+    views = _views(default_blueprint().root_container)
+    plots = {v.name: v.contents for v in views if type(v).__name__ == "TimeSeriesView"}
+    truth = WorldTruth(occupied=np.zeros((8, 8), bool), cell_m=0.02, poses={}, scan_poses={}, moves={})
+    figures = {*map_metrics(np.full((8, 8), 130, np.uint8), np.zeros((8, 8), bool), error_scale=40.0),
+               *loop_closing_metrics(MapSummary(submissions=0, accepted=0, refused=0, duplicates=0,
+                                                bad_requests=0), truth), "avg_position_error_cells"}
+    shown = {name: [title for title, contents in plots.items() if f"+ /metrics/{name}" in contents]
+             for name in figures}
+    assert all(len(titles) == 1 for titles in shown.values()), shown  # every figure in one plot
+    assert shown["area_mapped"] != shown["mapped_cells"]  # a fraction and a count never share an axis
+    robot_plots = [contents for contents in plots.values() if any("/robots/" in c for c in contents)]
+    assert all(len(contents) == 1 for contents in robot_plots) and len(robot_plots) == 3
+    assert {"market", "mission", "robots"} <= {getattr(c, "name", None) for c in
+                                                default_blueprint().root_container.contents[1].contents}

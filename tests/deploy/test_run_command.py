@@ -15,7 +15,7 @@ import pytest
 
 from agora.agents.aggregator.journal import Journal
 from agora.agents.aggregator.store import MapStore
-from agora.agents.recording import read_entity_paths, read_scalar_series
+from agora.agents.recording import read_entity_paths, read_entity_ticks, read_scalar_series
 from agora.robot_core.cells import is_free
 from agora.robot_core.local_map import MapGeometry
 from agora.schemas.compute import Economy
@@ -66,6 +66,10 @@ def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):
         assert {f"robots/{rid}/pose/estimated", f"robots/{rid}/pose/true",
                 f"robots/{rid}/pose/estimated/covariance", f"robots/{rid}/revenue"} <= entities
     assert {"world/map", "world/truth_floor", "metrics/area_mapped", "metrics/avg_map_error"} <= entities
+    # the viewer: robots on the floor from the first tick, the market on the timeline
+    assert all(read_entity_ticks(out / "recording.rrd", f"robots/{rid}/pose/true")[0] == 0 for rid in ("r1", "r2"))
+    assert "market/log" in entities and {f"market/sales/{rid}" for rid in report["revenue"]
+                                          if report["revenue"][rid] > 0} <= entities
     area = read_scalar_series(out / "recording.rrd", "metrics/area_mapped")
     assert area and area[-1][1] == pytest.approx(report["area_mapped"])
 
