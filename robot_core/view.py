@@ -61,3 +61,43 @@ def unmapped_in_view(local_map: LocalMap, pose: Pose, rays: tuple[np.ndarray, np
     marked = np.zeros(side * side, dtype=bool)  # distinct cells: a mark per cell, not a sort (np.unique)
     marked[ly[seen] * side + lx[seen]] = True
     return int(np.count_nonzero(marked))
+
+
+_OUTSIDE_OR_MAPPED, _COUNTED, _BLOCKING = 0, 1, 2
+
+
+class ViewCounter:
+    """unmapped_in_view over one local map for many poses (a ProfitRequest's targets, issue 28).
+
+    The map is classified once into a code per cell (0: mapped and not occupied, 1: would be counted,
+    2: hides what lies behind), with a border of 0 that every sample beyond the map is clipped onto, so a
+    view is one gather of codes; the counts are unmapped_in_view's, pose for pose.
+    """
+
+    def __init__(self, local_map: LocalMap, rays: tuple[np.ndarray, np.ndarray]) -> None:
+        points, self.in_footprint = rays
+        self.forward, self.left = np.ascontiguousarray(points[..., 0]), np.ascontiguousarray(points[..., 1])
+        g = local_map.geometry
+        self.cell_m, self.side = g.cell_m, g.local_cells
+        self.ox, self.oy = g.origin_cells(local_map.index)
+        grid = local_map.grid
+        code = np.where(is_occupied(grid), _BLOCKING, np.where(is_mapped(grid), _OUTSIDE_OR_MAPPED, _COUNTED))
+        self.codes = np.pad(code.astype(np.uint8), 1, constant_values=_OUTSIDE_OR_MAPPED).ravel()
+
+    def unmapped(self, pose: Pose) -> int:
+        """unmapped_in_view(local_map, pose, rays)."""
+        c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+        x = pose.x_m + self.forward * c - self.left * s
+        y = pose.y_m + self.forward * s + self.left * c
+        side = self.side
+        lx = np.floor(x / self.cell_m).astype(np.int64) - self.ox
+        ly = np.floor(y / self.cell_m).astype(np.int64) - self.oy
+        # Clipped to the border ring (-1 or side), which holds 0: beyond the map nothing counts or hides.
+        padded = (np.minimum(np.maximum(ly, -1), side) + 1) * (side + 2) + np.minimum(np.maximum(lx, -1), side) + 1
+        codes = self.codes[padded]
+        blocking = codes == _BLOCKING
+        hidden = np.cumsum(blocking, axis=1) - blocking > 0
+        seen = (codes == _COUNTED) & self.in_footprint & ~hidden
+        marked = np.zeros((side + 2) * (side + 2), dtype=bool)
+        marked[padded[seen]] = True
+        return int(np.count_nonzero(marked))

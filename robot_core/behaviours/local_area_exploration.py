@@ -35,9 +35,9 @@ from agora.robot_core.local_map import LocalMap, MapGeometry
 from agora.robot_core.motion import MotionParams, Move, params_from_text
 from agora.robot_core.planning.clearance import ClearanceMap
 from agora.robot_core.planning.hill_climbing import escape_move
-from agora.robot_core.planning.select import plan_for
+from agora.robot_core.planning.select import plan_for, target_planner
 from agora.robot_core.planning.simple import view_centre, view_distance_m
-from agora.robot_core.view import footprint_rays, unmapped_in_view
+from agora.robot_core.view import ViewCounter, footprint_rays
 from agora.schemas.compute import Economy, NavigationData, ProfitReply, ProfitRequest
 from agora.robot_core.wire import pose_data, pose_of
 
@@ -62,7 +62,7 @@ def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], p
                          motion: MotionParams) -> np.ndarray:
     """Covariance after a sequence of planned moves (eq. 2.5), heading from the compass."""
     headings = [pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
-    for move, heading in zip(moves, headings):
+    for move, heading in zip(moves, headings, strict=True):
         distance_m, move_cov = _move_terms(motion, move)
         cov = propagate_covariance(cov, distance_m=distance_m, heading_rad=heading, move_cov=move_cov)
     return cov
@@ -128,28 +128,33 @@ def utility_bound(pose: Pose, target_m: tuple[float, float], motion: MotionParam
     return gross / max(resources, 1e-6)
 
 
-class LocalAreaExploration(Behaviour):
-    name = "LOCAL_AREA_EXPLORATION"
-    level = "high"
-    profit_centric = True
+class _Evaluation:
+    """What calculate_profit shares between the targets of one request: the map, the clearance map dilated
+    once, the view counter and the planner that screens every target in one pass (issue 28)."""
 
-    def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
-        geometry = MapGeometry(*request.geometry)
-        motion = params_from_text(request.robot_toml)
-        economy = request.economy
-        pose = pose_of(request.pose)
-        local = LocalMap.from_base(geometry, tuple(request.local_index), request.local_cells)
-        e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
-        view_rays = footprint_rays(motion.camera_near_m, motion.camera_far_m, motion.camera_fov_rad,
-                                   geometry.cell_m)
+    def __init__(self, request: ProfitRequest) -> None:
+        self.request = request
+        self.geometry = geometry = MapGeometry(*request.geometry)
+        self.motion = motion = params_from_text(request.robot_toml)
+        self.pose = pose_of(request.pose)
+        self.local = LocalMap.from_base(geometry, tuple(request.local_index), request.local_cells)
+        self.e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
+        rays = footprint_rays(motion.camera_near_m, motion.camera_far_m, motion.camera_fov_rad, geometry.cell_m)
+        self.view_cells_max = float(rays[1].sum())
+        self.views = ViewCounter(self.local, rays)
+        is_clear = ClearanceMap(self.local, radius_m=motion.body_radius_m).is_clear  # move_is_clear, dilated once
+        self.planner = target_planner(request.estimate_planner, self.pose, motion, leeway_m=request.view_leeway_m,
+                                      is_clear=is_clear)
+        self.others_m = list(request.others_m)
+        self._covariances: dict[tuple[Move, ...], np.ndarray] = {}
+
+    def candidates(self) -> list[tuple[float, int, int, tuple[float, float], float]]:
+        """(−utility bound, tj, ti, centre [m], owed share) of every target worth evaluating, best bound first."""
+        request, geometry, local = self.request, self.geometry, self.local
         stats = local.target_stats()
         n, t = geometry.targets_per_axis, geometry.target_cells
         unmapped = (~is_mapped(local.grid)).reshape(n, t, n, t).sum(axis=(1, 3))
-
-        is_clear = ClearanceMap(local, radius_m=motion.body_radius_m).is_clear  # move_is_clear, dilated once
-
         excluded = {tuple(t) for t in request.excluded_targets}
-        view_cells_max = float(view_rays[1].sum())
         candidates = []
         for tj in range(n):
             for ti in range(n):
@@ -161,55 +166,81 @@ class LocalAreaExploration(Behaviour):
                 if request.region is not None and not in_square(target_m, request.region):
                     continue  # an explorer in a coalition explores its supervision area (5.2.2)
                 share = owed_share(request, target_m)
-                bound = utility_bound(pose, target_m, motion, economy, e0=e0, share=share,
-                                      leeway_m=request.view_leeway_m,
-                                      view_cells=view_cells_max)
+                bound = utility_bound(self.pose, target_m, self.motion, request.economy, e0=self.e0, share=share,
+                                      leeway_m=request.view_leeway_m, view_cells=self.view_cells_max)
                 candidates.append((-bound, tj, ti, target_m, share))
-        # Branch and bound: best bound first; stop once no remaining target could beat the best.
         candidates.sort()
+        return candidates
+
+    def covariance(self, moves: tuple[Move, ...], poses: tuple[Pose, ...]) -> np.ndarray:
+        """predicted_covariance(request.cov_xy_m2, pose, moves, poses, motion), each plan prefix computed once
+        per request (the plans of a request share their first moves; the operations are the same, in order)."""
+        cov = self.request.cov_xy_m2
+        headings = [self.pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
+        for i in range(len(moves)):
+            key = moves[:i + 1]
+            known = self._covariances.get(key)
+            if known is None:
+                distance_m, move_cov = _move_terms(self.motion, moves[i])
+                known = self._covariances[key] = propagate_covariance(cov, distance_m=distance_m,
+                                                                      heading_rad=headings[i], move_cov=move_cov)
+            cov = known
+        return cov
+
+    def rate(self, target_m: tuple[float, float], share: float, target: tuple[int, int],
+             behaviour: str) -> tuple[float, ProfitReply] | None:
+        """(utility, reply) of viewing one target; None if it cannot be viewed or is not worth it."""
+        request, motion, economy, pose = self.request, self.motion, self.request.economy, self.pose
+        plan = self.planner.plan(target_m)
+        if plan is None or not plan.moves:
+            # No plan, or the view from here: that was captured at the start of this iteration.
+            return None
+        final = plan.final_pose or pose
+        new_cells = float(self.views.unmapped(final))
+        if new_cells < MIN_NEW_CELLS:
+            return None
+        cov = self.covariance(plan.moves, plan.poses)
+        e1 = error_magnitude_cells2(cov, cell_m=self.geometry.cell_m)
+        if e1 > economy.emax:
+            return None
+        ticks = len(plan.moves) + 1
+        gross = map_revenue(new_cells, e1, km=economy.km, emax=economy.emax)
+        profit = profit_data(
+            gross=gross, expenditure=share * gross,
+            probability=success_probability(target_m, pose, self.others_m),
+            delta_error_cells2=e1 - self.e0,
+            delta_battery=battery_fraction(plan.moves, motion, idle_steps=ticks),
+            ticks=ticks, economy=economy)
+        value = utility(profit)
+        navigation = NavigationData(destination=pose_data(final), target_point=target_m,
+                                    navigation_type=request.planner, leeway_m=request.view_leeway_m)
+        return value, ProfitReply(behaviour=behaviour, utility=value, profit=profit, navigation=navigation,
+                                  target=target, extra={"planned_moves": float(len(plan.moves)),
+                                                        "expected_error_cells2": e1, "expected_cells": new_cells})
+
+
+class LocalAreaExploration(Behaviour):
+    name = "LOCAL_AREA_EXPLORATION"
+    level = "high"
+    profit_centric = True
+
+    def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
+        job = _Evaluation(request)
+        candidates = job.candidates()
+        # Branch and bound: best bound first; stop once no remaining target could beat the best.
+        job.planner.screen([target_m for _, _, _, target_m, _ in candidates])
         best: tuple[float, ProfitReply] | None = None
         evaluated = 0
         for negative_bound, tj, ti, target_m, share in candidates:
             if best is not None and -negative_bound <= best[0]:
                 break
             evaluated += 1
-            plan = plan_for(request.estimate_planner, pose, target_m, motion, leeway_m=request.view_leeway_m,
-                            is_clear=is_clear)
-            if plan is None or not plan.moves:
-                # No plan, or the view from here: that was captured at the start of this iteration.
-                continue
-            new_cells = float(unmapped_in_view(local, plan.final_pose or pose, view_rays))
-            if new_cells < MIN_NEW_CELLS:
-                continue
-            cov = predicted_covariance(request.cov_xy_m2, pose, plan.moves, plan.poses, motion)
-            e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
-            if e1 > economy.emax:
-                continue
-            ticks = len(plan.moves) + 1
-            gross = map_revenue(new_cells, e1, km=economy.km, emax=economy.emax)
-            profit = profit_data(
-                gross=gross, expenditure=share * gross,
-                probability=success_probability(target_m, pose, list(request.others_m)),
-                delta_error_cells2=e1 - e0,
-                delta_battery=battery_fraction(plan.moves, motion, idle_steps=ticks),
-                ticks=ticks, economy=economy)
-            value = utility(profit)
-            if best is not None and value <= best[0]:
-                continue
-            final = plan.final_pose or pose
-            navigation = NavigationData(
-                destination=pose_data(final),
-                target_point=target_m, navigation_type=request.planner, leeway_m=request.view_leeway_m)
-            best = (value, ProfitReply(behaviour=self.name, utility=value, profit=profit,
-                                       navigation=navigation, target=(ti, tj),
-                                       extra={"planned_moves": float(len(plan.moves)),
-                                              "expected_error_cells2": e1, "expected_cells": new_cells}))
+            rated = job.rate(target_m, share, (ti, tj), self.name)
+            if rated is not None and (best is None or rated[0] > best[0]):
+                best = rated
         if best is None or best[0] <= 0.0:
             return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
-        reply = best[1]
-        return ProfitReply(behaviour=reply.behaviour, utility=reply.utility, profit=reply.profit,
-                           navigation=reply.navigation, target=reply.target, evaluated=evaluated,
-                           extra=reply.extra)
+        return dataclasses.replace(best[1], evaluated=evaluated)
 
     # ------------------------------------------------------------ execution
 

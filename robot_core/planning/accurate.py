@@ -43,13 +43,13 @@ with the same number of moves can be compared by how well they centre the view.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from agora.robot_core.geometry import Pose
+from agora.robot_core.geometry import Pose, wrap_angle
 from agora.robot_core.motion import MotionParams, Move, MoveCalibration
 from agora.robot_core.planning.ik_solver import FD_STEP_M, Column, Kinematics, Solver, kinematics, relative
 from agora.robot_core.planning.simple import ClearFn, ViewPlan, view_distance_m
@@ -135,22 +135,51 @@ def _screen(motion: MotionParams, moves: int, max_pairs: int, max_rotation_steps
                    columns=tuple(all_columns), normals=arrays[0], supports=arrays[1], starts=arrays[2])
 
 
-_TABLES: dict[tuple[int, int, int, int], tuple[MotionParams, Kinematics, tuple[_Screen, ...]]] = {}
-"""id(motion), ... → (motion, kinematics, screen per move count): hashing a MotionParams (a frozen dataclass
-of calibrations) for the lru caches cost more than a plan's screening; the motion is kept, so its id stays its."""
+@dataclass(frozen=True)
+class _AllScreens:
+    """The screens of every move count, stacked: one array pass screens every choice for many targets."""
+
+    normals: np.ndarray
+    supports: np.ndarray
+    starts: np.ndarray
+    """(choices,) first row of each choice, over all move counts in order."""
+    first_choice: tuple[int, ...]
+    """Move count → index of its first choice in the stacked order."""
+
+
+def _stack(screens: tuple[_Screen, ...]) -> _AllScreens:
+    rows = 0
+    starts: list[np.ndarray] = []
+    first_choice: list[int] = []
+    choices = 0
+    for screen in screens:
+        first_choice.append(choices)
+        starts.append(screen.starts + rows)
+        rows += len(screen.supports)
+        choices += len(screen.choices)
+    arrays = (np.concatenate([s.normals for s in screens]).reshape(-1, 2),
+              np.concatenate([s.supports for s in screens]), np.concatenate(starts).astype(np.intp))
+    for array in arrays:
+        array.setflags(write=False)
+    return _AllScreens(normals=arrays[0], supports=arrays[1], starts=arrays[2], first_choice=tuple(first_choice))
+
+
+_TABLES: dict[tuple[int, int, int, int], tuple[MotionParams, Kinematics, tuple[_Screen, ...], _AllScreens]] = {}
+"""id(motion), ... → (motion, kinematics, screen per move count, all stacked): hashing a MotionParams (a frozen
+dataclass of calibrations) for the lru caches cost more than a plan's screening; the motion is kept, so its id
+stays its."""
 
 
 def _tables(motion: MotionParams, max_rotation_steps: int, max_pairs: int,
-            max_moves: int) -> tuple[Kinematics, tuple[_Screen, ...]]:
+            max_moves: int) -> tuple[Kinematics, tuple[_Screen, ...], _AllScreens]:
     key = (id(motion), max_rotation_steps, max_pairs, max_moves)
     entry = _TABLES.get(key)
     if entry is None or entry[0] is not motion:
         if len(_TABLES) >= 64:
             _TABLES.clear()
-        entry = _TABLES[key] = (motion, kinematics(motion, max_rotation_steps),
-                                tuple(_screen(motion, moves, max_pairs, max_rotation_steps)
-                                      for moves in range(max_moves + 1)))
-    return entry[1], entry[2]
+        screens = tuple(_screen(motion, moves, max_pairs, max_rotation_steps) for moves in range(max_moves + 1))
+        entry = _TABLES[key] = (motion, kinematics(motion, max_rotation_steps), screens, _stack(screens))
+    return entry[1], entry[2], entry[3]
 
 
 def _reach_directions(columns: list[Column]) -> list[Column]:
@@ -175,40 +204,157 @@ def _reach_directions(columns: list[Column]) -> list[Column]:
     return directions
 
 
-def _build_plan(pose: Pose, choice: tuple[int, ...], distances: list[float], motion: MotionParams,
-                target_m: tuple[float, float],
-                calibrations: dict[Move, MoveCalibration] | None = None) -> tuple[list[Move], list[Pose], float]:
-    """The actual moves of a solution, their poses through expected_pose, and the view error [m]."""
-    calibrations = {} if calibrations is None else calibrations
-    moves: list[Move] = []
-    poses: list[Pose] = []
-    current = pose
-    for slot, k in enumerate(choice):
-        slot_moves = [Move.rotate(1 if k > 0 else -1)] * abs(k)
-        if slot:
-            slot_moves.insert(0, Move.forward(motion.burst_for_distance(distances[slot - 1])))
-        for move in slot_moves:
-            # motion.expected_pose(current, move), with the move's calibration memoised per platform.
-            cal = calibrations.get(move)
-            if cal is None:
-                cal = calibrations[move] = motion.calibration(move)
-            current = current.moved(forward_m=cal.delta_fwd_m, lateral_m=cal.delta_lat_m,
-                                    dtheta_rad=cal.delta_orient_rad)
-            moves.append(move)
-            poses.append(current)
+PoseTuple = tuple[float, float, float]
+"""(x_m, y_m, theta_rad) of a Pose, world frame, theta wrapped."""
+
+
+def _expected_states(pose: Pose, moves: list[Move], motion: MotionParams,
+                     calibrations: dict[Move, MoveCalibration]) -> list[PoseTuple]:
+    """(x, y, theta) after each move: motion.expected_pose move by move (Pose.moved's operations, in order),
+    with each move's calibration memoised per platform."""
+    x, y, theta = pose.x_m, pose.y_m, pose.theta_rad
+    states: list[PoseTuple] = []
+    for move in moves:
+        cal = calibrations.get(move)
+        if cal is None:
+            cal = calibrations[move] = motion.calibration(move)
+        cos_t, sin_t = math.cos(theta), math.sin(theta)
+        fwd, lat = cal.delta_fwd_m, cal.delta_lat_m
+        x, y = x + fwd * cos_t - lat * sin_t, y + fwd * sin_t + lat * cos_t
+        theta = wrap_angle(theta + cal.delta_orient_rad)
+        states.append((x, y, theta))
+    return states
+
+
+def _view_error(state: PoseTuple, motion: MotionParams, target_m: tuple[float, float]) -> float:
+    x, y, theta = state
     view = view_distance_m(motion)
-    error = math.hypot(target_m[0] - current.x_m - view * math.cos(current.theta_rad),
-                       target_m[1] - current.y_m - view * math.sin(current.theta_rad))
-    return moves, poses, error
+    return math.hypot(target_m[0] - x - view * math.cos(theta), target_m[1] - y - view * math.sin(theta))
 
 
-def _forwards_clear(pose: Pose, moves: list[Move], poses: list[Pose], is_clear: ClearFn) -> bool:
-    previous = pose
-    for move, after in zip(moves, poses):
-        if move.kind == "forward" and not is_clear((previous.x_m, previous.y_m), (after.x_m, after.y_m)):
+def _forwards_clear(start: PoseTuple, moves: list[Move], states: list[PoseTuple], is_clear: ClearFn) -> bool:
+    previous = start
+    for move, after in zip(moves, states, strict=True):
+        if move.kind == "forward" and not is_clear((previous[0], previous[1]), (after[0], after[1])):
             return False
         previous = after
     return True
+
+
+Solution = tuple[float, tuple[int, ...], list[float]]
+"""(view error [m], rotation choice, forward distances)."""
+
+
+class AccuratePlanner:
+    """plan_view_accurate for many targets from one pose (a ProfitRequest's, issue 28).
+
+    What depends on the pose alone is done once: the start frame, and the screening of every choice of
+    rotations of every move count, for all the targets given to :meth:`screen` in one array pass. The
+    plans are those of plan_view_accurate, target for target (it is this class with one target).
+    """
+
+    def __init__(self, pose: Pose, motion: MotionParams, *, leeway_m: float, is_clear: ClearFn,
+                 max_pairs: int = 3, max_iterations: int = 20, max_moves: int = 8,
+                 max_rotation_steps: int = 4, max_detour_moves: int = 2) -> None:
+        if leeway_m <= 0.0:
+            raise ValueError(f"leeway_m must be > 0, got {leeway_m}")
+        self.pose, self.motion, self.leeway_m, self.is_clear = pose, motion, leeway_m, is_clear
+        self.max_iterations, self.max_moves, self.max_detour_moves = max_iterations, max_moves, max_detour_moves
+        self.kin, self.screens, self.all = _tables(motion, max_rotation_steps, max_pairs, max_moves)
+        self._cos, self._sin = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+        self._hopeful: dict[tuple[float, float], np.ndarray] = {}
+        self._moves: dict[tuple[int, ...], tuple[Move, ...]] = {}
+        self._forwards: dict[int, Move] = {}
+
+    def _frame(self, target_m: tuple[float, float]) -> Column:
+        """The target in the start pose's frame, where every chain starts at the origin."""
+        dx, dy = target_m[0] - self.pose.x_m, target_m[1] - self.pose.y_m
+        return (self._cos * dx + self._sin * dy, -self._sin * dx + self._cos * dy)
+
+    def screen(self, targets_m: Sequence[tuple[float, float]]) -> None:
+        """Screen every choice for all these targets at once (one array pass instead of one per move count)."""
+        if not targets_m or not len(self.all.starts):
+            return
+        frames = np.array([self._frame(t) for t in targets_m], dtype=np.float64)
+        normals = self.all.normals
+        excess = (normals[:, 0] * frames[:, :1] + normals[:, 1] * frames[:, 1:]) - self.all.supports
+        hopeful = np.maximum.reduceat(excess, self.all.starts, axis=1) <= self.leeway_m + LINEAR_MARGIN_M
+        for target, row in zip(targets_m, hopeful, strict=True):
+            self._hopeful[target] = row
+
+    def _hopeful_of(self, target_m: tuple[float, float]) -> np.ndarray:
+        row = self._hopeful.get(target_m)
+        if row is None:
+            self.screen([target_m])
+            row = self._hopeful.get(target_m, np.zeros(0, dtype=bool))
+        return row
+
+    def plan(self, target_m: tuple[float, float]) -> ViewPlan | None:
+        """plan_view_accurate(pose, target_m, motion, ...) with this planner's pose and settings."""
+        target = self._frame(target_m)
+        hopeful = self._hopeful_of(target_m)
+        solver = Solver(self.motion, self.kin, target, max_iterations=self.max_iterations)
+        last_moves = self.max_moves
+        for moves in range(self.max_moves + 1):
+            if moves > last_moves:
+                break
+            solutions = self._solutions(moves, target, hopeful, solver)
+            if solutions:
+                last_moves = min(last_moves, moves + self.max_detour_moves)
+            plan = self._first_clear(solutions, target_m)
+            if plan is not None:
+                return plan
+        return None
+
+    def _solutions(self, moves: int, target: Column, hopeful: np.ndarray, solver: Solver) -> list[Solution]:
+        """Every choice of ``moves`` moves whose view error is within the leeway, turns first."""
+        kin, leeway_m, screen = self.kin, self.leeway_m, self.screens[moves]
+        solutions: list[Solution] = []
+        for k in screen.turns:
+            view = kin.turn_views.get(k)
+            if view is None:
+                view = kin.turn_views[k] = kin.view(kin.rotations[k])
+            error = math.hypot(target[0] - view[0], target[1] - view[1])
+            if error <= leeway_m:
+                solutions.append((error, (k,), []))
+        first = self.all.first_choice[moves]
+        for i in np.flatnonzero(hopeful[first:first + len(screen.choices)]).tolist():
+            choice = screen.choices[i]
+            distances, error = solver.solve(choice, screen.views[i], screen.columns[i])
+            if error <= leeway_m:
+                solutions.append((error, choice, distances))
+        return solutions
+
+    def _plan_moves(self, choice: tuple[int, ...], distances: list[float]) -> list[Move]:
+        """The moves of a solution: for each slot its forward burst (burst_for_distance), then its rotations."""
+        moves: list[Move] = []
+        for slot, k in enumerate(choice):
+            if slot:
+                moves.append(self._forward(distances[slot - 1]))
+            rotations = self._moves.get((k,))
+            if rotations is None:
+                rotations = self._moves[(k,)] = (Move.rotate(1 if k > 0 else -1),) * abs(k)
+            moves += rotations
+        return moves
+
+    def _forward(self, distance_m: float) -> Move:
+        burst = self.motion.burst_for_distance(distance_m)
+        move = self._forwards.get(burst)
+        if move is None:
+            move = self._forwards[burst] = Move.forward(burst)
+        return move
+
+    def _first_clear(self, solutions: list[Solution], target_m: tuple[float, float]) -> ViewPlan | None:
+        """is_clear (a map look-up per move) is asked in order of view error, until one passes."""
+        start = self.pose.as_tuple()
+        for _, choice, distances in sorted(solutions, key=lambda solution: solution[0]):
+            moves = self._plan_moves(choice, distances)
+            states = _expected_states(self.pose, moves, self.motion, self.kin.calibrations)
+            error = _view_error(states[-1] if states else start, self.motion, target_m)
+            if error <= self.leeway_m and _forwards_clear(start, moves, states, self.is_clear):
+                poses = tuple(Pose(x, y, theta) for x, y, theta in states)
+                return ViewPlan(moves=tuple(moves), poses=poses, view_error_m=error)
+        return None
 
 
 def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: MotionParams, *,
@@ -234,42 +380,6 @@ def plan_view_accurate(pose: Pose, target_m: tuple[float, float], motion: Motion
     error; an empty plan if the view centre is already within the leeway;
     None if no clear plan of at most ``max_moves`` moves exists.
     """
-    if leeway_m <= 0.0:
-        raise ValueError(f"leeway_m must be > 0, got {leeway_m}")
-    kin, screens = _tables(motion, max_rotation_steps, max_pairs, max_moves)
-    # The target in the start pose's frame, where every chain starts at the origin.
-    dx, dy = target_m[0] - pose.x_m, target_m[1] - pose.y_m
-    c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
-    target = (c * dx + s * dy, -s * dx + c * dy)
-    solver = Solver(motion, kin, target, max_iterations=max_iterations)
-    target_column = np.array(target)
-    last_moves = max_moves
-    for moves in range(max_moves + 1):
-        if moves > last_moves:
-            break
-        screen = screens[moves]
-        solutions: list[tuple[float, tuple[int, ...], list[float]]] = []
-        for k in screen.turns:
-            view = kin.turn_views.get(k)
-            if view is None:
-                view = kin.turn_views[k] = kin.view(kin.rotations[k])
-            vx, vy = view
-            error = math.hypot(target[0] - vx, target[1] - vy)
-            if error <= leeway_m:
-                solutions.append((error, (k,), []))
-        if screen.choices:
-            excess = screen.normals @ target_column - screen.supports
-            hopeful = np.maximum.reduceat(excess, screen.starts) <= leeway_m + LINEAR_MARGIN_M
-            for i in np.flatnonzero(hopeful).tolist():
-                choice = screen.choices[i]
-                distances, error = solver.solve(choice, screen.views[i], screen.columns[i])
-                if error <= leeway_m:
-                    solutions.append((error, choice, distances))
-        if solutions:
-            last_moves = min(last_moves, moves + max_detour_moves)
-        # is_clear (a map look-up per move) is asked in order of view error, until one passes.
-        for _, choice, distances in sorted(solutions, key=lambda solution: solution[0]):
-            plan_moves, poses, error = _build_plan(pose, choice, distances, motion, target_m, kin.calibrations)
-            if error <= leeway_m and _forwards_clear(pose, plan_moves, poses, is_clear):
-                return ViewPlan(moves=tuple(plan_moves), poses=tuple(poses), view_error_m=error)
-    return None
+    return AccuratePlanner(pose, motion, leeway_m=leeway_m, is_clear=is_clear, max_pairs=max_pairs,
+                           max_iterations=max_iterations, max_moves=max_moves, max_rotation_steps=max_rotation_steps,
+                           max_detour_moves=max_detour_moves).plan(target_m)
