@@ -20,8 +20,7 @@ from collections.abc import Iterable, Sequence
 from functools import lru_cache
 
 import numpy as np
-
-from agora.robot_core.bresenham import line_cells
+from scipy.ndimage import binary_dilation
 
 Cell = tuple[int, int]
 
@@ -98,45 +97,73 @@ def astar(passable: np.ndarray, start: Cell, goals: Cell | Iterable[Cell], *, di
         return [(sx, sy)]
     if not targets:
         return None
-    if cost is None:
-        factor = None
-        scale = 1.0
-    else:
-        factor_grid = np.asarray(cost, dtype=np.float64)
-        if factor_grid.shape != grid.shape:
-            raise ValueError(f"cost has shape {factor_grid.shape}, passable {grid.shape}")
-        if not np.all(np.isfinite(factor_grid)) or np.any(factor_grid <= 0.0):
-            raise ValueError("cost factors must be finite and > 0")
-        factor = factor_grid.ravel().tolist()
-        scale = float(factor_grid[grid].min()) if grid.any() else 1.0
+    factor, scale = _cost_factors(cost, grid)
     # Scaling by the smallest factor keeps the heuristic admissible for any cost grid.
     h_grid = (_heuristic(grid.shape, targets, diagonal=diagonal) * scale).ravel().tolist()
-
     open_cells = grid.ravel().tolist()
-    start_index = sy * width + sx
-    open_cells[start_index] = True
-    goal_set = {gy * width + gx for gx, gy in targets}
-    orthogonal = ((1, 0), (0, 1), (-1, 0), (0, -1))
-    diagonals = ((1, 1), (-1, 1), (-1, -1), (1, -1)) if diagonal else ()
-    g = [math.inf] * (width * height)
-    parent = [-1] * (width * height)
-    closed = bytearray(width * height)
-    g[start_index] = 0.0
-    heap = [(h_grid[start_index], h_grid[start_index], sy, sx)]
-    while heap:
-        _, _, y, x = heapq.heappop(heap)
-        index = y * width + x
-        if closed[index]:
-            continue
-        closed[index] = 1
-        if index in goal_set:
-            path = []
-            while index >= 0:
-                path.append((index % width, index // width))
-                index = parent[index]
-            return path[::-1]
+    open_cells[sy * width + sx] = True
+    search = _Search(width, height, open_cells, h_grid, factor, diagonal=diagonal)
+    return search.run((sx, sy), {gy * width + gx for gx, gy in targets})
+
+
+def _cost_factors(cost: np.ndarray | None, grid: np.ndarray) -> tuple[list[float] | None, float]:
+    """(per-cell factors as a flat list, or None for 1 everywhere; the smallest factor of a passable cell)."""
+    if cost is None:
+        return None, 1.0
+    factor_grid = np.asarray(cost, dtype=np.float64)
+    if factor_grid.shape != grid.shape:
+        raise ValueError(f"cost has shape {factor_grid.shape}, passable {grid.shape}")
+    if not np.all(np.isfinite(factor_grid)) or np.any(factor_grid <= 0.0):
+        raise ValueError("cost factors must be finite and > 0")
+    return factor_grid.ravel().tolist(), float(factor_grid[grid].min()) if grid.any() else 1.0
+
+
+_ORTHOGONAL = ((1, 0), (0, 1), (-1, 0), (0, -1))
+_DIAGONAL = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+
+
+class _Search:
+    """One A* search over flat lists (ties broken on (f, h, iy, ix))."""
+
+    def __init__(self, width: int, height: int, open_cells: list[bool], h_grid: list[float],
+                 factor: list[float] | None, *, diagonal: bool) -> None:
+        self.width, self.height, self.open_cells, self.h_grid, self.factor = width, height, open_cells, h_grid, factor
+        self.moves = ((_ORTHOGONAL, 1.0), (_DIAGONAL if diagonal else (), SQRT2))
+        self.g = [math.inf] * (width * height)
+        self.parent = [-1] * (width * height)
+        self.closed = bytearray(width * height)
+        self.heap: list[tuple[float, float, int, int]] = []
+
+    def run(self, start: Cell, goal_set: set[int]) -> list[Cell] | None:
+        sx, sy = start
+        width = self.width
+        start_index = sy * width + sx
+        self.g[start_index] = 0.0
+        heap, closed = self.heap, self.closed
+        heap.append((self.h_grid[start_index], self.h_grid[start_index], sy, sx))
+        while heap:
+            _, _, y, x = heapq.heappop(heap)
+            index = y * width + x
+            if closed[index]:
+                continue
+            closed[index] = 1
+            if index in goal_set:
+                return self._path(index)
+            self._expand(x, y, index)
+        return None
+
+    def _path(self, index: int) -> list[Cell]:
+        path = []
+        while index >= 0:
+            path.append((index % self.width, index // self.width))
+            index = self.parent[index]
+        return path[::-1]
+
+    def _expand(self, x: int, y: int, index: int) -> None:
+        width, height, open_cells, closed = self.width, self.height, self.open_cells, self.closed
+        g, factor = self.g, self.factor
         base = g[index]
-        for steps, length in ((orthogonal, 1.0), (diagonals, SQRT2)):
+        for steps, length in self.moves:
             for dx, dy in steps:
                 nx, ny = x + dx, y + dy
                 if not (0 <= nx < width and 0 <= ny < height):
@@ -146,14 +173,12 @@ def astar(passable: np.ndarray, start: Cell, goals: Cell | Iterable[Cell], *, di
                     continue
                 if dx and dy and not (open_cells[y * width + nx] and open_cells[ny * width + x]):
                     continue  # no corner cutting
-                step = length if factor is None else length * factor[n_index]
-                candidate = base + step
+                candidate = base + (length if factor is None else length * factor[n_index])
                 if candidate < g[n_index]:
                     g[n_index] = candidate
-                    parent[n_index] = index
-                    h = h_grid[n_index]
-                    heapq.heappush(heap, (candidate + h, h, ny, nx))
-    return None
+                    self.parent[n_index] = index
+                    h = self.h_grid[n_index]
+                    heapq.heappush(self.heap, (candidate + h, h, ny, nx))
 
 
 @lru_cache(maxsize=16)
@@ -175,33 +200,44 @@ def inflate(blocked: np.ndarray, radius_cells: int) -> np.ndarray:
         raise ValueError(f"radius_cells must be >= 0, got {radius_cells}")
     if radius_cells == 0:
         return cells.copy()
-    r = int(radius_cells)
-    height, width = cells.shape
-    padded = np.pad(cells, r, constant_values=False)
-    out = np.zeros_like(cells)
+    # OR of the grid shifted by every disc offset, outside counting as not blocked: a binary dilation by the
+    # (symmetric) disc, done in C (issue 28).
+    return binary_dilation(cells, structure=_disc_mask(int(radius_cells)))
+
+
+@lru_cache(maxsize=16)
+def _disc_mask(radius_cells: int) -> np.ndarray:
+    r = radius_cells
+    mask = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
     for dx, dy in _disc(r):
-        out |= padded[r + dy:r + dy + height, r + dx:r + dx + width]
-    return out
+        mask[r + dy, r + dx] = True
+    mask.setflags(write=False)
+    return mask
 
 
 def line_of_sight(passable: np.ndarray, a: Cell, b: Cell) -> bool:
     """True if every cell of the Bresenham line a→b is passable, without cutting corners."""
     grid = np.asarray(passable, dtype=bool)
-    line = line_cells(a[0], a[1], b[0], b[1])
-    height, width = grid.shape
-    ix, iy = line[:, 0], line[:, 1]
-    if np.any((ix < 0) | (ix >= width) | (iy < 0) | (iy >= height)):
-        return False
-    if not grid[iy, ix].all():
-        return False
-    step = np.diff(line, axis=0)
-    corner = (step[:, 0] != 0) & (step[:, 1] != 0)
-    if corner.any():
-        # A diagonal step passes two orthogonal cells; both must be passable (as in astar).
-        x0, y0 = ix[:-1][corner], iy[:-1][corner]
-        x1, y1 = ix[1:][corner], iy[1:][corner]
-        if not (grid[y0, x1].all() and grid[y1, x0].all()):
+    return _sight(grid.ravel().tolist(), grid.shape[1], grid.shape[0], a, b)
+
+
+def _sight(cells: list[bool], width: int, height: int, a: Cell, b: Cell) -> bool:
+    """line_of_sight over a flat list of the grid: bresenham.line_cells' integer formula, cell by cell."""
+    x0, y0 = int(a[0]), int(a[1])
+    dx, dy = int(b[0]) - x0, int(b[1]) - y0
+    n = max(abs(dx), abs(dy))
+    adx, ady, two_n = abs(dx), abs(dy), 2 * n
+    sx, sy = (dx > 0) - (dx < 0), (dy > 0) - (dy < 0)
+    px = py = 0
+    for t in range(n + 1):
+        x = x0 + (sx * ((2 * t * adx + n) // two_n) if n else 0)
+        y = y0 + (sy * ((2 * t * ady + n) // two_n) if n else 0)
+        if not (0 <= x < width and 0 <= y < height) or not cells[y * width + x]:
             return False
+        # A diagonal step passes two orthogonal cells; both must be passable (as in astar).
+        if t and x != px and y != py and not (cells[py * width + x] and cells[y * width + px]):
+            return False
+        px, py = x, y
     return True
 
 
@@ -215,9 +251,11 @@ def smooth(path: Sequence[Cell], passable: np.ndarray) -> list[Cell]:
     cells = [(int(x), int(y)) for x, y in path]
     if len(cells) <= 2:
         return cells
+    grid = np.asarray(passable, dtype=bool)
+    flat, height, width = grid.ravel().tolist(), grid.shape[0], grid.shape[1]
     kept = [cells[0]]
     for i in range(1, len(cells) - 1):
-        if not line_of_sight(passable, kept[-1], cells[i + 1]):
+        if not _sight(flat, width, height, kept[-1], cells[i + 1]):
             kept.append(cells[i])
     kept.append(cells[-1])
     return kept

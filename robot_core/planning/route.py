@@ -147,7 +147,13 @@ def _coarsen(passable: np.ndarray, step_cells: int) -> np.ndarray:
         return passable.copy()
     n_y, n_x = passable.shape[0] // step_cells, passable.shape[1] // step_cells
     cropped = passable[:n_y * step_cells, :n_x * step_cells]
-    return cropped.reshape(n_y, step_cells, n_x, step_cells).all(axis=(1, 3))
+    # An AND of the step² strided views: what .all over the blocks gives, without its reduction (issue 28).
+    out = cropped[0::step_cells, 0::step_cells].copy()
+    for dy in range(step_cells):
+        for dx in range(step_cells):
+            if dx or dy:
+                out &= cropped[dy::step_cells, dx::step_cells]
+    return out
 
 
 @dataclass(frozen=True)
