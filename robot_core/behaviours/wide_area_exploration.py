@@ -142,6 +142,34 @@ class Routes:
         on = math.hypot(centre[0] - goal[0], centre[1] - goal[1])
         return goal, max(straight, float(self.distance[cell[1], cell[0]]) * self.side_m + on)
 
+    def to_many(self, indices: list[tuple[int, int]]) -> list[tuple[tuple[float, float], float] | None]:
+        """``to`` for each of these local maps; over terrain, the goal cells inside every area are found in one
+        array pass (the same goals: the first nearest the centre, in the goal cells' order)."""
+        if self.terrain is None or not indices:
+            return [self.to(index) for index in indices]
+        xs, ys = self._centres
+        if xs.size == 0:
+            return [None] * len(indices)
+        areas = np.array([area_of(self.geometry, index) for index in indices], dtype=np.float64)
+        half = areas[:, 2:3] / 2
+        inside = (np.abs(xs[None, :] - areas[:, :1]) < half) & (np.abs(ys[None, :] - areas[:, 1:2]) < half)
+        rows, cols = self._goal_cells
+        gap = np.hypot(cols[None, :] + 0.5 - areas[:, :1] / self.side_m,
+                       rows[None, :] + 0.5 - areas[:, 1:2] / self.side_m)
+        best = np.argmin(np.where(inside, gap, np.inf), axis=1).tolist()
+        found = inside.any(axis=1).tolist()
+        routes: list[tuple[tuple[float, float], float] | None] = []
+        for k, (x_m, y_m) in enumerate(areas[:, :2].tolist()):
+            if not found[k]:
+                routes.append(None)
+                continue
+            cell = (int(cols[best[k]]), int(rows[best[k]]))
+            goal = terrain_centre(cell, cell_m=self.geometry.cell_m)
+            straight = math.hypot(x_m - self.pose.x_m, y_m - self.pose.y_m)
+            on = math.hypot(x_m - goal[0], y_m - goal[1])
+            routes.append((goal, max(straight, float(self.distance[cell[1], cell[0]]) * self.side_m + on)))
+        return routes
+
     def waypoints(self, goal: tuple[float, float]) -> list[tuple[float, float]]:
         """The way to a goal ``to`` gave, over terrain ([] over local maps: FOLLOW_PATH drives straight for it)."""
         if self.terrain is None:
@@ -183,6 +211,19 @@ def straight_move_increment(motion: MotionParams, heading_rad: float) -> np.ndar
         cov.setflags(write=False)
         entry = _LONGEST[id(motion)] = (motion, motion.forward_calibration(motion.max_burst_us).delta_fwd_m, cov)
     return propagate_covariance(np.zeros((2, 2)), distance_m=entry[1], heading_rad=heading_rad, move_cov=entry[2])
+
+
+def straight_move_increments(motion: MotionParams, headings_rad: list[float]) -> np.ndarray:
+    """(K, 2, 2): straight_move_increment for each heading, in one stacked pass (the same operations: move_jacobian's
+    entries, C + J C_move Jᵀ as a stacked matmul, then symmetrised)."""
+    straight_move_increment(motion, 0.0)  # fills _LONGEST
+    _, distance_m, move_cov = _LONGEST[id(motion)]
+    jac = np.empty((len(headings_rad), 2, 2), dtype=np.float64)
+    for k, heading in enumerate(headings_rad):
+        cos_t, sin_t = math.cos(heading), math.sin(heading)
+        jac[k] = ((cos_t, -distance_m * sin_t), (sin_t, distance_m * cos_t))
+    out = np.zeros((2, 2)) + jac @ move_cov @ np.swapaxes(jac, 1, 2)
+    return 0.5 * (out + np.swapaxes(out, 1, 2))
 
 
 def estimate_area(*, mapped_fraction: float, cov: np.ndarray, heading_rad: float,
@@ -242,6 +283,87 @@ def _area_targets(stats: ExplorationStats, mapped_fraction: float,
     return steps
 
 
+class _WideEvaluation:
+    """What calculate_profit shares between the areas of one request (fig. 4.16): the routes from one start,
+    and each ring's candidates rated together where arrays help (issue 28); the answers are the loop's."""
+
+    def __init__(self, request: ProfitRequest, behaviour: str) -> None:
+        self.request, self.behaviour = request, behaviour
+        self.geometry = MapGeometry(*request.geometry)
+        self.motion = motion = params_from_text(request.robot_toml)
+        self.stats = parse_exploration_stats(request.robot_toml)
+        self.pose = pose_of(request.pose)
+        self.e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=self.geometry.cell_m)
+        self.here = tuple(request.local_index)
+        self.routes = Routes(request, _traversable(request))
+        self.max_forward = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
+        self.others_m = list(request.others_m)
+
+    def areas(self, inner: int, radius: int) -> list[tuple[int, int]]:
+        """The ring's local maps worth evaluating: far enough, not blocked, not yet explored."""
+        request, here = self.request, self.here
+        assert request.wide_mapped is not None and request.wide_blocked is not None
+        chosen = []
+        for i, j in ring(here, inner, radius, self.geometry.maps_per_axis):
+            far_enough = max(abs(i - here[0]), abs(j - here[1])) >= MIN_DISTANCE_MAPS
+            if far_enough and not request.wide_blocked[j, i] and float(request.wide_mapped[j, i]) < \
+                    self.stats.explored_threshold:
+                chosen.append((i, j))
+        return chosen
+
+    def rate(self, areas: list[tuple[int, int]]) -> list[tuple[float, ProfitReply]]:
+        """(utility, reply) of every area that can be reached and priced, in the areas' order."""
+        request, pose = self.request, self.pose
+        trips = []
+        for index, route in zip(areas, self.routes.to_many(areas), strict=True):
+            if route is None:
+                continue
+            if request.region is not None and not in_square(centre_of(self.geometry, index), request.region):
+                continue  # in a coalition, only areas inside its supervision area (4.2.5, adopt)
+            goal, route_m = route
+            forwards = int(math.ceil(route_m / self.max_forward))
+            trips.append((index, goal, forwards, math.atan2(goal[1] - pose.y_m, goal[0] - pose.x_m)))
+        if not trips:
+            return []
+        increments = straight_move_increments(self.motion, [trip[3] for trip in trips])
+        forwards_each = np.array([trip[2] for trip in trips])
+        covs = np.array(request.cov_xy_m2, dtype=np.float64) + forwards_each[:, None, None] * increments
+        rated = []
+        for k, (index, goal, forwards, heading) in enumerate(trips):
+            option = self._option(index, goal, forwards, heading, covs[k], increments[k])
+            if option is not None:
+                rated.append(option)
+        return rated
+
+    def _option(self, index: tuple[int, int], goal: tuple[float, float], forwards: int, heading: float,
+                cov: np.ndarray, increment: np.ndarray) -> tuple[float, ProfitReply] | None:
+        request, motion, economy = self.request, self.motion, self.request.economy
+        assert request.wide_mapped is not None
+        e1 = error_magnitude_cells2(cov, cell_m=self.geometry.cell_m)
+        if e1 > economy.emax:
+            return None
+        i, j = index
+        area = estimate_area(mapped_fraction=float(request.wide_mapped[j, i]), cov=cov, heading_rad=heading,
+                             request=request, step=increment)
+        if area.targets == 0:
+            return None
+        # Fig. 4.16: the ratio is the area's expected share over the cost of the trip there.
+        moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
+        energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j
+                  + moves * motion.battery_idle_j)
+        profit = profit_data(gross=economy.ks * area.revenue,
+                             probability=success_probability(goal, self.pose, self.others_m),
+                             delta_error_cells2=e1 - self.e0, delta_battery=energy / motion.battery_capacity_j,
+                             ticks=moves, economy=economy)
+        value = utility(profit)
+        step_m = self.geometry.step_cells * self.geometry.cell_m
+        return value, ProfitReply(
+            behaviour=self.behaviour, utility=value, profit=profit,
+            navigation=NavigationData(target_point=goal, navigation_type="follow_path", leeway_m=0.5 * step_m),
+            target=(i, j), extra={"planned_moves": float(moves), "expected_error_cells2": e1,
+                                  "area_revenue": area.revenue, "area_targets": float(area.targets)})
+
+
 class WideAreaExploration(Behaviour):
     name = "WIDE_AREA_EXPLORATION"
     level = "high"
@@ -265,62 +387,16 @@ class WideAreaExploration(Behaviour):
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         if request.wide_mapped is None:
             return ProfitReply(behaviour=self.name, utility=0.0)
-        geometry = MapGeometry(*request.geometry)
-        motion = params_from_text(request.robot_toml)
-        stats = parse_exploration_stats(request.robot_toml)
-        economy = request.economy
-        pose = pose_of(request.pose)
-        e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
-        traversable = _traversable(request)
-        here = tuple(request.local_index)
-        n = geometry.maps_per_axis
-        step_m = geometry.step_cells * geometry.cell_m
-        max_forward = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
+        job = _WideEvaluation(request, self.name)
         best: tuple[float, ProfitReply] | None = None
         evaluated = 0
-        routes = Routes(request, traversable)
         inner = -1
-        for radius in search_radii(n, widen=routes.terrain is not None):
-            for i, j in ring(here, inner, radius, n):
-                mapped = float(request.wide_mapped[j, i])
-                far_enough = max(abs(i - here[0]), abs(j - here[1])) >= MIN_DISTANCE_MAPS
-                if not far_enough or request.wide_blocked[j, i] or mapped >= stats.explored_threshold:
-                    continue
-                evaluated += 1
-                route = routes.to((i, j))
-                if route is None:
-                    continue
-                goal, route_m = route
-                if request.region is not None and not in_square(centre_of(geometry, (i, j)), request.region):
-                    continue  # in a coalition, only areas inside its supervision area (4.2.5, adopt)
-                forwards = int(math.ceil(route_m / max_forward))
-                moves = forwards + int(math.ceil(forwards * ROTATIONS_PER_FORWARD))
-                heading = math.atan2(goal[1] - pose.y_m, goal[0] - pose.x_m)
-                increment = straight_move_increment(motion, heading)
-                cov = np.array(request.cov_xy_m2, dtype=np.float64) + forwards * increment
-                e1 = error_magnitude_cells2(cov, cell_m=geometry.cell_m)
-                if e1 > economy.emax:
-                    continue
-                area = estimate_area(mapped_fraction=mapped, cov=cov, heading_rad=heading, request=request,
-                                     step=increment)
-                if area.targets == 0:
-                    continue
-                # Fig. 4.16: the ratio is the area's expected share over the cost of the trip there.
-                energy = (forwards * motion.battery_forward_j + (moves - forwards) * motion.battery_rotation_j
-                          + moves * motion.battery_idle_j)
-                profit = profit_data(gross=economy.ks * area.revenue,
-                                     probability=success_probability(goal, pose, list(request.others_m)),
-                                     delta_error_cells2=e1 - e0, delta_battery=energy / motion.battery_capacity_j,
-                                     ticks=moves, economy=economy)
-                value = utility(profit)
-                if best is not None and value <= best[0]:
-                    continue
-                best = (value, ProfitReply(
-                    behaviour=self.name, utility=value, profit=profit,
-                    navigation=NavigationData(target_point=goal, navigation_type="follow_path",
-                                              leeway_m=0.5 * step_m),
-                    target=(i, j), extra={"planned_moves": float(moves), "expected_error_cells2": e1,
-                                          "area_revenue": area.revenue, "area_targets": float(area.targets)}))
+        for radius in search_radii(job.geometry.maps_per_axis, widen=job.routes.terrain is not None):
+            areas = job.areas(inner, radius)
+            evaluated += len(areas)
+            for value, reply in job.rate(areas):
+                if best is None or value > best[0]:
+                    best = (value, reply)
             if best is not None and best[0] > 0.0:
                 break
             inner = radius
@@ -328,7 +404,7 @@ class WideAreaExploration(Behaviour):
             return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
         reply = best[1]
         navigation = dataclasses.replace(reply.navigation,
-                                         waypoints_m=routes.waypoints(reply.navigation.target_point))
+                                         waypoints_m=job.routes.waypoints(reply.navigation.target_point))
         return dataclasses.replace(reply, navigation=navigation, evaluated=evaluated)
 
     # ------------------------------------------------------------ execution

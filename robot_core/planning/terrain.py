@@ -98,24 +98,37 @@ def distances_from(passable: np.ndarray, start: Cell) -> np.ndarray:
     """
     free = np.asarray(passable, dtype=bool).copy()
     free[start[1], start[0]] = True
-    beside = {(dx, dy): _shift(free, dx, 0) & _shift(free, 0, dy) for dx, dy in DIAGONAL}
+    height, width = free.shape
+
+    def shifted(padded: np.ndarray, dx: int, dy: int) -> np.ndarray:
+        # _shift as a view of a copy padded with one False cell on every side: b[y, x] = a[y - dy, x - dx].
+        return padded[1 - dy:1 - dy + height, 1 - dx:1 - dx + width]
+
+    free_padded = np.pad(free, 1)
+    beside = [(dx, dy, shifted(free_padded, dx, 0) & shifted(free_padded, 0, dy)) for dx, dy in DIAGONAL]
     distance = np.full(free.shape, UNREACHED, dtype=np.int32)
     distance[start[1], start[0]] = 0
-    front = np.zeros_like(free)
-    front[start[1], start[0]] = True
-    seen = front.copy()
+    front_padded = np.zeros((height + 2, width + 2), dtype=bool)
+    front_padded[start[1] + 1, start[0] + 1] = True
+    todo = free.copy()  # free and not yet reached
+    todo[start[1], start[0]] = False
+    grown = np.empty_like(free)
+    corner = np.empty_like(free)
     step = 0
-    while front.any():
+    while True:
         step += 1
-        grown = np.zeros_like(front)
-        for dx, dy in ORTHOGONAL:
-            grown |= _shift(front, dx, dy)
-        for dx, dy in DIAGONAL:
-            grown |= _shift(front, dx, dy) & beside[(dx, dy)]
-        front = grown & free & ~seen
-        distance[front] = step
-        seen |= front
-    return distance
+        np.logical_or(shifted(front_padded, 1, 0), shifted(front_padded, -1, 0), out=grown)
+        grown |= shifted(front_padded, 0, 1)
+        grown |= shifted(front_padded, 0, -1)
+        for dx, dy, ok in beside:
+            np.logical_and(shifted(front_padded, dx, dy), ok, out=corner)
+            grown |= corner
+        grown &= todo
+        if not grown.any():
+            return distance
+        distance[grown] = step
+        todo &= ~grown
+        front_padded[1:-1, 1:-1] = grown
 
 
 def frontier(distance: np.ndarray, unseen: np.ndarray) -> np.ndarray:
