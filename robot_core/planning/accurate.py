@@ -42,6 +42,7 @@ with the same number of moves can be compared by how well they centre the view.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -262,7 +263,7 @@ class AccuratePlanner:
         self.max_iterations, self.max_moves, self.max_detour_moves = max_iterations, max_moves, max_detour_moves
         self.kin, self.screens, self.all = _tables(motion, max_rotation_steps, max_pairs, max_moves)
         self._cos, self._sin = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
-        self._hopeful: dict[tuple[float, float], np.ndarray] = {}
+        self._hopeful: dict[tuple[float, float], list[list[int]]] = {}
         self._moves: dict[tuple[int, ...], tuple[Move, ...]] = {}
         self._forwards: dict[int, Move] = {}
 
@@ -279,15 +280,21 @@ class AccuratePlanner:
         normals = self.all.normals
         excess = (normals[:, 0] * frames[:, :1] + normals[:, 1] * frames[:, 1:]) - self.all.supports
         hopeful = np.maximum.reduceat(excess, self.all.starts, axis=1) <= self.leeway_m + LINEAR_MARGIN_M
-        for target, row in zip(targets_m, hopeful, strict=True):
-            self._hopeful[target] = row
+        rows, choices = np.nonzero(hopeful)
+        splits = np.searchsorted(rows, np.arange(len(targets_m) + 1)).tolist()
+        bounds = self.all.first_choice
+        for k, target in enumerate(targets_m):
+            # This target's hopeful choices, by move count, as indices into that count's choices.
+            chosen = choices[splits[k]:splits[k + 1]].tolist()
+            cuts = [bisect.bisect_left(chosen, first) for first in bounds] + [len(chosen)]
+            self._hopeful[target] = [[i - bounds[m] for i in chosen[cuts[m]:cuts[m + 1]]] for m in range(len(bounds))]
 
-    def _hopeful_of(self, target_m: tuple[float, float]) -> np.ndarray:
-        row = self._hopeful.get(target_m)
-        if row is None:
+    def _hopeful_of(self, target_m: tuple[float, float]) -> list[list[int]]:
+        hopeful = self._hopeful.get(target_m)
+        if hopeful is None:
             self.screen([target_m])
-            row = self._hopeful.get(target_m, np.zeros(0, dtype=bool))
-        return row
+            hopeful = self._hopeful.get(target_m, [[] for _ in self.all.first_choice])
+        return hopeful
 
     def plan(self, target_m: tuple[float, float]) -> ViewPlan | None:
         """plan_view_accurate(pose, target_m, motion, ...) with this planner's pose and settings."""
@@ -306,7 +313,7 @@ class AccuratePlanner:
                 return plan
         return None
 
-    def _solutions(self, moves: int, target: Column, hopeful: np.ndarray, solver: Solver) -> list[Solution]:
+    def _solutions(self, moves: int, target: Column, hopeful: list[list[int]], solver: Solver) -> list[Solution]:
         """Every choice of ``moves`` moves whose view error is within the leeway, turns first."""
         kin, leeway_m, screen = self.kin, self.leeway_m, self.screens[moves]
         solutions: list[Solution] = []
@@ -317,8 +324,7 @@ class AccuratePlanner:
             error = math.hypot(target[0] - view[0], target[1] - view[1])
             if error <= leeway_m:
                 solutions.append((error, (k,), []))
-        first = self.all.first_choice[moves]
-        for i in np.flatnonzero(hopeful[first:first + len(screen.choices)]).tolist():
+        for i in hopeful[moves]:
             choice = screen.choices[i]
             distances, error = solver.solve(choice, screen.views[i], screen.columns[i])
             if error <= leeway_m:

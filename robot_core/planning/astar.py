@@ -20,7 +20,6 @@ from collections.abc import Iterable, Sequence
 from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 Cell = tuple[int, int]
 
@@ -200,19 +199,29 @@ def inflate(blocked: np.ndarray, radius_cells: int) -> np.ndarray:
         raise ValueError(f"radius_cells must be >= 0, got {radius_cells}")
     if radius_cells == 0:
         return cells.copy()
-    # OR of the grid shifted by every disc offset, outside counting as not blocked: a binary dilation by the
-    # (symmetric) disc, done in C (issue 28).
-    return binary_dilation(cells, structure=_disc_mask(int(radius_cells)))
+    # The disc is a stack of horizontal segments, |dx| <= w(dy): OR the grid shifted along the rows once per
+    # half-width, then each row of the disc's segment of its width (4r + 1 shifts instead of one per disc cell).
+    r = int(radius_cells)
+    height, width = cells.shape
+    padded = np.pad(cells, r, constant_values=False)
+    along = [padded[:, r:r + width].copy()]
+    for w in range(1, r + 1):
+        wider = along[-1] | padded[:, r - w:r - w + width]
+        wider |= padded[:, r + w:r + w + width]
+        along.append(wider)
+    out = np.zeros_like(cells)
+    for dy, w in _half_widths(r):
+        out |= along[w][r + dy:r + dy + height]
+    return out
 
 
 @lru_cache(maxsize=16)
-def _disc_mask(radius_cells: int) -> np.ndarray:
-    r = radius_cells
-    mask = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
-    for dx, dy in _disc(r):
-        mask[r + dy, r + dx] = True
-    mask.setflags(write=False)
-    return mask
+def _half_widths(radius_cells: int) -> tuple[tuple[int, int], ...]:
+    """(dy, largest |dx|) of each row of the disc."""
+    widths: dict[int, int] = {}
+    for dx, dy in _disc(radius_cells):
+        widths[dy] = max(widths.get(dy, 0), abs(dx))
+    return tuple(sorted(widths.items()))
 
 
 def line_of_sight(passable: np.ndarray, a: Cell, b: Cell) -> bool:

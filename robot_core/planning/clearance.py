@@ -17,11 +17,11 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 from agora.robot_core.bresenham import line_cells
 from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
 from agora.robot_core.local_map import LocalMap
+from agora.robot_core.planning.astar import inflate
 
 
 KNOWN_FREE_AT_DESTINATION = 0.6
@@ -37,17 +37,6 @@ def disc_offsets(radius_cells: int) -> np.ndarray:
     offsets = np.column_stack([dx.ravel(), dy.ravel()])[inside]
     offsets.setflags(write=False)
     return offsets
-
-
-@lru_cache(maxsize=8)
-def _disc_mask(radius_cells: int) -> np.ndarray:
-    """The disc of disc_offsets as a (2r+1)² bool mask."""
-    r = radius_cells
-    mask = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
-    offsets = disc_offsets(r)
-    mask[offsets[:, 1] + r, offsets[:, 0] + r] = True
-    mask.setflags(write=False)
-    return mask
 
 
 def _swept_band(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[float, float],
@@ -132,11 +121,10 @@ class ClearanceMap:
         grid = local_map.grid
         self.bad = is_occupied(grid) | (grid == UNDETERMINED)
         self.offsets = disc_offsets(r)
-        mask = _disc_mask(r)
         # pad: line cells up to 2r outside the map are looked up; their discs reach r further.
         pad = self.pad = 2 * r
         inside = np.pad(self.bad, pad, constant_values=True)  # outside the map stops a move
-        self.near_stop = binary_dilation(inside, structure=mask) if r else inside
+        self.near_stop = inflate(inside, r)  # a dilation by the disc (binary_dilation with mask, faster)
         self._near_obstacle: np.ndarray | None = None  # built on first use (view planners never ask)
         self._free_flat = is_free(grid).ravel()
         self._disc_flat = self.offsets[:, 1] * self.side + self.offsets[:, 0]
@@ -199,8 +187,7 @@ class ClearanceMap:
         if self._near_obstacle is None:
             # Outside the map is no obstacle to pass near.
             beside = np.pad(self.bad, self.pad, constant_values=False)
-            mask = _disc_mask(self.r)
-            self._near_obstacle = binary_dilation(beside, structure=mask) if self.r else beside
+            self._near_obstacle = inflate(beside, self.r)
         start, line = self._cells(start_m, end_m)
         flagged = self._near(self._near_obstacle, line)
         if not flagged:

@@ -37,6 +37,8 @@ millimetre cannot matter to a camera footprint of 0.22 m, and near-parallel forw
 or a bound can otherwise make the last fraction of a millimetre take many iterations."""
 MAX_HALVINGS = 3
 """A step that does not reduce the error is halved at most this many times."""
+_SCALES = tuple(0.5 ** halving for halving in range(MAX_HALVINGS + 1))
+"""The step scales tried in turn: the step, then halved MAX_HALVINGS times."""
 MAX_MEMO_VIEWS = 200_000
 """Most memoised view centres per platform (a few MB) before the memo starts afresh."""
 
@@ -114,10 +116,10 @@ def linear_forward_of(motion: MotionParams) -> tuple[Rel, Rel] | None:
     top = motion.max_burst_us
     base = relative(motion, Move.forward(0))
     end = relative(motion, Move.forward(top))
-    slope = tuple((e - b) / top for b, e in zip(base, end))
+    slope = tuple((e - b) / top for b, e in zip(base, end, strict=True))
     for burst in (top // 4, top // 2, (3 * top) // 4, top - 1):
         measured = relative(motion, Move.forward(burst))
-        if any(abs(m - (b + burst * k)) > 1e-12 for m, b, k in zip(measured, base, slope)):
+        if any(abs(m - (b + burst * k)) > 1e-12 for m, b, k in zip(measured, base, slope, strict=True)):
             return None
     return base, (slope[0], slope[1], slope[2])
 
@@ -147,6 +149,13 @@ class Solver:
             burst_us -= 1
         return int(min(max(burst_us, 0), max_burst))
 
+    def _remember_burst(self, distance_m: float) -> int:
+        memo = self.kin.bursts
+        if len(memo) >= MAX_MEMO_VIEWS:
+            memo.clear()
+        burst = memo[distance_m] = self._burst(distance_m)
+        return burst
+
     def _forward(self, burst: int) -> Rel:
         linear = self.kin.linear_forward
         if linear is not None:
@@ -165,15 +174,7 @@ class Solver:
         one: distances held at a bound, the same first steps); chain and compose are
         unrolled, with the same floating-point operations in the same order."""
         memo = self.kin.bursts
-        bursts = []
-        for d in distances:
-            burst = memo.get(d)
-            if burst is None:
-                if len(memo) >= MAX_MEMO_VIEWS:
-                    memo.clear()
-                burst = memo[d] = self._burst(d)
-            bursts.append(burst)
-        key = (choice, tuple(bursts))
+        key = (choice, tuple([memo[d] if d in memo else self._remember_burst(d) for d in distances]))
         views = self.kin.views
         view = views.get(key)
         if view is None:
@@ -206,16 +207,15 @@ class Solver:
         for _ in range(self.max_iterations):
             step = bounded_step(columns, distances, ex, ey, lo, hi)
             # Clipping to the feasible range can turn a step uphill: halve it until it helps.
-            for halving in range(MAX_HALVINGS + 1):
-                scale = 0.5 ** halving
-                trial = [min(max(d + scale * dd, lo), hi) for d, dd in zip(distances, step)]
+            for scale in _SCALES:
+                trial = [min(max(d + scale * dd, lo), hi) for d, dd in zip(distances, step, strict=True)]
                 trial_ex, trial_ey = self._error(choice, trial)
                 trial_error = math.hypot(trial_ex, trial_ey)
                 if trial_error < error:
                     break
             else:
                 break
-            moved = max(abs(a - b) for a, b in zip(trial, distances))
+            moved = max([abs(a - b) for a, b in zip(trial, distances, strict=True)])
             progress = error - trial_error
             distances, ex, ey, error = trial, trial_ex, trial_ey, trial_error
             if moved < CONVERGED_M or error < CONVERGED_M or progress < PROGRESS_M:
