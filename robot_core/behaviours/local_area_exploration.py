@@ -175,7 +175,7 @@ class _Evaluation:
     def covariance(self, moves: tuple[Move, ...], poses: tuple[Pose, ...]) -> np.ndarray:
         """predicted_covariance(request.cov_xy_m2, pose, moves, poses, motion), each plan prefix computed once
         per request (the plans of a request share their first moves; the operations are the same, in order)."""
-        cov = self.request.cov_xy_m2
+        cov: np.ndarray = np.asarray(self.request.cov_xy_m2)
         headings = [self.pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
         for i in range(len(moves)):
             key = moves[:i + 1]

@@ -223,7 +223,8 @@ def straight_move_increments(motion: MotionParams, headings_rad: list[float]) ->
         cos_t, sin_t = math.cos(heading), math.sin(heading)
         jac[k] = ((cos_t, -distance_m * sin_t), (sin_t, distance_m * cos_t))
     out = np.zeros((2, 2)) + jac @ move_cov @ np.swapaxes(jac, 1, 2)
-    return 0.5 * (out + np.swapaxes(out, 1, 2))
+    increments: np.ndarray = 0.5 * (out + np.swapaxes(out, 1, 2))
+    return increments
 
 
 def estimate_area(*, mapped_fraction: float, cov: np.ndarray, heading_rad: float,

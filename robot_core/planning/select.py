@@ -81,5 +81,7 @@ def target_planner(navigation_type: str, pose: Pose, motion: MotionParams, *, le
     """What plan_for(navigation_type, pose, target, ...) plans, for many targets from one pose: the accurate
     planner screens them all in one array pass (issue 28)."""
     if navigation_type == "accurate":
-        return AccuratePlanner(pose, motion, leeway_m=leeway_m, is_clear=is_clear, **LOCAL_ACCURATE_LIMITS)
+        limits = LOCAL_ACCURATE_LIMITS
+        return AccuratePlanner(pose, motion, leeway_m=leeway_m, is_clear=is_clear, max_pairs=limits["max_pairs"],
+                               max_rotation_steps=limits["max_rotation_steps"], max_moves=limits["max_moves"])
     return _OneByOne(planner_for(navigation_type), pose, motion, leeway_m=leeway_m, is_clear=is_clear)
