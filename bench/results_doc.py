@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import inspect
 import re
 import shlex
 import subprocess
@@ -59,8 +60,13 @@ def patient_lockstep(done_timeout_s: float = 900.0) -> Iterator[None]:
 
     original = mission.Conductor
 
+    # The conductor's keyword for it: done_timeout_s before the back-pressure merge, patience_s since.
+    accepted = inspect.signature(original.__init__).parameters
+    keyword = next((k for k in ("done_timeout_s", "patience_s") if k in accepted), None)
+
     def conductor(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
-        kwargs.setdefault("done_timeout_s", done_timeout_s)
+        if keyword is not None:
+            kwargs.setdefault(keyword, done_timeout_s)
         return original(*args, **kwargs)
 
     mission.Conductor = conductor

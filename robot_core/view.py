@@ -90,14 +90,16 @@ class ViewCounter:
         x = pose.x_m + self.forward * c - self.left * s
         y = pose.y_m + self.forward * s + self.left * c
         side = self.side
-        lx = np.floor(x / self.cell_m).astype(np.int64) - self.ox
-        ly = np.floor(y / self.cell_m).astype(np.int64) - self.oy
-        # Clipped to the border ring (-1 or side), which holds 0: beyond the map nothing counts or hides.
-        padded = (np.minimum(np.maximum(ly, -1), side) + 1) * (side + 2) + np.minimum(np.maximum(lx, -1), side) + 1
+        # Whole numbers as floats (exact far beyond a map's size), clipped to the border ring (-1 or side),
+        # which holds 0: beyond the map nothing counts or hides; one conversion to indices at the end.
+        lx = np.minimum(np.maximum(np.floor(x / self.cell_m) - self.ox, -1.0), side) + 1.0
+        ly = np.minimum(np.maximum(np.floor(y / self.cell_m) - self.oy, -1.0), side) + 1.0
+        padded = (ly * (side + 2) + lx).astype(np.int64)
         codes = self.codes[padded]
-        blocking = codes == _BLOCKING
-        hidden = np.cumsum(blocking, axis=1) - blocking > 0
-        seen = (codes == _COUNTED) & self.in_footprint & ~hidden
+        # Hidden: behind an occupied sample on the ray. unmapped_in_view takes "strictly behind"; "at or
+        # behind" differs only at the occupied samples, which are never counted.
+        behind = np.logical_or.accumulate(codes == _BLOCKING, axis=1)
+        seen = (codes == _COUNTED) & self.in_footprint & ~behind
         marked = np.zeros((side + 2) * (side + 2), dtype=bool)
         marked[padded[seen]] = True
         return int(np.count_nonzero(marked))

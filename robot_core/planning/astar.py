@@ -210,13 +210,13 @@ def inflate(blocked: np.ndarray, radius_cells: int) -> np.ndarray:
         wider |= padded[:, r + w:r + w + width]
         along.append(wider)
     out = np.zeros_like(cells)
-    for dy, w in _half_widths(r):
+    for dy, w in half_widths(r):
         out |= along[w][r + dy:r + dy + height]
     return out
 
 
 @lru_cache(maxsize=16)
-def _half_widths(radius_cells: int) -> tuple[tuple[int, int], ...]:
+def half_widths(radius_cells: int) -> tuple[tuple[int, int], ...]:
     """(dy, largest |dx|) of each row of the disc."""
     widths: dict[int, int] = {}
     for dx, dy in _disc(radius_cells):

@@ -21,7 +21,7 @@ import numpy as np
 from agora.robot_core.bresenham import line_cells
 from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
 from agora.robot_core.local_map import LocalMap
-from agora.robot_core.planning.astar import inflate
+from agora.robot_core.planning.astar import half_widths, inflate
 
 
 KNOWN_FREE_AT_DESTINATION = 0.6
@@ -102,6 +102,20 @@ def _line(x0: int, y0: int, x1: int, y1: int) -> list[tuple[int, int]]:
     return [(x0 + sx * ((2 * t * adx + n) // two_n), y0 + sy * ((2 * t * ady + n) // two_n)) for t in range(n + 1)]
 
 
+def _disc_sums(cells: np.ndarray, r: int) -> np.ndarray:
+    """How many cells of the disc of disc_offsets(r) around each cell are set (outside the grid counts 0): the
+    disc's rows as horizontal sums, as inflate ORs them (exact integer counts)."""
+    side_y, side_x = cells.shape
+    padded = np.pad(cells.astype(np.int32), r)
+    along = [padded[:, r:r + side_x]]
+    for w in range(1, r + 1):
+        along.append(along[-1] + padded[:, r - w:r - w + side_x] + padded[:, r + w:r + w + side_x])
+    sums = np.zeros((side_y, side_x), dtype=np.int32)
+    for dy, w in half_widths(r):
+        sums += along[w][r + dy:r + dy + side_y]
+    return sums
+
+
 class ClearanceMap:
     """move_is_clear and passes_near_obstacle for many moves over one local map and body radius.
 
@@ -129,6 +143,7 @@ class ClearanceMap:
         self._free_flat = is_free(grid).ravel()
         self._disc_flat = self.offsets[:, 1] * self.side + self.offsets[:, 0]
         self._memo: dict[tuple[float, float, float, float], bool] = {}
+        self._free_counts: list[int] | None = None  # known free cells in the disc around each cell, on first use
 
     def _share_free(self, ex: int, ey: int) -> float:
         """Share of the end disc at local cell (ex, ey) known free, as move_is_clear takes it (np.mean of
@@ -136,7 +151,9 @@ class ClearanceMap:
         r, side = self.r, self.side
         if not (r <= ex < side - r and r <= ey < side - r):
             return -1.0
-        return int(np.count_nonzero(self._free_flat[ey * side + ex + self._disc_flat])) / len(self._disc_flat)
+        if self._free_counts is None:
+            self._free_counts = _disc_sums(self._free_flat.reshape(side, side), r).ravel().tolist()
+        return self._free_counts[ey * side + ex] / len(self._disc_flat)
 
     def _cells(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> tuple[tuple[int, int], list]:
         cell = self.cell_m
