@@ -17,11 +17,11 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 from agora.robot_core.bresenham import line_cells
 from agora.robot_core.cells import UNDETERMINED, is_free, is_occupied
 from agora.robot_core.local_map import LocalMap
+from agora.robot_core.planning.astar import half_widths, inflate
 
 
 KNOWN_FREE_AT_DESTINATION = 0.6
@@ -37,17 +37,6 @@ def disc_offsets(radius_cells: int) -> np.ndarray:
     offsets = np.column_stack([dx.ravel(), dy.ravel()])[inside]
     offsets.setflags(write=False)
     return offsets
-
-
-@lru_cache(maxsize=8)
-def _disc_mask(radius_cells: int) -> np.ndarray:
-    """The disc of disc_offsets as a (2r+1)² bool mask."""
-    r = radius_cells
-    mask = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
-    offsets = disc_offsets(r)
-    mask[offsets[:, 1] + r, offsets[:, 0] + r] = True
-    mask.setflags(write=False)
-    return mask
 
 
 def _swept_band(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[float, float],
@@ -113,6 +102,20 @@ def _line(x0: int, y0: int, x1: int, y1: int) -> list[tuple[int, int]]:
     return [(x0 + sx * ((2 * t * adx + n) // two_n), y0 + sy * ((2 * t * ady + n) // two_n)) for t in range(n + 1)]
 
 
+def _disc_sums(cells: np.ndarray, r: int) -> np.ndarray:
+    """How many cells of the disc of disc_offsets(r) around each cell are set (outside the grid counts 0): the
+    disc's rows as horizontal sums, as inflate ORs them (exact integer counts)."""
+    side_y, side_x = cells.shape
+    padded = np.pad(cells.astype(np.int32), r)
+    along = [padded[:, r:r + side_x]]
+    for w in range(1, r + 1):
+        along.append(along[-1] + padded[:, r - w:r - w + side_x] + padded[:, r + w:r + w + side_x])
+    sums = np.zeros((side_y, side_x), dtype=np.int32)
+    for dy, w in half_widths(r):
+        sums += along[w][r + dy:r + dy + side_y]
+    return sums
+
+
 class ClearanceMap:
     """move_is_clear and passes_near_obstacle for many moves over one local map and body radius.
 
@@ -132,15 +135,15 @@ class ClearanceMap:
         grid = local_map.grid
         self.bad = is_occupied(grid) | (grid == UNDETERMINED)
         self.offsets = disc_offsets(r)
-        mask = _disc_mask(r)
         # pad: line cells up to 2r outside the map are looked up; their discs reach r further.
         pad = self.pad = 2 * r
         inside = np.pad(self.bad, pad, constant_values=True)  # outside the map stops a move
-        self.near_stop = binary_dilation(inside, structure=mask) if r else inside
+        self.near_stop = inflate(inside, r)  # a dilation by the disc (binary_dilation with mask, faster)
         self._near_obstacle: np.ndarray | None = None  # built on first use (view planners never ask)
         self._free_flat = is_free(grid).ravel()
         self._disc_flat = self.offsets[:, 1] * self.side + self.offsets[:, 0]
         self._memo: dict[tuple[float, float, float, float], bool] = {}
+        self._free_counts: list[int] | None = None  # known free cells in the disc around each cell, on first use
 
     def _share_free(self, ex: int, ey: int) -> float:
         """Share of the end disc at local cell (ex, ey) known free, as move_is_clear takes it (np.mean of
@@ -148,7 +151,9 @@ class ClearanceMap:
         r, side = self.r, self.side
         if not (r <= ex < side - r and r <= ey < side - r):
             return -1.0
-        return int(np.count_nonzero(self._free_flat[ey * side + ex + self._disc_flat])) / len(self._disc_flat)
+        if self._free_counts is None:
+            self._free_counts = _disc_sums(self._free_flat.reshape(side, side), r).ravel().tolist()
+        return self._free_counts[ey * side + ex] / len(self._disc_flat)
 
     def _cells(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> tuple[tuple[int, int], list]:
         cell = self.cell_m
@@ -199,8 +204,7 @@ class ClearanceMap:
         if self._near_obstacle is None:
             # Outside the map is no obstacle to pass near.
             beside = np.pad(self.bad, self.pad, constant_values=False)
-            mask = _disc_mask(self.r)
-            self._near_obstacle = binary_dilation(beside, structure=mask) if self.r else beside
+            self._near_obstacle = inflate(beside, self.r)
         start, line = self._cells(start_m, end_m)
         flagged = self._near(self._near_obstacle, line)
         if not flagged:
