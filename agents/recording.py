@@ -64,6 +64,9 @@ class RecordingTarget:
     live: bool = False  # serve a gRPC proxy and the web viewer on localhost
     web_port: int = 9090  # HTTP port of the web viewer (0: pick a free one)
     grpc_port: int = 9876  # port of the gRPC proxy the viewer reads (0: pick a free one)
+    bind: str = "127.0.0.1"
+    """The address both servers listen on; 0.0.0.0 serves a browser on another host (the URL then names
+    this host by its name)."""
 
 
 def _map_palette() -> np.ndarray:
@@ -355,10 +358,10 @@ def _free_port() -> int:
         return int(probe.getsockname()[1])
 
 
-def _is_listening(port: int) -> bool:
+def _is_listening(port: int, *, host: str = "127.0.0.1") -> bool:
     with socket.socket() as probe:
         probe.settimeout(0.2)
-        return probe.connect_ex(("127.0.0.1", port)) == 0
+        return probe.connect_ex((host, port)) == 0
 
 
 def _rerun_cli() -> str:
@@ -392,10 +395,10 @@ class _LiveServer:
             self.log.close()
 
 
-def _start_live_server(*, web_port: int, grpc_port: int) -> tuple[_LiveServer, str, str]:
-    """Run ``rerun --serve-web`` on localhost; wait until both ports listen. Returns (server, gRPC, web URL)."""
+def _start_live_server(*, web_port: int, grpc_port: int, bind: str = "127.0.0.1") -> tuple[_LiveServer, str, str]:
+    """Run ``rerun --serve-web`` on ``bind``; wait until both ports listen. Returns (server, gRPC, web URL)."""
     web_port, grpc_port = web_port or _free_port(), grpc_port or _free_port()
-    command = [_rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+    command = [_rerun_cli(), "--serve-web", "--bind", bind, "--port", str(grpc_port),
                "--web-viewer-port", str(web_port)]
     log = tempfile.TemporaryFile()
     try:
@@ -403,17 +406,20 @@ def _start_live_server(*, web_port: int, grpc_port: int) -> tuple[_LiveServer, s
     except BaseException:
         log.close()
         raise
+    local = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind  # where this process reaches the servers
     server, deadline = _LiveServer(process, log), time.monotonic() + LIVE_STARTUP_TIMEOUT_S
     waiting = {web_port, grpc_port}
     while waiting:
         if server.process.poll() is not None or time.monotonic() > deadline:
             output = server.stop(timeout_s=5.0)
             raise RuntimeError(f"rerun live server did not start on ports {web_port}/{grpc_port}:\n{output}")
-        waiting = {port for port in waiting if not _is_listening(port)}
+        waiting = {port for port in waiting if not _is_listening(port, host=local)}
         if waiting:
             time.sleep(0.02)  # polling a child process's ports; there is nothing to wait on
-    grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-    return server, grpc_url, f"http://127.0.0.1:{web_port}/?url={quote(grpc_url, safe=':/')}"
+    host = socket.gethostname() if local != bind else bind  # what a browser on another host reaches
+    viewer_grpc = f"rerun+http://{host}:{grpc_port}/proxy"
+    return server, f"rerun+http://{local}:{grpc_port}/proxy", \
+        f"http://{host}:{web_port}/?url={quote(viewer_grpc, safe=':/')}"
 
 
 def open_recording(target: RecordingTarget, *, application_id: str = "agora",
@@ -427,7 +433,7 @@ def open_recording(target: RecordingTarget, *, application_id: str = "agora",
         sinks.append(rr.FileSink(target.save_path))
     if target.live:
         server, grpc_url, live_url = _start_live_server(web_port=target.web_port,
-                                                        grpc_port=target.grpc_port)
+                                                        grpc_port=target.grpc_port, bind=target.bind)
         sinks.append(rr.GrpcSink(grpc_url))
     if sinks:
         try:

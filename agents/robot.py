@@ -52,6 +52,7 @@ from agora.robot_core.geometry import Pose, error_magnitude_cells2
 from agora.robot_core.local_map import LocalMap, MapGeometry, SensorReading
 from agora.robot_core.map_keeping import mark_disc_free, overlay, with_bumps
 from agora.robot_core.motion import Move, parse_robot_file
+from agora.schemas import defaults
 from agora.schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from agora.schemas.common import Ack, ClockDone, ClockTick
 from agora.schemas.compute import Economy
@@ -93,10 +94,9 @@ class RobotConfig:
     rid: str
     robot_toml: str
     economy: Economy = field(default_factory=Economy)
-    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
-                                   "AVOID_COLLISION")
+    behaviours: tuple[str, ...] = defaults.BEHAVIOURS
     lockstep: bool = True
-    period_s: float = 0.05
+    period_s: float = defaults.PERIOD_S
     """Free-running: time between iterations."""
     ask_timeout_s: float = 2.0
     compute_timeout_s: float = 10.0
@@ -105,18 +105,18 @@ class RobotConfig:
     catches a worker that is alive and stuck; a shorter one makes a merely busy worker's work wasted."""
     use_workers: bool = True
     resend_after_ticks: int = 5
-    explored_threshold: float = 0.9
-    planner: str = "accurate"
-    estimate_planner: str = "accurate"
-    idle_limit: int = 30
+    explored_threshold: float = defaults.EXPLORED_THRESHOLD
+    planner: str = defaults.PLANNER
+    estimate_planner: str = defaults.PLANNER
+    idle_limit: int = defaults.IDLE_LIMIT
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
-    view_leeway_m: float = 0.15
+    view_leeway_m: float = defaults.VIEW_LEEWAY_M
     """How close the view centre must come to a local-area target's centre [m]."""
-    routes: str = "local-maps"
+    routes: str = defaults.ROUTE
     """"terrain": wide-area routes follow the aggregator's terrain cells; "local-maps": the wide-area grid's."""
-    mode: str = "independent"
+    mode: str = defaults.MODE
     """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
-    explorers: int = 1
+    explorers: int = defaults.EXPLORERS
     """In collaboration: how many explorers this robot's proposals take as supervisor (fig. 3.2 pairs one)."""
     obstacle_model: str = ""
     """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""

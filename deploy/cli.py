@@ -23,44 +23,21 @@ from pathlib import Path
 from agora.agents.runtime.signals import EXIT_INTERRUPTED
 from agora.agents.runtime.zenoh_config import add_zenoh_args
 from agora.deploy import cli_args
-from agora.deploy.cli_args import DefaultsHelpFormatter, integer, mission_default, name, number, plain
+from agora.deploy.cli_args import DefaultsHelpFormatter, integer, mission_default, name, number, plain, shared_default
 from agora.deploy.journal_command import add_journal_parser
+from agora.deploy.mission_flags import AGENT_FIELDS, AGENT_RENAMED, RUN_FIELDS, add_mission_flags, mission_spec
 
 
 def _run_parser(sub: argparse._SubParsersAction) -> None:
-    d = mission_default
     p = sub.add_parser("run", help="run a simulated mission in one process", formatter_class=DefaultsHelpFormatter,
                        description="Run a whole simulated mission in one process: a Zenoh router on a free "
                                    "loopback port, every actor with its own session, the lockstep clock. "
                                    "Writes metrics.json, map.png and recording.rrd to --out. The defaults are "
                                    "MissionConfig's; a --config file sets any of its fields.")
-    p.add_argument("--robots", type=integer(), help=f"number of robots {d('robots')}")
-    p.add_argument("--mode", choices=["independent", "collaboration"], help=f"exploration mode {d('mode')}")
-    p.add_argument("--floor", help=f"generated floor name (office, office-large, open) or a PNG/PGM path {d('floor')}")
-    p.add_argument("--seed", type=integer(), help=f"seed of every random choice {d('seed')}")
-    p.add_argument("--steps", type=integer(), help=f"lockstep iterations {d('steps')}")
-    p.add_argument("--workers", type=integer(), help=f"compute workers (0: robots compute alone) {d('workers')}")
-    p.add_argument("--emax", type=number(), help=f"maximum error the aggregator pays for [cells^2] {d('emax')}")
-    p.add_argument("--out", type=Path, help=f"output folder for metrics.json and recording.rrd {d('out')}")
+    add_mission_flags(p, RUN_FIELDS)
     p.add_argument("--live", action="store_true", default=None, help="serve the Rerun web viewer on localhost")
     p.add_argument("--no-record", dest="record", action="store_false", default=None,
                    help="do not write recording.rrd")
-    p.add_argument("--sensor", choices=["ideal", "camera"],
-                   help=f"ideal footprint scans or rendered camera frames the robots classify {d('sensor')}")
-    p.add_argument("--routes", choices=["local-maps", "terrain"],
-                   help=f"wide-area routes over local maps or over the shared map's known free terrain {d('routes')}")
-    p.add_argument("--explorers", type=integer(), metavar="N",
-                   help=f"--mode collaboration: explorers a supervisor takes, as fig. 3.2 {d('explorers')}")
-    p.add_argument("--obstacle-model", type=Path,
-                   help="--sensor camera: the robots' obstacle model file (default: the shipped "
-                        "deploy/models/obstacles.msgpack, trained on many scenes)")
-    p.add_argument("--robot-model", type=Path,
-                   help="--sensor camera --mode collaboration: the robot-recognition model explorers find their "
-                        "supervisor in their frames with (default: the shipped deploy/models/robots.msgpack)")
-    p.add_argument("--vision-training-frames", type=integer(), metavar="N",
-                   help="--sensor camera: instead of a model file, first train a model on N labelled views "
-                        f"of this mission's own floor and scene (e.g. 600; 0: the shipped model) "
-                        f"{d('vision_training_frames')}")
     p.add_argument("--config", type=Path, help="a mission TOML file ([mission] table); flags given win over it")
     p.add_argument("--baseline", type=integer(lo=1), metavar="N",
                    help="also run the same mission with N robots and show both in the summary")
@@ -72,26 +49,29 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("agent", help="run one actor as a daemon", formatter_class=DefaultsHelpFormatter,
                        description="Run one actor as a daemon with a Zenoh configuration, free-running "
-                                   "(no lockstep clock); it stops cleanly on SIGINT or SIGTERM.")
+                                   "(no lockstep clock); it stops cleanly on SIGINT or SIGTERM. Every daemon of "
+                                   "a deployment is given the same mission file (--mission FILE.toml, the "
+                                   "[mission] table agora run --config reads), so that all run the same market "
+                                   "constants, planner, mode, routes, explorers, robot file and floor; the "
+                                   "mission flags below, where given, win over the file.")
     p.add_argument("kind", choices=sorted(AGENT_KINDS), help="the actor to run")
     p.add_argument("--id", type=name, help="actor id (robots: r1, r2, ...; workers: w1, ...; default: per kind)")
-    p.add_argument("--mission", type=name, default="sim", help="mission name (key prefix agora/{mission})")
-    p.add_argument("--robots", type=integer(lo=1), default=1, help="world: robots r1..rN it hosts")
-    p.add_argument("--floor", default="office", help="world: floor name or image path")
-    p.add_argument("--seed", type=integer(lo=0), default=0, help="world: seed")
-    p.add_argument("--emax", type=number(above=0), default=40.0,
-                   help="aggregator, arbiter and robots: emax [cells^2]")
-    p.add_argument("--env-cells", type=integer(lo=1), default=504, help="aggregator: environment side [cells]")
+    p.add_argument("--mission", type=mission_spec, default=None, metavar="FILE.toml|NAME",
+                   help="the mission: a mission file ([mission] table; its 'mission' key is the key prefix), "
+                        f"or only a name, the key prefix agora/NAME, with every setting at its default "
+                        f"{mission_default('mission')}")
+    add_mission_flags(p, AGENT_FIELDS, renamed=AGENT_RENAMED)
     p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
-    p.add_argument("--period", type=number(above=0), default=0.05,
-                   help="robot: seconds between iterations; coalition-arbiter: seconds per arbiter tick (running free)")
-    p.add_argument("--sensor", choices=["ideal", "camera"], default="ideal",
-                   help="world: ideal footprint scans or rendered camera frames")
-    p.add_argument("--obstacle-model", type=Path, default=Path(__file__).resolve().parent / "models" /
-                   "obstacles.msgpack", help="robot: obstacle model for camera frames (default: the shipped one)")
-    p.add_argument("--routes", choices=["local-maps", "terrain"], default="local-maps",
-                   help="robot: wide-area routes over local maps or over the shared map's known free terrain")
+    p.add_argument("--period", type=number(above=0), metavar="S",
+                   help="robot: seconds between iterations; coalition-arbiter: seconds per arbiter tick "
+                        f"(running free) {shared_default('PERIOD_S')}")
     p.add_argument("--save", type=Path, help="recorder: write an .rrd here (default: serve the live viewer)")
+    p.add_argument("--web", type=integer(lo=0), metavar="PORT",
+                   help="recorder: serve the live web viewer on this port (0: a free one; default: a free one "
+                        "unless --save is given)")
+    p.add_argument("--web-bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="recorder: the address the web viewer and its data stream listen on (0.0.0.0: every "
+                        "interface, for a browser on another host)")
     p.add_argument("--heartbeat", type=number(above=-1e-9), default=30.0, metavar="S",
                    help="seconds between the daemon's status lines (0: none)")
     add_zenoh_args(p)

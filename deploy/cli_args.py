@@ -3,8 +3,10 @@
 A bad flag is reported as one line, ``agora run: argument --robots: expected an
 integer, got 'four'``, with exit code 2 (argparse's usage block is left to
 ``--help``). Help shows each option's default: taken from the option itself, or,
-for ``agora run`` (whose options are unset so that a mission file can set them),
-from :class:`~agora.deploy.mission_config.MissionConfig` via :func:`mission_default`.
+for the mission's settings (unset on the command line so that a mission file can set
+them), from :class:`~agora.deploy.mission_config.MissionConfig` via :func:`mission_default`
+and from :mod:`agora.schemas.defaults` via :func:`shared_default`. Those two are
+looked up only when help is printed: building a parser imports no schema.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
         return "\n".join(out).rstrip("\n").replace("\n\n\n", "\n\n")
 
     def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
+        text = _LAZY_DEFAULT.sub(_lazy_default, action.help or "")
         if "(default" in text or not action.option_strings or action.default in (None, argparse.SUPPRESS):
             return text
         if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction, argparse._CountAction,
@@ -77,17 +79,40 @@ def plain(doc: str) -> str:
     return re.sub(r"``([^`]*)``", r"\1", text).strip()
 
 
-def mission_default(name: str) -> str:
-    """``(default: X)`` for MissionConfig field ``name``: the one place mission defaults are written."""
-    from agora.deploy.mission_config import MissionConfig
+_LAZY_DEFAULT = re.compile(r"\{(mission|shared)\.(\w+)\}")
 
-    field = next(f for f in dataclasses.fields(MissionConfig) if f.name == name)
-    if field.default is not dataclasses.MISSING:
-        value = field.default
+
+def mission_default(name: str) -> str:
+    """``(default: X)`` for MissionConfig field ``name`` (read when help is printed)."""
+    return f"(default: {{mission.{name}}})"
+
+
+def shared_default(name: str) -> str:
+    """``(default: X)`` for the constant ``name`` of :mod:`agora.schemas.defaults` (read when help is printed).
+
+    A help text may also name such a constant itself, ``{shared.MODES}``, or a MissionConfig default,
+    ``{mission.robots}``: the formatter writes the value in (a tuple as a list of names)."""
+    return f"(default: {{shared.{name}}})"
+
+
+def _lazy_default(match: re.Match[str]) -> str:
+    where, name = match.groups()
+    if where == "shared":
+        from agora.schemas import defaults
+
+        value = getattr(defaults, name)
     else:
-        assert field.default_factory is not dataclasses.MISSING
-        value = field.default_factory()
-    return f"(default: {'none' if value is None else value})"
+        from agora.deploy.mission_config import MissionConfig
+
+        field = next(f for f in dataclasses.fields(MissionConfig) if f.name == name)
+        if field.default is not dataclasses.MISSING:
+            value = field.default
+        else:
+            assert field.default_factory is not dataclasses.MISSING
+            value = field.default_factory()
+    if isinstance(value, tuple):
+        return ", ".join(map(str, value)).replace("%", "%%")
+    return ("none" if value is None else str(value)).replace("%", "%%")
 
 
 def integer(*, lo: int | None = None) -> Callable[[str], int]:

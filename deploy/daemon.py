@@ -24,80 +24,96 @@ from agora.agents.runtime.zenoh_config import config_from_args
 if TYPE_CHECKING:  # imported where used: building the command line's parser must stay quick
     import zenoh
 
+    from agora.deploy.mission_config import MissionConfig
+
     from agora.agents.runtime.actor import Actor
     from agora.agents.runtime.bus import Bus
 
 log = logging.getLogger(__name__)
 
 
-def _world(bus: Bus, args: argparse.Namespace) -> Actor:
-    import numpy as np
+def _world(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
+    from agora.deploy.mission_actors import mission_floor, world_state
+    from agora.sim.world import WorldActor
 
-    from agora.robot_core.motion import default_robot_file, load_robot_file
-    from agora.sim.floors import floor_from_spec
-    from agora.sim.world import WorldActor, WorldState
-
-    floor = floor_from_spec(args.floor, np.random.default_rng(args.seed))
-    robots = [f"r{i + 1}" for i in range(args.robots)]
-    state = WorldState.create(floor, load_robot_file(default_robot_file()), robots, seed=args.seed,
-                              sensor=args.sensor)
-    return WorldActor(bus, state, lockstep=False)
+    return WorldActor(bus, world_state(cfg, mission_floor(cfg)), lockstep=False)
 
 
-def _aggregator(bus: Bus, args: argparse.Namespace) -> Actor:
+def _aggregator(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
     from agora.agents.aggregator.actor import MapAggregator
     from agora.agents.aggregator.journal import Journal
     from agora.agents.aggregator.store import MapStore
-    from agora.robot_core.local_map import MapGeometry
-    from agora.schemas.compute import Economy
+    from agora.deploy.mission_actors import map_geometry, mission_floor
 
-    store = MapStore(MapGeometry(env_cells=args.env_cells), Economy(emax=args.emax))
+    store = MapStore(map_geometry(mission_floor(cfg)), cfg.economy)
     journal = Journal(args.journal) if args.journal else None
     return MapAggregator(bus, store, lockstep=False, journal=journal)
 
 
-def _arbiter(bus: Bus, args: argparse.Namespace) -> Actor:
+def _arbiter(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
     from agora.agents.arbiter.actor import CoalitionArbiter
-    from agora.schemas.compute import Economy
+    from agora.deploy.mission_actors import mission_floor
 
-    return CoalitionArbiter(bus, economy=Economy(emax=args.emax), lockstep=False,
-                            actor_id=args.id or "coalition-arbiter", tick_period_s=args.period)
+    return CoalitionArbiter(bus, economy=cfg.economy, lockstep=False, actor_id=args.id or "coalition-arbiter",
+                            tick_period_s=_period_s(args), cell_m=mission_floor(cfg).cell_m)
 
 
-def _worker(bus: Bus, args: argparse.Namespace) -> Actor:
+def _worker(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
     from agora.agents.worker import Worker
 
-    return Worker(bus, args.id or "w1")
+    return Worker(bus, args.id or "w1")  # a request carries everything its answer depends on
 
 
-def _robot(bus: Bus, args: argparse.Namespace) -> Actor:
-    from agora.agents.robot import RobotActor, RobotConfig
+def _robot(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
+    from agora.agents.robot import RobotActor
+    from agora.deploy.mission_actors import daemon_obstacle_model, robot_config
     from agora.drivers.sim_driver import SimDriver
-    from agora.robot_core.motion import default_robot_file
-    from agora.schemas.compute import Economy
 
     rid = args.id or "r1"
-    config = RobotConfig(rid=rid, robot_toml=default_robot_file().read_text(encoding="utf-8"),
-                         economy=Economy(emax=args.emax), lockstep=False, period_s=args.period,
-                         obstacle_model=str(args.obstacle_model), routes=args.routes)
+    config = robot_config(cfg, rid, lockstep=False, obstacle_model=daemon_obstacle_model(cfg),
+                          period_s=_period_s(args))
     return RobotActor(bus, SimDriver(bus, rid), config)
 
 
-def _recorder(bus: Bus, args: argparse.Namespace) -> Actor:
+def _recorder(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
     from agora.agents.recorder import Recorder
     from agora.agents.recording import RecordingTarget, open_recording
+    from agora.deploy.mission_actors import mission_floor
 
-    recording = open_recording(RecordingTarget(save_path=args.save, live=args.save is None, web_port=0,
-                                               grpc_port=0), recording_id=f"{args.mission}-live")
+    live = args.save is None or args.web is not None
+    recording = open_recording(RecordingTarget(save_path=args.save, live=live, web_port=args.web or 0, grpc_port=0,
+                                               bind=args.web_bind), recording_id=f"{cfg.mission}-live")
     if recording.live_url:
         print(f"live viewer: {recording.live_url}", file=sys.stderr, flush=True)
-    recorder = Recorder(bus, recording, env_cells=args.env_cells, cell_m=0.02, map_every=0)
-    recorder.every(2.0, lambda: recorder.log_map(recorder.last_tick))
+    floor = mission_floor(cfg)
+    recorder = Recorder(bus, recording, env_cells=floor.size_cells, cell_m=floor.cell_m, map_every=0,
+                        log_scans=cfg.log_scans)
+    recorder.every(MAP_EVERY_S, lambda: recorder.log_map(recorder.last_tick))
     return recorder
 
 
+MAP_EVERY_S = 2.0
+"""A free-running recorder logs the shared map this often (there is no clock tick to count)."""
 AGENT_KINDS = {"world": _world, "map-aggregator": _aggregator, "coalition-arbiter": _arbiter, "worker": _worker,
                "robot": _robot, "recorder": _recorder}
+
+
+def _period_s(args: argparse.Namespace) -> float:
+    from agora.schemas import defaults
+
+    return args.period if args.period is not None else defaults.PERIOD_S
+
+
+def mission_config(args: argparse.Namespace) -> MissionConfig:
+    """The mission this daemon is part of: ``--mission FILE.toml`` (or a name) with the mission flags over it.
+
+    ConfigError (a ValueError) in one line naming the flag, or the file and its field."""
+    from agora.deploy.mission_flags import AGENT_FIELDS, AGENT_RENAMED, mission_from_args
+
+    spec = args.mission
+    if isinstance(spec, Path):
+        return mission_from_args(args, AGENT_FIELDS, file=spec, renamed=AGENT_RENAMED)
+    return mission_from_args(args, AGENT_FIELDS, file=None, mission=spec, renamed=AGENT_RENAMED)
 
 
 def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
@@ -112,29 +128,22 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
             from None
 
 
-def check_agent_args(args: argparse.Namespace) -> None:
-    """What argparse cannot check, before a session opens: ValueError (or JournalDamaged) naming the flag."""
-    if args.kind == "map-aggregator":
-        from agora.robot_core.local_map import MapGeometry
+def check_agent_args(args: argparse.Namespace) -> MissionConfig:
+    """What argparse cannot check, before a session opens: the mission, then the kind's own flags.
 
-        try:
-            MapGeometry(env_cells=args.env_cells)
-        except ValueError as exc:
-            raise ValueError(f"--env-cells: {exc}") from None
-        if args.journal:
-            from agora.agents.aggregator.journal import Journal
+    Returns the mission; raises ValueError (or JournalDamaged) naming the flag or the file's field."""
+    cfg = mission_config(args)  # floor, robot file, planner, models: MissionConfig checks them all
+    if args.kind == "map-aggregator" and args.journal:
+        from agora.agents.aggregator.journal import Journal
 
-            Journal(args.journal).check()  # a damaged journal: the aggregator does not start
-    if args.kind == "world":
-        from agora.sim.floors import floor_generator_names
+        Journal(args.journal).check()  # a damaged journal: the aggregator does not start
+    if args.kind == "robot":
+        from agora.deploy.mission_actors import daemon_obstacle_model
 
-        if args.floor not in floor_generator_names() and not Path(args.floor).is_file():
-            raise ValueError(f"--floor: {args.floor!r} is neither a generated floor "
-                             f"({', '.join(floor_generator_names())}) nor an image file")
-    if args.kind == "robot" and not args.obstacle_model.is_file():
-        raise ValueError(f"--obstacle-model: {args.obstacle_model} is not a file")
+        daemon_obstacle_model(cfg)
     if args.kind == "recorder" and args.save is not None and not args.save.parent.is_dir():
         raise ValueError(f"--save: the folder {args.save.parent} does not exist")
+    return cfg
 
 
 async def open_bus_retrying(conf: zenoh.Config, *, mission: str, name: str, what: str,
@@ -167,6 +176,18 @@ async def open_bus_retrying(conf: zenoh.Config, *, mission: str, name: str, what
         remove()
 
 
+def _settings(args: argparse.Namespace, cfg: MissionConfig) -> str:
+    """What a daemon says it runs with, on its "running" line: the settings its kind reads from the mission."""
+    if args.kind == "robot":
+        return (f"; {cfg.mode}, planner {cfg.planner}, routes {cfg.routes}, emax {cfg.emax:g}, ks {cfg.ks:g}"
+                + (f", explorers {cfg.explorers}" if cfg.mode == "collaboration" else ""))
+    if args.kind == "world":
+        return f"; floor {cfg.floor}, robots {cfg.robots}, seed {cfg.seed}, {cfg.sensor} sensor, {cfg.start} start"
+    if args.kind in ("map-aggregator", "coalition-arbiter"):
+        return f"; floor {cfg.floor}, emax {cfg.emax:g}"
+    return ""
+
+
 async def _heartbeat(actor: Actor, period_s: float) -> None:
     from agora.deploy.status import heartbeat_line
 
@@ -180,14 +201,14 @@ async def run_agent(args: argparse.Namespace) -> int:
     Its flags are checked first (:func:`check_agent_args`): a bad one raises before any session opens.
     While no router answers, the session is tried again with backoff.
     """
-    check_agent_args(args)
+    cfg = check_agent_args(args)
     conf = zenoh_config(args)
     what = f"agora agent {args.kind} {args.id or ''}".rstrip()
-    bus = await open_bus_retrying(conf, mission=args.mission, name=f"{args.kind}/{args.id or ''}", what=what)
+    bus = await open_bus_retrying(conf, mission=cfg.mission, name=f"{args.kind}/{args.id or ''}", what=what)
     if bus is None:
         return EXIT_INTERRUPTED
     try:
-        actor = AGENT_KINDS[args.kind](bus, args)
+        actor = AGENT_KINDS[args.kind](bus, args, cfg)
     except BaseException:
         bus.close()
         raise
@@ -198,8 +219,8 @@ async def run_agent(args: argparse.Namespace) -> int:
     try:
         await asyncio.wait({task, started}, return_when=asyncio.FIRST_COMPLETED)
         if started.done():
-            print(f"agora agent {args.kind} {actor.id}: running (mission {args.mission})", file=sys.stderr,
-                  flush=True)
+            print(f"agora agent {args.kind} {actor.id}: running (mission {cfg.mission}{_settings(args, cfg)})",
+                  file=sys.stderr, flush=True)
             if args.heartbeat > 0:
                 heartbeat = asyncio.get_running_loop().create_task(_heartbeat(actor, args.heartbeat))
         await task

@@ -29,7 +29,6 @@ from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalDamaged
 from agora.agents.aggregator.store import MapStore
 from agora.agents.arbiter.actor import CoalitionArbiter
-from agora.agents.robot_collaboration import COLLABORATION_BEHAVIOURS
 from agora.agents.recorder import Recorder
 from agora.agents.recording import (
     Recording,
@@ -38,12 +37,15 @@ from agora.agents.recording import (
     render_map,
     robot_colour,
 )
-from agora.agents.robot import RobotActor, RobotConfig
+from agora.agents.robot import RobotActor
 from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.agents.worker import Worker
-from agora.deploy.mission_config import STARTS, MissionConfig, file_digests
+from agora.deploy.mission_actors import map_geometry, mission_floor, robot_config
+from agora.deploy.mission_actors import robot_ids as mission_robot_ids
+from agora.deploy.mission_actors import world_state as world_state_for
+from agora.deploy.mission_config import MissionConfig, file_digests
 from agora.deploy.vision import environment_model
 from agora.deploy.vision_data import save_model
 from agora.deploy.vision_metrics import ScoredWorld, score_frames
@@ -52,11 +54,7 @@ from agora.robot_core.behaviours.local_area_exploration import TARGET_LOG_KEY
 from agora.robot_core.behaviours.wide_area_exploration import STATS_KEY as WIDE_LOG_KEY
 from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.geometry import wrap_angle
-from agora.robot_core.local_map import MapGeometry
-from agora.robot_core.loop_params import parse_relative_cov
-from agora.robot_core.motion import parse_robot_file
 from agora.sim.conductor import Conductor, MissionOutcome, MissionStalled
-from agora.sim.floors import floor_from_spec
 from agora.sim.metrics import loop_close_path_errors, path_overlap
 from agora.sim.world import WorldActor, WorldState
 
@@ -251,19 +249,11 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     port), for a client from outside the process to join (bench/flood.py).
     """
     started = time.perf_counter()
-    rng = np.random.default_rng(cfg.seed)
-    floor = floor_from_spec(cfg.floor, rng)
-    robot_toml = cfg.robot_file.read_text(encoding="utf-8")
-    motion = parse_robot_file(robot_toml, source=str(cfg.robot_file))
-    robot_ids = [f"r{i + 1}" for i in range(cfg.robots)]
+    floor = mission_floor(cfg)
+    robot_ids = mission_robot_ids(cfg)
     collaborating = cfg.mode == "collaboration"
-    # Robots see each other (5.2.1) only where it matters: closing loops on a supervisor.
-    world_kind = ScoredWorld if cfg.sensor == "camera" else WorldState
-    world_state: WorldState = world_kind.create(
-        floor, motion, robot_ids, seed=cfg.seed, sensor=cfg.sensor, together_m=STARTS[cfg.start],
-        relative_cov_m2=parse_relative_cov(robot_toml) if collaborating else None)
-    behaviours = cfg.behaviours + (COLLABORATION_BEHAVIOURS if collaborating else ())
-    geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
+    world_state = world_state_for(cfg, floor, kind=ScoredWorld if cfg.sensor == "camera" else None)
+    geometry = map_geometry(floor)
     cfg.out.mkdir(parents=True, exist_ok=True)
     obstacle_model, vision_training = _obstacle_model(cfg)
     endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
@@ -305,15 +295,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
             # reproducible (a daemon draws its own, agents/robot.py).
             incarnation = int(np.random.default_rng([cfg.seed, number]).integers(1, 2**63 - 1))
             robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
-                                     RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
-                                                 lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
-                                                 estimate_planner=cfg.estimate_planner or cfg.planner,
-                                                 idle_limit=cfg.idle_limit, behaviours=behaviours,
-                                                 view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
-                                                 routes=cfg.routes, explorers=cfg.explorers,
-                                                 obstacle_model=obstacle_model, incarnation=incarnation,
-                                                 robot_model=str(cfg.robot_model_file) if cfg.detects_robots
-                                                 else "")))
+                                     robot_config(cfg, rid, lockstep=True, obstacle_model=obstacle_model,
+                                                  incarnation=incarnation)))
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,

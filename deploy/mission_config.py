@@ -20,15 +20,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from agora.schemas import defaults
+
 if TYPE_CHECKING:
     from agora.schemas.compute import Economy
 
-MODES = ("independent", "collaboration")
+MODES = defaults.MODES
 """INDEPENDENT: no explicit cooperation; COLLABORATION: a Coalition Arbiter clears coalition auctions (5.2.2)."""
 MIN_TRAINING_FRAMES = 10
 STARTS = {"scattered": None, "together": 1.5}
 """Start layouts: how far from the first robot the others may start [m] (None: anywhere)."""
-ROUTES = ("local-maps", "terrain")
+ROUTES = defaults.ROUTES
 """How wide-area exploration routes (MissionConfig.routes)."""
 AT_LEAST = {"robots": 1, "steps": 1, "workers": 0, "seed": 0, "idle_limit": 0, "metrics_every": 0, "map_every": 0,
             "vision_training_frames": 0, "km": 0.0, "ke": 0.0, "kb": 0.0, "kt": 0.0, "ks": 0.0}
@@ -84,17 +86,17 @@ class MissionConfig:
     """Everything that defines a simulated mission (also the ``[mission]`` table of a TOML file)."""
 
     robots: int = 4
-    mode: str = "independent"
-    floor: str = "office"
+    mode: str = defaults.MODE
+    floor: str = defaults.FLOOR
     seed: int = 0
     steps: int = 300
     workers: int = 1
-    emax: float = 40.0
-    km: float = 1.0
-    ke: float = 2.0
-    kb: float = 50.0
-    kt: float = 1.0
-    ks: float = 0.1
+    emax: float = defaults.EMAX
+    km: float = defaults.KM
+    ke: float = defaults.KE
+    kb: float = defaults.KB
+    kt: float = defaults.KT
+    ks: float = defaults.KS
     """Share of local-area revenue owed to the wide-area target that led there (4.2.5)."""
     out: Path = Path("runs/latest")
     live: bool = False
@@ -102,30 +104,30 @@ class MissionConfig:
     robot_file: Path | None = None
     """The robot file (motion model, camera, exploration statistics). None: the shipped one,
     ``deploy/robots/default.toml``; always a path once the configuration is made."""
-    mission: str = "sim"
-    planner: str = "accurate"
+    mission: str = defaults.MISSION
+    """The mission's name: the key prefix ``agora/{mission}`` every actor of it uses."""
+    planner: str = defaults.PLANNER
     """Planner that drives to exploration targets: accurate, hill_climbing or simple (4.2.4)."""
     estimate_planner: str = ""
     """Planner whose plans value the targets; empty: the same as ``planner``."""
-    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
-                                   "AVOID_COLLISION")
+    behaviours: tuple[str, ...] = defaults.BEHAVIOURS
     """Behaviours every robot has enabled (AVAILABLE always is)."""
     start: str = "scattered"
     """Where robots start: 'scattered' over the floor, or 'together' (deployed within 1.5 m of each other)."""
-    view_leeway_m: float = 0.15
+    view_leeway_m: float = defaults.VIEW_LEEWAY_M
     """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
-    routes: str = "local-maps"
+    routes: str = defaults.ROUTE
     """How WIDE_AREA_EXPLORATION routes to another local map: "local-maps" (A* over the wide-area grid, 4.2.5)
     or "terrain" (over the shared map's known free ground, so not through walls; ``robot_core.planning.terrain``)."""
-    explorers: int = 1
+    explorers: int = defaults.EXPLORERS
     """In collaboration: explorers a supervisor takes (``Proposal.max_explorers``; fig. 3.2 pairs one). More share
     one standing landmark, so fewer robots stand."""
-    idle_limit: int = 30
+    idle_limit: int = defaults.IDLE_LIMIT
     """A robot with nothing profitable to do for this many iterations stops (0: never)."""
     metrics_every: int = 25
     map_every: int = 10
     log_scans: bool = True
-    sensor: str = "ideal"
+    sensor: str = defaults.SENSOR
     """What the robots sense: "ideal" footprint scans, or "camera" frames they classify (4.2.3)."""
     obstacle_model: Path | None = None
     """With ``sensor = "camera"``: the robots' obstacle model file (``agora vision train``). None: the shipped
@@ -194,18 +196,20 @@ class MissionConfig:
             raise ConfigError(f"robot_file {self.robot_file} does not exist", field="robot_file")
         from agora.robot_core.planning.select import planner_for
 
-        for name in (self.planner, self.estimate_planner or self.planner):
-            planner_for(name)
+        for field in ("planner", "estimate_planner"):
+            try:
+                planner_for(getattr(self, field) or self.planner)
+            except ValueError as exc:
+                raise ConfigError(f"{field}: {exc}", field=field) from None
         from agora.robot_core.behaviours import default_registry
 
         unknown = set(self.behaviours) - set(default_registry().names())
         if unknown:
             raise ConfigError(f"unknown behaviours {sorted(unknown)}; known: {default_registry().names()}",
                               field="behaviours")
-        from agora.sim.world import SENSORS
-
-        if self.sensor not in SENSORS:
-            raise ConfigError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}", field="sensor")
+        if self.sensor not in defaults.SENSORS:
+            raise ConfigError(f"sensor must be one of {', '.join(defaults.SENSORS)}, got {self.sensor!r}",
+                              field="sensor")
         from agora.deploy.robot_model import load_robot_model
         from agora.deploy.vision_data import load_model
 

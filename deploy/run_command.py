@@ -7,14 +7,14 @@ import asyncio
 import dataclasses
 import sys
 import time
-
 from typing import TYPE_CHECKING
 
 from agora.agents.runtime.signals import interruptible, until_stop_signal
-from agora.deploy.mission_config import MissionConfig
+from agora.deploy.mission_flags import RUN_FIELDS, mission_from_args
 
 if TYPE_CHECKING:
     from agora.deploy.mission import MissionResult
+    from agora.deploy.mission_config import MissionConfig
 
 EXIT_STALLED = 3
 """Exit code of a mission that could not go on (a service gone or silent; every robot gone)."""
@@ -22,13 +22,7 @@ EXIT_STALLED = 3
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
     """The mission the flags and ``--config`` file ask for; ConfigError (a ValueError) naming a bad field."""
-    overrides = {name: getattr(args, name) for name in
-                 ("robots", "mode", "floor", "seed", "steps", "workers", "emax", "out", "live", "record",
-                  "sensor", "obstacle_model", "vision_training_frames", "robot_model", "routes",
-                  "explorers")}
-    if args.config is not None:
-        return MissionConfig.from_toml(args.config, **overrides)
-    return MissionConfig(**{k: v for k, v in overrides.items() if v is not None})
+    return mission_from_args(args, RUN_FIELDS, file=args.config, live=args.live, record=args.record)
 
 
 class ProgressLine:
@@ -64,7 +58,8 @@ SUMMARY_ROWS = [
     ("map sha256", lambda res, r: r["map_sha256"][:16]),
     ("cells classified: confident correct / incorrect",
      lambda res, r: f"{r['classification']['confident_correct_of_classified']:.3f} / "
-                    f"{r['classification']['confident_incorrect_of_classified']:.3f}" if "classification" in r else "-"),
+                    f"{r['classification']['confident_incorrect_of_classified']:.3f}"
+     if "classification" in r else "-"),
     ("coalitions formed / loop closes",
      lambda res, r: f"{r['coalitions']['formed']} / {r['loop_closes']}" if "coalitions" in r else "-"),
     ("scan error before / after adjustment [cm]",
@@ -84,7 +79,8 @@ def summary_table(results: list[MissionResult]) -> str:
         main, base = results[0].report["area_mapped"], results[1].report["area_mapped"]
         rows.append(["area mapped, main / baseline", f"{main / base:.2f}x" if base > 0 else "-", ""])
     widths = [max(len(row[i]) for row in [headers, *rows]) for i in range(len(headers))]
-    lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths)))
+    lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w)
+                       for i, (cell, w) in enumerate(zip(row, widths, strict=True)))
              for row in [headers, *rows]]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)

@@ -18,7 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CELL_M = 0.02
+from agora.schemas import defaults
+
+CELL_M = defaults.CELL_M
 """Side of one occupancy cell [m] (2.2.4)."""
 
 

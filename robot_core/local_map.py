@@ -23,21 +23,22 @@ import numpy as np
 
 from agora.robot_core.cells import UNMAPPED, encode_cells, is_mapped, merge_cells
 from agora.robot_core.geometry import Pose
+from agora.schemas import defaults
 
 
 @dataclass(frozen=True)
 class MapGeometry:
     """Sizes of the environment, local maps and exploration targets [cells]."""
 
-    env_cells: int = 504
+    env_cells: int = defaults.ENV_CELLS
     """Side of the square environment [cells]."""
-    local_cells: int = 84
+    local_cells: int = defaults.LOCAL_CELLS
     """Side of a local map [cells]."""
-    step_cells: int = 28
+    step_cells: int = defaults.STEP_CELLS
     """Spacing of the local-map grid [cells]; also the margin kept around the robot."""
-    target_cells: int = 14
+    target_cells: int = defaults.TARGET_CELLS
     """Side of a local-area exploration target [cells]."""
-    cell_m: float = 0.02
+    cell_m: float = defaults.CELL_M
     """Side of one cell [m]."""
 
     def __post_init__(self) -> None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agora.schemas import checks
+from agora.schemas import checks, defaults
 from agora.schemas.codec import message, spec
 from agora.schemas.coalition import CoalitionRegion
 from agora.schemas.common import PoseData
@@ -18,13 +18,13 @@ from agora.schemas.common import PoseData
 class Economy:
     """Market parameters of a mission (2.2.1, 3.2.2, 4.2.4)."""
 
-    km: float = spec("map revenue per cell", lo=0.0, default=1.0)
-    emax: float = spec("maximum error magnitude the aggregator pays for [cells^2]", lo=1e-6, default=40.0)
-    ke: float = spec("cost per cells^2 of added error", lo=0.0, default=2.0)
-    kb: float = spec("cost per unit of battery fraction", lo=0.0, default=50.0)
-    kt: float = spec("cost per tick of time", lo=0.0, default=1.0)
+    km: float = spec("map revenue per cell", lo=0.0, default=defaults.KM)
+    emax: float = spec("maximum error magnitude the aggregator pays for [cells^2]", lo=1e-6, default=defaults.EMAX)
+    ke: float = spec("cost per cells^2 of added error", lo=0.0, default=defaults.KE)
+    kb: float = spec("cost per unit of battery fraction", lo=0.0, default=defaults.KB)
+    kt: float = spec("cost per tick of time", lo=0.0, default=defaults.KT)
     ks: float = spec("share of local-area revenue owed to the wide-area target that led there (4.2.5)",
-                     lo=0.0, hi=1.0, default=0.1)
+                     lo=0.0, hi=1.0, default=defaults.KS)
 
 
 @message
@@ -72,7 +72,8 @@ class ProfitRequest:
     others_m: list[tuple[float, float]] = spec("other robots' estimated positions [m]", default_factory=list)
     economy: Economy = spec("market parameters", default_factory=Economy)
     geometry: tuple[int, int, int, int, float] = spec(
-        "(env_cells, local_cells, step_cells, target_cells, cell_m)", default=(504, 84, 28, 14, 0.02))
+        "(env_cells, local_cells, step_cells, target_cells, cell_m)",
+        default=(defaults.ENV_CELLS, defaults.LOCAL_CELLS, defaults.STEP_CELLS, defaults.TARGET_CELLS, defaults.CELL_M))
     wide_mapped: np.ndarray | None = spec("(n,n) [j, i] mapped fraction per local map (4.2.5)", dtype="<f4",
                                           shape=(None, None), default=None)
     wide_occupied: np.ndarray | None = spec("(n,n) [j, i] occupied fraction of the mapped cells", dtype="<f4",
@@ -91,13 +92,13 @@ class ProfitRequest:
         "the wide-area target's area (centre x, y and side [m]): only local-area targets whose centre lies in "
         "it owe revenue_share; None: every target does", default=None)
     planner: str = spec("planner that drives to the chosen target (NavigationData.navigation_type): 'simple', "
-                        "'accurate' or 'hill_climbing' (4.2.4)", default="simple")
+                        "'accurate' or 'hill_climbing' (4.2.4)", default=defaults.PLANNER)
     estimate_planner: str = spec("planner whose plan values each target in calculate_profit (the thesis's "
-                                 "kinematics module: 'accurate')", default="simple")
+                                 "kinematics module: 'accurate')", default=defaults.PLANNER)
     excluded_targets: list[tuple[int, int, int, int]] = spec(
         "targets (i, j, ti, tj) the robot recently failed to explore; not offered again", default_factory=list)
     explored_threshold: float = spec("fraction mapped at which a target counts as explored", lo=0.0, hi=1.0,
-                                     default=0.9)
+                                     default=defaults.EXPLORED_THRESHOLD)
     supervisor: str = spec("collaboration: the supervisor of this robot's coalition, if it explores in one",
                            default="")
     supervisor_pose: PoseData | None = spec("the supervisor's estimated pose", default=None)
@@ -117,7 +118,7 @@ class ProfitRequest:
     trail_cells: np.ndarray | None = spec("(N,) cells each of those scans mapped", dtype="<i4", shape=(None,),
                                           default=None)
     view_leeway_m: float = spec("how close the view centre must come to a local-area target's centre [m]",
-                                lo=1e-3, hi=1.0, default=0.15)
+                                lo=1e-3, hi=1.0, default=defaults.VIEW_LEEWAY_M)
 
 
 @message

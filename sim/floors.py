@@ -21,9 +21,10 @@ import cv2
 import numpy as np
 
 from agora.robot_core.geometry import Pose
+from agora.schemas import defaults
 
-CELL_M = 0.02
-LOCAL_GRID_STEP_CELLS = 28
+CELL_M = defaults.CELL_M
+LOCAL_GRID_STEP_CELLS = defaults.STEP_CELLS
 """Loaded floors are padded to a multiple of the local-map grid step (table 2.1)."""
 MIN_DOOR_M = 0.4
 
@@ -308,7 +309,7 @@ def load_floor(path: str | Path, *, m_per_px: float | None = None, cell_m: float
 
 FloorGenerator = Callable[[np.random.Generator], Floor]
 _GENERATORS: dict[str, FloorGenerator] = {}
-DEFAULT_FLOOR = "office"
+DEFAULT_FLOOR = defaults.FLOOR
 
 
 def register_floor_generator(name: str, generator: FloorGenerator) -> None:

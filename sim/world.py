@@ -30,6 +30,7 @@ from agora.agents.runtime.bus import Bus
 from agora.robot_core.geometry import Pose
 from agora.robot_core.loop_closing import relative_pose
 from agora.robot_core.motion import MotionParams, Move
+from agora.schemas import defaults
 from agora.schemas.common import Ack, CommitRequest, ErrorReply
 from agora.robot_core.vision.camera import CameraModel
 from agora.robot_core.vision.robot_faces import RobotBox
@@ -47,7 +48,7 @@ log = logging.getLogger(__name__)
 
 
 VISIT_CELL_M = 0.1
-SENSORS = ("ideal", "camera")
+SENSORS = defaults.SENSORS
 """What a capture reads: the ideal footprint sensor, or rendered camera frames."""
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from agora.robot_core.geometry import Pose
 from agora.robot_core.local_map import LocalMap
 from agora.robot_core.motion import MotionParams, Move
+from agora.schemas import defaults
 from agora.schemas.coalition import Coalition, CoalitionRegion
 from agora.schemas.mapping import WideAreaGrid
 from agora.schemas.robot import RobotSighting, RobotState
@@ -121,12 +122,12 @@ class RobotContext:
     standing: frozenset[str] = frozenset()
     """Other robots that stand still: stopped for good, or a supervisor at its post (5.2.2)."""
     contact: bool = False
-    explored_threshold: float = 0.9
-    planner: str = "simple"
+    explored_threshold: float = defaults.EXPLORED_THRESHOLD
+    planner: str = defaults.PLANNER
     """Planner that drives to exploration targets: 'simple', 'accurate' or 'hill_climbing' (4.2.4)."""
-    estimate_planner: str = "simple"
+    estimate_planner: str = defaults.PLANNER
     """Planner whose plans value the targets when choosing one (the thesis: the accurate one)."""
-    view_leeway_m: float = 0.15
+    view_leeway_m: float = defaults.VIEW_LEEWAY_M
     """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
     memory: dict[str, Any] = field(default_factory=dict)
     """Behaviours' notes that outlive a stack entry; owned by the robot, kept across iterations."""

@@ -138,15 +138,35 @@ def test_a_bad_mission_file_value_gets_one_line_and_exit_2_without_a_session(ago
 AGENT_FLAGS = [
     (["robot", "--emax", "nan"], "argument --emax: expected a finite number, got 'nan'"),
     (["world", "--robots", "four"], "argument --robots: expected an integer, got 'four'"),
-    (["world", "--robots", "0"], "argument --robots: expected an integer of at least 1, got 0"),
+    (["world", "--robots", "0"], "argument --robots: robots must be at least 1, got 0"),
     (["robot", "--period", "0"], "argument --period: expected a number greater than 0"),
-    (["world", "--floor", "nofloor.png"], "--floor: 'nofloor.png'"),
-    (["map-aggregator", "--env-cells", "100"], "--env-cells"),
-    (["robot", "--obstacle-model", "none.msgpack"], "--obstacle-model: none.msgpack is not a file"),
+    (["world", "--floor", "nofloor.png"], "argument --floor: floor 'nofloor.png'"),
+    (["robot", "--exploration-mode", "swarm"], "argument --exploration-mode: unknown mode 'swarm'"),
+    (["robot", "--planner", "fastest"], "argument --planner"),
+    (["robot", "--mission", "nomission.toml"], "cannot read the mission file"),
+    (["robot", "--sensor", "camera", "--obstacle-model", "none.msgpack"], "none.msgpack"),
     (["robot", "--mission", "a/*"], "argument --mission"),
     (["robot", "--connect", "notanendpoint"], "notanendpoint"),
     (["ghost"], "argument kind: invalid choice: 'ghost'"),
 ]
+
+
+AGENT_MISSION_VALUES = [  # (kind, [mission] body, what the one line must name)
+    ("robot", 'mode = "swarm"', "unknown mode 'swarm'"),
+    ("map-aggregator", "emax = -1.0", "emax must be positive, got -1.0"),
+    ("world", 'floor = "nofloor.png"', "floor 'nofloor.png'"),
+    ("robot", 'mission = "a/b"', "mission must be letters, digits"),
+    ("robot", "robotz = 1", "unknown [mission] keys ['robotz']"),
+]
+
+
+@pytest.mark.parametrize("kind,body,names", AGENT_MISSION_VALUES, ids=[b for _, b, _ in AGENT_MISSION_VALUES])
+def test_a_bad_mission_file_value_stops_a_daemon_in_one_line_without_a_session(agora, tmp_path, kind, body, names):
+    proc, sessions = agora("agent", kind, "--mission", _mission_file(tmp_path, body), "--connect", "tcp/127.0.0.1:9")
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and names in lines[0] and "mission.toml" in lines[0], proc.stderr
+    assert sessions == 0
 
 
 @pytest.mark.parametrize("flags,names", AGENT_FLAGS, ids=[" ".join(f) for f, _ in AGENT_FLAGS])
