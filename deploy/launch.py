@@ -3,7 +3,8 @@
 A plan says which actor runs where, as a dataflow file would::
 
     [plan]
-    mission = "sim"                       # the key prefix every actor uses
+    mission = "sim"                       # the key prefix every actor uses, or a mission file:
+    # mission = "../missions/default.toml"  # (relative to the plan) given to every actor as --mission
     connect = "tcp/127.0.0.1:7447"        # where the actors reach the mesh (a site router)
     restart = "on-failure"                # never | on-failure (per actor too)
 
@@ -98,6 +99,25 @@ def _flags(args: dict[str, Any], where: str) -> list[str]:
     return out
 
 
+def _mission(plan: Path, value: Any) -> tuple[str, str]:
+    """(the mission's name, what every actor is given as ``--mission``) for ``[plan] mission``.
+
+    A value ending in ``.toml`` is a mission file, relative to the plan: every actor reads the same settings
+    from it (``agora agent KIND --mission FILE``) and its ``mission`` key is the name."""
+    if not isinstance(value, str) or not value:
+        raise PlanError(f"{plan}: [plan] mission must be a mission name or a mission file, got {value!r}")
+    if not value.endswith(".toml"):
+        return value, value
+    file = (Path(plan).parent / value).resolve()
+    try:
+        table = tomllib.loads(file.read_text(encoding="utf-8")).get("mission", {})
+    except OSError as exc:
+        raise PlanError(f"{plan}: [plan] mission: cannot read the mission file {file}: {exc.strerror}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise PlanError(f"{plan}: [plan] mission: {file} is not TOML: {exc}") from exc
+    return str(table.get("mission", "sim")), str(file)
+
+
 def load_plan(path: Path) -> Plan:
     """Read and check a plan; every problem is a PlanError naming the entry."""
     try:
@@ -110,7 +130,7 @@ def load_plan(path: Path) -> Plan:
     unknown = set(head) - {"mission", "connect", "restart", "backoff_s"}
     if unknown:
         raise PlanError(f"{path}: [plan] has unknown keys {sorted(unknown)}")
-    mission = str(head.get("mission", "sim"))
+    mission, mission_arg = _mission(path, head.get("mission", "sim"))
     connect = head.get("connect")
     default_policy = head.get("restart", "on-failure")
     plan = Plan(path=Path(path), mission=mission)
@@ -139,7 +159,7 @@ def load_plan(path: Path) -> Plan:
             else:
                 if not connect:
                     raise PlanError(f"{path}: [plan] connect = ENDPOINT is needed for the actors to reach the mesh")
-                argv = ["agent", kind, "--id", str(actor_id), "--mission", mission, "--mode", "client",
+                argv = ["agent", kind, "--id", str(actor_id), "--mission", mission_arg, "--mode", "client",
                         "--connect", str(connect), *flags]
             plan.actors.append(ActorPlan(kind=kind, actor_id=str(actor_id), host=host, argv=argv, restart=policy))
     names = [(a.host, a.name) for a in plan.actors]

@@ -25,6 +25,13 @@ def test_the_shipped_plans_read_and_place_every_actor_on_a_named_host():
     assert {"world", "map-aggregator", "coalition-arbiter", "w1", "w2", "recorder"} <= set(names)
     three = load_plan(SHIPPED / "three-hosts.toml")
     assert three.hosts == ["robots", "site", "workers"]
+    # Every actor is given the plan's mission file, so all of them run one mission (named by the file).
+    assert (local.mission, three.mission) == ("sim", "lab")
+    for plan, file in ((local, "default.toml"), (three, "lab.toml")):
+        for actor in plan.actors:
+            if actor.kind != "router":
+                given = Path(actor.argv[actor.argv.index("--mission") + 1])
+                assert given == (SHIPPED.parent / "missions" / file).resolve(), actor
     assert [a.name for a in three.on_host("workers")] == ["w1", "w2"]
     with pytest.raises(PlanError, match="--host"):
         choose_host(three, None)
@@ -41,6 +48,7 @@ def test_the_shipped_plans_read_and_place_every_actor_on_a_named_host():
     ('[plan]\nconnect = "tcp/127.0.0.1:1"\n[[actors]]\nkind = "worker"\nids = ["w1", "w1"]\nhost = "a"\n',
      "named twice"),
     ('[plan]\nconect = "x"\n', "unknown keys"),
+    ('[plan]\nmission = "none.toml"\n', "cannot read the mission file"),
 ])
 def test_a_bad_plan_is_refused_naming_the_entry(tmp_path, text, complaint):
     plan = tmp_path / "plan.toml"
