@@ -61,6 +61,9 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
                         f"or only a name, the key prefix agora/NAME, with every setting at its default "
                         f"{mission_default('mission')}")
     add_mission_flags(p, AGENT_FIELDS, renamed=AGENT_RENAMED)
+    p.add_argument("--driver", metavar="SPEC",
+                   help="robot: its driver, SCHEME[:ARGUMENT]: sim, or a scheme an installed package adds under "
+                        "the agora.drivers entry points (default: the robot file's driver key, else sim)")
     p.add_argument("--journal", type=Path, help="aggregator: durable log to replay on start and append to")
     p.add_argument("--period", type=number(above=0), metavar="S",
                    help="robot: seconds between iterations; coalition-arbiter: seconds per arbiter tick "

@@ -67,12 +67,21 @@ def _worker(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
 def _robot(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
     from agora.agents.robot import RobotActor
     from agora.deploy.mission_actors import daemon_obstacle_model, robot_config
-    from agora.drivers.sim_driver import SimDriver
+    from agora.drivers.registry import driver_factory
 
     rid = args.id or "r1"
     config = robot_config(cfg, rid, lockstep=False, obstacle_model=daemon_obstacle_model(cfg),
                           period_s=_period_s(args))
-    return RobotActor(bus, SimDriver(bus, rid), config)
+    factory, argument = driver_factory(_driver_spec(args, cfg))
+    return RobotActor(bus, factory(bus, rid, argument), config)
+
+
+def _driver_spec(args: argparse.Namespace, cfg: MissionConfig) -> str:
+    """``--driver``, else the robot file's ``driver`` key, else sim (drivers/registry.py)."""
+    from agora.drivers.registry import choose_spec
+
+    assert cfg.robot_file is not None
+    return choose_spec(args.driver, cfg.robot_file.read_text(encoding="utf-8"), source=str(cfg.robot_file))
 
 
 def _recorder(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
@@ -139,8 +148,13 @@ def check_agent_args(args: argparse.Namespace) -> MissionConfig:
         Journal(args.journal).check()  # a damaged journal: the aggregator does not start
     if args.kind == "robot":
         from agora.deploy.mission_actors import daemon_obstacle_model
+        from agora.drivers.registry import driver_factory
 
         daemon_obstacle_model(cfg)
+        try:
+            driver_factory(_driver_spec(args, cfg))  # an unknown scheme: one line before any session
+        except ValueError as exc:
+            raise ValueError(f"argument --driver: {exc}" if args.driver else str(exc)) from None
     if args.kind == "recorder" and args.save is not None and not args.save.parent.is_dir():
         raise ValueError(f"--save: the folder {args.save.parent} does not exist")
     return cfg
@@ -179,7 +193,8 @@ async def open_bus_retrying(conf: zenoh.Config, *, mission: str, name: str, what
 def _settings(args: argparse.Namespace, cfg: MissionConfig) -> str:
     """What a daemon says it runs with, on its "running" line: the settings its kind reads from the mission."""
     if args.kind == "robot":
-        return (f"; {cfg.mode}, planner {cfg.planner}, routes {cfg.routes}, emax {cfg.emax:g}, ks {cfg.ks:g}"
+        return (f"; driver {_driver_spec(args, cfg)}, {cfg.mode}, planner {cfg.planner}, routes {cfg.routes}, "
+                f"emax {cfg.emax:g}, ks {cfg.ks:g}"
                 + (f", explorers {cfg.explorers}" if cfg.mode == "collaboration" else ""))
     if args.kind == "world":
         return f"; floor {cfg.floor}, robots {cfg.robots}, seed {cfg.seed}, {cfg.sensor} sensor, {cfg.start} start"

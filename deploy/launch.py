@@ -118,6 +118,46 @@ def _mission(plan: Path, value: Any) -> tuple[str, str]:
     return str(table.get("mission", "sim")), str(file)
 
 
+@dataclass(frozen=True)
+class _AgentArgs:
+    """What every ``agora agent`` of a plan is given: its mission and where the mesh is."""
+
+    plan: Path
+    mission: str
+    connect: str | None
+
+    def argv(self, kind: str, actor_id: str) -> list[str]:
+        if not self.connect:
+            raise PlanError(f"{self.plan}: [plan] connect = ENDPOINT is needed for the actors to reach the mesh")
+        return ["agent", kind, "--id", actor_id, "--mission", self.mission, "--mode", "client",
+                "--connect", str(self.connect)]
+
+
+def _entry_actors(entry: dict[str, Any], *, where: str, default_policy: str, agent: _AgentArgs) -> list[ActorPlan]:
+    """The actors one ``[[actors]]`` entry places (one per id)."""
+    kind = entry.get("kind")
+    if kind not in KINDS:
+        raise PlanError(f"{where}: kind must be one of {list(KINDS)}, got {kind!r}")
+    unknown = set(entry) - {"kind", "id", "ids", "host", "args", "restart", "listen"}
+    if unknown:
+        raise PlanError(f"{where}: unknown keys {sorted(unknown)}")
+    host = entry.get("host")
+    if not isinstance(host, str) or not host:
+        raise PlanError(f"{where}: host must name the host this actor runs on")
+    policy = entry.get("restart", default_policy)
+    if policy not in POLICIES:
+        raise PlanError(f"{where}: restart must be one of {list(POLICIES)}, got {policy!r}")
+    flags = _flags(entry.get("args", {}), where)
+    if kind == "router" and not entry.get("listen"):
+        raise PlanError(f"{where}: a router needs listen = ENDPOINT")
+    actors = []
+    for actor_id in entry.get("ids", [entry["id"]] if "id" in entry else [kind]):
+        argv = ["router", "--listen", str(entry["listen"])] if kind == "router" \
+            else agent.argv(kind, str(actor_id))
+        actors.append(ActorPlan(kind=kind, actor_id=str(actor_id), host=host, argv=[*argv, *flags], restart=policy))
+    return actors
+
+
 def load_plan(path: Path) -> Plan:
     """Read and check a plan; every problem is a PlanError naming the entry."""
     try:
@@ -135,33 +175,8 @@ def load_plan(path: Path) -> Plan:
     default_policy = head.get("restart", "on-failure")
     plan = Plan(path=Path(path), mission=mission)
     for n, entry in enumerate(data.get("actors", []), start=1):
-        where = f"{path}: actors entry {n}"
-        kind = entry.get("kind")
-        if kind not in KINDS:
-            raise PlanError(f"{where}: kind must be one of {list(KINDS)}, got {kind!r}")
-        unknown = set(entry) - {"kind", "id", "ids", "host", "args", "restart", "listen"}
-        if unknown:
-            raise PlanError(f"{where}: unknown keys {sorted(unknown)}")
-        host = entry.get("host")
-        if not isinstance(host, str) or not host:
-            raise PlanError(f"{where}: host must name the host this actor runs on")
-        policy = entry.get("restart", default_policy)
-        if policy not in POLICIES:
-            raise PlanError(f"{where}: restart must be one of {list(POLICIES)}, got {policy!r}")
-        flags = _flags(entry.get("args", {}), where)
-        ids = entry.get("ids", [entry["id"]] if "id" in entry else [kind])
-        for actor_id in ids:
-            if kind == "router":
-                listen = entry.get("listen")
-                if not listen:
-                    raise PlanError(f"{where}: a router needs listen = ENDPOINT")
-                argv = ["router", "--listen", str(listen), *flags]
-            else:
-                if not connect:
-                    raise PlanError(f"{path}: [plan] connect = ENDPOINT is needed for the actors to reach the mesh")
-                argv = ["agent", kind, "--id", str(actor_id), "--mission", mission_arg, "--mode", "client",
-                        "--connect", str(connect), *flags]
-            plan.actors.append(ActorPlan(kind=kind, actor_id=str(actor_id), host=host, argv=argv, restart=policy))
+        plan.actors += _entry_actors(entry, where=f"{path}: actors entry {n}", default_policy=default_policy,
+                                     agent=_AgentArgs(plan=Path(path), mission=mission_arg, connect=connect))
     names = [(a.host, a.name) for a in plan.actors]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:

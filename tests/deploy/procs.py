@@ -99,8 +99,9 @@ class Daemon:
         with self._cond:
             return list(self._lines[which])
 
-    def wait_line(self, needle: str, *, timeout_s: float, which: str = "stderr") -> str:
-        """Block until a line containing ``needle`` is printed; the line.
+    def wait_line(self, needle: str, *, timeout_s: float, which: str = "stderr",
+                  when: Callable[[str], bool] | None = None) -> str:
+        """Block until a line containing ``needle`` (and for which ``when`` holds) is printed; the line.
 
         Raises :class:`DaemonExited` if the stream ends first and TimeoutError after ``timeout_s``.
         """
@@ -109,7 +110,7 @@ class Daemon:
             seen = 0
             while True:
                 for line in self._lines[which][seen:]:
-                    if needle in line:
+                    if needle in line and (when is None or when(line)):
                         return line
                 seen = len(self._lines[which])
                 if self._eof[which]:

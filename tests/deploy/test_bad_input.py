@@ -144,6 +144,7 @@ AGENT_FLAGS = [
     (["robot", "--exploration-mode", "swarm"], "argument --exploration-mode: unknown mode 'swarm'"),
     (["robot", "--planner", "fastest"], "argument --planner"),
     (["robot", "--mission", "nomission.toml"], "cannot read the mission file"),
+    (["robot", "--driver", "serial:/dev/ttyUSB0"], "argument --driver: unknown driver 'serial'"),
     (["robot", "--sensor", "camera", "--obstacle-model", "none.msgpack"], "none.msgpack"),
     (["robot", "--mission", "a/*"], "argument --mission"),
     (["robot", "--connect", "notanendpoint"], "notanendpoint"),
