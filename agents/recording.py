@@ -24,8 +24,10 @@ import colorsys
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 import zlib
@@ -395,6 +397,20 @@ class _LiveServer:
             self.log.close()
 
 
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the live server's process, before it runs: on Linux, SIGTERM it when this process dies, however it
+    dies (a SIGKILLed recorder would otherwise leave its viewer serving, orphaned). The kernel sends it when
+    the thread that started the server ends: open a live recording on a thread that outlives it (as the
+    daemons and ``agora run`` do, on their main thread)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 def _start_live_server(*, web_port: int, grpc_port: int, bind: str = "127.0.0.1") -> tuple[_LiveServer, str, str]:
     """Run ``rerun --serve-web`` on ``bind``; wait until both ports listen. Returns (server, gRPC, web URL)."""
     web_port, grpc_port = web_port or _free_port(), grpc_port or _free_port()
@@ -402,7 +418,8 @@ def _start_live_server(*, web_port: int, grpc_port: int, bind: str = "127.0.0.1"
                "--web-viewer-port", str(web_port)]
     log = tempfile.TemporaryFile()
     try:
-        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                   preexec_fn=_die_with_parent)
     except BaseException:
         log.close()
         raise

@@ -1,5 +1,5 @@
 """Chapter 5 as daemons: every daemon started with one mission file (``agora agent KIND --mission FILE``) in
-collaboration mode; the two robot processes form a coalition over the Coalition Arbiter process (5.2.2)."""
+collaboration mode; the three robot processes form a coalition over the Coalition Arbiter process (5.2.2)."""
 
 from __future__ import annotations
 
@@ -14,16 +14,17 @@ from agora.agents.runtime.zenoh_config import client_config
 from agora.schemas.coalition import CoalitionEvent
 from tests.deploy.procs import Daemon, Mesh
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 START_S = 90.0
-FORM_S = 300.0
-"""A busy machine runs the free robots slowly; in lockstep two robots deployed together form one in ~100 steps."""
+FORM_S = 700.0
+"""A busy machine runs the free robots slowly (1 to 2 iterations a second each); in lockstep, robots deployed
+together form coalitions within 200 to 300 iterations (tests/deploy/test_collaboration_mission.py)."""
 
 MISSION = textwrap.dedent("""\
     [mission]
     mission = "chapter5"
     mode = "collaboration"
-    robots = 2
+    robots = 3
     start = "together"
     emax = 20.0
     ks = 0.2
@@ -57,17 +58,18 @@ async def test_robot_daemons_given_one_mission_file_form_a_coalition(tmp_path):
             lines = await asyncio.gather(*(_line(d, f"agora agent {kind} {kind}: running")
                                            for kind, d in services.items()))
             # Every service read the mission from the file: the world hosts its two robots, started together.
-            assert "robots 2" in lines[0] and "together start" in lines[0], lines[0]
+            assert "robots 3" in lines[0] and "together start" in lines[0], lines[0]
             assert all("mission chapter5" in line and "emax 20" in line for line in lines[1:]), lines
-            robots = [agent("robot", "--period", "0.02", actor_id=rid) for rid in ("r1", "r2")]
-            for rid, robot in zip(("r1", "r2"), robots, strict=True):
+            rids = ("r1", "r2", "r3")
+            robots = [agent("robot", "--period", "0.02", actor_id=rid) for rid in rids]
+            for rid, robot in zip(rids, robots, strict=True):
                 line = await _line(robot, f"agora agent robot {rid}: running")
                 assert "collaboration" in line and "ks 0.2" in line and "emax 20" in line, line
             try:
                 event = await asyncio.wait_for(formed, FORM_S)
             except TimeoutError:
                 pytest.fail(f"no coalition formed within {FORM_S} s\n{mesh.report()}")
-            assert {event.supervisor, *event.members} <= {"r1", "r2"}
+            assert {event.supervisor, *event.members} <= set(rids)
             assert event.members and event.supervisor not in event.members
         for daemon in mesh.daemons.values():
             daemon.interrupt()
