@@ -21,6 +21,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -29,6 +30,7 @@ from agora.agents.recording import _rerun_cli, read_entity_paths
 WANTED = {"floor": "world/truth_floor", "pose": "robots/r1/pose/estimated", "scan": "robots/r1/sensors/footprint",
           "map": "world/map"}
 DEADLINE_S = 120.0
+warnings.filterwarnings("ignore", message="RRD file has no footer")  # the file is still being written
 TICKS_S = os.sysconf("SC_CLK_TCK")
 
 
