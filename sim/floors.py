@@ -21,10 +21,11 @@ import cv2
 import numpy as np
 
 from agora.robot_core.geometry import Pose
+from agora.schemas import defaults
 from agora.sim.ros_map import MapYaml, free_pixels, read_map_yaml
 
-CELL_M = 0.02
-LOCAL_GRID_STEP_CELLS = 28
+CELL_M = defaults.CELL_M
+LOCAL_GRID_STEP_CELLS = defaults.STEP_CELLS
 """Loaded floors are padded to a multiple of the local-map grid step (table 2.1)."""
 MIN_DOOR_M = 0.4
 
@@ -298,7 +299,7 @@ def _resample(occupied_px: np.ndarray, *, resolution_m: float, cell_m: float) ->
 
 FloorGenerator = Callable[[np.random.Generator], Floor]
 _GENERATORS: dict[str, FloorGenerator] = {}
-DEFAULT_FLOOR = "office"
+DEFAULT_FLOOR = defaults.FLOOR
 
 
 def register_floor_generator(name: str, generator: FloorGenerator) -> None:
