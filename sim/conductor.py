@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -90,6 +91,14 @@ class Conductor(Actor):
         self.readers = ("map-aggregator", "world")
         """The actor ids owning the keys the metrics are read from (aggregator, world)."""
         self.done: dict[int, set[str]] = {}
+        """Robots done with each tick waited for (only the current one is ever kept)."""
+        self.tick = 0
+        """The latest tick published."""
+        self.last_done: dict[str, int] = {}
+        """The latest tick each robot said it was done with in its current run (the life of its
+        liveliness token): a run's ticks never go backwards."""
+        self.refusals: Counter[str] = Counter()
+        """``done`` samples dropped as impossible, by reason ('backwards', 'ahead')."""
         self._done_event = asyncio.Event()
         self.gone: set[str] = set()
         self.outcome: asyncio.Future[MissionOutcome] = asyncio.get_running_loop().create_future()
@@ -114,12 +123,30 @@ class Conductor(Actor):
             await asyncio.gather(self._task, return_exceptions=True)  # before the bus closes under it
 
     async def _on_done(self, _key: str, msg: ClockDone) -> None:
-        self.done.setdefault(msg.tick, set()).add(msg.actor)
-        self._done_event.set()
+        if (problem := self._done_problem(msg)) is not None:
+            code, message = problem
+            self.refusals[code] += 1
+            log.warning("dropped clock/done/%s: %s (field tick)", msg.actor, message)
+            return
+        self.last_done[msg.actor] = msg.tick
+        if msg.tick == self.tick:  # a late done of an earlier tick (a repeat) changes nothing
+            self.done.setdefault(msg.tick, set()).add(msg.actor)
+            self._done_event.set()
+
+    def _done_problem(self, msg: ClockDone) -> tuple[str, str] | None:
+        """Why no robot could have sent ``msg`` (docs/architecture.md, values are physical), or None."""
+        if msg.tick > self.tick:
+            return "ahead", f"done with tick {msg.tick}, but the latest tick published is {self.tick}"
+        last = self.last_done.get(msg.actor, -1)
+        if msg.tick < last:
+            return "backwards", f"done with tick {msg.tick} after tick {last} in the same run"
+        return None
 
     async def _robot_liveliness(self, key: str, alive: bool) -> None:
         rid = keys.last_chunk(key)
         (self.gone.discard if alive else self.gone.add)(rid)
+        if not alive:
+            self.last_done.pop(rid, None)  # its run ended: a restarted robot counts afresh
         self._done_event.set()
 
     async def wait_for_robots(self, *, timeout_s: float = 30.0) -> None:
@@ -137,6 +164,7 @@ class Conductor(Actor):
 
     async def _run_tick(self, tick: int, *, final: bool = False) -> None:
         message = ClockTick(tick=tick, final=final)
+        self.tick = tick
         self.bus.publish(keys.CLOCK_TICK, message)
         started = time.monotonic()
         warned = started

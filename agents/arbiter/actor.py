@@ -73,9 +73,11 @@ class CoalitionArbiter(Actor):
         self.staged: list[Request] = []
         self.staged_gone: set[str] = set()
         self.late_refusals = 0
-        self.committed_tick = 0
         """Staged requests that an earlier request of the same barrier ruled out (logged, not answered)."""
+        self.committed_tick = 0
         self.events_published = 0
+        self.latest_seq: dict[str, int] = {}
+        """Each live robot's highest request seq in its current run (the life of its liveliness token)."""
         self._alive_changed = asyncio.Event()
 
     async def on_start(self) -> None:
@@ -104,6 +106,14 @@ class CoalitionArbiter(Actor):
         previous = self.book.previous(request)
         if previous is not None:
             return previous  # a resend: the original receipt, nothing changes
+        rid = requester(request)
+        latest = self.latest_seq.get(rid, -1)
+        if request.seq < latest:
+            self.book.refused["backwards"] += 1
+            return ErrorReply(code="backwards", message=f"seq {request.seq} of {rid} is new but below its latest "
+                              f"{latest}: a run's request counter never goes backwards", field="seq")
+        if rid in self.book.alive:  # kept for live robots only: a flood of invented ids keeps nothing
+            self.latest_seq[rid] = request.seq
         if not self.lockstep:
             reply, events = self.book.apply(request)
             self._publish(events)
@@ -142,8 +152,12 @@ class CoalitionArbiter(Actor):
 
     # ------------------------------------------------------------ the clock
 
-    async def _commit(self, _key: str, request: CommitRequest) -> Ack:
-        if request.tick <= self.committed_tick:  # the conductor asking again after a late answer
+    async def _commit(self, _key: str, request: CommitRequest) -> Ack | ErrorReply:
+        if request.tick < self.committed_tick:
+            self.book.refused["backwards"] += 1
+            return ErrorReply(code="backwards", message=f"commit of tick {request.tick}: tick "
+                              f"{self.committed_tick} is committed already", field="tick")
+        if request.tick == self.committed_tick:  # the conductor asking again after a late answer
             return Ack(detail=f"committed {request.tick}")
         self.committed_tick = request.tick
         self.book.tick = request.tick
@@ -170,6 +184,8 @@ class CoalitionArbiter(Actor):
 
     async def _robot_liveliness(self, key: str, alive: bool) -> None:
         rid = keys.last_chunk(key)
+        if not alive:
+            self.latest_seq.pop(rid, None)  # its run ended: a restarted robot counts from 1 again
         if alive:
             self.staged_gone.discard(rid)
             self.book.robot_alive(rid)

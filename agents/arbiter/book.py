@@ -311,8 +311,11 @@ class CoalitionBook:
         self.alive.add(rid)
 
     def robot_gone(self, rid: str) -> list[CoalitionEvent]:
-        """A robot's token is gone: its proposals, bids and coalitions go, and its partners are told."""
+        """A robot's token is gone: its proposals, bids and coalitions go, and its partners are told.
+        Its receipts go too: its run has ended, and a restarted robot's requests are new ones (kept only
+        for live robots, the receipts stay bounded however many robots come and go)."""
         self.alive.discard(rid)
+        self.receipts = {key: receipt for key, receipt in self.receipts.items() if key[1] != rid}
         return self._purge(rid, reason="robot_gone", keep="")
 
     def end_tick(self, tick: int) -> list[CoalitionEvent]:

@@ -411,3 +411,40 @@ async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afr
     explorer.idle_ticks = 7
     explorer._follow_coalition(context(coalition))  # the same coalition, a later iteration: the count goes on
     assert explorer.idle_ticks == 7
+
+
+async def test_commits_and_request_counters_that_go_backwards_are_refused_and_a_new_run_counts_afresh(
+        arbiters, open_bus, wait_routed):
+    # Issue 26, point 3: ticks and sequence numbers never go backwards within one run of a robot.
+    arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2"))
+    r1 = robots["r1"]
+    await commit(r1, 1)
+    await commit(r1, 2)
+    assert (await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 5, expiry=9))).status == "staged"
+    before = await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S)
+    with pytest.raises(RemoteError) as info:
+        await r1.bus.ask(keys.clock_commit("coalition-arbiter"), CommitRequest(tick=1), expected=Ack,
+                         timeout_s=WAIT_S)
+    assert (info.value.error.code, info.value.error.field) == ("backwards", "tick")
+    with pytest.raises(RemoteError) as info:
+        await r1.ask(keys.coalition_request("r1", "leave"), LeaveRequest(rid="r1", seq=3, coalition_id="r1:1"))
+    assert (info.value.error.code, info.value.error.field) == ("backwards", "seq")
+    # Neither refusal changed anything: the staged proposal is still the one, the book the same.
+    assert [p.proposal_id for p in arbiter.staged] == ["r1:5"]
+    assert await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S) == before
+    await commit(r1, 2)  # the conductor asking again: answered, nothing applied twice
+    assert arbiter.book.auctions == {}
+    await commit(r1, 3)
+    assert list(arbiter.book.auctions) == ["r1:5"]
+
+    r1.bus.close()  # r1's run ends (its token goes) and a new run starts counting from 1
+    await arbiter.wait_for_robots(["r1"], alive=False, timeout_s=WAIT_S)
+    await commit(robots["r2"], 4)
+    again = Robot(open_bus("r1-again"), "r1")
+    await arbiter.wait_for_robots(["r1"], timeout_s=WAIT_S)
+    await wait_routed(again.bus, keys.coalition_request("r1", "propose"), "queryable")
+    receipt = await again.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=20))
+    assert (receipt.status, receipt.ref) == ("staged", "r1:1")
+    summary = await again.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
+    assert summary.refused["backwards"] == 2
+

@@ -63,13 +63,18 @@ class StandIn:
         self.release.set()
         self.ticks: list[int] = []
         self.done: set[int] = set()
+        self.holding = asyncio.Event()
+        """Set while it waits on ``release`` with a new tick."""
         bus.subscribe(keys.CLOCK_TICK, self._on_tick, expected=ClockTick)
         bus.declare_token(keys.alive("robot", rid))
 
     async def _on_tick(self, _key: str, tick: ClockTick) -> None:
         if tick.tick not in self.ticks:
             self.ticks.append(tick.tick)
+            if not self.release.is_set():
+                self.holding.set()
             await self.release.wait()
+            self.holding.clear()
             self.done.add(tick.tick)
         if tick.tick in self.done:  # a repeated tick: the done again, as a robot does
             self.bus.publish(keys.clock_done(self.rid), ClockDone(actor=self.rid, tick=tick.tick))
@@ -191,5 +196,51 @@ async def test_a_slow_committer_is_asked_again_and_a_gone_one_ends_the_mission_i
         message = str(stalled.value)
         assert "\n" not in message and "world is gone" in message and "clock/commit/world" in message
     finally:
+        conductor.stop()
+        await asyncio.wait_for(task, WAIT_S)
+
+
+async def step(robot: StandIn) -> None:
+    """Let a holding stand-in hand in the done of the tick it holds, and hold the next one."""
+    await asyncio.wait_for(robot.holding.wait(), WAIT_S)
+    robot.holding.clear()
+    robot.release.set()
+    robot.release.clear()  # the waiter woken by set() goes on; the next tick waits
+
+
+async def test_a_done_for_a_tick_not_yet_published_or_going_backwards_is_dropped_and_changes_nothing(
+        zenoh_router: str, mission: str, open_bus: Callable[..., Bus], log_watch: LogWatch,
+        monkeypatch: pytest.MonkeyPatch, wait_routed) -> None:
+    # Issue 26, point 3: a ``done`` no robot could send (a tick the conductor has not published, or a tick
+    # below the robot's latest in the same run) must not let a tick be committed without the robot.
+    monkeypatch.setattr(conductor_module, "WARN_EVERY_S", 1.0)
+    committer = Committer(open_bus("world"))
+    r1 = StandIn(open_bus("r1"), "r1")
+    r1.release.clear()  # r1 holds its done of tick 1
+    intruder = open_bus("intruder")
+    conductor = Conductor(open_bus("conductor"), robots=["r1"], steps=10_000, committers=["world"],
+                          error_scale=40.0, env_cells=100, metrics_every=0, ask_timeout_s=1.0)
+    task = asyncio.get_running_loop().create_task(conductor.run())
+    try:
+        await wait_routed(intruder, keys.clock_done("r1"), "subscriber")
+        for tick in range(2, 7):  # "r1 is done" with ticks to come, on r1's own key
+            intruder.publish(keys.clock_done("r1"), ClockDone(actor="r1", tick=tick))
+        dropped = await log_watch.wait_for(lambda r: "dropped clock/done/r1" in r.getMessage()
+                                           and "tick 6" in r.getMessage())
+        assert "field tick" in dropped.getMessage()
+        await step(r1)  # tick 1 goes through; r1 holds tick 2
+        await asyncio.wait_for(r1.holding.wait(), WAIT_S)
+        record = await log_watch.wait_for(lambda r: "waiting" in r.getMessage() and r.args[0] == 2)
+        assert "r1" in record.getMessage()
+        assert committer.committed == [1]  # tick 2 waits for r1 itself, not for the forged dones
+        await step(r1)
+        await committer.until(2)
+        intruder.publish(keys.clock_done("r1"), ClockDone(actor="r1", tick=1))  # r1 said 2 already
+        await log_watch.wait_for(lambda r: "dropped clock/done/r1" in r.getMessage()
+                                 and "after tick 2" in r.getMessage())
+        assert conductor.refusals == {"ahead": 5, "backwards": 1}
+        assert committer.committed == [1, 2] and conductor.done.keys() <= {3}
+    finally:
+        r1.release.set()
         conductor.stop()
         await asyncio.wait_for(task, WAIT_S)
