@@ -27,6 +27,7 @@ import zenoh
 
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalDamaged
+from agora.agents.aggregator.physics import Limits
 from agora.agents.aggregator.store import MapStore
 from agora.agents.arbiter.actor import CoalitionArbiter
 from agora.agents.robot_collaboration import COLLABORATION_BEHAVIOURS
@@ -280,7 +281,9 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
 
         services: list[Actor] = [
             WorldActor(bus("world"), world_state, lockstep=True),
-            MapAggregator(bus("map-aggregator"), MapStore(geometry, cfg.economy), lockstep=True,
+            MapAggregator(bus("map-aggregator"),
+                          MapStore(geometry, cfg.economy, limits=Limits.of_robot(motion, cell_m=floor.cell_m)),
+                          lockstep=True,
                           journal=Journal(cfg.out / "aggregator.journal", fresh=True)),
         ]
         services += [Worker(bus(f"worker/w{i + 1}"), f"w{i + 1}") for i in range(cfg.workers)]

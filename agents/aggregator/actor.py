@@ -211,7 +211,7 @@ class MapAggregator(Actor):
         return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))
 
     async def _report(self, _key: str, state: RobotState) -> Ack | ErrorReply:
-        if problem := physics.state_problem(state, self.store.geometry):
+        if problem := physics.state_problem(state, self.store.geometry, limits=self.store.physical_limits):
             return self._refuse("unphysical", problem.message, problem.field)
         incarnation, tick = self.last_report.get(state.rid, (state.incarnation, -1))
         if incarnation == state.incarnation and state.tick < tick:
@@ -250,7 +250,7 @@ class MapAggregator(Actor):
         """Apply, then log what was accepted, before anyone hears of it: what was answered is
         always in the journal. A refusal changed nothing and is not kept (a client sending
         garbage cannot grow the journal)."""
-        duplicate = (sub.rid, sub.seq) in self.store.receipts
+        duplicate = submission_key(sub) in self.store.receipts
         receipt = self.store.submit(sub, tick=tick)
         if self.journal is not None and not duplicate and receipt.status == "accepted":
             self.journal.append(JournalEntry(tick=tick, submission=sub))

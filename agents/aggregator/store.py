@@ -85,10 +85,19 @@ class MapStore:
     contributions: list[Contribution] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=lambda: {"submissions": 0, "accepted": 0, "refused": 0,
                                                              "duplicates": 0})
+    limits: physics.Limits | None = None
+    """What the robots' sensors reach (physics.Limits.of_robot); None: the shipped robot file's."""
 
     def __post_init__(self) -> None:
         side = self.geometry.env_cells
         self.grid = np.full((side, side), UNMAPPED, dtype=np.uint8)
+        if self.limits is None:
+            self.limits = physics.default_limits(self.geometry.cell_m)
+
+    @property
+    def physical_limits(self) -> physics.Limits:
+        assert self.limits is not None  # set in __post_init__
+        return self.limits
 
     @property
     def error_scale(self) -> float:
@@ -117,7 +126,7 @@ class MapStore:
         """What no robot on this floor could have sent (agents/aggregator/physics.py): scans off the
         floor, or cells that would improve the committed map and that the submission's own scans do
         not support. Checked before a submission is staged or logged; it changes nothing."""
-        if problem := physics.scans_problem(sub.scans, self.geometry):
+        if problem := physics.scans_problem(sub.scans, self.geometry, limits=self.physical_limits):
             return problem
         side = self.geometry.local_cells
         try:
@@ -126,7 +135,8 @@ class MapStore:
             return None  # malformed: submit() refuses it with a receipt, as before
         _, improved = merge_cells(self.grid[self.geometry.slice_of(tuple(sub.index))], cells)
         return physics.unsupported_cells(cells, improved, list(sub.scans), geometry=self.geometry,
-                                         index=tuple(sub.index), error_scale=self.error_scale)
+                                         index=tuple(sub.index), error_scale=self.error_scale,
+                                         limits=self.physical_limits)
 
     def submit(self, sub: LocalMapSubmission, *, tick: int = 0) -> SubmissionReceipt:
         """Apply one submission and return its receipt (the original one for a resend)."""

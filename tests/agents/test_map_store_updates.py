@@ -205,7 +205,7 @@ def test_other_robots_are_told_of_the_wiped_and_the_new_cells():
 SEQUENCE = [
     sub("r2", 0, (1, 1), local(ROOM, error=10.0, at=(10, 10)), error=10.0, scans=[50]),
     sub("r1", 0, (1, 1), local(ROOM, error=5.0, at=(10, 10)), error=5.0, scans=[1, 2]),
-    sub("r1", 1, (2, 1), local(ROOM, error=9.0, at=(5, 40)), error=9.0, scans=[3]),
+    sub("r1", 1, (2, 1), local(ROOM, error=9.0, at=(5, 20)), error=9.0, scans=[3]),  # within 0.45 m of (1, 1) m
     sub("r1", 2, (1, 1), local(ROOM, error=2.0, at=(30, 30)), error=2.0, scans=[1, 2, 3], updated=True),
     sub("r1", 3, (1, 1), local(ROOM, error=2.0), error=2.0, scans=[42], updated=True),  # refused
 ]

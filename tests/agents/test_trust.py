@@ -17,10 +17,11 @@ from agora.agents.aggregator import physics
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import identity, keys
-from agora.agents.runtime.bus import Bus, RemoteError
+from agora.agents.runtime.bus import RemoteError
 from agora.robot_core import rle
 from agora.robot_core.cells import UNMAPPED, encode_cells
 from agora.robot_core.local_map import MapGeometry
+from agora.robot_core.motion import default_robot_file, parse_robot_file
 from agora.schemas import SchemaError, decode, encode
 from agora.schemas.common import Ack, PoseData
 from agora.schemas.compute import Economy
@@ -139,10 +140,34 @@ def test_integers_beyond_int64_are_refused_naming_the_field() -> None:
 
 
 def test_a_ghost_robot_off_the_floor_is_unphysical() -> None:
-    assert physics.state_problem(state(), GEOMETRY) is None
-    assert physics.state_problem(state(pose=PoseData(x_m=1e308, y_m=1.0, theta_rad=0.0)), GEOMETRY).field == "pose"
-    assert physics.state_problem(state(target=(1.0, -9.0)), GEOMETRY).field == "target"
-    assert physics.state_problem(state(plan_m=[(1.0, 1.0), (99.0, 1.0)]), GEOMETRY).field == "plan_m[1]"
+    limits = physics.default_limits(GEOMETRY.cell_m)
+    assert physics.state_problem(state(), GEOMETRY, limits=limits) is None
+    ghost = state(pose=PoseData(x_m=1e308, y_m=1.0, theta_rad=0.0))
+    assert physics.state_problem(ghost, GEOMETRY, limits=limits).field == "pose"
+    assert physics.state_problem(state(target=(1.0, -9.0)), GEOMETRY, limits=limits).field == "target"
+    assert physics.state_problem(state(plan_m=[(1.0, 1.0), (99.0, 1.0)]), GEOMETRY,
+                                 limits=limits).field == "plan_m[1]"
+
+
+def test_what_a_sensor_reaches_comes_from_the_robot_file() -> None:
+    # Cells 0.6 m beyond the only scan: farther than the thesis's camera sees (0.44 m ahead, 30 degrees
+    # wide), within what a camera that sees 1.2 m ahead does. One robot file says which robot it is.
+    text = default_robot_file().read_text(encoding="utf-8")
+    assert "far_m = 0.44 " in text
+    far_sighted = parse_robot_file(text.replace("far_m = 0.44 ", "far_m = 1.20 "))
+    scan = [ScanRecord(scan_id=1, pose=PoseData(x_m=0.16, y_m=0.95, theta_rad=0.0), error_cells2=2.0)]
+    thesis = MapStore(GEOMETRY, ECONOMY)
+    assert thesis.physical_limits == physics.Limits.of_robot(parse_robot_file(text), cell_m=GEOMETRY.cell_m)
+    assert 0.45 < thesis.physical_limits.sensor_reach_m < 0.5
+    assert "farther" in thesis.physical_problem(submission(scans=scan)).message
+    seeing = MapStore(GEOMETRY, ECONOMY, limits=physics.Limits.of_robot(far_sighted, cell_m=GEOMETRY.cell_m))
+    assert seeing.physical_problem(submission(scans=scan)) is None
+    # Off the floor: a pose 0.3 m beyond the edge is drift, 0.6 m is not, for the thesis's robot.
+    limits = thesis.physical_limits
+    assert physics.state_problem(state(pose=PoseData(x_m=-0.3, y_m=1.0, theta_rad=0.0)), GEOMETRY,
+                                 limits=limits) is None
+    assert physics.state_problem(state(pose=PoseData(x_m=-0.6, y_m=1.0, theta_rad=0.0)), GEOMETRY,
+                                 limits=limits).field == "pose"
 
 
 def test_cells_its_own_scans_do_not_support_are_unphysical() -> None:
