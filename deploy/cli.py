@@ -97,6 +97,18 @@ def _agent_parser(sub: argparse._SubParsersAction) -> None:
     add_zenoh_args(p)
 
 
+def _status_parser(sub: argparse._SubParsersAction, name: str, help_text: str, *, live: bool) -> None:
+    """``agora status`` and ``agora top`` (deploy/status.py, which imports Zenoh: only once they run)."""
+    p = sub.add_parser(name, help=help_text, formatter_class=DefaultsHelpFormatter, description=help_text)
+    p.add_argument("--mission", default="sim", help="mission name (key prefix agora/{mission})")
+    p.add_argument("--timeout", type=float, default=2.0, metavar="S", help="seconds to wait for each answer")
+    if live:
+        p.add_argument("--period", type=float, default=2.0, metavar="S", help="seconds between refreshes")
+    else:
+        p.add_argument("--json", action="store_true", help="a JSON list of actors, each with its stats")
+    add_zenoh_args(p)
+
+
 def _router_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("router", help="run a Zenoh router for a site", formatter_class=DefaultsHelpFormatter,
                        description="Run a router-mode Zenoh session for a site; it stops on SIGINT or SIGTERM.")
@@ -150,10 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
     _agent_parser(sub)
     _router_parser(sub)
     add_journal_parser(sub, DefaultsHelpFormatter)
-    from agora.deploy import launch, status
+    from agora.deploy import launch
 
-    status.add_parser(sub, "status", "list every live actor on the mesh with its stats", live=False)
-    status.add_parser(sub, "top", "the same as a live table that refreshes", live=True)
+    _status_parser(sub, "status", "list every live actor on the mesh with its stats", live=False)
+    _status_parser(sub, "top", "the same as a live table that refreshes", live=True)
     launch.add_parser(sub)
     _passthrough_parser(sub, "calibrate", "exploration statistics for a robot file, from simulated missions")
     _passthrough_parser(sub, "calibrate-loop", "map-adjustment accuracy for a robot file, from simulated paths")

@@ -20,7 +20,7 @@ import zenoh
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, BusError, zenoh_reason
 from agora.agents.runtime.signals import on_stop_signal
-from agora.agents.runtime.zenoh_config import add_zenoh_args, config_from_args
+from agora.agents.runtime.zenoh_config import config_from_args
 from agora.schemas.common import Ack
 from agora.schemas.ops import ActorStats
 
@@ -102,17 +102,6 @@ def heartbeat_line(s: ActorStats) -> str:
     errors = ", ".join(f"{kind} {n}" for kind, n in sorted(s.errors.items())) or "none"
     return (f"agora agent {s.kind} {s.id}: up {s.uptime_s:.0f} s, in {s.messages_in}, out {s.messages_out}, "
             f"queue {s.queue_depth}, dropped {s.dropped}, errors {errors}" + (f"; {shown}" if shown else ""))
-
-
-def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str, *, live: bool) -> None:
-    p = sub.add_parser(name, help=help_text)
-    p.add_argument("--mission", default="sim", help="mission name (key prefix agora/{mission})")
-    p.add_argument("--timeout", type=float, default=2.0, metavar="S", help="seconds to wait for each answer")
-    if live:
-        p.add_argument("--period", type=float, default=2.0, metavar="S", help="seconds between refreshes")
-    else:
-        p.add_argument("--json", action="store_true", help="a JSON list of actors, each with its stats")
-    add_zenoh_args(p)
 
 
 def _open(args: argparse.Namespace, command: str) -> Bus | None:

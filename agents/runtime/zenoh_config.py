@@ -2,6 +2,8 @@
 
 Every program takes the same flags (``--mode --connect --listen --config
 --cfg KEY:VALUE``, as zenoh-python's examples do), added by :func:`add_zenoh_args`.
+Zenoh itself is imported only where a configuration is built: a command line that
+refuses a bad flag never loads it (issue 26, point 9: fast one-line errors).
 """
 
 from __future__ import annotations
@@ -10,8 +12,10 @@ import argparse
 import json
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import zenoh
+if TYPE_CHECKING:
+    import zenoh
 
 CONFIG_DIR = Path(str(resources.files("agora.deploy") / "zenoh"))
 
@@ -34,6 +38,8 @@ def build_config(*, config: str | Path | None = None, mode: str | None = None,
     Multicast scouting is off unless a file or override turns it on, so nothing
     leaves the machine by accident.
     """
+    import zenoh
+
     if config is None:
         conf = zenoh.Config()
         conf.insert_json5("scouting/multicast/enabled", "false")

@@ -185,3 +185,35 @@ def test_a_bad_campaign_gets_one_line_and_exit_2_without_a_session(agora, tmp_pa
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and names in lines[0], proc.stderr
     assert sessions == 0 and not out.exists()
+
+
+HEAVY = ("zenoh", "rerun", "cv2", "scipy")
+"""What a refused command line must not have loaded: each takes a good part of a second to import on a busy
+machine, and the user waits for it before reading a one-line error."""
+FAST_REFUSALS = [
+    ["run", "--robots", "-1"],
+    ["run", "--emax", "nan"],
+    ["run", "--config", "nofile.toml"],
+    ["agent", "robot", "--emax", "nan"],
+    ["agent", "world", "--robots", "four"],
+]
+
+
+@pytest.mark.parametrize("argv", FAST_REFUSALS, ids=[" ".join(a) for a in FAST_REFUSALS])
+def test_a_bad_flag_is_refused_before_zenoh_or_the_viewer_is_imported(tmp_path, argv):
+    # Issue 26, point 9: parsing and checking come first, so the one-line error is quick (no wall-clock
+    # assertion here: bench/cli_errors.py measures the time; this shows what the time is not spent on).
+    script = textwrap.dedent(f"""
+        import json, sys
+        from agora.deploy.cli import main
+        try:
+            code = main({argv!r})
+        except SystemExit as exc:  # argparse refuses a flag by exiting
+            code = exc.code
+        print(json.dumps(sorted({{m.split(".")[0] for m in sys.modules}} & set({HEAVY!r}))))
+        sys.exit(code)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=50)
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stdout.strip() == "[]", f"imported before refusing {argv}: {proc.stdout}"
