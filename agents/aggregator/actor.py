@@ -49,9 +49,18 @@ STAGED_PER_ROBOT = 16
 keeps them and resends). An honest robot hands in one or two per tick; the bound keeps a
 flooding client from filling memory and the commit with work."""
 
+STAGED_TOTAL = 2048
+"""Submissions of all robots staged within one tick; more are answered ``busy``. 32 honest robots
+handing in everything at the last tick stage at most 32 x STAGED_PER_ROBOT = 512; the bound keeps
+a flood under many invented ids (an open mesh lets a client name any robot) from filling memory."""
+
 PENDING_RECEIPTS_PER_ROBOT = 256
 """Receipts kept for a robot until its next sync; older ones are dropped (a robot that never
 syncs cannot grow memory; one that missed a receipt resends and gets it again)."""
+
+PENDING_ROBOTS = 1024
+"""Robots whose receipts are kept until they sync; the one that synced longest ago is forgotten
+first (honest robots sync every tick). Bounds the table however many ids a flood invents."""
 
 
 class MapAggregator(Actor):
@@ -132,6 +141,10 @@ class MapAggregator(Actor):
             self.staged_busy += 1
             return ErrorReply(code="busy", message=f"{STAGED_PER_ROBOT} submissions of {sub.rid!r} already "
                               f"staged in tick {self.tick + 1}; resend later", field="rid")
+        if len(self.staged_submissions) >= STAGED_TOTAL:
+            self.staged_busy += 1
+            return ErrorReply(code="busy", message=f"{STAGED_TOTAL} submissions already staged in tick "
+                              f"{self.tick + 1}; resend later")
         self._staged_per_robot[sub.rid] = self._staged_per_robot.get(sub.rid, 0) + 1
         self.staged_submissions.append(sub)
         return staged
@@ -186,7 +199,25 @@ class MapAggregator(Actor):
         return {"tick": float(self.tick), "submissions": float(c["submissions"]), "accepted": float(c["accepted"]),
                 "refused": float(c["refused"]), "duplicates": float(c["duplicates"]),
                 "bad_requests": float(self.bad_requests + self.bus.bad_payloads),
-                "robots": float(len(self.team)), "gone": float(len(self.gone))}
+                "robots": float(len(self.team)), "gone": float(len(self.gone)),
+                **{f"table_{name}": float(n) for name, n in self.table_sizes().items()}}
+
+    def table_sizes(self) -> dict[str, int]:
+        """Entries of every table that a client's traffic could grow (bench/flood.py reports them):
+        each is bounded, or grows only with data the aggregator accepted (the map's own history)."""
+        store = self.store
+        return {
+            "receipts": len(store.receipts),  # accepted, at most DEDUP_WINDOW per run
+            "runs": len(store.last_seq),  # runs with an accepted submission
+            "contributions": len(store.contributions),  # accepted: the map's history (5.2.3)
+            "contribution_kb": sum(len(c.offered_rle) + len(c.set_bits) for c in store.contributions) // 1024,
+            "scans": len(store.scans),  # of accepted submissions
+            "staged": len(self.staged_submissions),  # at most STAGED_TOTAL
+            "pending_receipts": sum(len(v) for v in self.pending_receipts.values()),
+            "team": len(self.team),
+            "sync_boxes": len(store.sync_boxes),
+            "budget_clients": sum(gate.clients for gate in self.bus.gates.values()),  # at most max_clients each
+        }
 
     def labels(self) -> dict[str, str]:
         return {"map_sha256": self.store.map_sha256()}
@@ -232,10 +263,7 @@ class MapAggregator(Actor):
             return Ack(detail=f"committed {request.tick}")
         self.committed_tick = request.tick
         for sub in sorted(self.staged_submissions, key=submission_key):
-            receipt = self._decide(sub, request.tick)
-            pending = self.pending_receipts.setdefault(sub.rid, [])
-            pending.append(receipt)
-            del pending[:-PENDING_RECEIPTS_PER_ROBOT]
+            self._pend(self._decide(sub, request.tick))
         self.staged_submissions.clear()
         self._staged_per_robot.clear()
         for rid in sorted(self.staged_states):
@@ -245,6 +273,18 @@ class MapAggregator(Actor):
         self.staged_blocked.clear()
         self.tick = request.tick
         return Ack(detail=f"committed {request.tick}")
+
+    def _pend(self, receipt: SubmissionReceipt) -> None:
+        """Keep a receipt for the robot's next sync. A sync takes a robot's list out, so the robots
+        that have not synced for longest come first; past PENDING_ROBOTS robots they are forgotten
+        (they resend, and get their receipts then)."""
+        pending = self.pending_receipts.get(receipt.rid)
+        if pending is None:
+            while len(self.pending_receipts) >= PENDING_ROBOTS:
+                del self.pending_receipts[next(iter(self.pending_receipts))]
+            pending = self.pending_receipts[receipt.rid] = []
+        pending.append(receipt)
+        del pending[:-PENDING_RECEIPTS_PER_ROBOT]
 
     def _decide(self, sub: LocalMapSubmission, tick: int) -> SubmissionReceipt:
         """Apply, then log what was accepted, before anyone hears of it: what was answered is

@@ -30,6 +30,7 @@
 from __future__ import annotations
 
 import hashlib
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -42,6 +43,13 @@ from agora.robot_core.economy import cells_revenue
 from agora.robot_core.local_map import MapGeometry
 from agora.schemas.compute import Economy
 from agora.schemas.mapping import LocalMapSubmission, ScanRecord, SubmissionReceipt
+
+
+DEDUP_WINDOW = 4096
+"""Receipts kept per run of a robot (robot id, incarnation): a resend of one of the run's last
+DEDUP_WINDOW accepted submissions gets its original receipt; an older one is below the run's latest
+seq and refused as ``backwards`` by the actor (a robot resends only what it has no answer for, a
+handful). So a flood of valid submissions under one identity keeps no more receipts than this."""
 
 
 @dataclass
@@ -78,7 +86,9 @@ class MapStore:
     receipts: dict[tuple[str, int, int], SubmissionReceipt] = field(default_factory=dict)
     """By submission_key: (robot id, incarnation, seq)."""
     last_seq: dict[tuple[str, int], int] = field(default_factory=dict)
-    """The highest seq decided per (robot id, incarnation): a run's seq never goes backwards."""
+    """The highest seq accepted per (robot id, incarnation): a run's seq never goes backwards."""
+    window: dict[tuple[str, int], deque[int]] = field(default_factory=dict)
+    """Per run, the seqs whose receipts are kept, oldest first (at most :data:`DEDUP_WINDOW`)."""
     sync_boxes: dict[str, tuple[int, int, int, int] | None] = field(default_factory=dict)
     scans: list[ScanRecord] = field(default_factory=list)
     revenue: dict[str, float] = field(default_factory=dict)
@@ -145,13 +155,11 @@ class MapStore:
             self.counts["duplicates"] += 1
             return self.receipts[key]
         self.counts["submissions"] += 1
-        run = (sub.rid, sub.incarnation)
-        self.last_seq[run] = max(self.last_seq.get(run, -1), sub.seq)
         try:
             incoming = self._validate(sub)
         except Refusal as refusal:
             self.counts["refused"] += 1
-            # Not kept: a refusal changed nothing, and a resend is judged afresh.
+            # Not kept, nor its seq: a refusal changes nothing, and a resend is judged afresh.
             return SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="refused", reason=refusal.reason, tick=tick,
                                      incarnation=sub.incarnation)
         index = tuple(sub.index)
@@ -193,8 +201,19 @@ class MapStore:
         receipt = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="accepted", revenue=net,
                                     cells_accepted=n, tick=tick, revoked=[old.seq for old in replaced],
                                     revenue_revoked=taken_back, cells_revoked=wiped, incarnation=sub.incarnation)
-        self.receipts[key] = receipt
+        self._keep(key, receipt)
         return receipt
+
+    def _keep(self, key: tuple[str, int, int], receipt: SubmissionReceipt) -> None:
+        """Keep an accepted submission's receipt for resends, within its run's window."""
+        rid, incarnation, seq = key
+        run = (rid, incarnation)
+        self.last_seq[run] = max(self.last_seq.get(run, -1), seq)
+        self.receipts[key] = receipt
+        kept = self.window.setdefault(run, deque())
+        kept.append(seq)
+        while len(kept) > DEDUP_WINDOW:
+            self.receipts.pop((rid, incarnation, kept.popleft()), None)
 
     # ------------------------------------------------------------ updated submissions (5.2.3)
 

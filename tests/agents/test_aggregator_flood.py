@@ -5,10 +5,13 @@ is refused leaves nothing behind: no receipt, no journal record."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 
 import numpy as np
 import pytest
 
+from agora.agents.aggregator import actor as actor_module
+from agora.agents.aggregator import store as store_module
 from agora.agents.aggregator.actor import STAGED_PER_ROBOT, MapAggregator
 from agora.agents.aggregator.journal import Journal
 from agora.agents.aggregator.store import MapStore
@@ -72,6 +75,82 @@ async def test_a_flooding_robot_id_is_busy_past_its_budget_and_its_refusals_leav
         summary = await honest.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=WAIT_S)
         assert (summary.accepted, summary.refused, summary.busy) == (1, STAGED_PER_ROBOT + 3, 5)
         assert len(aggregator.pending_receipts["mallory"]) == STAGED_PER_ROBOT + 3  # until it syncs (at most 256)
+    finally:
+        aggregator.stop()
+        await asyncio.wait_for(task, WAIT_S)
+
+
+async def test_a_flood_of_valid_submissions_under_one_identity_keeps_a_bounded_window_and_is_never_paid_twice(
+        open_bus, wait_routed, monkeypatch) -> None:
+    # Issue 26, point 7: what the aggregator keeps per run of a robot is bounded. A client holding a robot's
+    # identity may send valid data (that is real data: it is accepted); its receipts are kept for the last
+    # DEDUP_WINDOW seqs of the run, and a resend from before the window is refused, never paid again.
+    monkeypatch.setattr(store_module, "DEDUP_WINDOW", 4)
+    monkeypatch.setattr(actor_module, "PENDING_ROBOTS", 3)
+    aggregator = MapAggregator(open_bus("aggregator"), MapStore(MapGeometry(env_cells=168), Economy(emax=40.0)),
+                               lockstep=False)
+    task = asyncio.get_running_loop().create_task(aggregator.run())
+    flooder = open_bus("flooder")
+    try:
+        await asyncio.wait_for(aggregator.started.wait(), WAIT_S)
+        await wait_routed(flooder, keys.map_submit("mallory"), "queryable")
+
+        async def submit(sub):
+            try:
+                return await flooder.ask(keys.map_submit(sub.rid), sub, expected=SubmissionReceipt, timeout_s=WAIT_S)
+            except RemoteError as exc:
+                return exc.error
+
+        receipts = [await submit(_submission("mallory", seq, error=1.0)) for seq in range(10)]
+        assert [r.status for r in receipts] == ["accepted"] * 10
+        assert sorted(aggregator.store.receipts) == [("mallory", 0, seq) for seq in range(6, 10)]
+        assert await submit(_submission("mallory", 8, error=1.0)) == receipts[8]  # within the window
+        old = await submit(_submission("mallory", 2, error=1.0))  # before it: refused, not applied again
+        assert (old.code, old.field) == ("backwards", "seq")
+        summary = await flooder.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=WAIT_S)
+        assert summary.accepted == 10 and summary.revenue["mallory"] == pytest.approx(sum(r.revenue for r in receipts))
+        # Refused submissions under ever new runs leave no run behind.
+        for incarnation in range(1, 50):
+            refused = dataclasses.replace(_submission("mallory", 0, error=1e6), incarnation=incarnation)
+            assert (await submit(refused)).status == "refused"
+        assert aggregator.table_sizes()["runs"] == 1 and aggregator.table_sizes()["receipts"] == 4
+    finally:
+        aggregator.stop()
+        await asyncio.wait_for(task, WAIT_S)
+
+
+async def test_receipts_are_kept_for_a_bounded_number_of_robots_and_staging_is_bounded_in_total(
+        open_bus, wait_routed, monkeypatch) -> None:
+    monkeypatch.setattr(actor_module, "PENDING_ROBOTS", 3)
+    monkeypatch.setattr(actor_module, "STAGED_TOTAL", 5)
+    aggregator = MapAggregator(open_bus("aggregator"), MapStore(MapGeometry(env_cells=168), Economy(emax=40.0)),
+                               lockstep=True)
+    task = asyncio.get_running_loop().create_task(aggregator.run())
+    flooder = open_bus("flooder")
+    try:
+        await asyncio.wait_for(aggregator.started.wait(), WAIT_S)
+        await wait_routed(flooder, keys.map_submit("m0"), "queryable")
+
+        async def submit(rid):
+            try:
+                sub = _submission(rid, 0, error=1.0)
+                return (await flooder.ask(keys.map_submit(rid), sub, expected=SubmissionReceipt,
+                                          timeout_s=WAIT_S)).status
+            except RemoteError as exc:
+                return exc.error.code
+
+        # Many invented ids in one tick: five are staged, the rest told busy at once.
+        assert [await submit(f"m{k}") for k in range(8)] == ["staged"] * 5 + ["busy"] * 3
+        await flooder.ask(keys.clock_commit("map-aggregator"), CommitRequest(tick=1), expected=Ack, timeout_s=WAIT_S)
+        # Receipts wait for the three ids decided last; m0 and m1's are forgotten (they would resend).
+        assert sorted(aggregator.pending_receipts) == ["m2", "m3", "m4"]
+        status = await flooder.ask(keys.map_sync("m0"), SyncRequest(rid="m0", index=(0, 0)), expected=SyncStatus,
+                                   timeout_s=WAIT_S)
+        assert status.receipts == []
+        resent = await flooder.ask(keys.map_submit("m0"), _submission("m0", 0, error=1.0),
+                                   expected=SubmissionReceipt, timeout_s=WAIT_S)
+        assert resent.status == "accepted"  # the original receipt, on the resend
+        assert aggregator.table_sizes()["staged"] == 0
     finally:
         aggregator.stop()
         await asyncio.wait_for(task, WAIT_S)

@@ -47,9 +47,9 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
         cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
         cells[:, :6 * T] = FREE
         cells[:, 3 * T + 2:3 * T + 4] = OCC  # a wall down terrain column 3 of the map
-        # The robot drove up the strip: scans from two places see all of it.
-        scans = [ScanRecord(scan_id=k, pose=PoseData(x_m=0.3, y_m=y_m, theta_rad=0.0), error_cells2=0.0)
-                 for k, y_m in ((1, 0.4), (2, 1.2))]
+        # The robot drove up and down the strip: scans from eight places see all of it (a camera sees 0.46 m).
+        scans = [ScanRecord(scan_id=k, pose=PoseData(x_m=x_m, y_m=y_m, theta_rad=0.0), error_cells2=0.0)
+                 for k, (x_m, y_m) in enumerate(((x, y) for x in (0.2, 0.6) for y in (0.2, 0.6, 1.0, 1.4)))]
         receipt = await robot.ask(keys.map_submit("r1"), LocalMapSubmission(
             rid="r1", seq=0, index=(0, 0), cells_rle=compress(cells), scans=scans),
             expected=SubmissionReceipt, timeout_s=5)
