@@ -37,7 +37,7 @@ import zenoh
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, BusError, RemoteError
 from agora.agents.runtime.zenoh_config import client_config
-from agora.schemas import SchemaError, decode, encode
+from agora.schemas import SchemaError, decode
 from agora.schemas.coalition import Bid, CoalitionEvent, CoalitionReceipt, CoalitionRegion, Proposal, ViewRequest
 from agora.schemas.common import Ack, ErrorReply, PoseData
 from agora.schemas.mapping import LocalMapSubmission, MapAreaRequest, ScanRecord, TeamState
@@ -227,6 +227,28 @@ async def hostile_rate(bus: Bus, aggregator: Daemon, count: int) -> tuple[float,
     return count / wall_s, count / max(cpu_s, 1e-9), answers
 
 
+class CpuLoad:
+    """How busy the whole machine was between two moments: the share of all cores' time not idle
+    (/proc/stat, every process, this script's included), and the load averages at both ends."""
+
+    def __init__(self) -> None:
+        self.start_load = os.getloadavg()[0]
+        self._start = self._times()
+
+    @staticmethod
+    def _times() -> tuple[int, int]:
+        fields = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+        idle = fields[3] + fields[4]  # idle + iowait
+        return sum(fields), idle
+
+    def busy(self) -> str:
+        total, idle = self._times()
+        dt, di = total - self._start[0], idle - self._start[1]
+        share = 1.0 - di / dt if dt else 0.0
+        return (f"CPU {share:.0%} busy on {os.cpu_count()} cores (all processes), load average "
+                f"{self.start_load:.1f} -> {os.getloadavg()[0]:.1f}")
+
+
 def _stats(values: list[float]) -> str:
     ms = sorted(v * 1e3 for v in values)
     return f"{statistics.median(ms):8.1f} {ms[-1]:8.1f}"
@@ -246,10 +268,14 @@ async def measure(args: argparse.Namespace) -> list[str]:
         for daemon in services.values():
             daemon.wait_started()
         watch = Watch(bus)
+        load = CpuLoad()
         killed = [await trial(bus, watch, endpoint, f"r{i + 1}", signal.SIGKILL) for i in range(args.trials)]
         stopped = [await trial(bus, watch, endpoint, f"r{args.trials + i + 1}", signal.SIGSTOP)
                    for i in range(args.trials)]
+        trials_load = load.busy()
+        load = CpuLoad()
         wall_rate, cpu_rate, answers = await hostile_rate(bus, services["map-aggregator"], args.hostile)
+        hostile_load = load.busy()
         alive_after = all(d.proc.poll() is None for d in services.values())
     finally:
         bus.close()
@@ -259,22 +285,27 @@ async def measure(args: argparse.Namespace) -> list[str]:
     rows = [f"{'measure':<52} {'median':>8} {'max':>8}  goal",
             f"{'SIGKILL robot -> gone in team/events [ms]':<52} {_stats([k[0] for k in killed])}  <= 100",
             f"{'SIGKILL robot -> coalition dissolved [ms]':<52} {_stats([k[1] for k in killed])}  <= 100",
-            f"{'SIGSTOP robot -> gone in team/events [ms], ' + lease[:9]:<52} {_stats([s[0] for s in stopped])}  <= 1500",
+            f"{'SIGSTOP robot -> gone in team/events [ms], ' + lease[:9]:<52} "
+            f"{_stats([s[0] for s in stopped])}  <= 1500",
             f"{'SIGSTOP robot -> coalition dissolved [ms]':<52} {_stats([s[1] for s in stopped])}  <= 1500",
             "",
             f"hostile requests to the aggregator: {args.hostile} ({WINDOW} in flight), "
             f"{wall_rate:.0f}/s wall, {cpu_rate:.0f} per aggregator CPU second; services alive after: "
             f"{'yes' if alive_after else 'NO'}",
             "answers: " + ", ".join(f"{k} {v}" for k, v in sorted(answers.items())),
-            f"({args.trials} trials each; {lease}; times from the signal to the event's arrival here)"]
+            f"({args.trials} trials each; {lease}; times from the signal to the event's arrival here)",
+            f"during the trials: {trials_load}",
+            f"during the hostile requests: {hostile_load}"]
     if args.flood_steps:
         sys.path.insert(0, str(Path(__file__).parent))
         import flood
 
         flood_args = argparse.Namespace(robots=args.flood_robots, steps=args.flood_steps, seed=1, rate=args.flood_rate)
+        load = CpuLoad()
         base, flooded = await flood.measure(flood_args)
         rows += ["", f"flood (bench/flood.py --robots {args.flood_robots} --steps {args.flood_steps} "
-                     f"--rate {args.flood_rate:g}):", *flood.table(base, flooded)]
+                     f"--rate {args.flood_rate:g}):", *flood.table(base, flooded),
+                 f"during the flood runs: {load.busy()}"]
     return rows
 
 

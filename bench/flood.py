@@ -7,10 +7,19 @@ Aggregator's ``map/submit`` as fast as it can (a window of asks in flight, up to
 then invalid ones (schema-valid refusals and garbage bytes) for the second half. The
 flooder speaks as a client id of its own (``flood``); once robot requests travel on
 keys carrying the robot id (KEYSPACE.md), it is budgeted as that client.
+Each mission runs in a fresh process of its own (a second mission in one process would
+start from the first one's heap: that is what once looked like the flood growing memory).
 Prints, per run, the honest robots' ticks per wall second and per CPU second of the
 mission process, the slowdown, the flooder's counts (sent, busy, accepted, refused,
-malformed), the aggregator's busy replies, the journal's size and the process's peak
-memory. Goal: flooded at most 20 % slower.
+malformed), the aggregator's busy replies, the journal's size, the mission process's
+peak RSS, and the peak size of each of the aggregator's tables (read once a second
+from its stats, as ``agora status`` does). Goal: flooded at most 20 % slower, and no
+table growing with the flood beyond its bound or the data it accepted.
+
+The flooder's valid submissions are accepted as real data: it speaks under a robot
+id, and on an open mesh nothing tells its data from a robot's. On the secured mesh
+(``agora secure init``) the ACL confines each session to its own robot's keys, so
+such data could only come from a robot's own credentials.
 
     .venv/bin/python bench/flood.py [--robots 4 --steps 120 --rate 400]
 """
@@ -20,6 +29,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import resource
 import socket
 import subprocess
 import sys
@@ -49,6 +59,8 @@ class Run:
     peak_rss_mb: float
     accepted: int
     flood: dict[str, int]
+    tables: dict[str, int]
+    """The aggregator's tables at their peak (entries; contribution_kb: bytes of accepted map history)."""
 
     @property
     def ticks_per_wall_s(self) -> float:
@@ -75,13 +87,31 @@ def _submissions(kind: str, seq: int):
     return LocalMapSubmission(rid=FLOOD_RID, seq=seq, index=(0, 0), cells_rle=rle.compress(grid), scans=[scan])
 
 
+async def _ask_once(bus, submit_key: str, counts: Counter[str], *, seq: int, invalid: bool) -> None:
+    """One flooding ask: a valid submission, or (invalid) one far above emax or no payload at all."""
+    from agora.agents.runtime.bus import BusError, RemoteError
+    from agora.schemas.mapping import SubmissionReceipt
+
+    counts["sent"] += 1
+    try:
+        if invalid and seq % 2:
+            await bus.ask(submit_key, None, expected=SubmissionReceipt, timeout_s=5.0)  # no payload: malformed
+            return
+        receipt = await bus.ask(submit_key, _submissions("invalid" if invalid else "valid", seq),
+                                expected=SubmissionReceipt, timeout_s=5.0)
+        counts[f"receipt {receipt.status}"] += 1
+    except RemoteError as exc:
+        counts[exc.error.code] += 1
+    except BusError as exc:
+        counts[type(exc).__name__] += 1
+
+
 async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: float) -> None:
     """Flood map/submit until the mission's last tick; print the counts as one JSON line."""
     from agora.agents.runtime import keys
-    from agora.agents.runtime.bus import Bus, BusError, RemoteError
+    from agora.agents.runtime.bus import Bus
     from agora.agents.runtime.zenoh_config import client_config
     from agora.schemas.common import ClockTick
-    from agora.schemas.mapping import SubmissionReceipt
 
     bus = Bus.open(client_config(endpoint), mission=mission, name="flooder")
     counts: Counter[str] = Counter()
@@ -98,20 +128,8 @@ async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: f
         if msg.final or msg.tick >= steps:
             finished.set()
 
-    async def one(seq: int) -> None:
-        invalid = tick > steps // 2
-        counts["sent"] += 1
-        try:
-            if invalid and seq % 2:
-                await bus.ask(submit_key, None, expected=SubmissionReceipt, timeout_s=5.0)  # no payload: malformed
-                return
-            receipt = await bus.ask(submit_key, _submissions("invalid" if invalid else "valid", seq),
-                                    expected=SubmissionReceipt, timeout_s=5.0)
-            counts[f"receipt {receipt.status}"] += 1
-        except RemoteError as exc:
-            counts[exc.error.code] += 1
-        except BusError as exc:
-            counts[type(exc).__name__] += 1
+    def one(seq: int) -> asyncio.Future[None]:
+        return asyncio.ensure_future(_ask_once(bus, submit_key, counts, seq=seq, invalid=tick > steps // 2))
 
     try:
         bus.subscribe(keys.CLOCK_TICK, on_tick, expected=ClockTick)
@@ -131,7 +149,7 @@ async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: f
             due_s = started + seq / rate_per_s - time.monotonic()
             if due_s > 0:
                 await asyncio.sleep(due_s)
-            pending.add(asyncio.ensure_future(one(seq)))
+            pending.add(one(seq))
             seq += 1
         counts["seconds"] = round(time.monotonic() - started)
         if pending:
@@ -141,15 +159,7 @@ async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: f
     print(json.dumps(dict(counts)), flush=True)
 
 
-# ---------------------------------------------------------------- the missions (this process)
-
-
-def _rss_kb() -> int:
-    """This process's resident memory now [KiB] (Linux)."""
-    for line in Path("/proc/self/status").read_text(encoding="utf-8").splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    return 0
+# ---------------------------------------------------------------- the missions (a process each)
 
 
 def _free_endpoint() -> str:
@@ -158,7 +168,43 @@ def _free_endpoint() -> str:
         return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
 
-async def run_once(args: argparse.Namespace, out: Path, *, flooded: bool) -> Run:
+async def _watch_tables(endpoint: str, mission: str, peaks: dict[str, float], stop: asyncio.Event) -> None:
+    """Ask the aggregator for its stats (``agora status`` does the same) once a second; keep each table's peak."""
+    import zenoh
+
+    from agora.agents.runtime import keys
+    from agora.agents.runtime.bus import Bus, BusError
+    from agora.agents.runtime.zenoh_config import client_config
+    from agora.schemas.common import Ack
+    from agora.schemas.ops import ActorStats
+
+    bus = None
+    try:
+        while bus is None and not stop.is_set():
+            try:
+                bus = Bus.open(client_config(endpoint), mission=mission, name="flood-bench-tables")
+            except zenoh.ZError:  # the mission's router is not listening yet
+                await asyncio.sleep(0.5)
+        while bus is not None and not stop.is_set():
+            try:
+                stats = await bus.ask(keys.stats("map-aggregator", "map-aggregator"), Ack(), expected=ActorStats,
+                                      timeout_s=5.0)
+                for name, value in stats.figures.items():
+                    if name.startswith("table_"):
+                        peaks[name[len("table_"):]] = max(peaks.get(name[len("table_"):], 0.0), value)
+            except BusError:
+                pass  # not serving yet, or busy: the next sample counts
+            try:
+                await asyncio.wait_for(stop.wait(), 1.0)
+            except TimeoutError:
+                pass
+    finally:
+        if bus is not None:
+            bus.close()
+
+
+async def mission_run(args: argparse.Namespace, out: Path, *, flooded: bool) -> dict:
+    """One mission in this (fresh) process, flooded or not; what :class:`Run` holds, as a dict."""
     from agora.deploy.mission import MissionConfig, run_mission
 
     cfg = MissionConfig(robots=args.robots, steps=args.steps, workers=1, seed=args.seed, record=False, out=out,
@@ -169,20 +215,16 @@ async def run_once(args: argparse.Namespace, out: Path, *, flooded: bool) -> Run
         flooder = subprocess.Popen([sys.executable, __file__, "--client", endpoint, cfg.mission,
                                     "--steps", str(args.steps), "--rate", str(args.rate)],
                                    stdout=subprocess.PIPE, text=True)
-    peak_kb = [0]
-
-    async def sample_rss() -> None:
-        while True:
-            peak_kb[0] = max(peak_kb[0], _rss_kb())
-            await asyncio.sleep(0.25)
-
-    sampler = asyncio.get_running_loop().create_task(sample_rss())
+    tables: dict[str, float] = {}
+    stop = asyncio.Event()
+    watcher = asyncio.get_running_loop().create_task(_watch_tables(endpoint, cfg.mission, tables, stop))
     cpu0 = time.process_time()
     try:
         result = await run_mission(cfg, endpoint=endpoint)
     finally:
         cpu_s = time.process_time() - cpu0
-        sampler.cancel()
+        stop.set()
+        await watcher
         counts: dict[str, int] = {}
         if flooder is not None:
             try:
@@ -190,19 +232,32 @@ async def run_once(args: argparse.Namespace, out: Path, *, flooded: bool) -> Run
                 counts = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {}
             except subprocess.TimeoutExpired:
                 flooder.kill()
-    report = result.report
     summary = result.outcome.summary
-    return Run(label="flooded" if flooded else "unflooded", ticks=report["iterations"],
-               wall_s=sum(result.outcome.tick_seconds), cpu_s=cpu_s, busy=summary.busy,
-               journal_bytes=(out / "aggregator.journal").stat().st_size,
-               peak_rss_mb=peak_kb[0] / 1024,
-               accepted=summary.accepted, flood=counts)
+    return dict(label="flooded" if flooded else "unflooded", ticks=result.report["iterations"],
+                wall_s=sum(result.outcome.tick_seconds), cpu_s=cpu_s, busy=summary.busy,
+                journal_bytes=(out / "aggregator.journal").stat().st_size,
+                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                accepted=summary.accepted, flood=counts, tables={k: int(v) for k, v in sorted(tables.items())})
+
+
+def run_once(args: argparse.Namespace, out: Path, *, flooded: bool) -> Run:
+    """One mission in a process of its own, so that its peak memory is its own (a second mission in the
+    same process would start from the first one's heap)."""
+    argv = [sys.executable, __file__, "--mission-run", "flooded" if flooded else "unflooded", str(out),
+            "--robots", str(args.robots), "--steps", str(args.steps), "--seed", str(args.seed),
+            "--rate", str(args.rate)]
+    proc = subprocess.run(argv, stdout=subprocess.PIPE, text=True, check=False)
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines or not lines[-1].startswith("{"):
+        raise RuntimeError(f"the {'flooded' if flooded else 'unflooded'} mission failed (exit {proc.returncode})")
+    return Run(**json.loads(lines[-1]))
 
 
 async def measure(args: argparse.Namespace) -> tuple[Run, Run]:
     with tempfile.TemporaryDirectory() as tmp:
-        base = await run_once(args, Path(tmp) / "base", flooded=False)
-        flooded = await run_once(args, Path(tmp) / "flood", flooded=True)
+        loop = asyncio.get_running_loop()
+        base = await loop.run_in_executor(None, lambda: run_once(args, Path(tmp) / "base", flooded=False))
+        flooded = await loop.run_in_executor(None, lambda: run_once(args, Path(tmp) / "flood", flooded=True))
     return base, flooded
 
 
@@ -219,6 +274,12 @@ def table(base: Run, flooded: Run) -> list[str]:
     seconds = max(flooded.flood.get("seconds", 0), 1)
     detail = ", ".join(f"{k} {v}" for k, v in sorted(flooded.flood.items()) if k not in ("sent", "seconds"))
     rows.append(f"flooder: {sent} asks in {seconds} s ({sent / seconds:.0f}/s): {detail}")
+    rows.append("each mission in a process of its own (the aggregator shares it with the router, the world, the "
+                "worker and the robots: peak RSS is that process's)")
+    names = sorted(set(base.tables) | set(flooded.tables))
+    rows.append(f"{'aggregator table (peak)':<24} {'unflooded':>10} {'flooded':>10}")
+    for name in names:
+        rows.append(f"{name:<24} {base.tables.get(name, 0):>10} {flooded.tables.get(name, 0):>10}")
     return rows
 
 
@@ -229,9 +290,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--rate", type=float, default=400.0, help="flooder's asks per second at most")
     parser.add_argument("--client", nargs=2, metavar=("ENDPOINT", "MISSION"), help=argparse.SUPPRESS)
+    parser.add_argument("--mission-run", nargs=2, metavar=("LABEL", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.client:
         asyncio.run(flood_client(*args.client, steps=args.steps, rate_per_s=args.rate))
+        return
+    if args.mission_run:
+        label, out = args.mission_run
+        print(json.dumps(asyncio.run(mission_run(args, Path(out), flooded=label == "flooded"))), flush=True)
         return
     base, flooded = asyncio.run(measure(args))
     print(f"{args.robots} robots, {args.steps} steps, seed {args.seed}; flood of map/submit up to "

@@ -111,7 +111,9 @@ class MapAggregator(Actor):
         b.queryable(keys.TEAM, self._team)
         b.queryable(keys.team_report("*"), self._report, expected=RobotState, sender="rid", client_chunk=2)
         b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
-        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
+        # In place, not through the mailbox: a robot is marked gone the moment its token goes, never behind
+        # queued requests (issue 26, point 11). Safe: no handler of this actor awaits mid-way.
+        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness, in_place=True)
 
     def _refuse(self, code: str, message: str, field: str = "") -> ErrorReply:
         self.bad_requests += 1
@@ -239,6 +241,9 @@ class MapAggregator(Actor):
         return {code: n for code, n in sorted(counts.items()) if n}
 
     async def _team(self, _key: str, _request: object) -> TeamState:
+        return self._team_state()
+
+    def _team_state(self) -> TeamState:
         return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))
 
     async def _report(self, _key: str, state: RobotState) -> Ack | ErrorReply:
@@ -300,7 +305,7 @@ class MapAggregator(Actor):
         if self.journal is not None:
             self.journal.close()
 
-    async def _robot_liveliness(self, key: str, alive: bool) -> None:
+    def _robot_liveliness(self, key: str, alive: bool) -> None:
         rid = keys.last_chunk(key)
         if alive:
             changed = rid in self.gone
@@ -311,4 +316,4 @@ class MapAggregator(Actor):
             self.gone.add(rid)
             log.info("robot %s is gone", rid)
         if changed:
-            self.bus.publish(keys.TEAM_EVENTS, await self._team("", None))
+            self.bus.publish(keys.TEAM_EVENTS, self._team_state())

@@ -82,7 +82,9 @@ class CoalitionArbiter(Actor):
 
     async def on_start(self) -> None:
         b = self.bus
-        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
+        # In place, not through the mailbox: a robot's departure is acted on the moment it is heard, never
+        # behind queued requests (issue 26, point 11). Safe: no handler of this actor awaits mid-way.
+        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness, in_place=True)
         # The robots alive now are known before the first request is served (and before our token shows).
         for key in await b.alive(keys.alive_all("robot")):
             self.book.robot_alive(keys.last_chunk(key))
@@ -182,7 +184,7 @@ class CoalitionArbiter(Actor):
 
     # ------------------------------------------------------------ liveliness
 
-    async def _robot_liveliness(self, key: str, alive: bool) -> None:
+    def _robot_liveliness(self, key: str, alive: bool) -> None:
         rid = keys.last_chunk(key)
         if not alive:
             self.latest_seq.pop(rid, None)  # its run ended: a restarted robot counts from 1 again
