@@ -317,6 +317,23 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+NOTES = """\
+## Reading the figures
+
+- Detection times run from the signal to the event's arrival at this script: through the router to the
+  aggregator or the arbiter, and back through the router. On a machine that other work keeps busy every one
+  of those processes waits for a core, so the CPU line above says how busy the machine was.
+- The flood's *valid* submissions are accepted as real data: the flooder speaks under a robot id, and on an
+  open mesh nothing tells its data from a robot's (it is schema-valid, physical and supported by its own
+  scans). On the secured mesh (`agora secure init`) the ACL lets each session write only its own robot's
+  keys, so such data can only come with that robot's credentials. What the aggregator keeps for it is
+  bounded per run (a dedup window of receipts) or is the accepted map's own history (contributions, scans).
+- Peak RSS is that of the mission's process, which holds the router, the world, the worker and the robots as
+  well as the aggregator; each mission runs in a fresh process. The aggregator's own tables are listed
+  beside it at their peak.
+"""
+
+
 def write_results(rows: list[str], argv: list[str]) -> None:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
                             text=True).stdout.strip() or "unknown"
@@ -331,7 +348,7 @@ def write_results(rows: list[str], argv: list[str]) -> None:
         f"- commit: `{commit}`{' (with uncommitted changes)' if dirty else ''}\n- date: {date}\n"
         f"- command: `{command}`\n- machine: {os.cpu_count()} cores, load average "
         f"{' '.join(f'{x:.1f}' for x in os.getloadavg())} at the end\n\n"
-        "```\n" + "\n".join(rows) + "\n```\n", encoding="utf-8")
+        "```\n" + "\n".join(rows) + "\n```\n\n" + NOTES, encoding="utf-8")
 
 
 def main() -> None:
