@@ -1,6 +1,6 @@
 """A compute worker (4.2.2): evaluates behaviours' calculate_profit for robots.
 
-It serves ``compute/{wid}/profit``: a ProfitRequest in, the ProfitReply the
+It serves ``compute/{wid}/profit/{rid}``: a ProfitRequest in, the ProfitReply the
 behaviour computes, out. The function is pure, so the answer is bit-identical
 to the one the robot would compute itself; only ``worker`` tells who did it.
 """
@@ -20,9 +20,10 @@ from agora.schemas.common import ErrorReply
 from agora.schemas.compute import ProfitReply, ProfitRequest
 
 
-PROFIT_BUDGET = Budget(inflight_total=64)
-"""A profit request costs milliseconds and carries no identity to budget by, so the queue is
-kept short: past 64 waiting, a robot is told busy at once and evaluates locally (4.2.2)."""
+PROFIT_BUDGET = Budget(inflight_per_client=8, rate_per_s=400.0, burst=400.0, inflight_total=64)
+"""A profit request costs milliseconds, so the queue is kept short: past 64 waiting, or past a
+robot's own 8 in flight or 400 a second (a robot keeps two in flight per worker), the robot is
+told busy at once and evaluates locally (4.2.2): the answer is the same either way."""
 
 
 class Worker(Actor):
@@ -35,7 +36,10 @@ class Worker(Actor):
         self.busy_s = 0.0
 
     async def on_start(self) -> None:
-        self.bus.queryable(keys.compute_profit(self.id), self._profit, expected=ProfitRequest, budget=PROFIT_BUDGET)
+        # The asking robot's id is in the key: a request naming another robot is refused as forged, and each
+        # robot has its own budget (issue 26, points 1 and 7).
+        self.bus.queryable(keys.compute_profit(self.id, "*"), self._profit, expected=ProfitRequest, sender="rid",
+                           client_chunk=3, budget=PROFIT_BUDGET)
 
     def figures(self) -> dict[str, float]:
         return {"served": float(self.served), "busy_s": self.busy_s}

@@ -133,7 +133,7 @@ class WorkerPool:
             return None
         self.in_flight[wid] += 1
         self.asked[wid] += 1
-        ask = asyncio.ensure_future(self.bus.ask(keys.compute_profit(wid), request, expected=ProfitReply,
+        ask = asyncio.ensure_future(self.bus.ask(keys.compute_profit(wid, request.rid), request, expected=ProfitReply,
                                                  timeout_s=self.timeout_s))
         token_went = asyncio.ensure_future(gone.wait())
         try:

@@ -200,10 +200,14 @@ class WorldActor(Actor):
         """The latest tick each robot asked about in its current run (a spawn starts a run)."""
 
     async def on_start(self) -> None:
-        # world/{rid}/...: a request naming another robot than its key is refused as forged.
-        self.bus.queryable(keys.world_request("*", "spawn"), self._spawn, expected=SpawnRequest, sender="rid")
-        self.bus.queryable(keys.world_request("*", "capture"), self._capture, expected=CaptureRequest, sender="rid")
-        self.bus.queryable(keys.world_request("*", "move"), self._move, expected=MoveRequest, sender="rid")
+        # world/{rid}/...: a request naming another robot than its key is refused as forged, and each robot
+        # has its own budget (the robot id is chunk 1 of the key; issue 26, point 7).
+        self.bus.queryable(keys.world_request("*", "spawn"), self._spawn, expected=SpawnRequest, sender="rid",
+                           client_chunk=1)
+        self.bus.queryable(keys.world_request("*", "capture"), self._capture, expected=CaptureRequest, sender="rid",
+                           client_chunk=1)
+        self.bus.queryable(keys.world_request("*", "move"), self._move, expected=MoveRequest, sender="rid",
+                           client_chunk=1)
         self.bus.queryable(keys.WORLD_TRUTH, self._truth)
         self.bus.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
 

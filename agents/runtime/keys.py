@@ -90,8 +90,10 @@ def team_report(rid: str) -> str:
     return f"team/report/{rid}"
 
 
-def compute_profit(wid: str) -> str:
-    return f"compute/{wid}/profit"
+def compute_profit(wid: str, rid: str) -> str:
+    """Where robot ``rid`` asks worker ``wid`` to evaluate a behaviour (``"*"`` for either: what a worker
+    serves, or what a robot may ask of any worker). The request names its robot, so the key does too."""
+    return f"compute/{wid}/profit/{rid}"
 
 
 def stats(kind: str, actor_id: str) -> str:
@@ -147,6 +149,8 @@ def sender(key: str) -> str:
     ``key`` is a suffix after the mission prefix, as bus handlers receive it.
     """
     chunks = key.split("/")
+    if len(chunks) == 4 and chunks[0] == "compute" and chunks[2] == "profit":  # compute/{wid}/profit/{rid}
+        return chunks[3]
     if len(chunks) >= 3 and chunks[0] in _SENDER_IN_SECOND:
         return chunks[1]
     if len(chunks) == 3 and f"{chunks[0]}/{chunks[1]}" in _SENDER_LAST:

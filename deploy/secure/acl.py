@@ -6,8 +6,8 @@ denies by default; each actor is a Zenoh user (its name: ``r1``, ``world``,
 
 - a robot: publish on its own keys (``robots/{rid}/...``, ``clock/done/{rid}``),
   hold its own liveliness token, ask on its own request keys (its id in the key:
-  ``map/sync/{rid}``, ``coalitions/{rid}/...``) and ask the shared reads
-  (``map/summary``, ``team``, ``compute/*/profit``, ...). It serves nothing but
+  ``map/sync/{rid}``, ``coalitions/{rid}/...``, ``compute/*/profit/{rid}``) and ask the
+  shared reads (``map/summary``, ``team``, ...). It serves nothing but
   its own statistics;
 - a service: serve (declare a queryable and reply on) its own keys and publish
   its events; nobody else may serve them;
@@ -48,11 +48,11 @@ def robot_requests(rid: str) -> list[str]:
     """Where robot ``rid`` asks in its own name: only keys carrying its id."""
     return [keys.map_submit(rid), keys.map_sync(rid), keys.map_blocked(rid), keys.team_report(rid),
             *(keys.coalition_request(rid, kind) for kind in keys.COALITION_REQUESTS),
-            *(keys.world_request(rid, kind) for kind in keys.WORLD_REQUESTS)]
+            *(keys.world_request(rid, kind) for kind in keys.WORLD_REQUESTS), keys.compute_profit("*", rid)]
 
 
 SHARED_READS = (keys.MAP_AREA, keys.MAP_TARGETS, keys.MAP_WIDE_AREA, keys.MAP_SUMMARY, keys.TEAM,
-                keys.COALITION_SUMMARY, keys.compute_profit("*"))
+                keys.COALITION_SUMMARY)
 """What any robot may ask without naming itself."""
 
 SHARED_PUBLICATIONS = (keys.TEAM_EVENTS, keys.COALITION_EVENTS, keys.METRICS, keys.CLOCK_TICK)
@@ -73,7 +73,7 @@ def service_queryables(kind: str, actor_id: str) -> list[str]:
         return [*(keys.coalition_requests(k) for k in keys.COALITION_REQUESTS), keys.COALITION_SUMMARY,
                 keys.clock_commit(actor_id)]
     if kind == "worker":
-        return [keys.compute_profit(actor_id)]
+        return [keys.compute_profit(actor_id, "*")]
     raise ValueError(f"{kind!r} is not a service kind {SERVICE_KINDS}")
 
 

@@ -60,7 +60,7 @@ def submission(*, rid: str = "r1", seq: int = 0, incarnation: int = 7, scans: li
     (keys.team_report("r3"), "r3"), (keys.coalition_request("r3", "bid"), "r3"),
     (keys.world_request("r3", "move"), "r3"), (keys.clock_done("r3"), "r3"),
     (keys.MAP_AREA, ""), (keys.TEAM, ""), (keys.WORLD_TRUTH, ""), (keys.COALITION_SUMMARY, ""),
-    (keys.compute_profit("w1"), ""), (keys.CLOCK_TICK, ""),
+    (keys.compute_profit("w1", "r3"), "r3"), (keys.CLOCK_TICK, ""),
 ])
 def test_every_robot_originated_key_carries_its_robot_and_service_keys_carry_none(key: str, rid: str) -> None:
     assert keys.sender(key) == rid

@@ -60,7 +60,7 @@ async def test_worker_answers_exactly_what_the_robot_computes(mesh):
     utilities = []
     for seed in range(5):
         request = _request(seed)
-        remote = await bus.ask(keys.compute_profit("w1"), request, expected=ProfitReply, timeout_s=5)
+        remote = await bus.ask(keys.compute_profit("w1", "r1"), request, expected=ProfitReply, timeout_s=5)
         local = LocalAreaExploration().calculate_profit(request)
         assert remote.worker == "w1" and local.worker == ""
         assert dataclasses.replace(remote, worker="") == local
@@ -73,5 +73,18 @@ async def test_unknown_behaviour_is_a_typed_error(mesh):
     bus, _ = mesh
     request = dataclasses.replace(_request(0), behaviour="TELEPORT")
     with pytest.raises(RemoteError) as info:
-        await bus.ask(keys.compute_profit("w1"), request, expected=ProfitReply, timeout_s=5)
+        await bus.ask(keys.compute_profit("w1", "r1"), request, expected=ProfitReply, timeout_s=5)
     assert info.value.error.code == "unknown_behaviour"
+
+
+async def test_a_request_naming_another_robot_than_its_key_is_forged_and_each_robot_has_its_own_budget(mesh):
+    # Issue 26, points 1 and 7: a profit request names its robot, so it travels on that robot's key.
+    bus, worker = mesh
+    with pytest.raises(RemoteError) as info:
+        await bus.ask(keys.compute_profit("w1", "r2"), _request(0), expected=ProfitReply, timeout_s=5)
+    assert (info.value.error.code, info.value.error.field) == ("forged", "rid")
+    assert worker.served == 0
+    await bus.ask(keys.compute_profit("w1", "r1"), _request(0), expected=ProfitReply, timeout_s=5)
+    assert worker.served == 1
+    # The forged ask was budgeted as r2 (whose key it used), the real one as r1: two clients, not one queue.
+    assert worker.bus.gates[keys.compute_profit("w1", "*")].clients == 2

@@ -63,7 +63,7 @@ async def test_a_worker_whose_token_goes_is_left_at_once_and_what_it_held_is_ans
         held.set()
         await asyncio.Event().wait()
 
-    frozen_bus.queryable(keys.compute_profit("w9"), take_and_never_answer)
+    frozen_bus.queryable(keys.compute_profit("w9", "*"), take_and_never_answer)
     frozen_bus.declare_token(keys.alive("worker", "w9"))
     pool = WorkerPool(open_bus("robot/r1"), timeout_s=600.0, local=_local)  # its deadline never comes
     pool.watch()
@@ -81,7 +81,7 @@ async def test_a_worker_whose_token_goes_is_left_at_once_and_what_it_held_is_ans
 
 async def test_a_silent_worker_is_benched_and_not_asked_again_for_a_while(open_bus):
     silent = open_bus("worker/w8")
-    silent.queryable(keys.compute_profit("w8"), lambda _key, _request: asyncio.Event().wait())
+    silent.queryable(keys.compute_profit("w8", "*"), lambda _key, _request: asyncio.Event().wait())
     silent.declare_token(keys.alive("worker", "w8"))
     pool = WorkerPool(open_bus("robot/r1"), timeout_s=0.3, local=_local, bench_s=600.0)
     pool.watch()
@@ -97,7 +97,7 @@ async def test_every_actor_answers_its_stats(open_bus):
     worker = Worker(open_bus("worker/w1"), "w1")
     task = await _started(worker)
     asker = open_bus("ops")
-    await asker.ask(keys.compute_profit("w1"), _request(1), expected=ProfitReply, timeout_s=10.0)
+    await asker.ask(keys.compute_profit("w1", "r1"), _request(1), expected=ProfitReply, timeout_s=10.0)
     stats = await asker.ask(keys.stats("worker", "w1"), Ack(), expected=ActorStats, timeout_s=10.0)
     assert (stats.kind, stats.id) == ("worker", "w1")
     assert stats.figures["served"] == 1.0 and stats.messages_in >= 2 and stats.uptime_s > 0

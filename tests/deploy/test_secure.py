@@ -181,13 +181,14 @@ async def test_a_robot_asks_on_its_own_keys_and_the_shared_reads_but_not_on_anot
     others = [k for k in acl.robot_requests("r2") if "r2" in _chunks(k)]
     assert keys.map_sync("r2") in others and keys.coalition_request("r2", "bid") in others
     for key in others:
+        key = key.replace("*", "w1")  # compute/*/profit/r2: worker w1
         await wait_routed(r1, key, "queryable")  # the service's queryable is known to r1's session...
         with pytest.raises(NoResponder):  # ...but r1's query never reaches it
             await r1.ask(key, Ack(), expected=Ack, timeout_s=ASK_S)
         assert (await r2.ask(key, Ack(), expected=Ack, timeout_s=ASK_S)).detail == key  # r2 may
 
     for key in [*acl.robot_requests("r1"), *acl.SHARED_READS]:
-        key = key.replace("*", "w1")  # compute/*/profit: worker w1
+        key = key.replace("*", "w1")  # compute/*/profit/r1: worker w1
         await wait_routed(r1, key, "queryable")
         assert (await r1.ask(key, Ack(), expected=Ack, timeout_s=ASK_S)).detail == key
     await wait_routed(r1, keys.WORLD_TRUTH, "queryable")

@@ -173,7 +173,7 @@ def unphysical_query(draw: Pick) -> Query:
             (keys.MAP_AREA, MapAreaRequest(ix0=0, iy0=0, ix1=505 + x0, iy1=10)),
             (keys.world_request(rid, "spawn"), SpawnRequest(rid=rid)),
             (keys.world_request(rid, "capture"), CaptureRequest(rid=rid, tick=x0)),
-            (keys.compute_profit("w1"), replace(sample_message(ProfitRequest), behaviour="TELEPORT")),
+            (keys.compute_profit("w1", rid), replace(sample_message(ProfitRequest), rid=rid, behaviour="TELEPORT")),
         ])
     # counters going backwards: a commit of a tick that is long past
     return draw.pick([keys.clock_commit("map-aggregator"), keys.clock_commit("world")]), \
@@ -247,7 +247,7 @@ ALL_QUERYABLES = [keys.map_submit("r1"), keys.map_sync("r1"), keys.map_blocked("
                   keys.coalition_request("r1", "propose"), keys.coalition_request("r1", "bid"),
                   keys.coalition_request("r1", "leave"), keys.coalition_request("r1", "view"),
                   keys.COALITION_SUMMARY, keys.world_request("r1", "spawn"), keys.world_request("r1", "move"),
-                  keys.world_request("r1", "capture"), keys.WORLD_TRUTH, keys.compute_profit("w1"),
+                  keys.world_request("r1", "capture"), keys.WORLD_TRUTH, keys.compute_profit("w1", "r1"),
                   keys.clock_commit("world"), keys.clock_commit("map-aggregator"),
                   keys.clock_commit("coalition-arbiter")]
 
