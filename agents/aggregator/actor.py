@@ -74,6 +74,7 @@ class MapAggregator(Actor):
         self.lockstep = lockstep
         self.tick = 0
         self.staged_submissions: list[LocalMapSubmission] = []
+        self._staged_keys: set[tuple[str, int, int]] = set()
         self.staged_states: dict[str, RobotState] = {}
         self.team: dict[str, RobotState] = {}
         self.last_report: dict[str, tuple[int, int]] = {}
@@ -127,7 +128,7 @@ class MapAggregator(Actor):
         if key in self.store.receipts:
             return self.store.submit(sub, tick=self.tick)  # a resend: the original receipt
         staged = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged", incarnation=sub.incarnation)
-        if any(submission_key(s) == key for s in self.staged_submissions):
+        if key in self._staged_keys:
             return staged
         # Within one lockstep tick, staged submissions may arrive in any order (the barrier sorts them);
         # below what has been decided, a new seq is a run going backwards.
@@ -135,21 +136,28 @@ class MapAggregator(Actor):
         if sub.seq < latest:
             return self._refuse("backwards", f"seq {sub.seq} of {sub.rid} (run {sub.incarnation}) is new but "
                                 f"below its latest {latest}: a run's seq never goes backwards", "seq")
+        if self.lockstep and (busy := self._staging_full(sub.rid)) is not None:
+            return busy  # before the physical check, the costly part: a flood past its budget costs little
         if problem := self.store.physical_problem(sub):
             return self._refuse("unphysical", problem.message, problem.field)
         if not self.lockstep:
             return self._decide(sub, self.tick)
-        if self._staged_per_robot.get(sub.rid, 0) >= STAGED_PER_ROBOT:
+        self._staged_per_robot[sub.rid] = self._staged_per_robot.get(sub.rid, 0) + 1
+        self.staged_submissions.append(sub)
+        self._staged_keys.add(key)
+        return staged
+
+    def _staging_full(self, rid: str) -> ErrorReply | None:
+        """``busy`` if robot ``rid``, or the tick as a whole, has staged all it may this tick."""
+        if self._staged_per_robot.get(rid, 0) >= STAGED_PER_ROBOT:
             self.staged_busy += 1
-            return ErrorReply(code="busy", message=f"{STAGED_PER_ROBOT} submissions of {sub.rid!r} already "
+            return ErrorReply(code="busy", message=f"{STAGED_PER_ROBOT} submissions of {rid!r} already "
                               f"staged in tick {self.tick + 1}; resend later", field="rid")
         if len(self.staged_submissions) >= STAGED_TOTAL:
             self.staged_busy += 1
             return ErrorReply(code="busy", message=f"{STAGED_TOTAL} submissions already staged in tick "
                               f"{self.tick + 1}; resend later")
-        self._staged_per_robot[sub.rid] = self._staged_per_robot.get(sub.rid, 0) + 1
-        self.staged_submissions.append(sub)
-        return staged
+        return None
 
     async def _area(self, _key: str, request: MapAreaRequest) -> MapPatch | ErrorReply:
         try:
@@ -270,6 +278,7 @@ class MapAggregator(Actor):
         for sub in sorted(self.staged_submissions, key=submission_key):
             self._pend(self._decide(sub, request.tick))
         self.staged_submissions.clear()
+        self._staged_keys.clear()
         self._staged_per_robot.clear()
         for rid in sorted(self.staged_states):
             self.team[rid] = self.staged_states[rid]
