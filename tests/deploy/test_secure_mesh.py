@@ -111,7 +111,7 @@ async def test_a_mission_on_the_generated_secure_mesh_maps_the_floor_and_confine
 
                 async with bus("r1") as intruder, bus("r2") as r2:
                     # r1's credentials ask on none of r2's keys; r2's reach the very same services.
-                    others = [k for k in acl.robot_requests("r2") if "r2" in k.split("/")]
+                    others = [k.replace("*", "w1") for k in acl.robot_requests("r2") if "r2" in k.split("/")]
                     assert keys.map_sync("r2") in others
                     for key in others:
                         assert await guard.within(_reaches(r2, key), timeout_s=ASK_S + 5, what=f"r2 on {key}")
