@@ -49,9 +49,18 @@ STAGED_PER_ROBOT = 16
 keeps them and resends). An honest robot hands in one or two per tick; the bound keeps a
 flooding client from filling memory and the commit with work."""
 
+STAGED_TOTAL = 2048
+"""Submissions of all robots staged within one tick; more are answered ``busy``. 32 honest robots
+handing in everything at the last tick stage at most 32 x STAGED_PER_ROBOT = 512; the bound keeps
+a flood under many invented ids (an open mesh lets a client name any robot) from filling memory."""
+
 PENDING_RECEIPTS_PER_ROBOT = 256
 """Receipts kept for a robot until its next sync; older ones are dropped (a robot that never
 syncs cannot grow memory; one that missed a receipt resends and gets it again)."""
+
+PENDING_ROBOTS = 1024
+"""Robots whose receipts are kept until they sync; the one that synced longest ago is forgotten
+first (honest robots sync every tick). Bounds the table however many ids a flood invents."""
 
 
 class MapAggregator(Actor):
@@ -65,6 +74,7 @@ class MapAggregator(Actor):
         self.lockstep = lockstep
         self.tick = 0
         self.staged_submissions: list[LocalMapSubmission] = []
+        self._staged_keys: set[tuple[str, int, int]] = set()
         self.staged_states: dict[str, RobotState] = {}
         self.team: dict[str, RobotState] = {}
         self.last_report: dict[str, tuple[int, int]] = {}
@@ -102,7 +112,9 @@ class MapAggregator(Actor):
         b.queryable(keys.TEAM, self._team)
         b.queryable(keys.team_report("*"), self._report, expected=RobotState, sender="rid", client_chunk=2)
         b.queryable(keys.clock_commit(self.id), self._commit, expected=CommitRequest)
-        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness)
+        # In place, not through the mailbox: a robot is marked gone the moment its token goes, never behind
+        # queued requests (issue 26, point 11). Safe: no handler of this actor awaits mid-way.
+        b.watch_liveliness(keys.alive_all("robot"), self._robot_liveliness, in_place=True)
 
     def _refuse(self, code: str, message: str, field: str = "") -> ErrorReply:
         self.bad_requests += 1
@@ -116,7 +128,7 @@ class MapAggregator(Actor):
         if key in self.store.receipts:
             return self.store.submit(sub, tick=self.tick)  # a resend: the original receipt
         staged = SubmissionReceipt(rid=sub.rid, seq=sub.seq, status="staged", incarnation=sub.incarnation)
-        if any(submission_key(s) == key for s in self.staged_submissions):
+        if key in self._staged_keys:
             return staged
         # Within one lockstep tick, staged submissions may arrive in any order (the barrier sorts them);
         # below what has been decided, a new seq is a run going backwards.
@@ -124,17 +136,28 @@ class MapAggregator(Actor):
         if sub.seq < latest:
             return self._refuse("backwards", f"seq {sub.seq} of {sub.rid} (run {sub.incarnation}) is new but "
                                 f"below its latest {latest}: a run's seq never goes backwards", "seq")
+        if self.lockstep and (busy := self._staging_full(sub.rid)) is not None:
+            return busy  # before the physical check, the costly part: a flood past its budget costs little
         if problem := self.store.physical_problem(sub):
             return self._refuse("unphysical", problem.message, problem.field)
         if not self.lockstep:
             return self._decide(sub, self.tick)
-        if self._staged_per_robot.get(sub.rid, 0) >= STAGED_PER_ROBOT:
-            self.staged_busy += 1
-            return ErrorReply(code="busy", message=f"{STAGED_PER_ROBOT} submissions of {sub.rid!r} already "
-                              f"staged in tick {self.tick + 1}; resend later", field="rid")
         self._staged_per_robot[sub.rid] = self._staged_per_robot.get(sub.rid, 0) + 1
         self.staged_submissions.append(sub)
+        self._staged_keys.add(key)
         return staged
+
+    def _staging_full(self, rid: str) -> ErrorReply | None:
+        """``busy`` if robot ``rid``, or the tick as a whole, has staged all it may this tick."""
+        if self._staged_per_robot.get(rid, 0) >= STAGED_PER_ROBOT:
+            self.staged_busy += 1
+            return ErrorReply(code="busy", message=f"{STAGED_PER_ROBOT} submissions of {rid!r} already "
+                              f"staged in tick {self.tick + 1}; resend later", field="rid")
+        if len(self.staged_submissions) >= STAGED_TOTAL:
+            self.staged_busy += 1
+            return ErrorReply(code="busy", message=f"{STAGED_TOTAL} submissions already staged in tick "
+                              f"{self.tick + 1}; resend later")
+        return None
 
     async def _area(self, _key: str, request: MapAreaRequest) -> MapPatch | ErrorReply:
         try:
@@ -186,7 +209,25 @@ class MapAggregator(Actor):
         return {"tick": float(self.tick), "submissions": float(c["submissions"]), "accepted": float(c["accepted"]),
                 "refused": float(c["refused"]), "duplicates": float(c["duplicates"]),
                 "bad_requests": float(self.bad_requests + self.bus.bad_payloads),
-                "robots": float(len(self.team)), "gone": float(len(self.gone))}
+                "robots": float(len(self.team)), "gone": float(len(self.gone)),
+                **{f"table_{name}": float(n) for name, n in self.table_sizes().items()}}
+
+    def table_sizes(self) -> dict[str, int]:
+        """Entries of every table that a client's traffic could grow (bench/flood.py reports them):
+        each is bounded, or grows only with data the aggregator accepted (the map's own history)."""
+        store = self.store
+        return {
+            "receipts": len(store.receipts),  # accepted, at most DEDUP_WINDOW per run
+            "runs": len(store.last_seq),  # runs with an accepted submission
+            "contributions": len(store.contributions),  # accepted: the map's history (5.2.3)
+            "contribution_kb": sum(len(c.offered_rle) + len(c.set_bits) for c in store.contributions) // 1024,
+            "scans": len(store.scans),  # of accepted submissions
+            "staged": len(self.staged_submissions),  # at most STAGED_TOTAL
+            "pending_receipts": sum(len(v) for v in self.pending_receipts.values()),
+            "team": len(self.team),
+            "sync_boxes": len(store.sync_boxes),
+            "budget_clients": sum(gate.clients for gate in self.bus.gates.values()),  # at most max_clients each
+        }
 
     def labels(self) -> dict[str, str]:
         return {"map_sha256": self.store.map_sha256()}
@@ -209,10 +250,13 @@ class MapAggregator(Actor):
         return {code: n for code, n in sorted(counts.items()) if n}
 
     async def _team(self, _key: str, _request: object) -> TeamState:
+        return self._team_state()
+
+    def _team_state(self) -> TeamState:
         return TeamState(robots=[self.team[rid] for rid in sorted(self.team)], gone=sorted(self.gone))
 
     async def _report(self, _key: str, state: RobotState) -> Ack | ErrorReply:
-        if problem := physics.state_problem(state, self.store.geometry):
+        if problem := physics.state_problem(state, self.store.geometry, limits=self.store.physical_limits):
             return self._refuse("unphysical", problem.message, problem.field)
         incarnation, tick = self.last_report.get(state.rid, (state.incarnation, -1))
         if incarnation == state.incarnation and state.tick < tick:
@@ -233,11 +277,9 @@ class MapAggregator(Actor):
             return Ack(detail=f"committed {request.tick}")
         self.committed_tick = request.tick
         for sub in sorted(self.staged_submissions, key=submission_key):
-            receipt = self._decide(sub, request.tick)
-            pending = self.pending_receipts.setdefault(sub.rid, [])
-            pending.append(receipt)
-            del pending[:-PENDING_RECEIPTS_PER_ROBOT]
+            self._pend(self._decide(sub, request.tick))
         self.staged_submissions.clear()
+        self._staged_keys.clear()
         self._staged_per_robot.clear()
         for rid in sorted(self.staged_states):
             self.team[rid] = self.staged_states[rid]
@@ -247,11 +289,23 @@ class MapAggregator(Actor):
         self.tick = request.tick
         return Ack(detail=f"committed {request.tick}")
 
+    def _pend(self, receipt: SubmissionReceipt) -> None:
+        """Keep a receipt for the robot's next sync. A sync takes a robot's list out, so the robots
+        that have not synced for longest come first; past PENDING_ROBOTS robots they are forgotten
+        (they resend, and get their receipts then)."""
+        pending = self.pending_receipts.get(receipt.rid)
+        if pending is None:
+            while len(self.pending_receipts) >= PENDING_ROBOTS:
+                del self.pending_receipts[next(iter(self.pending_receipts))]
+            pending = self.pending_receipts[receipt.rid] = []
+        pending.append(receipt)
+        del pending[:-PENDING_RECEIPTS_PER_ROBOT]
+
     def _decide(self, sub: LocalMapSubmission, tick: int) -> SubmissionReceipt:
         """Apply, then log what was accepted, before anyone hears of it: what was answered is
         always in the journal. A refusal changed nothing and is not kept (a client sending
         garbage cannot grow the journal)."""
-        duplicate = (sub.rid, sub.seq) in self.store.receipts
+        duplicate = submission_key(sub) in self.store.receipts
         receipt = self.store.submit(sub, tick=tick)
         if self.journal is not None and not duplicate and receipt.status == "accepted":
             self.journal.append(JournalEntry(tick=tick, submission=sub))
@@ -261,7 +315,7 @@ class MapAggregator(Actor):
         if self.journal is not None:
             self.journal.close()
 
-    async def _robot_liveliness(self, key: str, alive: bool) -> None:
+    def _robot_liveliness(self, key: str, alive: bool) -> None:
         rid = keys.last_chunk(key)
         if alive:
             changed = rid in self.gone
@@ -272,4 +326,4 @@ class MapAggregator(Actor):
             self.gone.add(rid)
             log.info("robot %s is gone", rid)
         if changed:
-            self.bus.publish(keys.TEAM_EVENTS, await self._team("", None))
+            self.bus.publish(keys.TEAM_EVENTS, self._team_state())
