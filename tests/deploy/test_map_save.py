@@ -27,11 +27,11 @@ GEOMETRY = MapGeometry(env_cells=336)
 
 
 def _submission() -> LocalMapSubmission:
-    """Local map (1, 1): free ground with a wall, seen from inside it."""
+    """Local map (1, 1): free ground with a wall, seen from inside it (all within the camera's reach)."""
     cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
-    cells[10:40, 10:40] = encode_cells(False, 2.0, error_scale=40.0)
+    cells[10:40, 10:40] = encode_cells(False, 2.0, error_scale=40.0)  # 0.76-1.36 m: within 0.48 m of (1.06, 1.06)
     cells[10:40, 40] = encode_cells(True, 2.0, error_scale=40.0)
-    scan = ScanRecord(scan_id=0, pose=PoseData(x_m=1.0, y_m=1.0, theta_rad=0.0), error_cells2=2.0)
+    scan = ScanRecord(scan_id=0, pose=PoseData(x_m=1.06, y_m=1.06, theta_rad=0.0), error_cells2=2.0)
     return LocalMapSubmission(rid="r1", seq=0, index=(1, 1), cells_rle=rle.compress(cells), scans=[scan],
                               incarnation=1)
 
