@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agora.agents.worker_pool import WorkerPool
+from agora.agents.robot.worker_pool import WorkerPool
 from agora.deploy.mission import MissionConfig, run_mission
 from agora.schemas.compute import ProfitRequest
 

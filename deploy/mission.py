@@ -29,7 +29,7 @@ from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalDamaged
 from agora.agents.aggregator.store import MapStore
 from agora.agents.arbiter.actor import CoalitionArbiter
-from agora.agents.robot_collaboration import COLLABORATION_BEHAVIOURS
+from agora.agents.robot.collaboration import COLLABORATION_BEHAVIOURS
 from agora.agents.recorder import Recorder
 from agora.agents.recording import (
     Recording,
@@ -302,7 +302,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         for number, rid in enumerate(robot_ids):
             robot_bus = bus(rid)
             # In-process lockstep robots are never restarted alone: a run id from the seed keeps the mission
-            # reproducible (a daemon draws its own, agents/robot.py).
+            # reproducible (a daemon draws its own, agents/robot/config.py).
             incarnation = int(np.random.default_rng([cfg.seed, number]).integers(1, 2**63 - 1))
             robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
                                      RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,

@@ -347,7 +347,7 @@ async def test_lockstep_applies_a_departure_and_conflicting_leaves_at_the_barrie
 async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_free(arbiters):
     """An explorer that stops for good (its error beyond the limit, its battery empty) tells the arbiter:
     its supervisor would otherwise stand as a landmark for nobody until the coalition times out."""
-    from agora.agents.coalition_member import CoalitionMember
+    from agora.agents.robot.coalition_member import CoalitionMember
     from agora.agents.robot import RobotActor, RobotConfig
     from agora.drivers.sim_driver import SimDriver
     from agora.robot_core.motion import default_robot_file
@@ -379,9 +379,9 @@ async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_fr
 async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afresh(open_bus):
     """Idle iterations before a coalition formed do not count against it: an explorer idle for 29 iterations
     that joined one otherwise left it on its next iteration (or stopped, at the idle limit of 30)."""
-    from agora.agents.coalition_member import CoalitionMember
+    from agora.agents.robot.coalition_member import CoalitionMember
     from agora.agents.robot import RobotActor, RobotConfig
-    from agora.agents.robot_collaboration import LEAVE_AFTER_IDLE
+    from agora.agents.robot.collaboration import LEAVE_AFTER_IDLE
     from agora.drivers.sim_driver import SimDriver
     from agora.robot_core.behaviours.base import RobotContext
     from agora.robot_core.geometry import Pose

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from agora.agents.robot_vision import RobotFinder
+from agora.agents.robot.vision import RobotFinder
 from agora.deploy.robot_model import SHIPPED_ROBOT_MODEL, load_robot_model
 from agora.robot_core.geometry import Pose
 from agora.robot_core.motion import default_robot_file, load_robot_file

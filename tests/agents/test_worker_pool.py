@@ -11,7 +11,7 @@ import pytest
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus
 from agora.agents.worker import Worker
-from agora.agents.worker_pool import WorkerPool
+from agora.agents.robot.worker_pool import WorkerPool
 from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
 from agora.schemas.ops import ActorStats
 from agora.schemas.common import Ack

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from agora.agents.coalition_member import LEFT_AREA_TICKS, CoalitionMember
+from agora.agents.robot.coalition_member import LEFT_AREA_TICKS, CoalitionMember
 from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from agora.robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agora.agents.aggregator.store import MapStore
-from agora.agents.coalition_member import ClosedTrail
+from agora.agents.robot.coalition_member import ClosedTrail
 from agora.robot_core.geometry import Pose
 from agora.robot_core.local_map import MapGeometry
 from agora.robot_core.rle import compress

@@ -37,7 +37,7 @@ from agora.schemas.mapping import (
 )
 
 if TYPE_CHECKING:
-    from agora.agents.robot import RobotActor
+    from agora.agents.robot.actor import RobotActor
 
 log = logging.getLogger(__name__)
 BUMP_RADIUS_M = 0.04

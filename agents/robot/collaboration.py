@@ -28,7 +28,7 @@ from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 from agora.schemas.robot import RobotSighting
 
 if TYPE_CHECKING:
-    from agora.agents.robot import RobotActor
+    from agora.agents.robot.actor import RobotActor
 
 log = logging.getLogger(__name__)
 COLLABORATION_BEHAVIOURS = ("SUPERVISION", "CLOSE_LOOP", "RECONNAISSANCE")

@@ -31,18 +31,19 @@ import math
 import secrets
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
+
 from pathlib import Path
 
 import numpy as np
 
-from agora.agents.coalition_member import CoalitionMember
-from agora.agents.robot_collaboration import Collaborating
-from agora.agents.robot_maps import BUMP_RADIUS_M, MapTrading
+from agora.agents.robot.coalition_member import CoalitionMember
+from agora.agents.robot.collaboration import Collaborating
+from agora.agents.robot.map_trading import BUMP_RADIUS_M, MapTrading
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.bus import Bus, BusError
-from agora.agents.worker_pool import WorkerPool
+from agora.agents.robot.config import RobotConfig
+from agora.agents.robot.worker_pool import WorkerPool
 from agora.drivers.base import Driver, DriverError, Readings
 from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
@@ -62,7 +63,7 @@ from agora.schemas.mapping import (
     TeamState,
     WideAreaGrid,
 )
-from agora.agents.robot_vision import RobotFinder
+from agora.agents.robot.vision import RobotFinder
 from agora.robot_core.vision import model_file, robot_model_file
 from agora.robot_core.vision.robot_detection import RobotModels
 from agora.robot_core.vision.camera import CameraModel
@@ -86,48 +87,6 @@ MAX_INCARNATION = 2**63 - 1
 """Incarnations are drawn from 1..this (they travel as int64)."""
 TEAM_MARGIN_M = 0.5
 """A team entry this far off the floor (or not finite) is ignored: no robot stands there."""
-
-
-@dataclass(frozen=True)
-class RobotConfig:
-    rid: str
-    robot_toml: str
-    economy: Economy = field(default_factory=Economy)
-    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
-                                   "AVOID_COLLISION")
-    lockstep: bool = True
-    period_s: float = 0.05
-    """Free-running: time between iterations."""
-    ask_timeout_s: float = 2.0
-    compute_timeout_s: float = 10.0
-    """How long a live worker may take over one calculate_profit. Long on purpose: a worker that dies or
-    loses its link is left when its liveliness token goes (within the lease), so this deadline only
-    catches a worker that is alive and stuck; a shorter one makes a merely busy worker's work wasted."""
-    use_workers: bool = True
-    resend_after_ticks: int = 5
-    explored_threshold: float = 0.9
-    planner: str = "accurate"
-    estimate_planner: str = "accurate"
-    idle_limit: int = 30
-    """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
-    view_leeway_m: float = 0.15
-    """How close the view centre must come to a local-area target's centre [m]."""
-    routes: str = "local-maps"
-    """"terrain": wide-area routes follow the aggregator's terrain cells; "local-maps": the wide-area grid's."""
-    mode: str = "independent"
-    """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
-    explorers: int = 1
-    """In collaboration: how many explorers this robot's proposals take as supervisor (fig. 3.2 pairs one)."""
-    obstacle_model: str = ""
-    """Obstacle model file (``agora vision train``); needed when the driver delivers camera frames (4.2.3)."""
-    incarnation: int = 0
-    """The id of this run of the robot, carried by its submissions and state reports so that a restarted robot's
-    data is new data, not resends of the last run's. 0: draw one from the operating system's entropy at start
-    (what a daemon does, as it may be restarted at any time); a lockstep mission passes one derived from its
-    seed so that it reproduces exactly."""
-    robot_model: str = ""
-    """Robot-recognition model file (``agora vision robots-train``): with camera frames in COLLABORATION mode the
-    robot finds its supervisor in its frames itself (5.2.1); empty: it uses the sightings the driver reports."""
 
 
 def _read_file(path: str, what: str) -> bytes:
