@@ -11,18 +11,17 @@ offered again as ``updated``, so the aggregator replaces the preliminary data.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus, BusError
+from agora.agents.robot.services import ServiceClient, Unanswered
 from agora.robot_core.geometry import Pose, error_magnitude_cells2
 from agora.robot_core.local_map import LocalMap
 from agora.robot_core.loop_closing import (
-    adjust_path,
     LandmarkView,
+    adjust_path,
     corrected_pose_from_views,
     redraw_local_maps,
     updated_submission,
@@ -33,7 +32,6 @@ from agora.schemas.coalition import Coalition, OpenProposals, ViewRequest
 from agora.schemas.mapping import LocalMapSubmission
 from agora.schemas.robot import LoopCloseReport, RobotSighting, RobotState
 
-log = logging.getLogger(__name__)
 MAX_PATH_POINTS = 200
 """Points of a loop close's path kept for the recorder."""
 LEFT_AREA_TICKS = 100
@@ -89,16 +87,15 @@ class CoalitionMember:
 
     # ------------------------------------------------------------ the arbiter
 
-    async def refresh(self, bus: Bus, *, considering: bool, timeout_s: float) -> None:
+    async def refresh(self, client: ServiceClient, *, considering: bool) -> None:
         """Read the committed coalitions; when ``considering``, the view counts as having seen the proposals."""
-        try:
-            self.view = await bus.ask(keys.coalition_request(self.rid, "view"), ViewRequest(rid=self.rid, considering=considering),
-                                      expected=OpenProposals,
-                                      timeout_s=timeout_s)
-        except BusError as exc:
-            log.debug("%s: no coalition view (%s)", self.rid, exc)
+        view = await client.ask("coalition_view", keys.coalition_request(self.rid, "view"),
+                                ViewRequest(rid=self.rid, considering=considering), expected=OpenProposals,
+                                then="keeping the last view")
+        if isinstance(view, Unanswered):
             return
-        mine = [c for c in self.view.coalitions if c.supervisor == self.rid or self.rid in c.members]
+        self.view = view
+        mine = [c for c in view.coalitions if c.supervisor == self.rid or self.rid in c.members]
         self.coalition = mine[0] if mine else None
 
     def next_seq(self) -> int:
@@ -170,7 +167,7 @@ class CoalitionMember:
         touched = [any(r.scan_id in by_scan for r in m.readings) for m in inputs]
         for_sale = iter(redrawn.for_sale)
         updates = []
-        for i, (local, was_touched) in enumerate(zip(inputs, touched)):
+        for i, (local, was_touched) in enumerate(zip(inputs, touched, strict=True)):
             if not was_touched:
                 continue
             own = next(for_sale)

@@ -1,168 +1,126 @@
-"""The robot actor's map trading (2.2.4, 3.2.2), as a mixin of RobotActor.
+"""The robot's map trading (2.2.4, 3.2.2): submissions kept and resent, receipts, revenue.
 
-It sells the local map the robot leaves (kept until a receipt comes back, and
-resent), books the revenue to the behaviours that earned it, fetches the local
-map it enters, asks whether its local map is stale, and builds the navigation
-map FOLLOW_PATH plans over (in a coalition, with the ground driven since the
-last known pose marked free: the way back to the supervisor). A robot that
-cannot reach the aggregator keeps exploring alone: nothing here raises for a
-missing aggregator.
+A robot sells the local map it leaves to the Map Aggregator. Each submission carries
+(robot id, incarnation, sequence number) and is kept until its receipt comes back: one
+the aggregator did not answer (no responder, timeout, busy) is resent after
+``resend_after_ticks``; one it refused with a typed error is final and dropped (resending
+it would hold back every later one). A receipt pays the revenue to the behaviour that
+earned it, less what it owes others (the ``profit_allocated`` handlers, 4.2.5); an
+update the aggregator had nothing to replace with is offered again as new data.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
-from typing import TYPE_CHECKING
+from collections import Counter
 
+from agora.agents.robot.services import Failure, ServiceClient, Unanswered
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import BusError, RemoteError
+from agora.robot_core.behaviours.base import Handlers
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.cells import is_mapped
 from agora.robot_core.local_map import LocalMap
-from agora.robot_core.map_keeping import (
-    mark_disc_occupied,
-    mark_path_free,
-    neighbourhood,
-    overlay,
-    submission_of,
-)
-from agora.schemas.mapping import (
-    MapAreaRequest,
-    MapPatch,
-    SubmissionReceipt,
-    SyncRequest,
-    SyncStatus,
-    WideAreaGrid,
-    WideAreaRequest,
-)
-
-if TYPE_CHECKING:
-    from agora.agents.robot.actor import RobotActor
+from agora.robot_core.map_keeping import submission_of
+from agora.schemas.mapping import LocalMapSubmission, SubmissionReceipt
 
 log = logging.getLogger(__name__)
-BUMP_RADIUS_M = 0.04
-"""Radius of the obstacle a bump marks on the maps a robot plans on."""
-TRAIL_MARGIN_M = 0.15
-"""Unmapped ground this far beyond the body along the trail counts as free for the way back."""
-NAV_MAPS = 9
-"""Side of the navigation map FOLLOW_PATH plans over, in local-map grid steps (9 × 28 cells ≈ 5 m)."""
+UNSENT = -1
+"""The tick a submission not sent yet (or to be sent again at once) was "sent" at."""
 
 
-class MapTrading:
-    """Methods RobotActor uses to trade and fetch map data."""
+class MapTrader:
+    """One robot's submissions to the aggregator and what they earned."""
 
-    def _submit_local_map(self: RobotActor) -> None:
-        """Queue the local map being left for sale (sent by _resend_unacked)."""
-        assert self.local_map is not None
-        submission = submission_of(self.local_map, rid=self.id, seq=self.seq, emax=self.config.economy.emax)
+    def __init__(self, client: ServiceClient, *, rid: str, incarnation: int, emax: float, resend_after_ticks: int,
+                 handlers: Handlers) -> None:
+        self.client = client
+        self.rid = rid
+        self.incarnation = incarnation
+        self.emax = emax
+        self.resend_after_ticks = resend_after_ticks
+        self.handlers = handlers
+        """The behaviours' event handlers: ``profit_allocated`` shares a receipt's revenue out (4.2.5)."""
+        self.seq = 0
+        """The sequence number of the next submission."""
+        self.unacked: dict[int, tuple[int, LocalMapSubmission]] = {}
+        """Submissions without a receipt yet, by sequence number, with the tick they were last sent."""
+        self.submitted_fraction: dict[int, float] = {}
+        """The fraction of each submitted local map that was mapped when handed in."""
+        self.sold_maps: list[tuple[tuple[int, int], float]] = []
+        """Every local-map submission that sold new data: its index and the fraction of it mapped when
+        handed in (table 4.4, fig. 4.22 count local maps submitted to the aggregator)."""
+        self.refused: Counter[str] = Counter()
+        """Submissions the aggregator refused with a typed error (dropped, not resent), by code."""
+        self.revenue = 0.0
+        self.revenue_by_behaviour: dict[str, float] = {}
+
+    def submit(self, local_map: LocalMap) -> None:
+        """Queue a local map for sale (sent by :meth:`resend`); a map with nothing to sell is not queued."""
+        submission = submission_of(local_map, rid=self.rid, seq=self.seq, emax=self.emax)
         if submission is None:
             return
         submission = dataclasses.replace(submission, incarnation=self.incarnation)
-        self.submitted_fraction[self.seq] = float(is_mapped(self.local_map.grid).mean())
-        self.unacked[self.seq] = (-1, submission)
+        self.submitted_fraction[self.seq] = float(is_mapped(local_map.grid).mean())
+        self.unacked[self.seq] = (UNSENT, submission)
         self.seq += 1
 
-    async def _resend_unacked(self: RobotActor) -> None:
+    def queue_updates(self, updates: list[LocalMapSubmission]) -> None:
+        """Queue a loop close's redrawn maps (numbered from :attr:`seq` by their maker, 5.2.3)."""
+        for submission in updates:
+            submission = dataclasses.replace(submission, incarnation=self.incarnation)
+            self.unacked[submission.seq] = (UNSENT, submission)
+            self.submitted_fraction[submission.seq] = self.submitted_fraction.get(submission.seq, 0.0)
+        self.seq += len(updates)
+
+    def send_all_now(self) -> None:
+        """End of mission: every unacknowledged submission goes on the next :meth:`resend`."""
+        for seq in sorted(self.unacked):
+            self.unacked[seq] = (UNSENT, self.unacked[seq][1])
+
+    async def resend(self, tick: int) -> None:
+        """Send what is due, in sequence order; stop at the first the aggregator did not take."""
         for seq in sorted(self.unacked):
             sent_tick, submission = self.unacked[seq]
-            if sent_tick >= 0 and self.tick - sent_tick < self.config.resend_after_ticks:
+            if sent_tick >= 0 and tick - sent_tick < self.resend_after_ticks:
                 continue
-            try:
-                receipt = await self.bus.ask(keys.map_submit(self.id), submission, expected=SubmissionReceipt,
-                                             timeout_s=self.config.ask_timeout_s)
-            except RemoteError as exc:
-                if exc.error.code == "busy":
-                    log.info("%s: submission %d: aggregator busy; kept for resending", self.id, seq)
-                    return
-                # A typed refusal is final (the aggregator changed nothing and will not change its mind):
-                # resending it would hold back every later submission.
-                log.warning("%s: submission %d refused: %s", self.id, seq, exc)
-                self.unacked.pop(seq, None)
-                self.refused_submissions[exc.error.code] += 1
-                continue
-            except BusError as exc:
-                log.info("%s: submission %d not delivered (%s); kept for resending", self.id, seq, exc)
+            receipt = await self.client.ask("map_submit", keys.map_submit(self.rid), submission,
+                                            expected=SubmissionReceipt, then=f"submission {seq} kept for resending")
+            if isinstance(receipt, Unanswered):
+                if receipt.final:
+                    # A typed refusal is final (the aggregator changed nothing and will not change its mind).
+                    self.unacked.pop(seq, None)
+                    self.refused[receipt.code or receipt.failure.value] += 1
+                    continue
                 return
-            self.unacked[seq] = (self.tick, submission)
-            self._take_receipt(receipt)
+            self.unacked[seq] = (tick, submission)
+            self.take_receipt(receipt)
 
-    def _take_receipt(self: RobotActor, receipt: SubmissionReceipt) -> None:
+    def take_receipt(self, receipt: SubmissionReceipt) -> None:
+        """Book a receipt (from a submission's reply or from a sync); one of an earlier run is not ours."""
         if receipt.status == "staged" or receipt.seq not in self.unacked or receipt.incarnation != self.incarnation:
-            return  # (a receipt of an earlier run of this robot is not for us)
+            return
         _, submission = self.unacked.pop(receipt.seq)
         self.revenue += receipt.revenue
         if receipt.cells_accepted > 0:
-            self.sold_maps.append((tuple(submission.index), self.submitted_fraction.get(receipt.seq, 0.0)))
+            index = (int(submission.index[0]), int(submission.index[1]))
+            self.sold_maps.append((index, self.submitted_fraction.get(receipt.seq, 0.0)))
         # Revenue goes to the behaviour that earned it, less what others are owed (4.2.5).
-        allocation = {"LOCAL_AREA_EXPLORATION": receipt.revenue}
+        allocation = {BehaviourName.LOCAL_AREA_EXPLORATION.value: receipt.revenue}
         self.handlers.emit("profit_allocated", allocation, tuple(submission.index))
         for name, amount in allocation.items():
             self.revenue_by_behaviour[name] = self.revenue_by_behaviour.get(name, 0.0) + amount
         if receipt.status == "refused" and submission.updated:
-            log.info("%s: update %d refused (%s); offering it as new data", self.id, receipt.seq, receipt.reason)
+            log.info("%s: update %d refused (%s); offering it as new data", self.rid, receipt.seq, receipt.reason)
             self._resubmit_plain(submission)
         elif receipt.status == "refused":
-            log.warning("%s: submission %d refused: %s", self.id, receipt.seq, receipt.reason)
+            log.warning("%s: submission %d refused: %s", self.rid, receipt.seq, receipt.reason)
 
-    async def _refresh_wide_area(self: RobotActor) -> None:
-        try:
-            self.wide_area = await self.bus.ask(
-                keys.MAP_WIDE_AREA, WideAreaRequest(rid=self.id, terrain=self.config.routes == "terrain"),
-                expected=WideAreaGrid, timeout_s=self.config.ask_timeout_s)
-        except BusError as exc:
-            log.debug("%s: no wide-area grid (%s)", self.id, exc)
+    def _resubmit_plain(self, submission: LocalMapSubmission) -> None:
+        """An update the aggregator had nothing to replace with: offer it as new data instead."""
+        plain = dataclasses.replace(submission, seq=self.seq, updated=False)
+        self.unacked[self.seq] = (UNSENT, plain)
+        self.seq += 1
 
-    async def _navigation_map(self: RobotActor) -> LocalMap | None:
-        """The neighbourhood of the local map (NAV_MAPS local maps a side) from the aggregator,
-        with this robot's own unsold data on top: what FOLLOW_PATH plans over."""
-        assert self.geometry is not None and self.local_map is not None
-        wide, index = neighbourhood(self.geometry, tuple(self.local_map.index), maps=NAV_MAPS)
-        ox, oy = wide.origin_cells(index)
-        side = wide.local_cells
-        try:
-            patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=ox, iy0=oy, ix1=ox + side, iy1=oy + side),
-                                       expected=MapPatch, timeout_s=self.config.ask_timeout_s)
-        except BusError:
-            return None
-        cells = patch.cells.copy()
-        overlay(cells, (ox, oy), self.local_map.grid, self.geometry.origin_cells(self.local_map.index))
-        nav = LocalMap.from_base(wide, index, cells)
-        if self.member is not None and self.member.trail:
-            # The way back to the supervisor: the ground driven since the last known pose.
-            mark_path_free(nav, [(p.pose.x_m, p.pose.y_m) for p in self.member.trail],
-                           radius_m=self.motion.body_radius_m + self.geometry.cell_m, margin_m=TRAIL_MARGIN_M)
-        for bump in self.bumps:
-            mark_disc_occupied(nav, bump, radius_m=BUMP_RADIUS_M)
-        # Other robots are obstacles too, where they last reported themselves (a supervisor stands still).
-        for rid, state in self.team_states.items():
-            if rid != self.id:
-                mark_disc_occupied(nav, (state.pose.x_m, state.pose.y_m), radius_m=2 * self.motion.body_radius_m)
-        return nav
 
-    async def _fetch_local_map(self: RobotActor, index: tuple[int, int]) -> LocalMap:
-        assert self.geometry is not None
-        g = self.geometry
-        ox, oy = g.origin_cells(index)
-        try:
-            patch = await self.bus.ask(keys.MAP_AREA, MapAreaRequest(ix0=ox, iy0=oy, ix1=ox + g.local_cells,
-                                                                     iy1=oy + g.local_cells),
-                                       expected=MapPatch, timeout_s=self.config.ask_timeout_s)
-        except BusError as exc:
-            log.info("%s: no map from the aggregator (%s); starting this local map empty", self.id, exc)
-            return LocalMap.empty(g, index)
-        return LocalMap.from_base(g, index, patch.cells)
-
-    async def _sync(self: RobotActor) -> None:
-        assert self.local_map is not None and self.geometry is not None
-        try:
-            status = await self.bus.ask(keys.map_sync(self.id),
-                                        SyncRequest(rid=self.id, index=tuple(self.local_map.index)),
-                                        expected=SyncStatus, timeout_s=self.config.ask_timeout_s)
-        except BusError as exc:
-            log.debug("%s: sync failed (%s); exploring alone", self.id, exc)
-            return
-        for receipt in status.receipts:
-            self._take_receipt(receipt)
-        if status.stale:
-            fresh = await self._fetch_local_map(tuple(self.local_map.index))
-            self.local_map.rebase(fresh.base, error_scale=self.config.economy.emax)
+__all__ = ["Failure", "MapTrader", "UNSENT"]

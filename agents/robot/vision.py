@@ -56,7 +56,8 @@ class RobotFinder:
         distance = math.hypot(relative.x_m, relative.y_m)
         if relative.x_m <= -radius - margin_m:
             return False
-        if not self.motion.camera_near_m - radius - margin_m <= distance <= self.motion.camera_far_m + radius + margin_m:
+        near_m, far_m = self.motion.camera_near_m, self.motion.camera_far_m
+        if not near_m - radius - margin_m <= distance <= far_m + radius + margin_m:
             return False
         bearing = abs(math.atan2(relative.y_m, relative.x_m))
         return bearing <= 0.5 * self.motion.camera_fov_rad + math.atan2(radius + margin_m, max(distance, 1e-6))

@@ -348,8 +348,8 @@ async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_fr
     """An explorer that stops for good (its error beyond the limit, its battery empty) tells the arbiter:
     its supervisor would otherwise stand as a landmark for nobody until the coalition times out."""
     from agora.agents.robot.coalition_member import CoalitionMember
-    from agora.agents.robot import RobotActor, RobotConfig
-    from agora.drivers.sim_driver import SimDriver
+    from agora.agents.robot.collaboration import Collaboration
+    from agora.agents.robot.services import ServiceClient
     from agora.robot_core.motion import default_robot_file
 
     _, robots = await arbiters(lockstep=False)
@@ -360,30 +360,31 @@ async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_fr
     assert (await r1.next_event()).kind == "formed"
     assert (await r2.next_event()).kind == "formed"
     toml = default_robot_file().read_text()
-    explorer = RobotActor(r2.bus, SimDriver(r2.bus, "r2"), RobotConfig(rid="r2", robot_toml=toml, mode="collaboration"))
-    explorer.member = CoalitionMember(rid="r2", robot_toml=toml, emax=20.0, cell_m=0.02, seq=1)
-    await explorer.member.refresh(r2.bus, considering=False, timeout_s=WAIT_S)
-    assert explorer.member.coalition is not None and explorer.member.coalition.coalition_id == "r1:1"
-    explorer.stopped_reason = "battery empty"
-    await explorer._leave_when_stopping(tick + 1)
+    member = CoalitionMember(rid="r2", robot_toml=toml, emax=20.0, cell_m=0.02, seq=1)
+    explorer = Collaboration(ServiceClient(r2.bus, rid="r2", timeout_s=WAIT_S), member, explorers=1, emax=20.0)
+    await member.refresh(explorer.client, considering=False)
+    assert member.coalition is not None and member.coalition.coalition_id == "r1:1"
+    await explorer.leave_when_stopping(tick + 1, "battery empty")
     event = await r1.next_event()
     assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r1:1", "explorer_left", "r2")
     assert (await r1.view()).coalitions == []
     # A robot that stops outside any coalition has nothing to leave and asks nothing.
-    await explorer.member.refresh(r2.bus, considering=False, timeout_s=WAIT_S)
-    await explorer._leave_when_stopping(tick + 2)
+    await member.refresh(explorer.client, considering=False)
+    await explorer.leave_when_stopping(tick + 2, "battery empty")
     summary = await r1.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)
     assert (summary.formed, summary.dissolved, summary.refused) == (1, 1, {})
 
 
 async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afresh(open_bus):
     """Idle iterations before a coalition formed do not count against it: an explorer idle for 29 iterations
-    that joined one otherwise left it on its next iteration (or stopped, at the idle limit of 30)."""
+    that joined one otherwise left it on its next iteration (or stopped, at the idle limit of 30). The
+    collaboration part tells the robot when the coalition changed; the robot then counts afresh."""
     from agora.agents.robot.coalition_member import CoalitionMember
-    from agora.agents.robot import RobotActor, RobotConfig
-    from agora.agents.robot.collaboration import LEAVE_AFTER_IDLE
-    from agora.drivers.sim_driver import SimDriver
+    from agora.agents.robot.collaboration import Collaboration
+    from agora.agents.robot.services import ServiceClient
+    from agora.robot_core.behaviours import default_registry
     from agora.robot_core.behaviours.base import RobotContext
+    from agora.robot_core.control import BehaviourControl
     from agora.robot_core.geometry import Pose
     from agora.robot_core.local_map import LocalMap, MapGeometry
     from agora.robot_core.motion import default_robot_file, parse_robot_file
@@ -391,9 +392,9 @@ async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afr
 
     bus = open_bus("r2")
     toml = default_robot_file().read_text()
-    explorer = RobotActor(bus, SimDriver(bus, "r2"), RobotConfig(rid="r2", robot_toml=toml, mode="collaboration",
-                                                                 idle_limit=30))
-    explorer.member = CoalitionMember(rid="r2", robot_toml=toml, emax=20.0, cell_m=0.02, seq=1)
+    member = CoalitionMember(rid="r2", robot_toml=toml, emax=20.0, cell_m=0.02, seq=1)
+    explorer = Collaboration(ServiceClient(bus, rid="r2", timeout_s=WAIT_S), member, explorers=1, emax=20.0)
+    control = BehaviourControl(default_registry(discover=False), ["LOCAL_AREA_EXPLORATION", "CLOSE_LOOP"])
     geometry = MapGeometry()
     coalition = Coalition(coalition_id="r1:1", supervisor="r1", members=["r2"], shares={"r2": 0.5},
                           region=CoalitionRegion(centre_x_m=5.0, centre_y_m=5.0), formed_tick=40)
@@ -404,10 +405,11 @@ async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afr
                             local_map=LocalMap.empty(geometry, geometry.index_for(5.0, 5.0)),
                             motion=parse_robot_file(toml), robot_toml=toml, economy=Economy(), coalition=coalition)
 
-    explorer._follow_coalition(context(None))
-    explorer.idle_ticks = 29
-    explorer._follow_coalition(context(coalition))
-    assert explorer.idle_ticks < LEAVE_AFTER_IDLE
-    explorer.idle_ticks = 7
-    explorer._follow_coalition(context(coalition))  # the same coalition, a later iteration: the count goes on
-    assert explorer.idle_ticks == 7
+    def follow(coalition: Coalition | None) -> bool:
+        return explorer.follow(context(coalition), control, cov=np.zeros((2, 2)), robot_toml=toml)
+
+    assert not follow(None)  # no coalition before, none now
+    assert follow(coalition)  # joined: the robot's idle count starts afresh
+    assert explorer.travel_legs == 0
+    assert not follow(coalition)  # the same coalition, a later iteration: the count goes on
+    assert follow(None)  # the coalition ended: afresh again
