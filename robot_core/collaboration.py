@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.supervision import partner_estimate, trip
 from agora.robot_core.geometry import error_magnitude_cells2, in_square
 from agora.robot_core.local_map import MapGeometry
@@ -158,7 +159,7 @@ def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: Pr
     avoid: supervision areas not to bid on (``bids_for``).
     max_explorers: explorers a proposal of this robot takes.
     """
-    independent = [r for r in replies if r.behaviour != "SUPERVISION" and r.utility > 0.0]
+    independent = [r for r in replies if r.behaviour != BehaviourName.SUPERVISION and r.utility > 0.0]
     reserve = max(independent, key=lambda r: r.utility, default=None)
     if role == "supervisor":
         return Evaluation(adopt=None, requests=[])
@@ -170,7 +171,7 @@ def evaluate_collaboration(*, role: str, replies: list[ProfitReply], request: Pr
         return Evaluation(adopt=reserve, requests=[], leave=reserve is None)
     requests: list[Proposal | Bid] = []
     reserve_utility = reserve.utility if reserve is not None else 0.0
-    supervision = next((r for r in replies if r.behaviour == "SUPERVISION"), None)
+    supervision = next((r for r in replies if r.behaviour == BehaviourName.SUPERVISION), None)
     if request is not None and may_propose and supervision is not None and supervision.utility > reserve_utility:
         proposal = proposal_for(request, supervision, seq=seq, tick=tick, max_explorers=max_explorers)
         if proposal is not None:

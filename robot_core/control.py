@@ -19,11 +19,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.base import Behaviour, BehaviourRegistry, Outcome, RobotContext, StackEntry, StackOp
 from agora.robot_core.motion import Move
 from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 
-AVAILABLE = "AVAILABLE"
+AVAILABLE = BehaviourName.AVAILABLE
 MAX_INTERRUPTIONS = 10
 """Interruptions by triggered low-level behaviours after which a behaviour fails as blocked."""
 

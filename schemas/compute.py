@@ -4,6 +4,7 @@ its reply another, so a worker's answer is bit-identical to the local one."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal, TypeAlias
 
 import numpy as np
 
@@ -12,6 +13,10 @@ from agora.schemas.codec import message, spec
 from agora.schemas.coalition import CoalitionRegion
 from agora.schemas.common import PoseData
 
+PlannerName: TypeAlias = Literal["simple", "accurate", "hill_climbing"]
+"""The planners that drive to exploration targets (4.2.4); the codec refuses any other name."""
+NavigationType: TypeAlias = Literal["simple", "accurate", "hill_climbing", "follow_path"]
+"""How a navigation is carried out: one of the planners, or FOLLOW_PATH's replanning."""
 
 @message
 @dataclass(frozen=True)
@@ -48,7 +53,8 @@ class NavigationData:
 
     destination: PoseData | None = spec("pose to reach, if any", default=None)
     target_point: tuple[float, float] | None = spec("point to observe [m]", default=None)
-    navigation_type: str = spec("planner to use: 'simple', 'accurate' or 'hill_climbing'", default="simple")
+    navigation_type: NavigationType = spec("planner to use: 'simple', 'accurate' or 'hill_climbing'; or "
+                                           "'follow_path'", default="simple")
     leeway_m: float = spec("how close the view centre must get to the target [m]", lo=0.0, default=0.07)
     waypoints_m: list[tuple[float, float]] = spec("the way over known terrain [m], its end included: target_point, "
                                                   "or a place with it in view; empty: straight for it",
@@ -90,9 +96,9 @@ class ProfitRequest:
     share_area: tuple[float, float, float] | None = spec(
         "the wide-area target's area (centre x, y and side [m]): only local-area targets whose centre lies in "
         "it owe revenue_share; None: every target does", default=None)
-    planner: str = spec("planner that drives to the chosen target (NavigationData.navigation_type): 'simple', "
+    planner: PlannerName = spec("planner that drives to the chosen target (NavigationData.navigation_type): 'simple', "
                         "'accurate' or 'hill_climbing' (4.2.4)", default="simple")
-    estimate_planner: str = spec("planner whose plan values each target in calculate_profit (the thesis's "
+    estimate_planner: PlannerName = spec("planner whose plan values each target in calculate_profit (the thesis's "
                                  "kinematics module: 'accurate')", default="simple")
     excluded_targets: list[tuple[int, int, int, int]] = spec(
         "targets (i, j, ti, tj) the robot recently failed to explore; not offered again", default_factory=list)

@@ -506,7 +506,7 @@ class RobotActor(Actor):
         return RobotState(rid=self.id, tick=self.tick, pose=pose_data(self.pose),
                           cov_xy_m2=np.asarray(self.cov, dtype=np.float64), error_cells2=self.error_cells2,
                           behaviour=str(top.name), target=target, battery=self.battery, revenue=self.revenue,
-                          moves=self.moves, plan_m=list(top.data.get("path", [])),
+                          moves=self.moves, plan_m=list(top.plan_m),
                           is_at_destination=self.at_destination,
                           coalition=coalition.coalition_id if coalition is not None else None,
                           stopped=bool(self.stopped_reason), stop_reason=self.stopped_reason,

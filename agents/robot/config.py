@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from agora.robot_core.behaviours.names import BehaviourName, MissionMode, PlannerName, RouteKind
 from agora.schemas.compute import Economy
 
 
@@ -12,8 +13,9 @@ class RobotConfig:
     rid: str
     robot_toml: str
     economy: Economy = field(default_factory=Economy)
-    behaviours: tuple[str, ...] = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH",
-                                   "AVOID_COLLISION")
+    behaviours: tuple[str, ...] = (BehaviourName.LOCAL_AREA_EXPLORATION, BehaviourName.WIDE_AREA_EXPLORATION,
+                                   BehaviourName.FOLLOW_PATH, BehaviourName.AVOID_COLLISION)
+    """The behaviours this robot has: built-in names (:class:`BehaviourName`) or plug-ins' (``agora.behaviours``)."""
     lockstep: bool = True
     period_s: float = 0.05
     """Free-running: time between iterations."""
@@ -25,15 +27,15 @@ class RobotConfig:
     use_workers: bool = True
     resend_after_ticks: int = 5
     explored_threshold: float = 0.9
-    planner: str = "accurate"
-    estimate_planner: str = "accurate"
+    planner: PlannerName = "accurate"
+    estimate_planner: PlannerName = "accurate"
     idle_limit: int = 30
     """Stop, exhausted, after this many iterations in a row with nothing profitable to do (0: never)."""
     view_leeway_m: float = 0.15
     """How close the view centre must come to a local-area target's centre [m]."""
-    routes: str = "local-maps"
+    routes: RouteKind = "local-maps"
     """"terrain": wide-area routes follow the aggregator's terrain cells; "local-maps": the wide-area grid's."""
-    mode: str = "independent"
+    mode: MissionMode = "independent"
     """'independent' or 'collaboration' (coalitions through the Coalition Arbiter, 5.2.2)."""
     explorers: int = 1
     """In collaboration: how many explorers this robot's proposals take as supervisor (fig. 3.2 pairs one)."""

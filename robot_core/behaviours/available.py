@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.base import Behaviour
 
 
 class Available(Behaviour):
-    name = "AVAILABLE"
+    name = BehaviourName.AVAILABLE
     level = "high"

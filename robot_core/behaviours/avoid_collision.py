@@ -14,8 +14,18 @@ whole battery.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
-from agora.robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry
+from agora.robot_core.behaviours.base import (
+    CONTINUE,
+    Behaviour,
+    BehaviourState,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+)
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.geometry import wrap_angle
 from agora.robot_core.motion import Move
 
@@ -24,6 +34,12 @@ DANGER_M = 0.35
 AHEAD_RAD = math.radians(60.0)
 """Half-angle of 'ahead'."""
 MAX_TURNS = 8
+
+
+@dataclass
+class AvoidCollisionState(BehaviourState):
+    turns: int = 0
+    """Rotation steps turned away so far."""
 
 
 def nearest_ahead(ctx: RobotContext) -> tuple[float, float] | None:
@@ -40,8 +56,9 @@ def nearest_ahead(ctx: RobotContext) -> tuple[float, float] | None:
 
 
 class AvoidCollision(Behaviour):
-    name = "AVOID_COLLISION"
+    name = BehaviourName.AVOID_COLLISION
     level = "low"
+    State = AvoidCollisionState
 
     def triggered(self, ctx: RobotContext) -> bool:
         return nearest_ahead(ctx) is not None
@@ -49,7 +66,7 @@ class AvoidCollision(Behaviour):
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         if nearest_ahead(ctx) is None:
             return Check(Outcome.SUCCESS, "nobody ahead")
-        if entry.data.get("turns", 0) >= MAX_TURNS:
+        if entry.state_as(AvoidCollisionState).turns >= MAX_TURNS:
             return Check(Outcome.FAILURE, "still blocked after turning")
         return CONTINUE
 
@@ -57,5 +74,5 @@ class AvoidCollision(Behaviour):
         threat = nearest_ahead(ctx)
         if threat is None:
             return None
-        entry.data["turns"] = entry.data.get("turns", 0) + 1
+        entry.state_as(AvoidCollisionState).turns += 1
         return Move.rotate(-1 if threat[1] >= 0 else 1)

@@ -12,10 +12,10 @@ entry-point group ``agora.behaviours``.
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass, field
 from importlib import metadata
-from collections.abc import Callable
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Generic, Literal, TypeVar, cast, overload
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from agora.robot_core.motion import MotionParams, Move
 from agora.schemas.coalition import Coalition, CoalitionRegion
 from agora.schemas.mapping import WideAreaGrid
 from agora.schemas.robot import RobotSighting, RobotState
-from agora.schemas.compute import Economy, NavigationData, ProfitData, ProfitReply, ProfitRequest
+from agora.schemas.compute import Economy, NavigationData, PlannerName, ProfitData, ProfitReply, ProfitRequest
 from agora.robot_core.wire import pose_data
 
 ENTRY_POINT_GROUP = "agora.behaviours"
@@ -61,13 +61,51 @@ class Check:
 
 
 CONTINUE = Check(Outcome.CONTINUE)
-LEAVE_KEY = "collaboration.leave"
-"""Memory key where a behaviour names the coalition it asks the robot to leave (3.2.1)."""
+T = TypeVar("T")
+D = TypeVar("D")
+S = TypeVar("S", bound="BehaviourState")
+
+
+class MemoryKey(str, Generic[T]):
+    """A key of ``RobotContext.memory`` with the type of what is kept under it.
+
+    Each key is defined in the module of the behaviour that writes it (others may read it); the key is
+    the string itself, so ``memory[KEY]`` works as with any string key.
+    """
+
+    @overload
+    def get(self, memory: MutableMapping[str, Any], default: T) -> T: ...
+
+    @overload
+    def get(self, memory: MutableMapping[str, Any], default: D) -> T | D: ...
+
+    def get(self, memory: MutableMapping[str, Any], default: Any) -> Any:
+        return memory.get(self, default)
+
+    def setdefault(self, memory: MutableMapping[str, Any], default: T) -> T:
+        return cast(T, memory.setdefault(self, default))
+
+    def set(self, memory: MutableMapping[str, Any], value: T) -> None:
+        memory[self] = value
+
+    def pop(self, memory: MutableMapping[str, Any], default: T) -> T:
+        return cast(T, memory.pop(self, default))
+
+
+LEAVE_KEY: MemoryKey[str] = MemoryKey("collaboration.leave")
+"""Where a behaviour (SUPERVISION, CLOSE_LOOP) names the coalition it asks the robot to leave (3.2.1); the
+robot reads and clears it."""
+
+
+@dataclass
+class BehaviourState:
+    """One adoption's own state. A behaviour with state subclasses it (a dataclass of typed fields) and names
+    the subclass as its ``State``; ``adopt`` puts a fresh one on each stack entry."""
 
 
 @dataclass
 class StackEntry:
-    """One adopted behaviour's state on the behaviour stack."""
+    """One adopted behaviour on the behaviour stack."""
 
     name: str
     adopted_tick: int
@@ -75,9 +113,20 @@ class StackEntry:
     navigation: NavigationData = field(default_factory=NavigationData)
     target: tuple[int, int] | None = None
     local_index: tuple[int, int] | None = None
-    data: dict[str, Any] = field(default_factory=dict)
+    state: BehaviourState = field(default_factory=BehaviourState)
+    """The behaviour's own state for this adoption (its ``State``)."""
+    plan_m: list[tuple[float, float]] = field(default_factory=list)
+    """The path the behaviour is driving [m], from the robot's position (reported as ``RobotState.plan_m``)."""
     interruptions: int = 0
     """Times a triggered low-level behaviour was pushed above this one (the control counts them)."""
+
+    def state_as(self, kind: type[S]) -> S:
+        """The entry's state, as the behaviour's own ``State`` class (a TypeError if it is another's)."""
+        if type(self.state) is BehaviourState:  # made without the behaviour's adopt: a fresh state of its kind
+            self.state = kind()
+        if not isinstance(self.state, kind):
+            raise TypeError(f"{self.name} entry holds {type(self.state).__name__}, not {kind.__name__}")
+        return self.state
 
 
 class Handlers:
@@ -122,9 +171,9 @@ class RobotContext:
     """Other robots that stand still: stopped for good, or a supervisor at its post (5.2.2)."""
     contact: bool = False
     explored_threshold: float = 0.9
-    planner: str = "simple"
+    planner: PlannerName = "simple"
     """Planner that drives to exploration targets: 'simple', 'accurate' or 'hill_climbing' (4.2.4)."""
-    estimate_planner: str = "simple"
+    estimate_planner: PlannerName = "simple"
     """Planner whose plans value the targets when choosing one (the thesis: the accurate one)."""
     view_leeway_m: float = 0.15
     """How close the view centre must come to a local-area target's centre [m] (4.2.4)."""
@@ -174,7 +223,8 @@ class RobotContext:
         return ProfitRequest(
             behaviour=behaviour, rid=self.rid,
             pose=pose_data(self.pose), cov_xy_m2=np.asarray(self.cov_xy_m2, dtype=np.float64),
-            battery=float(min(max(self.battery, 0.0), 1.0)), local_index=tuple(self.local_map.index),
+            battery=float(min(max(self.battery, 0.0), 1.0)),
+            local_index=(self.local_map.index[0], self.local_map.index[1]),
             local_cells=self.local_map.grid, robot_toml=self.robot_toml,
             others_m=[(x, y) for _, x, y in self.others_m], economy=self.economy,
             geometry=(g.env_cells, g.local_cells, g.step_cells, g.target_cells, g.cell_m),
@@ -211,6 +261,8 @@ class Behaviour:
     """True if adopted for profit (it answers calculate_profit)."""
     handles_contact: ClassVar[bool] = False
     """True if a bump does not end it: it sees ``ctx.contact`` in check_state and replans itself."""
+    State: ClassVar[type[BehaviourState]] = BehaviourState
+    """The dataclass of one adoption's state (``StackEntry.state``)."""
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
         """The serialisable input of this behaviour's calculate_profit."""
@@ -222,7 +274,8 @@ class Behaviour:
 
     def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
         """The state to push when this behaviour is adopted."""
-        entry = StackEntry(name=self.name, adopted_tick=ctx.tick, local_index=tuple(ctx.local_map.index))
+        index = (int(ctx.local_map.index[0]), int(ctx.local_map.index[1]))
+        entry = StackEntry(name=self.name, adopted_tick=ctx.tick, local_index=index, state=self.State())
         if reply is not None:
             entry.profit, entry.navigation, entry.target = reply.profit, reply.navigation, reply.target
         return entry

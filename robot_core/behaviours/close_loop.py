@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,12 +31,15 @@ from agora.robot_core.behaviours.base import (
     CONTINUE,
     LEAVE_KEY,
     Behaviour,
+    BehaviourState,
     Check,
+    MemoryKey,
     Outcome,
     RobotContext,
     StackEntry,
     StackOp,
 )
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.follow_path import FAILURES_KEY, planning_map, remaining_m
 from agora.robot_core.behaviours.supervision import trip
 from agora.robot_core.bresenham import line_cells
@@ -53,6 +57,7 @@ from agora.robot_core.planning.terrain import distances_from, terrain_cell, view
 from agora.robot_core.planning.simple import rotation_steps, view_distance_m
 from agora.robot_core.wire import pose_of
 from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
+from agora.schemas.robot import RobotSighting
 
 REACH_M = 0.7
 """Within this distance of the supervisor the view planner takes over from FOLLOW_PATH."""
@@ -68,13 +73,40 @@ MIN_PROGRESS_M = 0.05
 """A leg of FOLLOW_PATH must bring the robot this much nearer the supervisor, or it searches."""
 MAX_FAILURES = 2
 """After this many failed loop closes in one coalition the explorer leaves it."""
-FAILED_KEY = "close_loop.failures"
+FAILED_KEY: MemoryKey[dict[str, int]] = MemoryKey("close_loop.failures")
+"""Failed loop closes per coalition: after MAX_FAILURES the explorer asks to leave it."""
 SPOT_LEEWAY_M = 0.06
 """How near a viewing spot FOLLOW_PATH must bring an explorer that is already near its supervisor."""
 WAY_LEEWAY_M = 0.15
 """How near the end of its way over terrain (a place in view of the supervisor) FOLLOW_PATH must bring the robot."""
 SUPERVISOR_KEEP_OFF = 2.2
 """The supervisor is not in the explorer's map: keep this many body radii off its reported position."""
+
+
+@dataclass
+class CloseLoopState(BehaviourState):
+    """One return to the supervisor."""
+
+    supervisor: str = ""
+    """The supervisor to close the loop on (the coalition's when adopted)."""
+    views: list[tuple[RobotSighting, Pose]] = field(default_factory=list)
+    """Each sighting of the supervisor with the robot's estimated pose when it was taken."""
+    view_tick: int | None = None
+    """The tick of the latest view (one view per iteration)."""
+    searched: bool = False
+    """RECONNAISSANCE was pushed: if the supervisor is still not found, the close fails."""
+    in_view: bool = False
+    """Facing the supervisor from near, with a clear line of sight: it should show."""
+    legs: int = 0
+    """FOLLOW_PATH legs pushed towards a place in view of the supervisor."""
+    failed_legs: int = 0
+    """Of those, the ones FOLLOW_PATH failed."""
+    failures_at_leg: int | None = None
+    """FOLLOW_PATH's failure count when the last leg was pushed (``follow_path.FAILURES_KEY``)."""
+    goal_at_leg: tuple[float, float] | None = None
+    """Where the last leg was to go."""
+    distance_at_leg: float = 0.0
+    """How far the robot was from it then [m]."""
 
 
 def trail_of(request: ProfitRequest) -> tuple[list[Pose], list[np.ndarray], np.ndarray] | None:
@@ -197,9 +229,10 @@ def way_into_view(request: ProfitRequest, supervisor_m: tuple[float, float]) -> 
 
 
 class CloseLoop(Behaviour):
-    name = "CLOSE_LOOP"
+    name = BehaviourName.CLOSE_LOOP
     level = "high"
     profit_centric = True
+    State = CloseLoopState
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
         """Over terrain (``--routes terrain``) the request carries the aggregator's terrain cells: the way back
@@ -210,7 +243,8 @@ class CloseLoop(Behaviour):
         return dataclasses.replace(request, wide_terrain=ctx.wide_area.terrain)
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
-        if not request.supervisor or not request.supervisor_ready or request.supervisor_pose is None:
+        if (not request.supervisor or not request.supervisor_ready or request.supervisor_pose is None
+                or request.supervisor_cov_xy_m2 is None):
             return ProfitReply(behaviour=self.name, utility=0.0)
         if request.trail_poses is None or len(request.trail_poses) < MIN_TRAIL_SCANS:
             return ProfitReply(behaviour=self.name, utility=0.0)  # explore first (5.2.2: n local maps)
@@ -223,7 +257,7 @@ class CloseLoop(Behaviour):
         way = way_into_view(request, (sup.x_m, sup.y_m))
         if way:
             # The way ends in view of the supervisor: it is the whole trip.
-            length = sum(math.dist(a, b) for a, b in zip(way, way[1:]))
+            length = sum(math.dist(a, b) for a, b in zip(way, way[1:], strict=False))
             forwards, moves, arrival_cov = trip(motion, cov, (pose.x_m, pose.y_m), (sup.x_m, sup.y_m),
                                                 length_m=length)
         else:
@@ -254,7 +288,7 @@ class CloseLoop(Behaviour):
 
     def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
         entry = super().adopt(ctx, reply)
-        entry.data["supervisor"] = ctx.coalition.supervisor if ctx.coalition else ""
+        entry.state_as(CloseLoopState).supervisor = ctx.coalition.supervisor if ctx.coalition else ""
         return entry
 
     def _supervisor_xy(self, ctx: RobotContext) -> tuple[float, float] | None:
@@ -262,81 +296,100 @@ class CloseLoop(Behaviour):
         return None if state is None else (state.pose.x_m, state.pose.y_m)
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
-        supervisor = entry.data.get("supervisor", "")
+        state = entry.state_as(CloseLoopState)
+        supervisor = state.supervisor
         if ctx.coalition is None or ctx.coalition.supervisor != supervisor:
             return Check(Outcome.FAILURE, "the coalition ended")
         if ctx.loop_closes or ctx.trail_poses is None or len(ctx.trail_poses) < MIN_TRAIL_SCANS:
             return Check(Outcome.SUCCESS, "the loop is closed already")
-        views = entry.data.setdefault("views", [])
-        seen = next((s for s in ctx.sightings if s.rid == supervisor), None)
-        if seen is not None and entry.data.get("view_tick") != ctx.tick:
-            entry.data["view_tick"] = ctx.tick
-            views.append((seen, ctx.pose))
-        if views and (seen is None or len(views) >= VIEWS_PER_CLOSE):
-            # Enough views, or the supervisor went out of view: close on what was seen.
-            state = ctx.supervisor_state
-            if state is None:
-                return Check(Outcome.FAILURE, "the supervisor is not reporting")
-            if not worth_closing(ctx.cov_xy_m2, state.cov_xy_m2, ctx.robot_toml, heading_rad=ctx.pose.theta_rad,
-                                 cell_m=ctx.local_map.geometry.cell_m):
-                return Check(Outcome.FAILURE, f"supervisor {supervisor} is not accurate enough to close on")
-            ctx.loop_closes.append((supervisor, list(views)))
-            return Check(Outcome.SUCCESS, f"saw supervisor {supervisor} ({len(views)} views)")
-        if views:
-            return CONTINUE  # standing still for the next view (next_move)
+        viewing = self._check_views(ctx, state)
+        if viewing is not None:
+            return viewing
         target = self._supervisor_xy(ctx)
         if target is None:
             return Check(Outcome.FAILURE, "the supervisor is not reporting")
-        if entry.data.get("searched"):
+        if state.searched:
             return Check(Outcome.FAILURE, "reconnaissance did not find the supervisor")
         if ctx.tick - entry.adopted_tick > MAX_ITERATIONS:
             return Check(Outcome.FAILURE, "too many iterations")
         here = (ctx.pose.x_m, ctx.pose.y_m)
         distance = math.hypot(target[0] - here[0], target[1] - here[1])
-        area = planning_map(ctx)  # other robots are drawn in as obstacles there: sight lines use the local map
-        way = entry.navigation.waypoints_m
         if distance > REACH_M or not sight_line(ctx.local_map, here, target, ctx.motion):
             # Far, or near with no known-free line of sight (a wall may stand between): drive to a viewing spot;
             # over terrain, along the way round the walls to its end first.
-            along = remaining_m(way, here)
-            on_way = along > WAY_LEEWAY_M
-            failures = ctx.memory.get(FAILURES_KEY, 0)
-            if entry.data.get("legs", 0) and failures > entry.data.get("failures_at_leg", failures):
-                entry.data["failed_legs"] = entry.data.get("failed_legs", 0) + 1
-                if entry.data["failed_legs"] >= MAX_FAILED_LEGS:
-                    return self._search(entry, target, "no path to the supervisor")
-            elif "goal_at_leg" in entry.data:
-                previous = entry.data["goal_at_leg"]
-                left = along if on_way else math.hypot(previous[0] - here[0], previous[1] - here[1])
-                if left > entry.data["distance_at_leg"] - MIN_PROGRESS_M:
-                    return self._search(entry, target, "no nearer to a place in sight of the supervisor")
-            if on_way:
-                goal, left = way[-1], along
-                navigation = NavigationData(target_point=goal, navigation_type="follow_path", leeway_m=WAY_LEEWAY_M,
-                                            waypoints_m=way)
-            else:
-                goal = viewing_spot(area, target, here, ctx.motion, sight=ctx.local_map) or target
-                left = math.hypot(goal[0] - here[0], goal[1] - here[1])
-                navigation = NavigationData(target_point=goal, navigation_type="follow_path",
-                                            leeway_m=SPOT_LEEWAY_M if distance <= REACH_M else 0.15)
-            entry.data["legs"] = entry.data.get("legs", 0) + 1
-            entry.data["failures_at_leg"] = failures
-            entry.data["goal_at_leg"] = goal
-            entry.data["distance_at_leg"] = left
-            return Check(Outcome.REQUIRE, "drive towards the supervisor", require="FOLLOW_PATH",
-                         navigation=navigation)
-        if entry.data.get("in_view"):
-            return self._search(entry, target, "the supervisor is not where it should be")
+            return self._approach(ctx, entry, target, distance)
+        if state.in_view:
+            return self._search(state, target, "the supervisor is not where it should be")
         return CONTINUE
 
-    def _search(self, entry: StackEntry, target: tuple[float, float], why: str) -> Check:
-        entry.data["searched"] = True
-        return Check(Outcome.REQUIRE, why, require="RECONNAISSANCE",
+    def _check_views(self, ctx: RobotContext, state: CloseLoopState) -> Check | None:
+        """Take a view of the supervisor when the camera shows it; close on the views once there are enough
+        or it went out of view; stand still for the next one. None: no view yet."""
+        views = state.views
+        seen = next((s for s in ctx.sightings if s.rid == state.supervisor), None)
+        if seen is not None and state.view_tick != ctx.tick:
+            state.view_tick = ctx.tick
+            views.append((seen, ctx.pose))
+        if not views:
+            return None
+        if seen is not None and len(views) < VIEWS_PER_CLOSE:
+            return CONTINUE  # standing still for the next view (next_move)
+        # Enough views, or the supervisor went out of view: close on what was seen.
+        supervisor_state = ctx.supervisor_state
+        if supervisor_state is None:
+            return Check(Outcome.FAILURE, "the supervisor is not reporting")
+        if not worth_closing(ctx.cov_xy_m2, supervisor_state.cov_xy_m2, ctx.robot_toml,
+                             heading_rad=ctx.pose.theta_rad, cell_m=ctx.local_map.geometry.cell_m):
+            return Check(Outcome.FAILURE, f"supervisor {state.supervisor} is not accurate enough to close on")
+        ctx.loop_closes.append((state.supervisor, list(views)))
+        return Check(Outcome.SUCCESS, f"saw supervisor {state.supervisor} ({len(views)} views)")
+
+    def _approach(self, ctx: RobotContext, entry: StackEntry, target: tuple[float, float], distance: float) -> Check:
+        """The next leg of FOLLOW_PATH towards a place in view of the supervisor, or a search when the legs
+        make no headway."""
+        state = entry.state_as(CloseLoopState)
+        here = (ctx.pose.x_m, ctx.pose.y_m)
+        way = entry.navigation.waypoints_m
+        along = remaining_m(way, here)
+        on_way = along > WAY_LEEWAY_M
+        failures = FAILURES_KEY.get(ctx.memory, 0)
+        at_leg = failures if state.failures_at_leg is None else state.failures_at_leg
+        if state.legs and failures > at_leg:
+            state.failed_legs += 1
+            if state.failed_legs >= MAX_FAILED_LEGS:
+                return self._search(state, target, "no path to the supervisor")
+        elif state.goal_at_leg is not None:
+            previous = state.goal_at_leg
+            left = along if on_way else math.hypot(previous[0] - here[0], previous[1] - here[1])
+            if left > state.distance_at_leg - MIN_PROGRESS_M:
+                return self._search(state, target, "no nearer to a place in sight of the supervisor")
+        if on_way:
+            goal, left = way[-1], along
+            navigation = NavigationData(target_point=goal, navigation_type="follow_path", leeway_m=WAY_LEEWAY_M,
+                                        waypoints_m=way)
+        else:
+            area = planning_map(ctx)  # other robots are drawn in as obstacles there: sight lines use the local map
+            goal = viewing_spot(area, target, here, ctx.motion, sight=ctx.local_map) or target
+            left = math.hypot(goal[0] - here[0], goal[1] - here[1])
+            navigation = NavigationData(target_point=goal, navigation_type="follow_path",
+                                        leeway_m=SPOT_LEEWAY_M if distance <= REACH_M else 0.15)
+        state.legs += 1
+        state.failures_at_leg = failures
+        state.goal_at_leg = goal
+        state.distance_at_leg = left
+        return Check(Outcome.REQUIRE, "drive towards the supervisor", require=BehaviourName.FOLLOW_PATH,
+                     navigation=navigation)
+
+    @staticmethod
+    def _search(state: CloseLoopState, target: tuple[float, float], why: str) -> Check:
+        state.searched = True
+        return Check(Outcome.REQUIRE, why, require=BehaviourName.RECONNAISSANCE,
                      navigation=NavigationData(target_point=target, navigation_type="follow_path", leeway_m=0.15))
 
-    def next_move(self, ctx: RobotContext, entry: StackEntry):
+    def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
         target = self._supervisor_xy(ctx)
-        if target is None or entry.data.get("views"):
+        state = entry.state_as(CloseLoopState)
+        if target is None or state.views:
             return None
 
         keep_off_m = SUPERVISOR_KEEP_OFF * ctx.motion.body_radius_m  # not in the map: do not drive into it
@@ -352,14 +405,14 @@ class CloseLoop(Behaviour):
         steps = rotation_steps(ctx.pose, target, ctx.motion)
         if steps:
             return Move.rotate(1 if steps > 0 else -1)
-        entry.data["in_view"] = True  # it should show now, or cannot be brought into view from here
+        state.in_view = True  # it should show now, or cannot be brought into view from here
         return None
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         coalition = ctx.coalition.coalition_id if ctx.coalition is not None else ""
-        failures = ctx.memory.setdefault(FAILED_KEY, {})
+        failures = FAILED_KEY.setdefault(ctx.memory, {})
         failures[coalition] = failures.get(coalition, 0) + 1
         if coalition and failures[coalition] >= MAX_FAILURES:
             # Lost: the supervisor cannot be found again. Free both robots (3.2.1, leave requests).
-            ctx.memory[LEAVE_KEY] = coalition
+            LEAVE_KEY.set(ctx.memory, coalition)
         return StackOp.POP

@@ -27,10 +27,15 @@ from __future__ import annotations
 
 import math
 
+from agora.robot_core.behaviours.names import BehaviourName
+from dataclasses import dataclass
+
 from agora.robot_core.behaviours.base import (
     CONTINUE,
     Behaviour,
+    BehaviourState,
     Check,
+    MemoryKey,
     Outcome,
     RobotContext,
     StackEntry,
@@ -59,8 +64,27 @@ MAX_ESCAPE_TURNS = 8
 """Rotation steps in a full turn, about; after that the way is blocked."""
 WAYPOINT_PASSED_M = 0.2
 """A corner of the navigation's way (``NavigationData.waypoints_m``) counts as passed this near."""
-FAILURES_KEY = "follow_path.failures"
+FAILURES_KEY: MemoryKey[int] = MemoryKey("follow_path.failures")
 """How many times FOLLOW_PATH has failed so far: the behaviour that pushed it compares counts."""
+Point = tuple[float, float]
+
+
+@dataclass
+class FollowPathState(BehaviourState):
+    """One drive of FOLLOW_PATH."""
+
+    waypoint: int | None = None
+    """The corner of the navigation's way driven for (None: not chosen yet)."""
+    via: tuple[Point, Point] | None = None
+    """(the reachable place nearest an aim it cannot reach, that aim): held on to while it stays reachable."""
+    contacts: int = 0
+    """Bumps so far."""
+    stuck: bool = False
+    """Turned full circle without a clear heading."""
+    escape_turn: int | None = None
+    """The way it turns to escape a blocked heading (±1), while it does."""
+    escape_turns: int = 0
+    """Rotation steps of the current escape."""
 
 
 def goal_of(entry: StackEntry) -> tuple[float, float] | None:
@@ -108,14 +132,15 @@ def remaining_m(way: list[tuple[float, float]], at: tuple[float, float]) -> floa
     if not way:
         return 0.0
     k = next_corner(way, at)
-    return math.dist(at, way[k]) + sum(math.dist(a, b) for a, b in zip(way[k:], way[k + 1:]))
+    return math.dist(at, way[k]) + sum(math.dist(a, b) for a, b in zip(way[k:], way[k + 1:], strict=False))
 
 
 class FollowPath(Behaviour):
-    name = "FOLLOW_PATH"
+    name = BehaviourName.FOLLOW_PATH
     level = "low"
     profit_centric = False
     handles_contact = True  # a bump marks an obstacle on the planning map: replan around it
+    State = FollowPathState
 
     def triggered(self, ctx: RobotContext) -> bool:
         return False  # only ever pushed by another behaviour's REQUIRE
@@ -123,13 +148,14 @@ class FollowPath(Behaviour):
     def _aim(self, ctx: RobotContext, entry: StackEntry, goal: tuple[float, float]) -> tuple[float, float]:
         """Where to drive now: the next corner of the navigation's way not yet passed, else the goal."""
         way = entry.navigation.waypoints_m
-        if "waypoint" not in entry.data:
-            entry.data["waypoint"] = next_corner(way, (ctx.pose.x_m, ctx.pose.y_m))
-        index = entry.data["waypoint"]
+        state = entry.state_as(FollowPathState)
+        if state.waypoint is None:
+            state.waypoint = next_corner(way, (ctx.pose.x_m, ctx.pose.y_m))
+        index = state.waypoint
         while index < len(way) - 1 and math.hypot(way[index][0] - ctx.pose.x_m,
                                                   way[index][1] - ctx.pose.y_m) <= WAYPOINT_PASSED_M:
             index += 1
-        entry.data["waypoint"] = index
+        state.waypoint = index
         return (float(way[index][0]), float(way[index][1])) if index < len(way) - 1 else goal
 
     def _plan(self, ctx: RobotContext, entry: StackEntry, aim: tuple[float, float]) -> LocalPlan:
@@ -138,36 +164,38 @@ class FollowPath(Behaviour):
         The planning map is the robot's neighbourhood, which shifts as the robot crosses from one local map to
         the next, and with it which reachable place is nearest a far aim. Replanning afresh each iteration, a
         robot on the border between two local maps turned back and forth between two such places for 60
-        iterations at a time. So the place chosen first stays the target (``entry.data["via"]``) until the robot
+        iterations at a time. So the place chosen first stays the target (``FollowPathState.via``) until the robot
         is there or the map no longer lets it reach it; only then is the nearest place chosen again."""
         start = (ctx.pose.x_m, ctx.pose.y_m)
         area = planning_map(ctx)
         radius = ctx.motion.body_radius_m
         near_m = ctx.motion.base_move.delta_fwd_m
-        via = entry.data.get("via")
+        state = entry.state_as(FollowPathState)
+        via = state.via
         if via is not None and via[1] == aim and math.dist(start, via[0]) > near_m and inside_local_map(ctx, via[0]):
             plan = plan_local(area, start, via[0], radius_m=radius)
             if (plan.waypoints_m is not None and plan.best_distance_m <= near_m
                     and math.dist(start, plan.best_m) > near_m):
                 return plan
-        entry.data.pop("via", None)
+        state.via = None
         plan = plan_local(area, start, aim, radius_m=radius)
         if plan.waypoints_m is not None and plan.best_distance_m > near_m:
-            entry.data["via"] = (plan.best_m, aim)
+            state.via = (plan.best_m, aim)
         return plan
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         goal = goal_of(entry)
         if goal is None:
             return Check(Outcome.FAILURE, "no goal")
+        state = entry.state_as(FollowPathState)
         if ctx.contact:
-            entry.data["contacts"] = entry.data.get("contacts", 0) + 1
-        if entry.data.get("contacts", 0) >= MAX_CONTACTS:
+            state.contacts += 1
+        if state.contacts >= MAX_CONTACTS:
             return Check(Outcome.FAILURE, f"bumper contact {MAX_CONTACTS} times")
         distance = math.hypot(goal[0] - ctx.pose.x_m, goal[1] - ctx.pose.y_m)
         if distance <= entry.navigation.leeway_m:
             return Check(Outcome.SUCCESS, f"at the goal ({distance:.3f} m)")
-        if entry.data.get("stuck"):
+        if state.stuck:
             return Check(Outcome.FAILURE, "turned full circle without a clear heading towards the path")
         if ctx.tick - entry.adopted_tick >= MAX_ITERATIONS:
             return Check(Outcome.FAILURE, f"too many iterations, {distance:.3f} m from the goal")
@@ -179,25 +207,30 @@ class FollowPath(Behaviour):
             at_best = math.hypot(plan.best_m[0] - ctx.pose.x_m, plan.best_m[1] - ctx.pose.y_m) <= near_m
             if aim == goal or not (plan.waypoints_m is None or at_best):
                 break
-            entry.data["waypoint"] += 1  # no nearer to this corner of the way: on to the next
+            state.waypoint = (state.waypoint or 0) + 1  # no nearer to this corner of the way: on to the next
         if plan.waypoints_m is None or at_best:
-            entry.data["path"] = []
-            if not inside_local_map(ctx, goal):
-                return Check(Outcome.SUCCESS, f"closest known-free place to a goal outside the local map "
-                                              f"({distance:.3f} m away)")
-            if not is_mapped(planning_map(ctx).cell_value_at(*goal)):
-                return Check(Outcome.SUCCESS, f"closest known-free place to an unexplored goal "
-                                              f"({distance:.3f} m away)")
-            if plan.best_distance_m <= entry.navigation.leeway_m:
-                return Check(Outcome.FAILURE, f"the goal is nearer than the shortest burst but outside "
-                                              f"the leeway ({distance:.3f} m away)")
-            return Check(Outcome.FAILURE, f"goal unreachable on known free terrain ({distance:.3f} m away)")
-        entry.data["path"] = [(ctx.pose.x_m, ctx.pose.y_m), *plan.waypoints_m]
+            entry.plan_m = []
+            return self._no_nearer(ctx, entry, goal, plan, distance)
+        entry.plan_m = [(ctx.pose.x_m, ctx.pose.y_m), *plan.waypoints_m]
         return CONTINUE
+
+    @staticmethod
+    def _no_nearer(ctx: RobotContext, entry: StackEntry, goal: Point, plan: LocalPlan, distance: float) -> Check:
+        """No plan brings the robot nearer the goal: done if the goal lies beyond what it knows, else failed."""
+        if not inside_local_map(ctx, goal):
+            return Check(Outcome.SUCCESS, f"closest known-free place to a goal outside the local map "
+                                          f"({distance:.3f} m away)")
+        if not is_mapped(planning_map(ctx).cell_value_at(*goal)):
+            return Check(Outcome.SUCCESS, f"closest known-free place to an unexplored goal "
+                                          f"({distance:.3f} m away)")
+        if plan.best_distance_m <= entry.navigation.leeway_m:
+            return Check(Outcome.FAILURE, f"the goal is nearer than the shortest burst but outside "
+                                          f"the leeway ({distance:.3f} m away)")
+        return Check(Outcome.FAILURE, f"goal unreachable on known free terrain ({distance:.3f} m away)")
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         # The behaviour that asked for the path learns of it here (see WIDE_AREA_EXPLORATION.check_state).
-        ctx.memory[FAILURES_KEY] = ctx.memory.get(FAILURES_KEY, 0) + 1
+        FAILURES_KEY.set(ctx.memory, FAILURES_KEY.get(ctx.memory, 0) + 1)
         return StackOp.POP
 
     def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
@@ -206,45 +239,45 @@ class FollowPath(Behaviour):
             return None
         plan = self._plan(ctx, entry, self._aim(ctx, entry, goal))
         if not plan.waypoints_m:
-            entry.data["path"] = []
+            entry.plan_m = []
             return None
         start = (ctx.pose.x_m, ctx.pose.y_m)
-        entry.data["path"] = [start, *plan.waypoints_m]
+        entry.plan_m = [start, *plan.waypoints_m]
         wx, wy = aim_point(start, plan.waypoints_m, ctx.motion.base_move.delta_fwd_m)
         distance = math.hypot(wx - start[0], wy - start[1])
         error = wrap_angle(math.atan2(wy - start[1], wx - start[0]) - ctx.pose.theta_rad)
         direction = 1 if error >= 0.0 else -1
         half_step = 0.5 * abs(ctx.motion.nominal_rotation(direction).delta_orient_rad)
-        escape = entry.data.get("escape_turn")
+        state = entry.state_as(FollowPathState)
+        escape = state.escape_turn
         if abs(error) <= half_step:
             # Driving off-axis by `error`, the waypoint is nearest after d·cos(error).
             move = self._clear_forward(ctx, distance * math.cos(error))
             if move is not None:
-                entry.data.pop("escape_turn", None)
-                entry.data.pop("escape_turns", None)
+                state.escape_turn, state.escape_turns = None, 0
                 return move
             # Blocked on the heading that faces the waypoint: turn away, and keep turning
             # the same way (turning back would face the same blocked heading again).
-            escape = entry.data.setdefault("escape_turn", direction)
-            return self._escape(entry, escape)
+            if state.escape_turn is None:
+                state.escape_turn = direction
+            return self._escape(state, state.escape_turn)
         if escape is not None:
             # Escaping a blocked heading: take any clear move on this one that still gets nearer.
             along = distance * math.cos(error)
             if along >= ctx.motion.base_move.delta_fwd_m:
                 move = self._clear_forward(ctx, along)
                 if move is not None:
-                    entry.data.pop("escape_turn", None)
-                    entry.data.pop("escape_turns", None)
+                    state.escape_turn, state.escape_turns = None, 0
                     return move
-            return self._escape(entry, escape)
+            return self._escape(state, escape)
         return Move.rotate(direction)
 
-    def _escape(self, entry: StackEntry, direction: int) -> Move | None:
+    @staticmethod
+    def _escape(state: FollowPathState, direction: int) -> Move | None:
         """Turn on looking for a clear heading, but never more than a full turn."""
-        turns = entry.data.get("escape_turns", 0) + 1
-        entry.data["escape_turns"] = turns
-        if turns > MAX_ESCAPE_TURNS:
-            entry.data["stuck"] = True
+        state.escape_turns += 1
+        if state.escape_turns > MAX_ESCAPE_TURNS:
+            state.stuck = True
             return None
         return Move.rotate(direction)
 

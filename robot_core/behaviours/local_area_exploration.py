@@ -23,10 +23,25 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from agora.robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from agora.robot_core.behaviours.base import (
+    CONTINUE,
+    Behaviour,
+    BehaviourState,
+    Check,
+    MemoryKey,
+    Outcome,
+    RobotContext,
+    StackEntry,
+    StackOp,
+)
+from agora.robot_core.behaviours.competition import success_probability
+from agora.robot_core.behaviours.names import BehaviourName
+from agora.robot_core.behaviours.wide_area_exploration import SESSION_KEY
 from agora.robot_core.cells import is_mapped
 from agora.robot_core.estimation import move_covariance
 from agora.robot_core.economy import map_revenue, profit_data, utility
@@ -50,19 +65,37 @@ MAX_ITERATIONS = 12
 """Give up a target after this many iterations."""
 FAILED_MEMORY_TICKS = 60
 """A target the robot failed to explore is not offered again for this many iterations."""
-MEMORY_KEY = "local_area_exploration.failed"
-TARGET_LOG_KEY = "local_area_exploration.targets"
-SESSION_KEY = "wide_area_exploration.session"
-"""Where WIDE_AREA_EXPLORATION keeps its exploration session (4.2.5): {index, ks, tick, area, open}; while it is
-open, local-area targets whose centre lies in ``area`` (the wide-area target's local map, centre x, y and side
-[m]) owe it the share ks of their revenue."""
+MEMORY_KEY: MemoryKey[dict[tuple[int, int, int, int], int]] = MemoryKey("local_area_exploration.failed")
+"""Targets (i, j, ti, tj) this behaviour failed to explore, with the tick: not offered for FAILED_MEMORY_TICKS."""
+TARGET_LOG_KEY: MemoryKey[list[dict[str, Any]]] = MemoryKey("local_area_exploration.targets")
+"""One record per target adopted (the planner report, table 4.4, and the wide-area statistics)."""
+
+
+@dataclass
+class LocalAreaState(BehaviourState):
+    """One target's exploration."""
+
+    fraction_at_adoption: float = 0.0
+    """The target's mapped fraction when adopted."""
+    local_map_mapped: float = 0.0
+    """The local map's mapped fraction when adopted."""
+    cells_at_adoption: int = 0
+    """Cells of the local map mapped when adopted."""
+    estimated_moves: int = 0
+    """The moves the plan took (the reply's ``planned_moves``)."""
+    expected_cells: float = 0.0
+    """The new cells the view was expected to map."""
+    moves: int = 0
+    """Moves made so far."""
+    viewed: bool = False
+    """The planned view was taken (or no plan does better from here)."""
 
 
 def predicted_covariance(cov: np.ndarray, pose: Pose, moves: tuple[Move, ...], poses: tuple[Pose, ...],
                          motion: MotionParams) -> np.ndarray:
     """Covariance after a sequence of planned moves (eq. 2.5), heading from the compass."""
     headings = [pose.theta_rad] + [p.theta_rad for p in poses[:-1]]
-    for move, heading in zip(moves, headings):
+    for move, heading in zip(moves, headings, strict=False):
         distance_m, move_cov = _move_terms(motion, move)
         cov = propagate_covariance(cov, distance_m=distance_m, heading_rad=heading, move_cov=move_cov)
     return cov
@@ -89,16 +122,6 @@ def battery_fraction(moves: tuple[Move, ...], motion: MotionParams, *, idle_step
     energy = sum(motion.battery_rotation_j if m.kind == "rotate" else motion.battery_forward_j for m in moves)
     energy += idle_steps * motion.battery_idle_j
     return energy / motion.battery_capacity_j
-
-
-def success_probability(target_m: tuple[float, float], pose: Pose, others_m: list[tuple[float, float]]) -> float:
-    own = math.hypot(target_m[0] - pose.x_m, target_m[1] - pose.y_m)
-    if not others_m:
-        return 1.0
-    nearest = min(math.hypot(target_m[0] - x, target_m[1] - y) for x, y in others_m)
-    if nearest >= own:
-        return 1.0
-    return nearest / max(own, 1e-9)
 
 
 def owed_share(request: ProfitRequest, target_m: tuple[float, float]) -> float:
@@ -129,16 +152,17 @@ def utility_bound(pose: Pose, target_m: tuple[float, float], motion: MotionParam
 
 
 class LocalAreaExploration(Behaviour):
-    name = "LOCAL_AREA_EXPLORATION"
+    name = BehaviourName.LOCAL_AREA_EXPLORATION
     level = "high"
     profit_centric = True
+    State = LocalAreaState
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         geometry = MapGeometry(*request.geometry)
         motion = params_from_text(request.robot_toml)
         economy = request.economy
         pose = pose_of(request.pose)
-        local = LocalMap.from_base(geometry, tuple(request.local_index), request.local_cells)
+        local = LocalMap.from_base(geometry, (request.local_index[0], request.local_index[1]), request.local_cells)
         e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
         view_rays = footprint_rays(motion.camera_near_m, motion.camera_far_m, motion.camera_fov_rad,
                                    geometry.cell_m)
@@ -228,12 +252,13 @@ class LocalAreaExploration(Behaviour):
 
     def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
         entry = super().adopt(ctx, reply)
+        state = entry.state_as(LocalAreaState)
         if entry.target is not None:
-            entry.data["fraction_at_adoption"] = self._target_fraction(ctx, entry)
-        entry.data["local_map_mapped"] = float(is_mapped(ctx.local_map.grid).mean())
-        entry.data["cells_at_adoption"] = int(np.count_nonzero(is_mapped(ctx.local_map.grid)))
-        entry.data["estimated_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
-        entry.data["expected_cells"] = float(reply.extra.get("expected_cells", 0.0)) if reply else 0.0
+            state.fraction_at_adoption = self._target_fraction(ctx, entry)
+        state.local_map_mapped = float(is_mapped(ctx.local_map.grid).mean())
+        state.cells_at_adoption = int(np.count_nonzero(is_mapped(ctx.local_map.grid)))
+        state.estimated_moves = int(reply.extra.get("planned_moves", 0)) if reply else 0
+        state.expected_cells = float(reply.extra.get("expected_cells", 0.0)) if reply else 0.0
         return entry
 
     @staticmethod
@@ -241,16 +266,17 @@ class LocalAreaExploration(Behaviour):
         """Cells mapped in the local map since adoption; None once the robot is in another local map."""
         if tuple(ctx.local_map.index) != tuple(entry.local_index or ()):
             return None
-        return int(np.count_nonzero(is_mapped(ctx.local_map.grid))) - entry.data.get("cells_at_adoption", 0)
+        return int(np.count_nonzero(is_mapped(ctx.local_map.grid))) - entry.state_as(LocalAreaState).cells_at_adoption
 
     def _log_target(self, ctx: RobotContext, entry: StackEntry, outcome: str) -> None:
         """One record per target for the planner report and the wide-area statistics (4.2.4, 4.2.5)."""
         gained = self._cells_gained(ctx, entry)
-        ctx.memory.setdefault(TARGET_LOG_KEY, []).append({
+        state = entry.state_as(LocalAreaState)
+        TARGET_LOG_KEY.setdefault(ctx.memory, []).append({
             "tick": ctx.tick, "outcome": outcome, "planner": entry.navigation.navigation_type,
-            "estimated_moves": entry.data.get("estimated_moves", 0), "actual_moves": entry.data.get("moves", 0),
-            "local_map_mapped": entry.data.get("local_map_mapped", 0.0), "cells_gained": gained,
-            "expected_cells": entry.data.get("expected_cells", 0.0)})
+            "estimated_moves": state.estimated_moves, "actual_moves": state.moves,
+            "local_map_mapped": state.local_map_mapped, "cells_gained": gained,
+            "expected_cells": state.expected_cells})
 
     def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         self._log_target(ctx, entry, "success")
@@ -262,13 +288,14 @@ class LocalAreaExploration(Behaviour):
         fraction = self._target_fraction(ctx, entry)
         if fraction >= ctx.explored_threshold:
             return Check(Outcome.SUCCESS, f"target mapped {fraction:.2f}")
-        if entry.data.get("viewed"):
+        state = entry.state_as(LocalAreaState)
+        if state.viewed:
             # One view from the planned pose is what was paid for: done if it mapped anything. A view
             # that mapped nothing fails, so the target is not offered again at once: a wall nearer than
             # the camera's near range hides the whole footprint and never shows up in the map, and a
             # success here would send the robot back to the same view.
             gained = self._cells_gained(ctx, entry)
-            if fraction > entry.data.get("fraction_at_adoption", 0.0) or (gained or 0) > 0:
+            if fraction > state.fraction_at_adoption or (gained or 0) > 0:
                 return Check(Outcome.SUCCESS, f"viewed, target mapped {fraction:.2f}")
             return Check(Outcome.FAILURE, "viewed but nothing new was mapped")
         if ctx.tick - entry.adopted_tick > MAX_ITERATIONS:
@@ -280,38 +307,39 @@ class LocalAreaExploration(Behaviour):
         assert target_m is not None
 
         is_clear = ClearanceMap(ctx.local_map, radius_m=ctx.motion.body_radius_m).is_clear
-
+        state = entry.state_as(LocalAreaState)
         leeway_m = entry.navigation.leeway_m
         plan = plan_for(entry.navigation.navigation_type, ctx.pose, target_m, ctx.motion, leeway_m=leeway_m,
                         is_clear=is_clear)
         if plan is None:
             if entry.navigation.navigation_type == "hill_climbing":
                 # A greedy climber that is stuck backs away and comes round again.
-                entry.data["moves"] = entry.data.get("moves", 0) + 1
+                state.moves += 1
                 return escape_move(ctx.pose, ctx.motion, is_clear=is_clear)
-            entry.data["viewed"] = True  # cannot do better from here; judge what was seen
+            state.viewed = True  # cannot do better from here; judge what was seen
             return None
         if not plan.moves:
             cx, cy = view_centre(ctx.pose, ctx.motion)
-            entry.data["viewed"] = math.hypot(cx - target_m[0], cy - target_m[1]) <= leeway_m
+            state.viewed = math.hypot(cx - target_m[0], cy - target_m[1]) <= leeway_m
             return None
-        entry.data["moves"] = entry.data.get("moves", 0) + 1
+        state.moves += 1
         return plan.moves[0]
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
-        failed: dict[tuple[int, int, int, int], int] = ctx.memory.setdefault(MEMORY_KEY, {})
+        failed = MEMORY_KEY.setdefault(ctx.memory, {})
         for key in [k for k, tick in failed.items() if ctx.tick - tick > FAILED_MEMORY_TICKS]:
             del failed[key]
-        session = ctx.memory.get(SESSION_KEY)
-        if session and session.get("open", True):
-            share, area = float(session["ks"]), session.get("area")
+        session = SESSION_KEY.get(ctx.memory, None)
+        if session is not None and session.open:
+            share, area = float(session.ks), session.area
         else:
             share, area = 0.0, None
         return dataclasses.replace(ctx.profit_request(self.name), excluded_targets=sorted(failed),
-                                   revenue_share=share, share_area=None if area is None else tuple(area))
+                                   revenue_share=share, share_area=area)
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         self._log_target(ctx, entry, "failure")
         if entry.target is not None and entry.local_index is not None:
-            ctx.memory.setdefault(MEMORY_KEY, {})[(*entry.local_index, *entry.target)] = ctx.tick
+            index, target = entry.local_index, entry.target
+            MEMORY_KEY.setdefault(ctx.memory, {})[(index[0], index[1], target[0], target[1])] = ctx.tick
         return StackOp.POP

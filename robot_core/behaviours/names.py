@@ -4,13 +4,15 @@
 wire unchanged (``ProfitRequest.behaviour == "FOLLOW_PATH"``), compares equal to it, and
 a plug-in behaviour (entry-point group ``agora.behaviours``) keeps a plain ``str`` name of
 its own. ``PlannerName`` and ``MissionMode`` are the ``Literal`` types of the values the
-codec validates (``schemas.compute.PLANNERS``, ...).
+codec validates (defined with the messages that carry them, ``schemas.compute``).
 """
 
 from __future__ import annotations
 
 import enum
 from typing import Literal, TypeAlias
+
+from agora.schemas.compute import NavigationType, PlannerName
 
 
 class BehaviourName(enum.StrEnum):
@@ -34,11 +36,9 @@ class BehaviourName(enum.StrEnum):
     """Search for a supervisor that is not where it should be (5.2.3)."""
 
 
-PlannerName: TypeAlias = Literal["simple", "accurate", "hill_climbing"]
-"""The planners that drive to exploration targets (4.2.4)."""
-NavigationType: TypeAlias = Literal["simple", "accurate", "hill_climbing", "follow_path"]
-"""How a behaviour's navigation is carried out: a planner, or FOLLOW_PATH's replanning."""
 MissionMode: TypeAlias = Literal["independent", "collaboration"]
 """INDEPENDENT robots (chapter 4) or COLLABORATION through coalitions (chapter 5)."""
 RouteKind: TypeAlias = Literal["local-maps", "terrain"]
 """How wide-area routes are found: over the wide-area grid's local maps, or over the aggregator's terrain."""
+
+__all__ = ["BehaviourName", "MissionMode", "NavigationType", "PlannerName", "RouteKind"]

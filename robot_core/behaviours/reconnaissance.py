@@ -14,15 +14,18 @@ robot gives up the point it was at or making for and goes on to the next.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from agora.robot_core.behaviours.base import (
     CONTINUE,
     Behaviour,
+    BehaviourState,
     Check,
     Outcome,
     RobotContext,
     StackEntry,
 )
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.follow_path import FAILURES_KEY
 from agora.robot_core.motion import MotionParams, Move
 from agora.schemas.compute import NavigationData
@@ -30,6 +33,22 @@ from agora.schemas.compute import NavigationData
 CIRCLES = 2
 """How many circles to search before giving up."""
 WAYPOINT_LEEWAY_M = 0.12
+
+
+@dataclass
+class ReconnaissanceState(BehaviourState):
+    """One search."""
+
+    points: list[tuple[float, float]] | None = None
+    """The search points [m] (None: not laid out yet)."""
+    point: int = 0
+    """The search point being made for or turned at."""
+    turned: int = 0
+    """Rotation steps turned at that point."""
+    travelling: bool = False
+    """FOLLOW_PATH was pushed towards that point and has not come back yet."""
+    failures_at_leg: int | None = None
+    """FOLLOW_PATH's failure count when it was pushed (``follow_path.FAILURES_KEY``)."""
 
 
 def search_points(centre_m: tuple[float, float], start_m: tuple[float, float], motion: MotionParams, *,
@@ -57,9 +76,10 @@ def rotations_per_turn(motion: MotionParams) -> int:
 
 
 class Reconnaissance(Behaviour):
-    name = "RECONNAISSANCE"
+    name = BehaviourName.RECONNAISSANCE
     level = "low"
     handles_contact = True  # a bump skips a search point; the search covers the area around the supervisor
+    State = ReconnaissanceState
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         target = entry.navigation.target_point
@@ -68,45 +88,47 @@ class Reconnaissance(Behaviour):
             return Check(Outcome.FAILURE, "nobody to look for")
         if any(s.rid == supervisor for s in ctx.sightings):
             return Check(Outcome.SUCCESS, f"found supervisor {supervisor}")
-        if "points" not in entry.data:
-            entry.data["points"] = search_points((float(target[0]), float(target[1])),
-                                                 (ctx.pose.x_m, ctx.pose.y_m), ctx.motion)
-            entry.data["point"], entry.data["turned"] = 0, 0
+        state = entry.state_as(ReconnaissanceState)
+        if state.points is None:
+            state.points = search_points((float(target[0]), float(target[1])), (ctx.pose.x_m, ctx.pose.y_m),
+                                         ctx.motion)
+            state.point, state.turned = 0, 0
         elif ctx.contact:
-            self._next_point(entry)
-        points = entry.data["points"]
-        while entry.data["point"] < len(points):
-            if entry.data["turned"] >= rotations_per_turn(ctx.motion):
-                self._next_point(entry)
+            self._next_point(state)
+        points = state.points
+        while state.point < len(points):
+            if state.turned >= rotations_per_turn(ctx.motion):
+                self._next_point(state)
                 continue
-            if entry.data["turned"] > 0:
+            if state.turned > 0:
                 return CONTINUE  # turning on the spot
-            point = points[entry.data["point"]]
+            point = points[state.point]
             if math.hypot(point[0] - ctx.pose.x_m, point[1] - ctx.pose.y_m) <= WAYPOINT_LEEWAY_M:
                 return CONTINUE
-            failures = ctx.memory.get(FAILURES_KEY, 0)
-            if entry.data.get("travelling"):
+            failures = FAILURES_KEY.get(ctx.memory, 0)
+            if state.travelling:
                 # FOLLOW_PATH came back: turn here if it got close, or skip a point it could not reach.
-                entry.data["travelling"] = False
-                if failures > entry.data.get("failures_at_leg", failures):
-                    self._next_point(entry)
+                state.travelling = False
+                if failures > (failures if state.failures_at_leg is None else state.failures_at_leg):
+                    self._next_point(state)
                     continue
                 return CONTINUE
-            entry.data["travelling"] = True
-            entry.data["failures_at_leg"] = failures
-            return Check(Outcome.REQUIRE, "to the next search point", require="FOLLOW_PATH",
+            state.travelling = True
+            state.failures_at_leg = failures
+            return Check(Outcome.REQUIRE, "to the next search point", require=BehaviourName.FOLLOW_PATH,
                          navigation=NavigationData(target_point=point, navigation_type="follow_path",
                                                    leeway_m=WAYPOINT_LEEWAY_M))
         return Check(Outcome.FAILURE, "searched every point")
 
     @staticmethod
-    def _next_point(entry: StackEntry) -> None:
-        entry.data["point"] += 1
-        entry.data["turned"] = 0
-        entry.data["travelling"] = False
+    def _next_point(state: ReconnaissanceState) -> None:
+        state.point += 1
+        state.turned = 0
+        state.travelling = False
 
     def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
-        if entry.data.get("point", 0) >= len(entry.data.get("points", [])):
+        state = entry.state_as(ReconnaissanceState)
+        if state.point >= len(state.points or []):
             return None
-        entry.data["turned"] = entry.data.get("turned", 0) + 1
+        state.turned += 1
         return Move.rotate(1)

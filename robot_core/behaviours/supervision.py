@@ -30,6 +30,7 @@ from agora.robot_core.behaviours.base import (
     CONTINUE,
     LEAVE_KEY,
     Behaviour,
+    BehaviourState,
     Check,
     Outcome,
     RobotContext,
@@ -37,6 +38,7 @@ from agora.robot_core.behaviours.base import (
     StackOp,
 )
 from agora.robot_core.behaviours.follow_path import FAILURES_KEY
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.wide_area_exploration import (
     WideAreaExploration,
     centre_of,
@@ -65,6 +67,22 @@ ROTATIONS_PER_FORWARD = 0.5
 ARRIVED_M = 0.15
 MAX_COALITION_TICKS = 800
 """A supervisor leaves a coalition that has lasted this long."""
+MAX_LEGS = 4
+"""FOLLOW_PATH legs towards the area's centre after which the supervisor stands where it is."""
+
+
+@dataclass
+class SupervisionState(BehaviourState):
+    """One coalition supervised."""
+
+    coalition: str | None = None
+    """The coalition this adoption supervises."""
+    standing: bool = False
+    """At its post: the landmark stands still."""
+    legs: int = 0
+    """FOLLOW_PATH legs pushed towards the area's centre."""
+    failures_at_leg: int | None = None
+    """FOLLOW_PATH's failure count when the last leg was pushed (``follow_path.FAILURES_KEY``)."""
 
 
 @dataclass(frozen=True)
@@ -161,13 +179,16 @@ def partner_cov(cov: np.ndarray, emax: float, cell_m: float) -> np.ndarray:
     if e >= target:
         return cov
     # error magnitude = sqrt(det C) / cell², so adding s·I to an isotropic C scales it to the target.
-    return cov + np.eye(2) * max(target * cell_m * cell_m - math.sqrt(max(np.linalg.det(cov), 0.0)), 0.0)
+    grown: np.ndarray = cov + np.eye(2) * max(target * cell_m * cell_m - math.sqrt(max(np.linalg.det(cov), 0.0)),
+                                              0.0)
+    return grown
 
 
 class Supervision(Behaviour):
-    name = "SUPERVISION"
+    name = BehaviourName.SUPERVISION
     level = "high"
     profit_centric = True
+    State = SupervisionState
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
         """The wide-area grid is what fig. 5.6 needs: the same request WIDE_AREA_EXPLORATION makes."""
@@ -183,7 +204,7 @@ class Supervision(Behaviour):
         pose = pose_of(request.pose)
         cov0 = np.asarray(request.cov_xy_m2, dtype=np.float64)
         e0 = error_magnitude_cells2(cov0, cell_m=geometry.cell_m)
-        here = tuple(request.local_index)
+        here = (request.local_index[0], request.local_index[1])
         n = geometry.maps_per_axis
         best: tuple[float, ProfitReply] | None = None
         evaluated = 0
@@ -237,40 +258,41 @@ class Supervision(Behaviour):
     def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
         entry = super().adopt(ctx, reply)
         if ctx.coalition is not None:
-            entry.data["coalition"] = ctx.coalition.coalition_id
+            entry.state_as(SupervisionState).coalition = ctx.coalition.coalition_id
             region = ctx.coalition.region
             entry.navigation = NavigationData(target_point=(region.centre_x_m, region.centre_y_m),
                                               navigation_type="follow_path", leeway_m=ARRIVED_M)
         return entry
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
-        if ctx.coalition is None or ctx.coalition.coalition_id != entry.data.get("coalition"):
+        state = entry.state_as(SupervisionState)
+        if ctx.coalition is None or ctx.coalition.coalition_id != state.coalition:
             return Check(Outcome.SUCCESS, "the partners left")
         if ctx.tick - entry.adopted_tick > MAX_COALITION_TICKS:
             return Check(Outcome.FAILURE, "the coalition lasted too long")
-        if entry.data.get("standing"):
+        if state.standing:
             ctx.at_destination = True
             return CONTINUE
         goal = entry.navigation.target_point
         assert goal is not None
-        failures = ctx.memory.get(FAILURES_KEY, 0)
+        failures = FAILURES_KEY.get(ctx.memory, 0)
         arrived = math.hypot(goal[0] - ctx.pose.x_m, goal[1] - ctx.pose.y_m) <= ARRIVED_M
-        given_up = entry.data.get("legs", 0) and (failures > entry.data.get("failures_at_leg", failures)
-                                                  or entry.data["legs"] >= 4)
+        at_leg = failures if state.failures_at_leg is None else state.failures_at_leg
+        given_up = state.legs > 0 and (failures > at_leg or state.legs >= MAX_LEGS)
         if arrived or given_up:
             if not closable_at_emax(ctx.cov_xy_m2, ctx.robot_toml, emax_cells2=ctx.economy.emax,
                                     cell_m=ctx.local_map.geometry.cell_m):
                 # The way here (bumps, mostly) cost more error than the proposal reckoned with.
                 return Check(Outcome.FAILURE, f"too uncertain to be a landmark ({ctx.error_cells2:.1f} cells²)")
             # Where the robot stands is the landmark: partners use the pose it reports.
-            entry.data["standing"] = True
+            state.standing = True
             ctx.at_destination = True
             return CONTINUE
-        entry.data["legs"] = entry.data.get("legs", 0) + 1
-        entry.data["failures_at_leg"] = failures
-        return Check(Outcome.REQUIRE, "to the supervision area's centre", require="FOLLOW_PATH",
+        state.legs += 1
+        state.failures_at_leg = failures
+        return Check(Outcome.REQUIRE, "to the supervision area's centre", require=BehaviourName.FOLLOW_PATH,
                      navigation=entry.navigation)
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
-        ctx.memory[LEAVE_KEY] = entry.data.get("coalition", "")
+        LEAVE_KEY.set(ctx.memory, entry.state_as(SupervisionState).coalition or "")
         return StackOp.POP

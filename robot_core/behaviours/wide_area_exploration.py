@@ -25,9 +25,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agora.robot_core.behaviours.base import Behaviour, Check, Outcome, RobotContext, StackEntry, StackOp
+from agora.robot_core.behaviours.base import (
+    Behaviour,
+    BehaviourState,
+    Check,
+    MemoryKey,
+    Outcome,
+    RobotContext,
+    StackEntry,
+    StackOp,
+)
+from agora.robot_core.behaviours.competition import success_probability
 from agora.robot_core.behaviours.follow_path import FAILURES_KEY
-from agora.robot_core.behaviours.local_area_exploration import SESSION_KEY, success_probability
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.economy import profit_data, utility
 from agora.robot_core.estimation import move_covariance
 from agora.robot_core.exploration_stats import ExplorationStats, parse_exploration_stats
@@ -61,11 +71,53 @@ ROTATIONS_PER_FORWARD = 0.9
 one-robot mission on the office floor (seed 0, ks 0.3)."""
 OVERRUN = 3.0
 """Give up when the trip takes this many times the planned moves."""
-FAILED_KEY = "wide_area_exploration.failed"
+FAILED_KEY: MemoryKey[dict[tuple[int, int], int]] = MemoryKey("wide_area_exploration.failed")
 """Targets not offered again for FAILED_MEMORY_TICKS, with the tick: trips that failed, and areas reached (the
 robot was brought there; exploring there is local-area exploration's now, and a robot that left such an area
 unexplored should not be sent back to it at once)."""
 FAILED_MEMORY_TICKS = 200
+STATS_KEY: MemoryKey[list[tuple[int, int]]] = MemoryKey("wide_area_exploration.targets")
+"""The wide-area targets the robot got to (a session opened), in order: table 4.4's "N wide-area targets"."""
+LAE = BehaviourName.LOCAL_AREA_EXPLORATION
+
+
+@dataclass
+class ExplorationSession:
+    """An exploration session (4.2.5): while it is open, local-area targets whose centre lies in ``area`` owe
+    the wide-area target the share ``ks`` of their revenue (LOCAL_AREA_EXPLORATION reads it)."""
+
+    index: tuple[int, int]
+    """The wide-area target (a local map index)."""
+    ks: float
+    tick: int
+    """When it opened."""
+    area: tuple[float, float, float]
+    """The target's local map: centre x, y and side [m]."""
+    open: bool = True
+    left_from: tuple[int, int] | None = None
+    """Once closed: the local map the robot left the area from (its sale still pays the share)."""
+
+
+SESSION_KEY: MemoryKey[ExplorationSession] = MemoryKey("wide_area_exploration.session")
+"""Where WIDE_AREA_EXPLORATION keeps its current exploration session."""
+
+
+@dataclass
+class WideAreaState(BehaviourState):
+    """One trip to a wide-area target."""
+
+    planned_moves: int = 0
+    """The moves the route took (the reply's ``planned_moves``)."""
+    moves_at_adoption: int | None = None
+    """The robot's move count when adopted."""
+    legs: int = 0
+    """FOLLOW_PATH legs pushed so far."""
+    failures_at_leg: int = 0
+    """FOLLOW_PATH's failure count when the last leg was pushed (``follow_path.FAILURES_KEY``)."""
+    moves_at_last_leg: int | None = None
+    """The robot's move count when the last leg was pushed."""
+    unreachable: bool = False
+    """No path to the target area: reported to the aggregator on failure."""
 
 
 def search_radii(maps_per_axis: int, *, widen: bool) -> list[int]:
@@ -92,7 +144,7 @@ class Routes:
     def __init__(self, request: ProfitRequest, traversable: np.ndarray) -> None:
         self.geometry = MapGeometry(*request.geometry)
         self.pose = pose_of(request.pose)
-        self.here = tuple(request.local_index)
+        self.here = (request.local_index[0], request.local_index[1])
         self.traversable = traversable
         self.terrain = request.wide_terrain
         cell_m = self.geometry.cell_m
@@ -156,7 +208,8 @@ def _traversable(request: ProfitRequest) -> np.ndarray:
     occupied = request.wide_occupied
     blocked = request.wide_blocked
     assert mapped is not None and occupied is not None and blocked is not None
-    return (mapped > 0.05) & (occupied < 0.5) & ~blocked
+    traversable: np.ndarray = (mapped > 0.05) & (occupied < 0.5) & ~blocked
+    return traversable
 
 
 @dataclass(frozen=True)
@@ -229,7 +282,8 @@ def _area_targets(stats: ExplorationStats, mapped_fraction: float,
     entry = _AREA_TARGETS.get(key)
     if entry is not None and entry[0] is stats:
         return entry[1]
-    steps, p = [], mapped_fraction
+    steps: list[tuple[float, float, float]] = []
+    p = mapped_fraction
     while p < stats.explored_threshold and len(steps) < MAX_ESTIMATE_STEPS:
         cells, moves = stats.per_target(p)
         steps.append((cells, float(round(moves)), moves))
@@ -243,15 +297,16 @@ def _area_targets(stats: ExplorationStats, mapped_fraction: float,
 
 
 class WideAreaExploration(Behaviour):
-    name = "WIDE_AREA_EXPLORATION"
+    name = BehaviourName.WIDE_AREA_EXPLORATION
     level = "high"
     profit_centric = True
+    State = WideAreaState
 
     def profit_request(self, ctx: RobotContext) -> ProfitRequest:
         request = ctx.profit_request(self.name)
         if ctx.wide_area is None:
             return request
-        failed: dict[tuple[int, int], int] = ctx.memory.setdefault(FAILED_KEY, {})
+        failed = FAILED_KEY.setdefault(ctx.memory, {})
         blocked = np.array(ctx.wide_area.blocked, dtype=bool)
         for (i, j), tick in list(failed.items()):
             if ctx.tick - tick > FAILED_MEMORY_TICKS:
@@ -272,7 +327,7 @@ class WideAreaExploration(Behaviour):
         pose = pose_of(request.pose)
         e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
         traversable = _traversable(request)
-        here = tuple(request.local_index)
+        here = (request.local_index[0], request.local_index[1])
         n = geometry.maps_per_axis
         step_m = geometry.step_cells * geometry.cell_m
         max_forward = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
@@ -280,11 +335,13 @@ class WideAreaExploration(Behaviour):
         evaluated = 0
         routes = Routes(request, traversable)
         inner = -1
+        blocked = request.wide_blocked
+        assert blocked is not None  # set by profit_request with wide_mapped
         for radius in search_radii(n, widen=routes.terrain is not None):
             for i, j in ring(here, inner, radius, n):
                 mapped = float(request.wide_mapped[j, i])
                 far_enough = max(abs(i - here[0]), abs(j - here[1])) >= MIN_DISTANCE_MAPS
-                if not far_enough or request.wide_blocked[j, i] or mapped >= stats.explored_threshold:
+                if not far_enough or blocked[j, i] or mapped >= stats.explored_threshold:
                     continue
                 evaluated += 1
                 route = routes.to((i, j))
@@ -327,6 +384,7 @@ class WideAreaExploration(Behaviour):
         if best is None or best[0] <= 0.0:
             return ProfitReply(behaviour=self.name, utility=0.0, evaluated=evaluated)
         reply = best[1]
+        assert reply.navigation.target_point is not None  # every candidate has its goal
         navigation = dataclasses.replace(reply.navigation,
                                          waypoints_m=routes.waypoints(reply.navigation.target_point))
         return dataclasses.replace(reply, navigation=navigation, evaluated=evaluated)
@@ -335,23 +393,26 @@ class WideAreaExploration(Behaviour):
 
     def adopt(self, ctx: RobotContext, reply: ProfitReply | None) -> StackEntry:
         entry = super().adopt(ctx, reply)
-        entry.data["planned_moves"] = int(reply.extra.get("planned_moves", 0)) if reply else 0
-        entry.data["moves_at_adoption"] = ctx.moves
+        state = entry.state_as(WideAreaState)
+        state.planned_moves = int(reply.extra.get("planned_moves", 0)) if reply else 0
+        state.moves_at_adoption = ctx.moves
         return entry
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         """En route (4.2.5): arrived once inside the target area; give up a trip that cannot get there."""
         assert entry.target is not None
-        target = tuple(entry.target)
+        target = (entry.target[0], entry.target[1])
         if tuple(ctx.local_map.index) == target:
             return Check(Outcome.SUCCESS, f"arrived in local map {target}")
         if in_square((ctx.pose.x_m, ctx.pose.y_m), area_of(ctx.local_map.geometry, target)):
             # Its local-area targets are now in the robot's own local map (which overlaps it by 2/3 or more).
             return Check(Outcome.SUCCESS, f"inside the area of local map {target}")
-        moved = ctx.moves > entry.data.get("moves_at_adoption", ctx.moves)
-        if entry.data.get("legs", 0) and ctx.memory.get(FAILURES_KEY, 0) > entry.data["failures_at_leg"]:
+        state = entry.state_as(WideAreaState)
+        moves_at_adoption = ctx.moves if state.moves_at_adoption is None else state.moves_at_adoption
+        moved = ctx.moves > moves_at_adoption
+        if state.legs and FAILURES_KEY.get(ctx.memory, 0) > state.failures_at_leg:
             if not moved:
-                entry.data["unreachable"] = True
+                state.unreachable = True
                 return Check(Outcome.FAILURE, "no path to the target area")
             return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
         if ctx.wide_area is not None:
@@ -359,16 +420,16 @@ class WideAreaExploration(Behaviour):
             stats = parse_exploration_stats(ctx.robot_toml)
             if ctx.wide_area.mapped_fraction[j, i] >= stats.explored_threshold:
                 return Check(Outcome.FAILURE, "explored by another robot meanwhile")
-        used = ctx.moves - entry.data.get("moves_at_adoption", ctx.moves)
-        if used > OVERRUN * max(entry.data.get("planned_moves", 1), 4):
-            return Check(Outcome.FAILURE, f"the trip took {used} moves, planned {entry.data.get('planned_moves')}")
-        if entry.data.get("legs", 0) and ctx.moves == entry.data.get("moves_at_last_leg"):
+        used = ctx.moves - moves_at_adoption
+        if used > OVERRUN * max(state.planned_moves, 4):
+            return Check(Outcome.FAILURE, f"the trip took {used} moves, planned {state.planned_moves}")
+        if state.legs and ctx.moves == state.moves_at_last_leg:
             # FOLLOW_PATH ended at the edge of known terrain without moving, short of the area.
             return Check(Outcome.FAILURE, "stopped at the edge of known terrain short of the target area")
-        entry.data["legs"] = entry.data.get("legs", 0) + 1
-        entry.data["moves_at_last_leg"] = ctx.moves
-        entry.data["failures_at_leg"] = ctx.memory.get(FAILURES_KEY, 0)
-        return Check(Outcome.REQUIRE, "travel to the target area", require="FOLLOW_PATH",
+        state.legs += 1
+        state.moves_at_last_leg = ctx.moves
+        state.failures_at_leg = FAILURES_KEY.get(ctx.memory, 0)
+        return Check(Outcome.REQUIRE, "travel to the target area", require=BehaviourName.FOLLOW_PATH,
                      navigation=entry.navigation)
 
     def handle_success(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
@@ -379,33 +440,34 @@ class WideAreaExploration(Behaviour):
         or when the robot's local map no longer overlaps the area (handleLocalMapChanged): it has left.
         """
         assert entry.target is not None
-        index, ks = tuple(entry.target), ctx.economy.ks
-        ctx.memory.setdefault(STATS_KEY, []).append(index)
-        ctx.memory.setdefault(FAILED_KEY, {})[index] = ctx.tick  # reached: not a wide-area target for a while
+        index, ks = (entry.target[0], entry.target[1]), ctx.economy.ks
+        STATS_KEY.setdefault(ctx.memory, []).append(index)
+        FAILED_KEY.setdefault(ctx.memory, {})[index] = ctx.tick  # reached: not a wide-area target for a while
         geometry = ctx.local_map.geometry
-        session = {"index": index, "ks": ks, "tick": ctx.tick, "open": True, "area": area_of(geometry, index)}
-        ctx.memory[SESSION_KEY] = session
+        session = ExplorationSession(index=index, ks=ks, tick=ctx.tick, area=area_of(geometry, index))
+        SESSION_KEY.set(ctx.memory, session)
 
         def current() -> bool:
-            return ctx.memory.get(SESSION_KEY) is session
+            return SESSION_KEY.get(ctx.memory, None) is session
 
         def on_profit_allocated(allocation: dict[str, float], local_index: tuple[int, int]) -> bool:
             if not current():
                 return True  # replaced by a newer session: done
-            if not session["open"] and tuple(local_index) != session.get("left_from"):
+            submitted = (local_index[0], local_index[1])
+            if not session.open and submitted != session.left_from:
                 return False  # closed: only the map it was left from is still to be paid for
-            share = ks * area_overlap(geometry, tuple(local_index), index) * allocation.get(LAE, 0.0)
+            share = ks * area_overlap(geometry, submitted, index) * allocation.get(LAE, 0.0)
             if share > 0.0:
                 allocation[LAE] = allocation.get(LAE, 0.0) - share
                 allocation[self.name] = allocation.get(self.name, 0.0) + share
-            return not session["open"]  # the last payment of a closed session ends the handler
+            return not session.open  # the last payment of a closed session ends the handler
 
         def on_local_map_changed(old: tuple[int, int], new: tuple[int, int]) -> bool:
-            if not current() or not session["open"]:
+            if not current() or not session.open:
                 return True
-            if area_overlap(geometry, tuple(new), index) > 0.0:
+            if area_overlap(geometry, (new[0], new[1]), index) > 0.0:
                 return False  # still exploring in (or next to) the area
-            session["open"], session["left_from"] = False, tuple(old)
+            session.open, session.left_from = False, (old[0], old[1])
             return True
 
         ctx.handlers.register("profit_allocated", on_profit_allocated)
@@ -414,15 +476,13 @@ class WideAreaExploration(Behaviour):
 
     def handle_failure(self, ctx: RobotContext, entry: StackEntry) -> StackOp:
         if entry.target is not None:
-            ctx.memory.setdefault(FAILED_KEY, {})[tuple(entry.target)] = ctx.tick
-            if entry.data.get("unreachable"):
-                ctx.outbox.append(("map/blocked", BlockedReport(rid=ctx.rid, index=tuple(entry.target))))
+            target = (entry.target[0], entry.target[1])
+            FAILED_KEY.setdefault(ctx.memory, {})[target] = ctx.tick
+            if entry.state_as(WideAreaState).unreachable:
+                ctx.outbox.append(("map/blocked", BlockedReport(rid=ctx.rid, index=target)))
         return StackOp.POP
 
 
-STATS_KEY = "wide_area_exploration.targets"
-"""The wide-area targets the robot got to (a session opened), in order: table 4.4's "N wide-area targets"."""
-LAE = "LOCAL_AREA_EXPLORATION"
 
 
 def area_overlap(geometry: MapGeometry, submitted: tuple[int, int], area: tuple[int, int]) -> float:

@@ -17,7 +17,8 @@ from agora.robot_core.behaviours.base import (
     RobotContext,
     StackOp,
 )
-from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
+from agora.robot_core.behaviours.follow_path import FollowPathState
+from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration, LocalAreaState
 from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.control import MAX_INTERRUPTIONS, BehaviourControl
 from agora.robot_core.geometry import Pose
@@ -231,7 +232,7 @@ def test_a_view_that_maps_nothing_fails_its_target_even_where_the_target_holds_a
     mx0, my0 = GEOMETRY.origin_cells((1, 1))
     ctx.local_map.grid[iy0 - my0, ix0 - mx0] = OCC  # the target holds a wall
     entry = behaviour.adopt(ctx, reply)
-    entry.data["viewed"] = True
+    entry.state_as(LocalAreaState).viewed = True
     check = behaviour.check_state(ctx, entry)
     assert check.outcome is Outcome.FAILURE and "nothing new" in check.message
     unmapped = np.argwhere(ctx.local_map.grid == UNMAPPED)[:20]
@@ -293,5 +294,5 @@ def test_one_bump_is_dealt_with_once_however_often_the_stack_is_checked_in_that_
     control.process(bumped)
     control.process(bumped)
     assert [e.name for e in control.stack] == ["AVAILABLE", "QUITTER", "FOLLOW_PATH"]
-    assert control.top.data["contacts"] == 1
+    assert control.top.state_as(FollowPathState).contacts == 1
     assert not any(e.kind == "failure" for e in control.events)

@@ -13,9 +13,9 @@ from agora.agents.robot.coalition_member import LEFT_AREA_TICKS, CoalitionMember
 from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import LEAVE_KEY, Outcome, RobotContext
 from agora.robot_core.behaviours.close_loop import MAX_FAILURES as CLOSE_LOOP_MAX_FAILURES
-from agora.robot_core.behaviours.close_loop import CloseLoop, sight_line, viewing_spot
+from agora.robot_core.behaviours.close_loop import CloseLoop, CloseLoopState, sight_line, viewing_spot
 from agora.robot_core.loop_closing import VIEWS_PER_CLOSE, closable_at_emax, worth_closing
-from agora.robot_core.behaviours.reconnaissance import rotations_per_turn, search_points
+from agora.robot_core.behaviours.reconnaissance import ReconnaissanceState, rotations_per_turn, search_points
 from agora.robot_core.behaviours.supervision import Supervision
 from agora.robot_core.cells import encode_cells
 from agora.robot_core.collaboration import bids_for, evaluate_collaboration, join_estimate, proposal_for
@@ -224,9 +224,9 @@ def test_an_explorer_that_cannot_plan_a_view_of_its_supervisor_turns_to_face_it(
     assert behaviour.check_state(ctx, entry).outcome is Outcome.CONTINUE
     move = behaviour.next_move(ctx, entry)
     assert move is not None and (move.kind, move.direction) == ("rotate", 1)  # left, towards -x
-    assert not entry.data.get("in_view")
+    assert not entry.state_as(CloseLoopState).in_view
     facing = dataclasses.replace(ctx, pose=Pose(*robot, math.pi))
-    assert behaviour.next_move(facing, entry) is None and entry.data["in_view"]  # faces it: look
+    assert behaviour.next_move(facing, entry) is None and entry.state_as(CloseLoopState).in_view  # faces it: look
 
 
 # ------------------------------------------------------------ RECONNAISSANCE (5.2.3)
@@ -249,10 +249,10 @@ def test_a_bump_while_searching_skips_to_the_next_search_point_rather_than_endin
     control.push(ctx, "RECONNAISSANCE", "the supervisor is not in view",
                  navigation=NavigationData(target_point=(5.3, 5.0), navigation_type="follow_path"))
     search = control.top
-    search.data.update(points=search_points((5.3, 5.0), (5.0, 5.0), MOTION), point=0, turned=2)  # turning
+    search.state = ReconnaissanceState(points=search_points((5.3, 5.0), (5.0, 5.0), MOTION), point=0, turned=2)  # turning
     bumped = dataclasses.replace(_explorer_seeing(2, []), contact=True)
     control.process(bumped)
-    assert control.has("RECONNAISSANCE") and search.data["point"] == 1
+    assert control.has("RECONNAISSANCE") and search.state_as(ReconnaissanceState).point == 1
     assert control.top.name == "FOLLOW_PATH"  # on its way to the next point
 
 

@@ -80,7 +80,7 @@ def run(local: LocalMap, pose: Pose, entry: StackEntry, *, on_tick=None):
         if check.outcome is not Outcome.CONTINUE:
             return check, poses, paths, moves
         move = behaviour.next_move(ctx, entry)
-        paths.append(list(entry.data["path"]))
+        paths.append(list(entry.plan_m))
         assert move is not None
         pose = MOTION.expected_pose(pose, move)
         poses.append(pose)
@@ -144,13 +144,13 @@ def test_replans_around_an_obstacle_seen_across_its_path():
     def sense(tick, pose, entry, local):
         # After two moves the robot "sees" a wall across the straight line it is following.
         if tick == entry.adopted_tick + 3:
-            seen["path_before"] = list(entry.data["path"])
+            seen["path_before"] = list(entry.plan_m)
             wall = np.zeros_like(local.grid, dtype=bool)
             wall[20:66, 48:54] = True
             local.grid[wall] = OCC
             seen["wall"] = wall
         elif tick == entry.adopted_tick + 4:
-            seen["path_after"] = list(entry.data["path"])
+            seen["path_after"] = list(entry.plan_m)
 
     check, poses, _paths, _ = run(local, Pose(*start, 0.0), entry, on_tick=sense)
     assert check.outcome is Outcome.SUCCESS, check.message
@@ -266,7 +266,7 @@ def test_a_require_pushes_follow_path_with_the_navigation_and_it_drives():
     assert [e.name for e in control.stack] == ["AVAILABLE", "GO_FAR", "FOLLOW_PATH"]
     assert control.top.navigation.target_point == at(11, 7)
     move = control.act(ctx)
-    assert move is not None and control.top.data["path"]
+    assert move is not None and control.top.plan_m
 
 
 def way_entry(way: list[tuple[float, float]], *, leeway_m: float = 0.08) -> StackEntry:
@@ -356,7 +356,7 @@ def test_toward_a_goal_it_cannot_reach_it_holds_on_to_the_nearest_place_it_chose
         ctx = ctx_for(LocalMap.from_base(GEOMETRY, (1, 1), grid), pose, tick=1)
         assert FollowPath().check_state(ctx, entry).outcome is Outcome.CONTINUE
         FollowPath().next_move(ctx, entry)
-        return entry.data["path"][-1]
+        return entry.plan_m[-1]
 
     south_end, north_end = at(13, 1), at(13, 10)
     assert math.dist(aims_at(first, pose), south_end) < 0.25

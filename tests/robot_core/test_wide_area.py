@@ -19,14 +19,13 @@ import pytest
 
 from agora.agents.aggregator.store import MapStore
 from agora.robot_core.behaviours.base import Handlers, Outcome, RobotContext, StackEntry
-from agora.robot_core.behaviours.local_area_exploration import (
-    SESSION_KEY,
-    LocalAreaExploration,
-)
+from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
 from agora.robot_core.behaviours.wide_area_exploration import (
     FAILED_MEMORY_TICKS,
     SEARCH_RADIUS_MAPS,
+    SESSION_KEY,
     STATS_KEY,
+    WideAreaState,
     WideAreaExploration,
     estimate_area,
 )
@@ -402,7 +401,7 @@ def _session(target: tuple[int, int] = (9, 7), *, economy: Economy = SHARING) ->
 
 def test_revenue_of_maps_overlapping_the_session_area_is_shared_by_their_overlap():
     ctx = _session((9, 7))
-    assert ctx.memory[SESSION_KEY]["index"] == (9, 7)
+    assert ctx.memory[SESSION_KEY].index == (9, 7)
     elsewhere = {LAE: 100.0}
     ctx.handlers.emit("profit_allocated", elsewhere, (5, 5))
     assert elsewhere == {LAE: 100.0}
@@ -461,9 +460,9 @@ def test_the_session_ends_once_the_local_map_leaves_the_area_and_the_map_it_left
 
     ctx.handlers.emit("local_map_changed", (9, 7), (10, 7))
     ctx.handlers.emit("local_map_changed", (10, 7), (11, 7))  # a third of (11, 7) is still in the area
-    assert ctx.memory[SESSION_KEY]["open"]
+    assert ctx.memory[SESSION_KEY].open
     ctx.handlers.emit("local_map_changed", (11, 7), (12, 7))  # no overlap: the robot has left
-    assert not ctx.memory[SESSION_KEY]["open"] and ctx.handlers.count("local_map_changed") == 0
+    assert not ctx.memory[SESSION_KEY].open and ctx.handlers.count("local_map_changed") == 0
     # Back in the same area later: the session is over, its targets owe nothing.
     assert lae.profit_request(ctx).revenue_share == 0.0
     # The map it left from is still paid for (its submission's receipt comes after the change), then no more.
@@ -479,7 +478,7 @@ def test_the_session_ends_once_the_local_map_leaves_the_area_and_the_map_it_left
 def test_a_newer_session_replaces_the_older_one():
     ctx = _session((9, 7))
     WideAreaExploration().handle_success(ctx, StackEntry(name=WAE, adopted_tick=5, target=(3, 3)))
-    assert ctx.memory[SESSION_KEY]["index"] == (3, 3)
+    assert ctx.memory[SESSION_KEY].index == (3, 3)
     old_area = {LAE: 100.0}
     ctx.handlers.emit("profit_allocated", old_area, (9, 7))
     assert old_area == {LAE: 100.0}, "the replaced session is owed nothing more"
@@ -501,7 +500,7 @@ def test_a_trip_stopping_short_of_the_area_fails_and_is_not_retried_soon_one_ins
 
     def adopt(ctx: RobotContext) -> StackEntry:
         entry = behaviour.adopt(ctx, None)
-        entry.target, entry.data["planned_moves"] = (10, 7), 9
+        entry.target, entry.state_as(WideAreaState).planned_moves = (10, 7), 9
         assert behaviour.check_state(ctx, entry).outcome is Outcome.REQUIRE  # FOLLOW_PATH pushed
         return entry
 
@@ -519,7 +518,7 @@ def test_a_trip_stopping_short_of_the_area_fails_and_is_not_retried_soon_one_ins
     check = behaviour.check_state(inside, entry)
     assert check.outcome is Outcome.SUCCESS and "inside the area" in check.message
     behaviour.handle_success(inside, entry)
-    assert memory[SESSION_KEY]["index"] == (10, 7) and memory[STATS_KEY] == [(10, 7)]
+    assert memory[SESSION_KEY].index == (10, 7) and memory[STATS_KEY] == [(10, 7)]
 
 
 def test_an_area_reached_is_not_offered_again_for_a_while():
@@ -540,7 +539,7 @@ def test_an_unreachable_target_is_reported_and_then_treated_as_blocked():
     behaviour = WideAreaExploration()
     wide = wide_grid(SURROUNDINGS)
     ctx = ctx_at(wide=wide, tick=10)
-    entry = StackEntry(name=WAE, adopted_tick=5, target=(7, 5), data={"unreachable": True})
+    entry = StackEntry(name=WAE, adopted_tick=5, target=(7, 5), state=WideAreaState(unreachable=True))
     behaviour.handle_failure(ctx, entry)
     assert ctx.outbox == [("map/blocked", BlockedReport(rid="r1", index=(7, 5)))]
     request = behaviour.profit_request(ctx)

@@ -12,17 +12,27 @@ It shows the three things a behaviour must get right:
 - ``calculate_profit`` is pure: it reads only the ``ProfitRequest`` and returns
   a ``ProfitReply``, so a compute worker can answer it for the robot;
 - ``check_state`` and ``next_move`` read only the ``RobotContext`` and keep
-  their per-adoption state in ``entry.data``;
+  their per-adoption state in a dataclass of their own (``WanderState``, named
+  as the behaviour's ``State``; ``entry.state_as(WanderState)`` reads it);
 - no randomness and no I/O: the same mission gives the same moves.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from agora.robot_core.behaviours.base import CONTINUE, Behaviour, Check, Outcome, RobotContext, StackEntry
+from agora.robot_core.behaviours.base import (
+    CONTINUE,
+    Behaviour,
+    BehaviourState,
+    Check,
+    Outcome,
+    RobotContext,
+    StackEntry,
+)
 from agora.robot_core.cells import UNMAPPED, is_occupied
 from agora.robot_core.motion import Move
 from agora.schemas.compute import ProfitReply, ProfitRequest
@@ -39,12 +49,21 @@ TURN_STEPS = 2
 """Rotation steps taken at an obstacle (about 1.7 rad with the default robot file)."""
 
 
+@dataclass
+class WanderState(BehaviourState):
+    """One adoption of WANDER."""
+
+    turns_left: int = 0
+    """Rotation steps still to turn away from an obstacle."""
+
+
 class Wander(Behaviour):
     name = NAME
     level = "high"
     profit_centric = True
     handles_contact = True
     """A bump does not end the behaviour: next_move turns away instead."""
+    State = WanderState
 
     def calculate_profit(self, request: ProfitRequest) -> ProfitReply:
         cells = np.asarray(request.local_cells)
@@ -54,16 +73,17 @@ class Wander(Behaviour):
 
     def check_state(self, ctx: RobotContext, entry: StackEntry) -> Check:
         if ctx.contact:
-            entry.data["turns_left"] = TURN_STEPS
+            entry.state_as(WanderState).turns_left = TURN_STEPS
         if ctx.tick - entry.adopted_tick >= LEG_ITERATIONS:
             return Check(Outcome.SUCCESS, f"wandered {LEG_ITERATIONS} iterations")
         return CONTINUE
 
     def next_move(self, ctx: RobotContext, entry: StackEntry) -> Move | None:
-        if entry.data.get("turns_left", 0) == 0 and self._blocked_ahead(ctx):
-            entry.data["turns_left"] = TURN_STEPS
-        if entry.data.get("turns_left", 0) > 0:
-            entry.data["turns_left"] -= 1
+        state = entry.state_as(WanderState)
+        if state.turns_left == 0 and self._blocked_ahead(ctx):
+            state.turns_left = TURN_STEPS
+        if state.turns_left > 0:
+            state.turns_left -= 1
             # Turn the same way for a whole adoption, left or right by the robot's id and the adoption tick.
             direction = 1 if (entry.adopted_tick + sum(map(ord, ctx.rid))) % 2 else -1
             return Move.rotate(direction)
