@@ -341,7 +341,7 @@ class RobotActor(Actor):
         for receipt in status.receipts:
             self.trader.take_receipt(receipt)
         if status.stale:
-            fresh = await self.maps.fetch(self.geometry, tuple(self.local_map.index))
+            fresh = await self.maps.fetch(self.geometry, (self.local_map.index[0], self.local_map.index[1]))
             self.local_map.rebase(fresh.base, error_scale=self.config.economy.emax)
 
     def _integrate(self, readings: Readings) -> None:

@@ -166,7 +166,7 @@ class CoalitionMember:
         inputs = [*self.trail_maps, current]
         touched = [any(r.scan_id in by_scan for r in m.readings) for m in inputs]
         for_sale = iter(redrawn.for_sale)
-        updates = []
+        updates: list[LocalMapSubmission] = []
         for i, (local, was_touched) in enumerate(zip(inputs, touched, strict=True)):
             if not was_touched:
                 continue

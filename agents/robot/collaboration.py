@@ -16,6 +16,7 @@ closes) and the robot's open proposal, and takes everything else it needs as arg
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -197,7 +198,7 @@ class Collaboration:
             self._send_requests(ctx, bids_for(wide, member.view, seq=member.seq + 1, already=member.bid_on,
                                               avoid=member.areas_to_avoid(ctx.tick))[:1])
 
-    def _send_requests(self, ctx: RobotContext, requests: list[Proposal | Bid]) -> None:
+    def _send_requests(self, ctx: RobotContext, requests: Sequence[Proposal | Bid]) -> None:
         member = self.member
         for request in requests:
             member.seq = max(member.seq, request.seq)
