@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import secrets
 import time
 from collections import Counter, deque
@@ -41,11 +40,14 @@ from agora.agents.robot.coalition_member import CoalitionMember
 from agora.agents.robot.collaboration import Collaboration, independent_requests
 from agora.agents.robot.config import RobotConfig
 from agora.agents.robot.map_reading import BUMP_RADIUS_M, MapReader
+from agora.agents.robot.estimate import Estimate
 from agora.agents.robot.map_trading import MapTrader
+from agora.agents.robot.outbox import send_outbox
 from agora.agents.robot.perception import Perception
 from agora.agents.robot.services import ServiceClient
 from agora.agents.robot.stopping import StopCheck, stop_reason
 from agora.agents.robot.team import Team
+from agora.agents.robot.vision import RobotFinder
 from agora.agents.robot.worker_pool import WorkerPool
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
@@ -55,15 +57,12 @@ from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext
 from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.control import BehaviourControl
-from agora.robot_core.estimation import dead_reckon
 from agora.robot_core.geometry import Pose, error_magnitude_cells2
 from agora.robot_core.local_map import LocalMap, MapGeometry, SensorReading
 from agora.robot_core.map_keeping import mark_disc_free, overlay, with_bumps
 from agora.robot_core.motion import Move, parse_robot_file
 from agora.robot_core.wire import pose_data
-from agora.schemas.coalition import Bid, CoalitionReceipt, LeaveRequest, Proposal
 from agora.schemas.common import Ack, ClockDone, ClockTick
-from agora.schemas.mapping import BlockedReport
 from agora.schemas.robot import RobotState
 from agora.schemas.vision import CellClasses
 
@@ -72,25 +71,8 @@ MAX_DECISIONS_PER_ITERATION = 3
 TRAVELLING = {BehaviourName.WIDE_AREA_EXPLORATION, BehaviourName.FOLLOW_PATH, BehaviourName.CLOSE_LOOP,
               BehaviourName.RECONNAISSANCE, BehaviourName.SUPERVISION}
 """Behaviours that plan paths beyond the local map: the robot fetches its navigation map for them."""
-BUMPS_KEPT = 40
-"""Places the bumper found an obstacle that a robot remembers for planning."""
-ROBOT_BUMP_M = 0.3
-"""A bump this near another robot's reported position was that robot."""
 MAX_INCARNATION = 2**63 - 1
 """Incarnations are drawn from 1..this (they travel as int64)."""
-
-
-def _service_of(message: object) -> str:
-    """The service name a behaviour's outbox message goes to, for the client's log and counts."""
-    if isinstance(message, Proposal):
-        return "coalition_propose"
-    if isinstance(message, Bid):
-        return "coalition_bid"
-    if isinstance(message, LeaveRequest):
-        return "coalition_leave"
-    if isinstance(message, BlockedReport):
-        return "map_blocked"
-    return "outbox"
 
 
 class RobotActor(Actor):
@@ -110,8 +92,8 @@ class RobotActor(Actor):
         self.step_failures: Counter[str] = Counter()
         """Iterations that failed with an exception (logged and skipped), by exception type."""
         self.stopped_reason = ""
-        self.pose = Pose(0.0, 0.0, 0.0)
-        self.cov = np.zeros((2, 2))
+        self.estimate = Estimate(self.motion)
+        """Where the robot thinks it is (dead reckoning), and the bumps it felt."""
         self.geometry: MapGeometry | None = None
         self.local_map: LocalMap | None = None
         self.step_seconds: list[float] = []
@@ -121,8 +103,6 @@ class RobotActor(Actor):
         self.idle_ticks = 0
         self._events_logged = 0
         self.at_destination = False
-        self.bumps: deque[tuple[float, float]] = deque(maxlen=BUMPS_KEPT)
-        """Where the bumper found an obstacle its camera had not seen (the navigation map marks them)."""
         # The parts.
         self.services = ServiceClient(bus, rid=self.id, timeout_s=config.ask_timeout_s)
         """How the robot asks the aggregator, the arbiter and the team service (one way, one log line)."""
@@ -138,6 +118,14 @@ class RobotActor(Actor):
         """This robot's part in COLLABORATION mode; None in INDEPENDENT mode."""
 
     # ------------------------------------------------------------ what others read of the robot
+
+    @property
+    def pose(self) -> Pose:
+        return self.estimate.pose
+
+    @property
+    def cov(self) -> np.ndarray:
+        return self.estimate.cov
 
     @property
     def member(self) -> CoalitionMember | None:
@@ -156,24 +144,12 @@ class RobotActor(Actor):
         return self.trader.sold_maps
 
     @property
-    def unacked(self) -> dict[int, Any]:
-        return self.trader.unacked
-
-    @property
-    def refused_submissions(self) -> Counter[str]:
-        return self.trader.refused
-
-    @property
     def classified(self) -> deque[CellClasses]:
         return self.perception.classified
 
     @property
-    def finder(self) -> Any:
+    def finder(self) -> RobotFinder | None:
         return self.perception.finder
-
-    @property
-    def team_states(self) -> dict[str, RobotState]:
-        return self.team.states
 
     @property
     def offloaded(self) -> int:
@@ -190,7 +166,7 @@ class RobotActor(Actor):
         self.perception.load(self.motion, obstacle_model=self.config.obstacle_model,
                              robot_model=self.config.robot_model if collaborating else "")
         pose, env_cells, cell_m = await self.driver.start()
-        self.pose = pose
+        self.estimate.pose = pose
         self.geometry = MapGeometry(env_cells=env_cells, cell_m=cell_m)
         self.local_map = await self.maps.fetch(self.geometry, self.geometry.index_for(pose.x_m, pose.y_m))
         # The robot stands on its start position: that ground is known free.
@@ -260,7 +236,7 @@ class RobotActor(Actor):
     async def _model(self, tick: int, readings: Readings) -> RobotContext:
         """What the robot knows this iteration, as the behaviours' context."""
         assert self.geometry is not None and self.local_map is not None
-        self._update_estimate(readings)
+        self.estimate.update(readings, others=self.team.others(), cell_m=self.geometry.cell_m)
         await self._follow_local_map()
         await self._sync()
         await self.trader.resend(self.tick)
@@ -277,8 +253,8 @@ class RobotActor(Actor):
             coalition_fields = await self.collaboration.context(tick, sightings=list(readings.sightings),
                                                                 team=self.team.states, considering=considering)
         nav_map = await self._navigation_map()
-        decide_on = with_bumps(self.local_map, list(self.bumps), radius_m=BUMP_RADIUS_M) if self.bumps \
-            else self.local_map
+        bumps = self.estimate.bumps
+        decide_on = with_bumps(self.local_map, list(bumps), radius_m=BUMP_RADIUS_M) if bumps else self.local_map
         return RobotContext(rid=self.id, tick=tick, pose=self.pose, cov_xy_m2=self.cov,
                             error_cells2=self.error_cells2, battery=self.battery, local_map=decide_on,
                             motion=self.motion, robot_toml=self.config.robot_toml, economy=self.config.economy,
@@ -288,23 +264,6 @@ class RobotActor(Actor):
                             view_leeway_m=self.config.view_leeway_m, moves=self.moves,
                             wide_area=self.maps.wide_area, handlers=self.handlers, nav_map=nav_map,
                             **coalition_fields)
-
-    def _update_estimate(self, readings: Readings) -> None:
-        odometry = readings.odometry
-        move = None
-        if odometry.kind == "rotate":
-            move = Move.rotate(odometry.direction)
-        elif odometry.kind == "forward":
-            move = Move.forward(odometry.burst_us)
-        self.pose, self.cov = dead_reckon(self.pose, self.cov, move, readings.compass.theta_rad, self.motion,
-                                          contact=odometry.contact)
-        if odometry.contact and odometry.kind == "forward" and self.geometry is not None:
-            ahead = self.motion.body_radius_m + self.geometry.cell_m
-            bump = (self.pose.x_m + ahead * math.cos(self.pose.theta_rad),
-                    self.pose.y_m + ahead * math.sin(self.pose.theta_rad))
-            # Another robot there moves on: only a bump where no robot stands is an obstacle.
-            if all(math.hypot(s.pose.x_m - bump[0], s.pose.y_m - bump[1]) > ROBOT_BUMP_M for s in self.team.others()):
-                self.bumps.append(bump)
 
     async def _follow_local_map(self) -> None:
         """Moved into another local map: sell the one left, fetch the new one, keep what is known of the overlap."""
@@ -371,7 +330,7 @@ class RobotActor(Actor):
         if not ({e.name for e in self.control.stack} & TRAVELLING or self.control.needs_evaluation()):
             return None
         trail = [(p.pose.x_m, p.pose.y_m) for p in self.member.trail] if self.member is not None else []
-        return await self.maps.navigation_map(self.local_map, trail_m=trail, bumps_m=self.bumps,
+        return await self.maps.navigation_map(self.local_map, trail_m=trail, bumps_m=self.estimate.bumps,
                                               others_m=[(s.pose.x_m, s.pose.y_m) for s in self.team.others()],
                                               body_radius_m=self.motion.body_radius_m)
 
@@ -427,7 +386,7 @@ class RobotActor(Actor):
         if self.collaboration is not None:
             self.collaboration.leave_if_asked(ctx)
         self._log_decisions(ctx.tick, move)
-        await self._send_outbox(ctx)
+        await send_outbox(self.services, ctx.outbox, rid=self.id)
         self.battery_j -= self.motion.battery_idle_j
         if move is not None:
             await self.driver.act(ctx.tick, move)
@@ -444,8 +403,8 @@ class RobotActor(Actor):
         if closed is None:
             return
         self.trader.queue_updates(closed.updates)
-        self.pose, self.cov, self.local_map = closed.pose, closed.cov, closed.local_map
-        self.bumps.clear()  # placed in the frame the correction just left
+        self.estimate.correct(closed.pose, closed.cov)
+        self.local_map = closed.local_map
         self.bus.publish(keys.robot_loop_close(self.id), self.collaboration.member.loops[-1])
 
     def _log_decisions(self, tick: int, move: Move | None) -> None:
@@ -454,15 +413,6 @@ class RobotActor(Actor):
         self._events_logged = len(self.control.events)
         log.debug("%s tick %d: %s pose (%.3f, %.3f, %.2f) move %s", self.id, tick, self.control.top.name,
                   self.pose.x_m, self.pose.y_m, self.pose.theta_rad, move)
-
-    async def _send_outbox(self, ctx: RobotContext) -> None:
-        """What behaviours asked to tell others (they do no I/O themselves)."""
-        for key, message in ctx.outbox:
-            if isinstance(message, BlockedReport):  # robot_core names the queue; the key carries our id
-                key = keys.map_blocked(self.id)
-            expected: type[Any] = CoalitionReceipt if isinstance(message, (Proposal, Bid, LeaveRequest)) else Ack
-            await self.services.ask(_service_of(message), key, message, expected=expected)
-        ctx.outbox.clear()
 
     # ------------------------------------------------------------ check stop
 

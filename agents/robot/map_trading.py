@@ -85,7 +85,8 @@ class MapTrader:
             if sent_tick >= 0 and tick - sent_tick < self.resend_after_ticks:
                 continue
             receipt = await self.client.ask("map_submit", keys.map_submit(self.rid), submission,
-                                            expected=SubmissionReceipt, then=f"submission {seq} kept for resending")
+                                            expected=SubmissionReceipt, then=f"submission {seq} kept for resending",
+                                            if_refused=f"submission {seq} dropped")
             if isinstance(receipt, Unanswered):
                 if receipt.final:
                     # A typed refusal is final (the aggregator changed nothing and will not change its mind).

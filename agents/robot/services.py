@@ -93,18 +93,19 @@ class ServiceClient:
         """Services whose last ask failed, and how."""
 
     async def ask(self, service: str, key: str, msg: Any, *, expected: type[T], then: str = "",
-                  timeout_s: float | None = None) -> T | Unanswered:
+                  if_refused: str = "", timeout_s: float | None = None) -> T | Unanswered:
         """The reply of the service on ``key``, or why there is none.
 
-        service: a short name for the log and the counts ("map sync", "team", ...);
-        then: what the robot does without the reply, for the log line ("exploring alone").
+        service: a short name for the log and the counts ("map_sync", "team", ...);
+        then: what the robot does without the reply, for the log line ("exploring alone");
+        if_refused: the same when the service refused the request (default: ``then``).
         """
         try:
             reply = await self.bus.ask(key, msg, expected=expected,
                                        timeout_s=self.timeout_s if timeout_s is None else timeout_s)
         except BusError as exc:
             unanswered = classify(service, exc)
-            self._failed(unanswered, then)
+            self._failed(unanswered, (if_refused or then) if unanswered.final else then)
             return unanswered
         self.answered[service] += 1
         if self._failing.pop(service, None) is not None:
