@@ -20,20 +20,29 @@ import asyncio
 import logging
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
+from typing import Protocol
 
+from agora.agents.robot.services import Asker
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus, BusError
+from agora.agents.runtime.bus import BusError
 from agora.schemas.compute import ProfitReply, ProfitRequest
 
 log = logging.getLogger(__name__)
 LocalEvaluation = Callable[[ProfitRequest], ProfitReply]
 
 
+class WorkerBus(Asker, Protocol):
+    """What the pool needs of a bus (the Zenoh bus or an in-process one): asks, and the workers' tokens."""
+
+    def watch_liveliness(self, suffix: str, handler: Callable[[str, bool], Awaitable[None] | None], *,
+                         in_place: bool = False) -> None: ...
+
+
 class WorkerPool:
     """The workers one robot may ask, and what it asked of each."""
 
-    def __init__(self, bus: Bus, *, timeout_s: float, local: LocalEvaluation, window: int = 2,
+    def __init__(self, bus: WorkerBus, *, timeout_s: float, local: LocalEvaluation, window: int = 2,
                  bench_s: float = 2.0, bench_max_s: float = 60.0) -> None:
         self.bus = bus
         self.window = window

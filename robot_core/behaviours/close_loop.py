@@ -130,7 +130,7 @@ def adjustment_gain(request: ProfitRequest, corrected_cov_m2: np.ndarray) -> flo
     step_cov = parse_loop_params(request.robot_toml).step_cov_m2
     adjusted = adjust_path(poses, covs, poses[-1], corrected_cov_m2, step_cov_m2=step_cov)
     gain = 0.0
-    for n, cov, after in zip(cells, covs, adjusted.error_cells2(cell_m=cell_m)):
+    for n, cov, after in zip(cells, covs, adjusted.error_cells2(cell_m=cell_m), strict=False):
         if n <= 0:
             continue
         before = error_magnitude_cells2(cov, cell_m=cell_m)
