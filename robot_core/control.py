@@ -19,8 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.base import Behaviour, BehaviourRegistry, Outcome, RobotContext, StackEntry, StackOp
+from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.motion import Move
 from agora.schemas.compute import NavigationData, ProfitReply, ProfitRequest
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from agora.robot_core.behaviours.names import BehaviourName
 from agora.robot_core.behaviours.base import Behaviour
+from agora.robot_core.behaviours.names import BehaviourName
 
 
 class Available(Behaviour):
