@@ -42,10 +42,9 @@ def _world(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
 def _aggregator(bus: Bus, args: argparse.Namespace, cfg: MissionConfig) -> Actor:
     from agora.agents.aggregator.actor import MapAggregator
     from agora.agents.aggregator.journal import Journal
-    from agora.agents.aggregator.store import MapStore
-    from agora.deploy.mission_actors import map_geometry, mission_floor
+    from agora.deploy.mission_actors import aggregator_store, mission_floor
 
-    store = MapStore(map_geometry(mission_floor(cfg)), cfg.economy)
+    store = aggregator_store(cfg, mission_floor(cfg))
     journal = Journal(args.journal) if args.journal else None
     return MapAggregator(bus, store, lockstep=False, journal=journal)
 

@@ -26,8 +26,6 @@ import zenoh
 
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalDamaged
-from agora.agents.aggregator.physics import Limits
-from agora.agents.aggregator.store import MapStore
 from agora.agents.arbiter.actor import CoalitionArbiter
 from agora.agents.recorder import Recorder
 from agora.agents.recording import (
@@ -41,7 +39,7 @@ from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.agents.worker import Worker
 from agora.deploy.map_export import map_picture, write_map_server, write_picture
-from agora.deploy.mission_actors import map_geometry, mission_floor, robot_config
+from agora.deploy.mission_actors import aggregator_store, mission_floor, robot_config
 from agora.deploy.mission_actors import robot_ids as mission_robot_ids
 from agora.deploy.mission_actors import world_state as world_state_for
 from agora.deploy.mission_config import MissionConfig, file_digests
@@ -249,7 +247,6 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     robot_ids = mission_robot_ids(cfg)
     collaborating = cfg.mode == "collaboration"
     world_state = world_state_for(cfg, floor, kind=ScoredWorld if cfg.sensor == "camera" else None)
-    geometry = map_geometry(floor)
     cfg.out.mkdir(parents=True, exist_ok=True)
     obstacle_model, vision_training = _obstacle_model(cfg)
     endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
@@ -266,9 +263,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
 
         services: list[Actor] = [
             WorldActor(bus("world"), world_state, lockstep=True),
-            MapAggregator(bus("map-aggregator"),
-                          MapStore(geometry, cfg.economy, limits=Limits.of_robot(motion, cell_m=floor.cell_m)),
-                          lockstep=True,
+            MapAggregator(bus("map-aggregator"), aggregator_store(cfg, floor), lockstep=True,
                           journal=Journal(cfg.out / "aggregator.journal", fresh=True)),
         ]
         services += [Worker(bus(f"worker/w{i + 1}"), f"w{i + 1}") for i in range(cfg.workers)]
@@ -291,7 +286,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         for number, rid in enumerate(robot_ids):
             robot_bus = bus(rid)
             # In-process lockstep robots are never restarted alone: a run id from the seed keeps the mission
-            # reproducible (a daemon draws its own, agents/robot.py).
+            # reproducible (a daemon draws its own, agents/robot/config.py).
             incarnation = int(np.random.default_rng([cfg.seed, number]).integers(1, 2**63 - 1))
             robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
                                      robot_config(cfg, rid, lockstep=True, obstacle_model=obstacle_model,

@@ -17,6 +17,7 @@ from agora.deploy.mission_config import STARTS, ConfigError, MissionConfig
 from agora.schemas import defaults
 
 if TYPE_CHECKING:
+    from agora.agents.aggregator.store import MapStore
     from agora.agents.robot import RobotConfig
     from agora.robot_core.local_map import MapGeometry
     from agora.sim.floors import Floor
@@ -58,9 +59,21 @@ def world_state(cfg: MissionConfig, floor: Floor, *, kind: type[WorldState] | No
                                        together_m=STARTS[cfg.start], relative_cov_m2=relative_cov)
 
 
+def aggregator_store(cfg: MissionConfig, floor: Floor) -> MapStore:
+    """The Map Aggregator's store for the mission's floor, with the physical limits of its robot file (what
+    the robots' cameras can reach, issue 26)."""
+    from agora.agents.aggregator.physics import Limits
+    from agora.agents.aggregator.store import MapStore
+    from agora.robot_core.motion import parse_robot_file
+
+    assert cfg.robot_file is not None
+    motion = parse_robot_file(cfg.robot_file.read_text(encoding="utf-8"), source=str(cfg.robot_file))
+    return MapStore(map_geometry(floor), cfg.economy, limits=Limits.of_robot(motion, cell_m=floor.cell_m))
+
+
 def robot_behaviours(cfg: MissionConfig) -> tuple[str, ...]:
     """The behaviours every robot has: the mission's, and chapter 5's in collaboration."""
-    from agora.agents.robot_collaboration import COLLABORATION_BEHAVIOURS
+    from agora.agents.robot.collaboration import COLLABORATION_BEHAVIOURS
 
     return cfg.behaviours + (COLLABORATION_BEHAVIOURS if cfg.mode == "collaboration" else ())
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from agora.robot_core.behaviours.base import Behaviour
+from agora.robot_core.behaviours.names import BehaviourName
 
 
 class Available(Behaviour):
-    name = "AVAILABLE"
+    name = BehaviourName.AVAILABLE
     level = "high"
