@@ -177,7 +177,7 @@ class RobotActor(Actor):
                                      cell_m=cell_m)
             member.start_trail(-1, pose, self.cov)
             self.collaboration = Collaboration(self.services, member, explorers=self.config.explorers,
-                                               emax=self.config.economy.emax)
+                                               emax=self.config.economy.emax, lockstep=self.config.lockstep)
         if self.config.use_workers:
             self.pool.watch()
         if self.config.lockstep:

@@ -68,21 +68,30 @@ class ClosedLoop:
 class Collaboration:
     """One robot's part in COLLABORATION mode."""
 
-    def __init__(self, client: ServiceClient, member: CoalitionMember, *, explorers: int, emax: float) -> None:
+    def __init__(self, client: ServiceClient, member: CoalitionMember, *, explorers: int, emax: float,
+                 lockstep: bool = True) -> None:
+        """lockstep: the robot and the arbiter count the same ticks; running free they do not, and a proposal
+        is dated by the arbiter's tick (the one its last view reported), which is what it expires by."""
         self.client = client
+        self.lockstep = lockstep
         self.member = member
         self.rid = member.rid
         self.explorers = explorers
         """How many explorers this robot's proposals take as supervisor (fig. 3.2 pairs one)."""
         self.emax = emax
         self.proposal: tuple[str, int] | None = None
-        """This robot's open proposal (id, expiry tick)."""
+        """This robot's open proposal (id, expiry tick of the arbiter)."""
         self.propose_after = 0
         """No new proposal before this tick (one expired unanswered)."""
         self.coalition_id: str | None = None
         """The coalition the behaviour stack was last adjusted to."""
         self.travel_legs = 0
         """FOLLOW_PATH legs pushed to reach the current coalition's supervision area."""
+
+    def arbiter_tick(self, tick: int) -> int:
+        """The arbiter's tick now, as well as the robot knows it: its own in lockstep, else the last view's."""
+        view = self.member.view
+        return tick if self.lockstep or view is None else view.tick
 
     # ------------------------------------------------------------ model: what the behaviours see
 
@@ -98,7 +107,7 @@ class Collaboration:
             pid, expiry = self.proposal
             view = member.view
             still_open = view is not None and any(p.proposal_id == pid for p in view.proposals)
-            if member.coalition is not None or (not still_open and tick > expiry):
+            if member.coalition is not None or (not still_open and self.arbiter_tick(tick) > expiry):
                 if member.coalition is None:
                     self.propose_after = tick + RETRY_TICKS
                 self.proposal = None
@@ -163,7 +172,8 @@ class Collaboration:
             if not in_square((ctx.pose.x_m, ctx.pose.y_m), square):
                 outside = (region.centre_x_m, region.centre_y_m)
         evaluation = evaluate_collaboration(
-            role=ctx.role, replies=replies, request=wide, view=member.view, tick=ctx.tick, seq=member.seq + 1,
+            role=ctx.role, replies=replies, request=wide, view=member.view, tick=self.arbiter_tick(ctx.tick),
+            seq=member.seq + 1,
             may_propose=may_propose, bid_on=member.bid_on, outside_region=outside,
             avoid=member.areas_to_avoid(ctx.tick), max_explorers=self.explorers)
         self._send_requests(ctx, evaluation.requests)

@@ -36,12 +36,6 @@ async def _line(daemon: Daemon, needle: str) -> str:
     return await asyncio.to_thread(daemon.wait_line, needle, timeout_s=START_S)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "free-running robots date their proposals by their own iteration count (agents/robot_collaboration.py "
-    "passes ctx.tick to proposal_for, expiry_tick = tick + PROPOSAL_TICKS), while the free-running arbiter "
-    "counts its own clock's ticks (every --period s): measured, arbiter tick 1074 against robot ticks 112-142 "
-    "after 56 s, every proposal refused as expired. The robot must date proposals by the arbiter's tick (every "
-    "reply carries it, schemas/coalition.py); then remove this marker."))
 async def test_robot_daemons_given_one_mission_file_form_a_coalition(tmp_path):
     mission = tmp_path / "chapter5.toml"
     mission.write_text(MISSION)
