@@ -18,7 +18,7 @@ import numpy as np
 from agora.agents.recording import Recording
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus, BusError
+from agora.agents.runtime.transport import Bus, BusError
 from agora.schemas.common import Ack, ClockTick, Metrics, PoseData
 from agora.schemas.mapping import MapAreaRequest, MapPatch
 from agora.schemas.coalition import CoalitionEvent

@@ -41,6 +41,7 @@ import rerun.blueprint as rrb
 import rerun_cli
 from rerun.chunk import RrdReader
 
+from agora.agents.runtime.ports import free_loopback_port
 from agora.robot_core.cells import FREE_BASE, MAX_LEVEL, UNDETERMINED, UNMAPPED
 
 HEADING_ARROW_M = 0.1  # length of the heading arrow drawn at each pose [m]
@@ -349,12 +350,6 @@ class Recording:
         self.close()
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
 def _is_listening(port: int) -> bool:
     with socket.socket() as probe:
         probe.settimeout(0.2)
@@ -394,7 +389,7 @@ class _LiveServer:
 
 def _start_live_server(*, web_port: int, grpc_port: int) -> tuple[_LiveServer, str, str]:
     """Run ``rerun --serve-web`` on localhost; wait until both ports listen. Returns (server, gRPC, web URL)."""
-    web_port, grpc_port = web_port or _free_port(), grpc_port or _free_port()
+    web_port, grpc_port = web_port or free_loopback_port(), grpc_port or free_loopback_port()
     command = [_rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                "--web-viewer-port", str(web_port)]
     log = tempfile.TemporaryFile()

@@ -13,7 +13,7 @@ import time
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.budget import Budget
-from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.transport import Bus
 from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import BehaviourRegistry
 from agora.schemas.common import ErrorReply

@@ -23,7 +23,7 @@ from collections import Counter, deque
 from collections.abc import Callable
 
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus, BusError
+from agora.agents.runtime.transport import Bus, BusError
 from agora.schemas.compute import ProfitReply, ProfitRequest
 
 log = logging.getLogger(__name__)

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import socket
 import time
 
 import numpy as np
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.arbiter.actor import CoalitionArbiter
 from agora.agents.arbiter.book import CoalitionBook
 from agora.agents.runtime import keys
@@ -88,14 +88,8 @@ def bench_book(repeats: int) -> None:
               f"| {formed:10d} | {'yes' if same else 'NO':>11} |")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 async def _cycles(robots: int, cycles: int) -> tuple[float, int]:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = free_loopback_endpoint()
     conf = router_config(endpoint)
     conf.insert_json5("scouting/delay", "0")
     router = zenoh.open(conf)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import socket
 import threading
 import time
 from collections.abc import Awaitable, Callable
@@ -27,6 +26,7 @@ from collections.abc import Awaitable, Callable
 import numpy as np
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.runtime.actor import Actor
 from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
@@ -36,12 +36,6 @@ from agora.schemas.common import Ack
 MISSION = "bench"
 KEY = "bench/echo"
 REQUEST = Ack(detail="ping")
-
-
-def free_loopback_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def sample_us(n: int, warmup: int, once: Callable[[], object]) -> np.ndarray:
@@ -154,7 +148,7 @@ def row(name: str, samples: np.ndarray, base_mean: float) -> str:
 
 
 def main(n: int, warmup: int) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     conf = router_config(endpoint)
     conf.insert_json5("scouting/delay", "0")  # no peers to wait for with multicast off
     with zenoh.open(conf):

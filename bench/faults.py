@@ -34,10 +34,11 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_port
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, BusError, RemoteError
 from agora.agents.runtime.zenoh_config import client_config
-from agora.schemas import SchemaError, decode, encode
+from agora.schemas import SchemaError, decode
 from agora.schemas.coalition import Bid, CoalitionEvent, CoalitionReceipt, CoalitionRegion, Proposal, ViewRequest
 from agora.schemas.common import Ack, ErrorReply, PoseData
 from agora.schemas.mapping import LocalMapSubmission, MapAreaRequest, ScanRecord, TeamState
@@ -233,7 +234,7 @@ def _stats(values: list[float]) -> str:
 
 
 async def measure(args: argparse.Namespace) -> list[str]:
-    port = _free_port()
+    port = free_loopback_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = Daemon("router", "--config", "router", "--listen", endpoint)
     router.wait_started()
@@ -276,14 +277,6 @@ async def measure(args: argparse.Namespace) -> list[str]:
         rows += ["", f"flood (bench/flood.py --robots {args.flood_robots} --steps {args.flood_steps} "
                      f"--rate {args.flood_rate:g}):", *flood.table(base, flooded)]
     return rows
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def write_results(rows: list[str], argv: list[str]) -> None:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -30,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from agora.agents.runtime.ports import free_loopback_endpoint
 
 FLOOD_RID = "flood"
 WINDOW = 32
@@ -152,18 +153,12 @@ def _rss_kb() -> int:
     return 0
 
 
-def _free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
-
-
 async def run_once(args: argparse.Namespace, out: Path, *, flooded: bool) -> Run:
     from agora.deploy.mission import MissionConfig, run_mission
 
     cfg = MissionConfig(robots=args.robots, steps=args.steps, workers=1, seed=args.seed, record=False, out=out,
                         metrics_every=0)
-    endpoint = _free_endpoint()
+    endpoint = free_loopback_endpoint()
     flooder = None
     if flooded:
         flooder = subprocess.Popen([sys.executable, __file__, "--client", endpoint, cfg.mission,

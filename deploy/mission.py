@@ -14,7 +14,6 @@ import dataclasses
 import json
 import logging
 import math
-import socket
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ import cv2
 import numpy as np
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalDamaged
 from agora.agents.aggregator.store import MapStore
@@ -90,13 +90,6 @@ def write_map_png(path: Path, outcome: MissionOutcome) -> None:
     scale = max(1, 800 // max(image.shape[:2]))
     image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-
-
-def free_loopback_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 
 def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[RobotActor]) -> dict[str, Any]:
@@ -266,7 +259,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     geometry = MapGeometry(env_cells=floor.size_cells, cell_m=floor.cell_m)
     cfg.out.mkdir(parents=True, exist_ok=True)
     obstacle_model, vision_training = _obstacle_model(cfg)
-    endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = endpoint or free_loopback_endpoint()
     router = zenoh.open(router_config(endpoint))
     buses: list[Bus] = []
     actors: list[Actor] = []

@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus, BusError, NoResponder
+from agora.agents.runtime.transport import Bus, BusError, NoResponder
 from agora.drivers.base import DriverError, Readings
 from agora.robot_core.geometry import Pose
 from agora.robot_core.motion import Move

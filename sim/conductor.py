@@ -28,7 +28,7 @@ from typing import Any, TypeVar
 
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus, BusError, NoResponder, RemoteError
+from agora.agents.runtime.transport import Bus, BusError, NoResponder, RemoteError
 from agora.schemas.common import Ack, ClockDone, ClockTick, CommitRequest, Metrics
 from agora.schemas.mapping import MapAreaRequest, MapPatch, MapSummary, TeamState
 from agora.schemas.robot import RobotState

@@ -26,7 +26,7 @@ import numpy as np
 
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.transport import Bus
 from agora.robot_core.geometry import Pose
 from agora.robot_core.loop_closing import relative_pose
 from agora.robot_core.motion import MotionParams, Move

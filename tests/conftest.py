@@ -6,6 +6,8 @@ config helper sets it), ``open_bus`` opens client Buses to it, and both close
 what they opened when the test ends. ``wait_routed`` waits, on a Zenoh
 matching listener, until the router can route to a subscriber or queryable
 just declared elsewhere, so tests never sleep for declarations to propagate.
+``local_network`` / ``open_local_bus`` give in-process buses instead (no router, the
+same codec and errors): the place for tests of an actor's logic.
 """
 
 from __future__ import annotations
@@ -13,14 +15,15 @@ from __future__ import annotations
 import asyncio
 import itertools
 import os
-import socket
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from typing import Literal
 
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.local_bus import LocalBus, LocalNetwork
 from agora.agents.runtime.zenoh_config import client_config, router_config
 
 _missions = itertools.count(1)
@@ -40,17 +43,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.timeout(written_s * TIMEOUT_SCALE), append=False)
 
 
-def free_loopback_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (bound to port 0, then released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 @pytest.fixture
 def zenoh_router() -> Iterator[str]:
     """A router session listening on loopback; yields its endpoint, closes it afterwards."""
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     conf = router_config(endpoint)
     # A router waits scouting/delay (500 ms) at open for peers to show up; with
     # multicast off there are none to wait for, and 0.5 s per test adds up.
@@ -83,6 +79,29 @@ async def open_bus(zenoh_router: str, mission: str) -> AsyncIterator[Callable[..
     finally:
         for bus in buses:
             bus.close()
+
+
+@pytest.fixture
+async def local_network() -> AsyncIterator[LocalNetwork]:
+    """An in-process network (no router): the place for tests of an actor's logic.
+
+    Every bus opened on it is closed at teardown (:mod:`agora.agents.runtime.local_bus`).
+    """
+    network = LocalNetwork()
+    try:
+        yield network
+    finally:
+        network.close()
+
+
+@pytest.fixture
+async def open_local_bus(local_network: LocalNetwork, mission: str) -> Callable[..., LocalBus]:
+    """``open_local_bus(name)`` opens a LocalBus on this test's network and mission."""
+
+    def factory(name: str = "") -> LocalBus:
+        return local_network.bus(mission=mission, name=name)
+
+    return factory
 
 
 @pytest.fixture

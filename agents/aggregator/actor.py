@@ -22,7 +22,7 @@ from agora.agents.aggregator.journal import Journal, JournalEntry
 from agora.agents.aggregator.store import MapStore, submission_key
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.transport import Bus
 from agora.robot_core.planning.terrain import known_free_terrain, unseen_terrain
 from agora.schemas.common import Ack, CommitRequest, ErrorReply
 from agora.schemas.mapping import (

@@ -36,7 +36,7 @@ from agora.agents.arbiter.book import (
 )
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.transport import Bus
 from agora.robot_core.geometry import CELL_M
 from agora.schemas.coalition import (
     ArbiterSummary,

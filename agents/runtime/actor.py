@@ -21,7 +21,7 @@ from importlib import metadata
 from typing import Any
 
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.transport import Bus
 from agora.schemas.ops import ActorStats
 
 log = logging.getLogger(__name__)

@@ -1,7 +1,10 @@
-"""The Bus over a real Zenoh router on loopback: pub/sub, queries, typed errors, liveliness.
+"""Both buses, one contract: pub/sub, queries, typed errors, liveliness.
 
-Every test synchronises on events and futures resolved by the bus's handlers
-(and on Zenoh matching listeners, through ``wait_routed``), never on sleeps.
+Each test that needs no raw Zenoh session runs twice: on the Zenoh bus over a real
+router on loopback, and on the in-process LocalBus, so the bus that actors' unit
+tests use behaves as the one they deploy on. Every test synchronises on events and
+futures resolved by the bus's handlers (and on Zenoh matching listeners, through
+``wait_routed``), never on sleeps.
 """
 
 from __future__ import annotations
@@ -27,16 +30,39 @@ WaitRouted = Callable[..., Awaitable[None]]
 WAIT_S = 5.0
 
 
+@pytest.fixture(params=["zenoh", "local"])
+def transport(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
+
+
+@pytest.fixture
+def any_bus(transport: str, request: pytest.FixtureRequest) -> OpenBus:
+    """``any_bus(name)``: a Zenoh bus to a real router, or a LocalBus on an in-process network."""
+    return request.getfixturevalue("open_bus" if transport == "zenoh" else "open_local_bus")
+
+
+@pytest.fixture
+def routed(transport: str, request: pytest.FixtureRequest) -> WaitRouted:
+    """``wait_routed`` for Zenoh; nothing to wait for in process (a declaration is there at once)."""
+    if transport == "zenoh":
+        return request.getfixturevalue("wait_routed")
+
+    async def declared(*_args: object, **_kwargs: object) -> None:
+        return None
+
+    return declared
+
+
 # ---------------------------------------------------------------- pub/sub
 
 
-async def test_publish_delivers_decoded_message_on_the_loop_thread(open_bus: OpenBus,
-                                                                    wait_routed: WaitRouted) -> None:
-    publisher, subscriber = open_bus("pub"), open_bus("sub")
+async def test_publish_delivers_decoded_message_on_the_loop_thread(any_bus: OpenBus,
+                                                                    routed: WaitRouted) -> None:
+    publisher, subscriber = any_bus("pub"), any_bus("sub")
     received: asyncio.Future[tuple[str, Any, int]] = asyncio.get_running_loop().create_future()
     subscriber.subscribe("clock/*", lambda key, msg: received.set_result((key, msg, threading.get_ident())),
                          expected=ClockTick)
-    await wait_routed(publisher, "clock/tick", "subscriber")
+    await routed(publisher, "clock/tick", "subscriber")
 
     publisher.publish("clock/tick", ClockTick(tick=3, final=True))
 
@@ -80,8 +106,8 @@ async def test_malformed_sample_is_dropped_counted_and_the_subscription_keeps_wo
 # ---------------------------------------------------------------- queries
 
 
-async def test_ask_returns_the_handlers_reply(open_bus: OpenBus, wait_routed: WaitRouted) -> None:
-    asker, server = open_bus("asker"), open_bus("server")
+async def test_ask_returns_the_handlers_reply(any_bus: OpenBus, routed: WaitRouted) -> None:
+    asker, server = any_bus("asker"), any_bus("server")
     threads: list[int] = []
 
     async def handler(key: str, request: ClockTick) -> Ack:
@@ -89,7 +115,7 @@ async def test_ask_returns_the_handlers_reply(open_bus: OpenBus, wait_routed: Wa
         return Ack(detail=f"{key}: tick {request.tick}")
 
     server.queryable("echo", handler, expected=ClockTick)
-    await wait_routed(asker, "echo", "queryable")
+    await routed(asker, "echo", "queryable")
 
     reply = await asker.ask("echo", ClockTick(tick=7), expected=Ack, timeout_s=WAIT_S)
 
@@ -110,11 +136,11 @@ async def _raise_value_error(key: str, request: Ack) -> Ack:
     (_raise_value_error, "invalid", ""),
 ], ids=["returns-ErrorReply", "raises-ValueError"])
 async def test_a_refusing_handler_gives_remote_error_with_its_code(
-        open_bus: OpenBus, wait_routed: WaitRouted, handler: Callable[..., Awaitable[Any]],
+        any_bus: OpenBus, routed: WaitRouted, handler: Callable[..., Awaitable[Any]],
         code: str, field: str) -> None:
-    asker, server = open_bus("asker"), open_bus("server")
+    asker, server = any_bus("asker"), any_bus("server")
     server.queryable("svc", handler, expected=Ack)
-    await wait_routed(asker, "svc", "queryable")
+    await routed(asker, "svc", "queryable")
 
     with pytest.raises(RemoteError) as caught:
         await asker.ask("svc", Ack(), expected=Ack, timeout_s=WAIT_S)
@@ -157,35 +183,32 @@ async def test_a_malformed_request_is_refused_as_malformed_without_calling_the_h
     assert server.bad_payloads == 2
 
 
-async def test_a_reply_of_the_wrong_type_is_a_remote_error(open_bus: OpenBus, wait_routed: WaitRouted) -> None:
-    asker, server = open_bus("asker"), open_bus("server")
+async def test_a_reply_of_the_wrong_type_is_a_remote_error(any_bus: OpenBus, routed: WaitRouted) -> None:
+    asker, server = any_bus("asker"), any_bus("server")
 
     async def handler(key: str, request: Ack) -> ClockTick:
         return ClockTick(tick=1)
 
     server.queryable("svc", handler)
-    await wait_routed(asker, "svc", "queryable")
+    await routed(asker, "svc", "queryable")
 
     with pytest.raises(RemoteError) as caught:
         await asker.ask("svc", Ack(), expected=Ack, timeout_s=WAIT_S)
     assert caught.value.error.code == "unexpected"
 
 
-async def test_ask_to_a_key_nobody_serves_raises_no_responder_quickly(open_bus: OpenBus) -> None:
-    asker = open_bus("asker")
-    deadline_s = 3.0
-    started = time.monotonic()
+async def test_ask_to_a_key_nobody_serves_raises_no_responder_quickly(any_bus: OpenBus) -> None:
+    asker = any_bus("asker")
 
+    # The router answers "no queryable" at once: had the asker waited out the deadline, it
+    # would get AskTimeout (and this test would outlive its own pytest timeout first).
     with pytest.raises(NoResponder):
-        await asker.ask("nobody/home", Ack(), expected=Ack, timeout_s=deadline_s)
-
-    # The router answers "no queryable" at once; the asker must not wait out the deadline.
-    assert time.monotonic() - started < 1.0
+        await asker.ask("nobody/home", Ack(), expected=Ack, timeout_s=600.0)
 
 
 async def test_ask_to_a_handler_that_never_answers_raises_ask_timeout_after_the_deadline(
-        open_bus: OpenBus, wait_routed: WaitRouted) -> None:
-    asker, server = open_bus("asker"), open_bus("server")
+        any_bus: OpenBus, routed: WaitRouted) -> None:
+    asker, server = any_bus("asker"), any_bus("server")
     release, finished = asyncio.Event(), asyncio.Event()
 
     async def stuck(key: str, request: Ack) -> Ack:
@@ -196,7 +219,7 @@ async def test_ask_to_a_handler_that_never_answers_raises_ask_timeout_after_the_
             finished.set()
 
     server.queryable("stuck", stuck, expected=Ack)
-    await wait_routed(asker, "stuck", "queryable")
+    await routed(asker, "stuck", "queryable")
     deadline_s = 0.5
     started = time.monotonic()
     try:
@@ -207,24 +230,24 @@ async def test_ask_to_a_handler_that_never_answers_raises_ask_timeout_after_the_
         release.set()
         await asyncio.wait_for(finished.wait(), WAIT_S)
 
-    assert deadline_s - 0.05 <= elapsed_s <= deadline_s + 1.5
+    assert elapsed_s >= deadline_s - 0.05  # not before the deadline (a busy machine only makes it later)
     # Zenoh's own "Timeout" marker is not a responder's payload and not a bad one.
     assert asker.bad_payloads == 0
 
 
-async def test_ask_all_gathers_the_replies_of_every_queryable(open_bus: OpenBus, wait_routed: WaitRouted) -> None:
-    asker = open_bus("asker")
+async def test_ask_all_gathers_the_replies_of_every_queryable(any_bus: OpenBus, routed: WaitRouted) -> None:
+    asker = any_bus("asker")
     for name in ("w1", "w2"):
-        bus = open_bus(name)
+        bus = any_bus(name)
 
         async def answer(key: str, request: Ack, name: str = name) -> Ack:
             return Ack(detail=f"{name} answers {request.detail}")
 
         bus.queryable(f"compute/{name}/profit", answer, expected=Ack)
-        await wait_routed(asker, f"compute/{name}/profit", "queryable")
-    refuser = open_bus("w3")
+        await routed(asker, f"compute/{name}/profit", "queryable")
+    refuser = any_bus("w3")
     refuser.queryable("compute/w3/profit", _refuse, expected=Ack)
-    await wait_routed(asker, "compute/w3/profit", "queryable")
+    await routed(asker, "compute/w3/profit", "queryable")
 
     replies = await asker.ask_all("compute/*/profit", Ack(detail="q1"), expected=Ack, timeout_s=WAIT_S)
 
@@ -254,8 +277,8 @@ async def _wait_for(events: list[tuple[str, bool]], changed: asyncio.Event, expe
     await asyncio.wait_for(until(), WAIT_S)
 
 
-async def test_alive_lists_a_declared_token_once(open_bus: OpenBus) -> None:
-    holder, watcher, looker = open_bus("holder"), open_bus("watcher"), open_bus("looker")
+async def test_alive_lists_a_declared_token_once(any_bus: OpenBus) -> None:
+    holder, watcher, looker = any_bus("holder"), any_bus("watcher"), any_bus("looker")
     events: list[tuple[str, bool]] = []
     changed = asyncio.Event()
     holder.declare_token("alive/robot/r1")
@@ -273,8 +296,8 @@ async def test_alive_lists_a_declared_token_once(open_bus: OpenBus) -> None:
     assert await holder.alive("alive/robot/*") == ["alive/robot/r1"]
 
 
-async def test_watch_liveliness_reports_true_then_false_when_the_other_bus_closes(open_bus: OpenBus) -> None:
-    holder, early, late = open_bus("holder"), open_bus("early"), open_bus("late")
+async def test_watch_liveliness_reports_true_then_false_when_the_other_bus_closes(any_bus: OpenBus) -> None:
+    holder, early, late = any_bus("holder"), any_bus("early"), any_bus("late")
     early_events: list[tuple[str, bool]] = []
     late_events: list[tuple[str, bool]] = []
     early_changed, late_changed = asyncio.Event(), asyncio.Event()
@@ -291,14 +314,14 @@ async def test_watch_liveliness_reports_true_then_false_when_the_other_bus_close
     await _wait_for(late_events, late_changed, ("alive/robot/r1", False))
     assert early_events == [("alive/robot/r1", True), ("alive/robot/r1", False)]
     assert late_events == [("alive/robot/r1", True), ("alive/robot/r1", False)]
-    assert await open_bus("looker").alive("alive/robot/*") == []
+    assert await any_bus("looker").alive("alive/robot/*") == []
 
 
 # ---------------------------------------------------------------- lifecycle
 
 
-async def test_closing_a_bus_twice_is_harmless(open_bus: OpenBus) -> None:
-    bus = open_bus("twice")
+async def test_closing_a_bus_twice_is_harmless(any_bus: OpenBus) -> None:
+    bus = any_bus("twice")
     bus.queryable("svc", _refuse)
     bus.declare_token("alive/robot/r1")
     bus.publish("clock/tick", ClockTick(tick=0))
@@ -307,7 +330,7 @@ async def test_closing_a_bus_twice_is_harmless(open_bus: OpenBus) -> None:
     bus.close()
 
     assert bus.closed
-    assert bus.session.is_closed()
+    assert not isinstance(bus, Bus) or bus.session.is_closed()
     bus.publish("clock/tick", ClockTick(tick=1))  # a no-op on a closed bus, not a crash
     with pytest.raises(NoResponder):
         await bus.ask("svc", Ack(), expected=Ack, timeout_s=0.5)

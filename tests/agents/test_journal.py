@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalEntry, encode_record
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
-from agora.deploy.mission import free_loopback_port
 from agora.robot_core import rle
 from agora.robot_core.cells import UNMAPPED, encode_cells
 from agora.robot_core.local_map import MapGeometry
@@ -55,7 +55,7 @@ async def _aggregator(endpoint: str, journal_path) -> tuple[MapAggregator, async
 
 
 async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     router = zenoh.open(router_config(endpoint))
     robot = Bus.open(client_config(endpoint), mission="j")
     journal_path = tmp_path / "aggregator.journal"

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalEntry
 from agora.agents.aggregator.store import MapStore
@@ -20,7 +21,6 @@ from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.deploy.loop_experiment import close_a_loop
-from agora.deploy.mission import free_loopback_port
 from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.rle import compress
 from agora.schemas.common import Ack, CommitRequest, PoseData
@@ -230,7 +230,7 @@ def test_the_journal_replays_updates_to_the_same_map(tmp_path):
 
 
 async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_path, wait_routed):
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     router = zenoh.open(router_config(endpoint))
     robot = Bus.open(client_config(endpoint), mission="u")
     path = tmp_path / "aggregator.journal"
@@ -268,7 +268,7 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
 
 async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_replaces_it(wait_routed):
     """Arrival order within a tick does not matter: the barrier commits by (robot, seq)."""
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     router = zenoh.open(router_config(endpoint))
     robot = Bus.open(client_config(endpoint), mission="l")
     actor = MapAggregator(Bus.open(client_config(endpoint), mission="l"), MapStore(GEOMETRY, ECONOMY), lockstep=True)

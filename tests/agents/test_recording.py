@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from agora.agents.runtime.ports import free_loopback_port
 from agora.agents.recording import (
     FREE_HIGH_RGB,
     FREE_LOW_RGB,
@@ -181,15 +182,9 @@ def test_spatial_logging_needs_a_frame(tmp_path: Path) -> None:
             rec.log_pose(0, "r1", kind="true", x_m=0.0, y_m=0.0, theta_rad=0.0)
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
 @pytest.mark.timeout(30)
 def test_live_viewer_serves_on_localhost_and_stops_on_close() -> None:
-    web_port, grpc_port = _free_port(), _free_port()
+    web_port, grpc_port = free_loopback_port(), free_loopback_port()
     rec = open_recording(RecordingTarget(live=True, web_port=web_port, grpc_port=grpc_port),
                          recording_id="live")
     try:

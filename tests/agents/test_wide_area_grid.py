@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus
 from agora.agents.runtime.zenoh_config import client_config, router_config
-from agora.deploy.mission import free_loopback_port
 from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.planning.terrain import TERRAIN_CELLS
 from agora.robot_core.rle import compress
@@ -27,7 +27,7 @@ T = TERRAIN_CELLS
 
 
 async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground_opens(wait_routed):
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     router = zenoh.open(router_config(endpoint))
     robot = Bus.open(client_config(endpoint), mission="w")
     actor = MapAggregator(Bus.open(client_config(endpoint), mission="w"), MapStore(GEOMETRY, ECONOMY),

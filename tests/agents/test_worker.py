@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, RemoteError
 from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.agents.worker import Worker
-from agora.deploy.mission import free_loopback_port
 from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
 from agora.robot_core.cells import UNMAPPED, encode_cells
 from agora.robot_core.geometry import Pose
@@ -40,7 +40,7 @@ def _request(seed: int) -> ProfitRequest:
 
 @pytest.fixture
 async def mesh():
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     router = zenoh.open(router_config(endpoint))
     worker = Worker(Bus.open(client_config(endpoint), mission="t"), "w1")
     task = asyncio.get_running_loop().create_task(worker.run())

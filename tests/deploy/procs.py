@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -22,14 +21,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Self
 
+from agora.agents.runtime.ports import free_loopback_port
+
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (bound to port 0, then released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def zenoh_thread(pid: int) -> int:
@@ -174,7 +168,7 @@ class Mesh:
                  config_dir: Path | None = None, port: int | None = None) -> None:
         self.mission = mission
         self.on_exit = on_exit
-        self.port = port or free_port()
+        self.port = port or free_loopback_port()
         self.config_dir = config_dir
         self.endpoint = f"{'tls' if config_dir else 'tcp'}/127.0.0.1:{self.port}"
         self.daemons: dict[str, Daemon] = {}

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.deploy.launch import PlanError, choose_host, load_plan
-from tests.deploy.procs import Daemon, free_port
+from tests.deploy.procs import Daemon
 
 SHIPPED = Path(__file__).resolve().parents[2] / "deploy" / "plans"
 START_S = 60.0
@@ -52,7 +53,7 @@ def test_a_bad_plan_is_refused_naming_the_entry(tmp_path, text, complaint):
 @pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_up_starts_the_plan_restarts_a_killed_actor_and_stops_everything_on_ctrl_c(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = free_loopback_endpoint()
     mission = f"up-{os.getpid()}-{uuid.uuid4().hex[:6]}"
     plan = tmp_path / "plan.toml"
     plan.write_text(f"""

@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_port
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, NoResponder
 from agora.agents.runtime.zenoh_config import build_config
@@ -30,7 +31,6 @@ from agora.deploy.cli import main as agora_main
 from agora.deploy.secure import acl
 from agora.deploy.secure.init import secure_init
 from agora.schemas.common import Ack
-from tests.conftest import free_loopback_port
 
 ASK_S = 2.0
 WAIT_S = 5.0

@@ -22,13 +22,14 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_port
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, NoResponder, RemoteError
 from agora.agents.runtime.zenoh_config import build_config
 from agora.deploy.secure import acl
 from agora.schemas.common import Ack
 from agora.schemas.mapping import MapSummary, TeamState
-from tests.deploy.procs import REPO, Mesh, free_port
+from tests.deploy.procs import REPO, Mesh
 from tests.deploy.test_secure import Heard
 from tests.deploy.test_mesh import START_S, LivelinessView, MeshGuard, StateWatch, _mapped_cells, _summary
 
@@ -64,7 +65,7 @@ async def _reaches(bus: Bus, key: str) -> bool:
 @pytest.mark.timeout(TEST_S + 30)
 async def test_a_mission_on_the_generated_secure_mesh_maps_the_floor_and_confines_each_robot(
         tmp_path: Path, wait_routed: Callable[..., Awaitable[None]], asyncio_debug: None) -> None:
-    folder, port = tmp_path / "mesh", free_port()
+    folder, port = tmp_path / "mesh", free_loopback_port()
     mission = f"secure-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     _init(folder, mission=mission, port=port)
     guard = MeshGuard("secure", mesh=Mesh(mission, config_dir=folder, port=port))

@@ -30,6 +30,7 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, Phase, given, settings
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.store import MapStore
 from agora.agents.arbiter.actor import CoalitionArbiter
@@ -51,7 +52,6 @@ from agora.schemas.mapping import MapSummary, TeamRequest, TeamState
 from agora.sim.conductor import Conductor
 from agora.sim.floors import floor_from_spec
 from agora.sim.world import WorldActor, WorldState
-from tests.conftest import free_loopback_port
 from tests.sim.hostile_messages import ROBOTS, STRANGERS, Query, _state, batch, build
 
 pytestmark = pytest.mark.slow
@@ -184,7 +184,7 @@ async def _hammer(m: Mission, queries: list[Query], samples: list[tuple[str, byt
 
 @pytest.mark.timeout(240)
 def test_hostile_messages_stop_no_actor_change_no_map_and_every_query_gets_a_typed_error(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     conf = router_config(endpoint)
     conf.insert_json5("scouting/delay", "0")
     router = zenoh.open(conf)
