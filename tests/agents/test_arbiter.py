@@ -1,10 +1,10 @@
-"""The Coalition Arbiter actor over real Zenoh on loopback (3.2.1, 5.2.2).
+"""The Coalition Arbiter actor's logic on the in-process bus (3.2.1, 5.2.2).
 
-Robots here are client Buses holding ``alive/robot/{rid}`` tokens and
-subscribing to ``coalitions/events``; the arbiter is the real actor. A robot's
-subscriber is declared before that robot's first query on the same session, and
-one session's messages reach the router in order, so once its query has been
-answered the router routes events to it. The lockstep clock is driven by the
+Robots here are LocalBuses holding ``alive/robot/{rid}`` tokens and subscribing
+to ``coalitions/events``; the arbiter is the real actor, on the same codec, keys
+and liveliness as over Zenoh (tests/agents/test_bus.py holds the two buses to one
+contract). The arbiter daemon over a real router, as a process, is the slow test
+below. The lockstep clock is driven by the
 test asking ``clock/commit/coalition-arbiter`` as the conductor does.
 """
 
@@ -74,25 +74,22 @@ class Robot:
 
 
 @pytest.fixture
-async def arbiters(open_bus: Callable[..., Bus], wait_routed) -> AsyncIterator[Callable]:
+async def arbiters(open_local_bus: Callable[..., Bus]) -> AsyncIterator[Callable]:
     """``await start(lockstep=..., robots=[...])`` → (arbiter, {rid: Robot}); robots are kept across starts."""
     running: list[tuple[CoalitionArbiter, asyncio.Task[None]]] = []
     robots: dict[str, Robot] = {}
 
     async def start(*, lockstep: bool, rids: tuple[str, ...] = ("r1", "r2"),
                     tick_period_s: float = 0.05) -> tuple[CoalitionArbiter, dict[str, Robot]]:
-        arbiter = CoalitionArbiter(open_bus("arbiter"), economy=Economy(km=1.0, ks=0.5, emax=20.0),
+        arbiter = CoalitionArbiter(open_local_bus("arbiter"), economy=Economy(km=1.0, ks=0.5, emax=20.0),
                                    lockstep=lockstep, tick_period_s=tick_period_s)
         task = asyncio.get_running_loop().create_task(arbiter.run())
         running.append((arbiter, task))
         await asyncio.wait_for(arbiter.started.wait(), WAIT_S)
         for rid in rids:
             if rid not in robots:
-                robots[rid] = Robot(open_bus(rid), rid)
+                robots[rid] = Robot(open_local_bus(rid), rid)
         await arbiter.wait_for_robots(rids, timeout_s=WAIT_S)
-        await wait_routed(arbiter.bus, keys.COALITION_EVENTS, "subscriber")
-        for rid in rids:
-            await wait_routed(robots[rid].bus, keys.coalition_request(rid, "view"), "queryable")
         return arbiter, {rid: robots[rid] for rid in rids}
 
     try:
@@ -130,7 +127,7 @@ async def test_propose_view_bid_forms_a_coalition_both_robots_hear_of(arbiters):
     assert (summary.proposals, summary.bids, summary.formed, summary.open_proposals) == (1, 1, 1, 0)
 
 
-async def test_a_robot_whose_token_goes_dissolves_its_coalition_and_the_partner_hears(arbiters, open_bus):
+async def test_a_robot_whose_token_goes_dissolves_its_coalition_and_the_partner_hears(arbiters, open_local_bus):
     arbiter, robots = await arbiters(lockstep=False, rids=("r1", "r2", "r3"))
     r1, r2, r3 = robots["r1"], robots["r2"], robots["r3"]
     tick = (await r1.view()).tick
@@ -218,7 +215,7 @@ def forged(msg: object, **fields: object) -> object:
     return msg
 
 
-async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_bus):
+async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_local_bus):
     arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2", "r3", "r4"))
     r1, r2, r3 = robots["r1"], robots["r2"], robots["r3"]
     await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=3))
@@ -230,7 +227,7 @@ async def test_bad_requests_get_typed_errors_and_change_nothing(arbiters, open_b
     await r3.ask(keys.coalition_request("r3", "propose"), proposal("r3", 1, expiry=9))
     await commit(r1, 4)
     before = await arbiter.ask(arbiter.book.digest, timeout_s=WAIT_S)
-    stranger = open_bus("stranger")  # holds no liveliness token
+    stranger = open_local_bus("stranger")  # holds no liveliness token
     cases = [
         (keys.coalition_request("r2", "bid"), ViewRequest(rid="r2"), "malformed", "t"),
         (keys.coalition_request("r2", "bid"), bid("r2", "r3:1", 2, value=1.5), "malformed", "value"),
@@ -376,7 +373,7 @@ async def test_a_robot_that_stops_in_a_coalition_leaves_it_and_its_partner_is_fr
     assert (summary.formed, summary.dissolved, summary.refused) == (1, 1, {})
 
 
-async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afresh(open_bus):
+async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afresh(open_local_bus):
     """Idle iterations before a coalition formed do not count against it: an explorer idle for 29 iterations
     that joined one otherwise left it on its next iteration (or stopped, at the idle limit of 30)."""
     from agora.agents.coalition_member import CoalitionMember
@@ -389,7 +386,7 @@ async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afr
     from agora.robot_core.motion import default_robot_file, parse_robot_file
     from agora.schemas.coalition import Coalition
 
-    bus = open_bus("r2")
+    bus = open_local_bus("r2")
     toml = default_robot_file().read_text()
     explorer = RobotActor(bus, SimDriver(bus, "r2"), RobotConfig(rid="r2", robot_toml=toml, mode="collaboration",
                                                                  idle_limit=30))

@@ -1,4 +1,8 @@
-"""Offloading calculate_profit (4.2.2): a worker's answer equals the robot's own."""
+"""Offloading calculate_profit (4.2.2): a worker's answer equals the robot's own.
+
+The worker is the real actor on the in-process bus (the same codec both ways); over Zenoh
+it is exercised by tests/agents/test_worker_pool.py and the missions with workers.
+"""
 
 from __future__ import annotations
 
@@ -7,12 +11,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-import zenoh
 
-from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus, RemoteError
-from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.agents.runtime.bus import RemoteError
 from agora.agents.worker import Worker
 from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration
 from agora.robot_core.cells import UNMAPPED, encode_cells
@@ -39,20 +40,15 @@ def _request(seed: int) -> ProfitRequest:
 
 
 @pytest.fixture
-async def mesh():
-    endpoint = free_loopback_endpoint()
-    router = zenoh.open(router_config(endpoint))
-    worker = Worker(Bus.open(client_config(endpoint), mission="t"), "w1")
+async def mesh(open_local_bus):
+    worker = Worker(open_local_bus("worker"), "w1")
     task = asyncio.get_running_loop().create_task(worker.run())
     await asyncio.wait_for(worker.started.wait(), 10)
-    robot_bus = Bus.open(client_config(endpoint), mission="t")
     try:
-        yield robot_bus, worker
+        yield open_local_bus("r1"), worker
     finally:
-        robot_bus.close()
         worker.stop()
         await asyncio.wait_for(task, 10)
-        router.close()
 
 
 async def test_worker_answers_exactly_what_the_robot_computes(mesh):
