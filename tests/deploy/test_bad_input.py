@@ -2,9 +2,11 @@
 and ``agora sweep`` gets one line on stderr naming the key and what it expects, exit code 2, and no Zenoh
 session is opened.
 
-"No session" is observed, not assumed: the commands run with a ``sitecustomize`` on PYTHONPATH that
-wraps ``zenoh.open`` to append a line to a log file before opening. A router started the same way
-shows the probe sees the sessions a command does open.
+"No session" is observed, not assumed. Each case runs the command's ``main()`` in this process, with
+``zenoh.open`` replaced by a probe that counts the call and refuses to open anything, the exit code
+taken from ``SystemExit`` and stderr captured. A few cases also run as the real command, a subprocess
+with a ``sitecustomize`` on PYTHONPATH that wraps ``zenoh.open`` to append a line to a log file; a
+router started that way shows the probe sees the sessions a command does open.
 """
 
 from __future__ import annotations
@@ -14,9 +16,13 @@ import signal
 import subprocess
 import sys
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+import zenoh
+
+from agora.deploy import cli
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -37,9 +43,45 @@ zenoh.open = _logged_open
 """
 
 
+@dataclass(frozen=True)
+class Outcome:
+    returncode: int
+    stderr: str
+
+
+class SessionOpened(RuntimeError):
+    """What the in-process probe raises: a command under test must not get this far."""
+
+
 @pytest.fixture
-def agora(tmp_path):
-    """``agora(*args)``: the real command with the zenoh.open probe; returns (process, sessions opened)."""
+def agora(tmp_path, monkeypatch, capsys):
+    """``agora(*args)``: ``agora.deploy.cli.main(args)`` in this process, in ``tmp_path``, with ``zenoh.open``
+    counted and refused; returns (outcome, sessions opened)."""
+    opened: list[object] = []
+
+    def probe(*args: object, **kwargs: object) -> None:
+        opened.append(args)
+        raise SessionOpened("a Zenoh session was opened")
+
+    monkeypatch.setattr(zenoh, "open", probe)
+    monkeypatch.chdir(tmp_path)
+
+    def run(*args: str) -> tuple[Outcome, int]:
+        capsys.readouterr()
+        try:
+            code = cli.main(list(args))
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 2
+        except SessionOpened:
+            code = -1
+        return Outcome(returncode=int(code or 0), stderr=capsys.readouterr().err), len(opened)
+
+    return run
+
+
+@pytest.fixture
+def agora_process(tmp_path):
+    """``agora_process(*args)``: the real command with the zenoh.open probe; returns (process, sessions opened)."""
     probe_dir = tmp_path / "probe"
     probe_dir.mkdir()
     (probe_dir / "sitecustomize.py").write_text(PROBE)
@@ -59,16 +101,21 @@ def agora(tmp_path):
     return run
 
 
-def test_the_probe_sees_a_session_being_opened(agora, tmp_path):
-    router = agora("router", "--listen", "tcp/127.0.0.1:0", popen=True)
+def test_the_probe_sees_a_session_being_opened(agora_process, tmp_path):
+    router = agora_process("router", "--listen", "tcp/127.0.0.1:0", popen=True)
     try:
         line = router.stderr.readline()
         assert "running" in line, line
-        assert agora.sessions() == 1
+        assert agora_process.sessions() == 1
     finally:
         router.send_signal(signal.SIGINT)
         router.wait(timeout=30)
         router.stderr.close()
+
+
+def test_the_in_process_probe_sees_a_session_being_opened(agora):
+    outcome, sessions = agora("agent", "worker", "--connect", "tcp/127.0.0.1:9")
+    assert sessions == 1, outcome.stderr  # good flags: the command went on to open its session
 
 
 def _mission_file(tmp_path: Path, body: str) -> str:
@@ -185,3 +232,17 @@ def test_a_bad_campaign_gets_one_line_and_exit_2_without_a_session(agora, tmp_pa
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and names in lines[0], proc.stderr
     assert sessions == 0 and not out.exists()
+
+
+@pytest.mark.parametrize("args", [
+    ["run", "--emax", "nan"],
+    ["agent", "world", "--robots", "0", "--connect", "tcp/127.0.0.1:9"],
+    ["agent", "ghost"],
+], ids=" ".join)
+def test_the_real_command_refuses_bad_input_with_one_line_and_exit_2_without_a_session(agora_process, tmp_path,
+                                                                                       args):
+    """The same refusals as the in-process cases above, from the installed command in a process of its own."""
+    proc, sessions = agora_process(*args, *(["--out", str(tmp_path / "out")] if args[0] == "run" else []))
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert sessions == 0

@@ -4,7 +4,9 @@ default is defined (MissionConfig for ``agora run``)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import re
 import subprocess
 import sys
@@ -12,7 +14,7 @@ import sys
 import pytest
 
 from agora.deploy import calibrate, calibrate_loop, sweep, vision
-from agora.deploy.cli import build_parser
+from agora.deploy.cli import build_parser, main
 from agora.deploy.mission_config import MissionConfig
 
 pytestmark = pytest.mark.timeout(60)
@@ -20,10 +22,20 @@ MARKUP = re.compile(r"``|:(class|func|data|meth|mod):`")
 
 
 def _agora_help(*args: str) -> str:
-    proc = subprocess.run([sys.executable, "-m", "agora.deploy.cli", *args, "--help"], capture_output=True,
+    """``agora ARGS --help`` as its main() prints it, in this process."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as caught:
+        main([*args, "--help"])
+    assert caught.value.code in (0, None)
+    return out.getvalue()
+
+
+def test_the_installed_command_prints_its_help() -> None:
+    """One help from a process of its own: the entry point and its imports work outside pytest."""
+    proc = subprocess.run([sys.executable, "-m", "agora.deploy.cli", "run", "--help"], capture_output=True,
                           text=True, timeout=50)
     assert proc.returncode == 0, proc.stderr
-    return proc.stdout
+    assert proc.stdout == _agora_help("run")
 
 
 def _option_help(text: str, flag: str) -> str:
@@ -61,7 +73,8 @@ def test_run_help_shows_the_defaults_mission_config_defines():
 
 def _parsers() -> list[argparse.ArgumentParser]:
     """Every parser of the command line, subcommands' included."""
-    found, todo = [], [build_parser(), sweep_parser(), calibrate_parser(), calibrate_loop_parser(), vision.build_parser()]
+    found: list[argparse.ArgumentParser] = []
+    todo = [build_parser(), sweep_parser(), calibrate_parser(), calibrate_loop_parser(), vision.build_parser()]
     while todo:
         parser = todo.pop()
         found.append(parser)
