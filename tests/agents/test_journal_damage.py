@@ -9,6 +9,7 @@ import asyncio
 import struct
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalDamaged, JournalEntry, encode_record, scan
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import keys
+from agora.deploy.cli import main
 from agora.robot_core import rle
 from agora.robot_core.cells import UNMAPPED, encode_cells
 from agora.robot_core.local_map import MapGeometry
@@ -74,9 +76,25 @@ def _map_of(submissions: list[LocalMapSubmission]) -> MapStore:
     return store
 
 
-def _agora(*args: str) -> subprocess.CompletedProcess[str]:
+def _agora_process(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "agora.deploy.cli", *args], capture_output=True, text=True,
                           timeout=60)
+
+
+@pytest.fixture
+def agora(capsys) -> Callable[..., subprocess.CompletedProcess[str]]:
+    """``agora(*args)``: the CLI's main() in this process, its exit code, stdout and stderr (as a subprocess gives)."""
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        capsys.readouterr()
+        try:
+            code = main(list(args))
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 2
+        out = capsys.readouterr()
+        return subprocess.CompletedProcess(list(args), int(code or 0), out.out, out.err)
+
+    return run
 
 
 HOW = ["8 bytes overwritten", "length header 2**31"]
@@ -95,13 +113,15 @@ def test_replay_refuses_a_damaged_middle_record_and_leaves_the_file_untouched(tm
     assert path.read_bytes() == before  # nothing cut off, nothing appended
 
 
-@pytest.mark.parametrize("how", HOW)
-def test_the_daemon_refuses_to_start_with_one_line_naming_file_and_offset(tmp_path, how):
+@pytest.mark.parametrize(("how", "in_process"), [(HOW[0], False), (HOW[1], True)],
+                         ids=["a process: " + HOW[0], "in process: " + HOW[1]])
+def test_the_daemon_refuses_to_start_with_one_line_naming_file_and_offset(tmp_path, how, in_process, agora):
     path = tmp_path / "aggregator.journal"
     offset = _damage(path, how)
     before = path.read_bytes()
     # No router listens on this endpoint: the journal is checked before a session is opened.
-    proc = _agora("agent", "map-aggregator", "--journal", str(path), "--connect", "tcp/127.0.0.1:9")
+    run = agora if in_process else _agora_process
+    proc = run("agent", "map-aggregator", "--journal", str(path), "--connect", "tcp/127.0.0.1:9")
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
@@ -109,11 +129,11 @@ def test_the_daemon_refuses_to_start_with_one_line_naming_file_and_offset(tmp_pa
     assert path.read_bytes() == before
 
 
-async def test_an_aggregator_actor_will_not_start_from_a_damaged_journal(tmp_path, open_bus):
+async def test_an_aggregator_actor_will_not_start_from_a_damaged_journal(tmp_path, open_local_bus):
     path = tmp_path / "aggregator.journal"
     offset = _damage(path, "8 bytes overwritten")
     before = path.read_bytes()
-    actor = MapAggregator(open_bus("map-aggregator"), MapStore(GEOMETRY, Economy(emax=40.0)), lockstep=False,
+    actor = MapAggregator(open_local_bus("map-aggregator"), MapStore(GEOMETRY, Economy(emax=40.0)), lockstep=False,
                           journal=Journal(path))
     with pytest.raises(JournalDamaged, match=f"byte {offset}"):
         await asyncio.wait_for(actor.run(), 20)
@@ -132,17 +152,17 @@ def test_a_complete_last_record_with_a_bad_checksum_is_damage_not_a_torn_tail(tm
 
 
 @pytest.mark.parametrize("how", HOW)
-def test_check_reports_the_records_and_the_damage(tmp_path, how):
+def test_check_reports_the_records_and_the_damage(tmp_path, how, agora):
     path = tmp_path / "aggregator.journal"
     _write_journal(path)
-    clean = _agora("journal", "check", str(path))
+    clean = agora("journal", "check", str(path))
     assert clean.returncode == 0, clean.stderr
     assert f"{RECORDS} records, ticks 0 to {RECORDS - 1}, robots r1, r2, r3" in clean.stdout
     assert "no damage" in clean.stdout
 
     offset = _damage(path, how)
     kind = "bad body checksum" if how == "8 bytes overwritten" else "bad header checksum"
-    damaged = _agora("journal", "check", str(path))
+    damaged = agora("journal", "check", str(path))
     assert damaged.returncode == 1, damaged.stderr
     assert f"{RECORDS - 1} records" in damaged.stdout
     assert f"damaged at byte {offset}: {kind}" in damaged.stdout
@@ -150,11 +170,11 @@ def test_check_reports_the_records_and_the_damage(tmp_path, how):
 
 @pytest.mark.parametrize("how", HOW)
 async def test_recover_keeps_the_records_around_the_damage_and_a_restarted_aggregator_uses_them(
-        tmp_path, how, open_bus):
+        tmp_path, how, open_local_bus, agora):
     path = tmp_path / "aggregator.journal"
     offset = _damage(path, how)
     damaged = path.read_bytes()
-    proc = _agora("journal", "recover", str(path))
+    proc = agora("journal", "recover", str(path))
     assert proc.returncode == 0, proc.stderr
     assert f"kept {RECORDS - 1} records" in proc.stdout and f"damaged at byte {offset}" in proc.stdout
     aside = tmp_path / "aggregator.journal.damaged-1"
@@ -163,13 +183,13 @@ async def test_recover_keeps_the_records_around_the_damage_and_a_restarted_aggre
     survivors = [(i, s) for i, s in enumerate(SUBMISSIONS) if i != DAMAGED]
     replayed = [(e.tick, e.submission) for e in Journal(path).replay()]
     assert replayed == survivors  # every record before and after the damaged one, in order
-    assert _agora("journal", "check", str(path)).returncode == 0
+    assert agora("journal", "check", str(path)).returncode == 0
 
-    actor = MapAggregator(open_bus("map-aggregator"), MapStore(GEOMETRY, Economy(emax=40.0)), lockstep=False,
+    actor = MapAggregator(open_local_bus("map-aggregator"), MapStore(GEOMETRY, Economy(emax=40.0)), lockstep=False,
                           journal=Journal(path))
     task = asyncio.get_running_loop().create_task(actor.run())
     await asyncio.wait_for(actor.started.wait(), 20)
-    robot = open_bus("r1")
+    robot = open_local_bus("r1")
     summary = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=10)
     direct = _map_of(survivors)
     assert summary.map_sha256 == direct.map_sha256() and summary.accepted == RECORDS - 1
@@ -182,14 +202,14 @@ async def test_recover_keeps_the_records_around_the_damage_and_a_restarted_aggre
     await asyncio.wait_for(task, 20)
 
 
-def test_recovering_twice_keeps_both_originals(tmp_path):
+def test_recovering_twice_keeps_both_originals(tmp_path, agora):
     path = tmp_path / "aggregator.journal"
     _damage(path, "8 bytes overwritten")
-    assert _agora("journal", "check", "--recover", str(path)).returncode == 0
+    assert agora("journal", "check", "--recover", str(path)).returncode == 0
     with path.open("ab") as f:
         f.write(b"\x00" * 32)  # garbage after the last record: damage, not a torn record
-    assert _agora("journal", "check", str(path)).returncode == 1
-    assert _agora("journal", "recover", str(path)).returncode == 0
+    assert agora("journal", "check", str(path)).returncode == 1
+    assert agora("journal", "recover", str(path)).returncode == 0
     assert (tmp_path / "aggregator.journal.damaged-1").exists()
     assert (tmp_path / "aggregator.journal.damaged-2").exists()
     assert len(list(Journal(path).replay())) == RECORDS - 1
@@ -207,7 +227,7 @@ def test_a_torn_header_is_dropped_and_appends_follow_the_last_whole_record(tmp_p
     assert [e.tick for e in Journal(path).replay()][-2:] == [RECORDS - 1, RECORDS]
 
 
-def test_a_file_without_a_journal_header_is_refused_and_never_rewritten(tmp_path):
+def test_a_file_without_a_journal_header_is_refused_and_never_rewritten(tmp_path, agora):
     path = tmp_path / "aggregator.journal"
     _write_journal(path)
     newer = bytearray(path.read_bytes())
@@ -215,7 +235,7 @@ def test_a_file_without_a_journal_header_is_refused_and_never_rewritten(tmp_path
     path.write_bytes(bytes(newer))
     with pytest.raises(JournalDamaged, match="byte 0 \\(format version 2; this agora reads 1\\)"):
         list(Journal(path).replay())
-    proc = _agora("journal", "recover", str(path))
+    proc = agora("journal", "recover", str(path))
     assert proc.returncode == 1 and "format version 2" in proc.stderr
     assert path.read_bytes() == bytes(newer) and not (tmp_path / "aggregator.journal.damaged-1").exists()
 
