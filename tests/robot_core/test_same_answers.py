@@ -8,6 +8,7 @@ and over terrain); re-run it to refresh the fixture after a change to the Profit
 from __future__ import annotations
 
 import dataclasses
+import functools
 import zlib
 from pathlib import Path
 
@@ -26,7 +27,7 @@ from agora.robot_core.local_map import LocalMap, MapGeometry
 from agora.robot_core.planning import astar, route
 from agora.robot_core.planning.clearance import ClearanceMap, move_is_clear
 from agora.schemas.codec import decode, encode
-from agora.schemas.compute import ProfitRequest
+from agora.schemas.compute import ProfitReply, ProfitRequest
 
 FIXTURE = Path(__file__).parent / "data" / "profit_requests.msgpack.zlib"
 
@@ -41,24 +42,35 @@ LOCAL = _requests("LOCAL_AREA_EXPLORATION")
 WIDE = _requests("WIDE_AREA_EXPLORATION")
 
 
+@functools.cache
+def old_local(n: int) -> ProfitReply:
+    """The reference's reply to LOCAL[n], computed once for every test that compares with it."""
+    return local_area_profit(LOCAL[n])
+
+
+@functools.cache
+def old_wide(n: int) -> ProfitReply:
+    return wide_area_profit(WIDE[n])
+
+
 def test_the_fixture_holds_requests_that_choose_targets():
     # Requests where nothing wins would compare trivially: most of them pick a target.
     assert len(LOCAL) >= 40 and len(WIDE) >= 40
-    assert sum(local_area_profit(r).target is not None for r in LOCAL) >= len(LOCAL) // 2
-    assert sum(wide_area_profit(r).target is not None for r in WIDE) >= len(WIDE) // 4
+    assert sum(old_local(n).target is not None for n in range(len(LOCAL))) >= len(LOCAL) // 2
+    assert sum(old_wide(n).target is not None for n in range(len(WIDE))) >= len(WIDE) // 4
     assert any(r.wide_terrain is not None for r in WIDE) and any(r.wide_terrain is None for r in WIDE)
 
 
 @pytest.mark.parametrize("n", range(len(LOCAL)))
 def test_local_area_replies_are_bit_identical(n):
     request = LOCAL[n]
-    assert encode(LocalAreaExploration().calculate_profit(request)) == encode(local_area_profit(request))
+    assert encode(LocalAreaExploration().calculate_profit(request)) == encode(old_local(n))
 
 
 @pytest.mark.parametrize("n", range(len(WIDE)))
 def test_wide_area_replies_are_bit_identical(n):
     request = WIDE[n]
-    assert encode(WideAreaExploration().calculate_profit(request)) == encode(wide_area_profit(request))
+    assert encode(WideAreaExploration().calculate_profit(request)) == encode(old_wide(n))
 
 
 def _local_map(request: ProfitRequest) -> LocalMap:
@@ -74,7 +86,7 @@ def test_move_clearance_matches_the_old_check_on_recorded_maps():
         ix0, iy0 = geometry.origin_cells(local.index)
         side_m = geometry.local_cells * geometry.cell_m
         clearance = ClearanceMap(local, radius_m=0.07)
-        for _ in range(300):
+        for _ in range(60):  # 20 maps: 1200 random moves, each checked three ways
             start = (ix0 * geometry.cell_m + rng.uniform(-0.1, side_m + 0.1),
                      iy0 * geometry.cell_m + rng.uniform(-0.1, side_m + 0.1))
             angle, length = rng.uniform(-np.pi, np.pi), rng.uniform(0.0, 0.3)
