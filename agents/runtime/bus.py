@@ -166,7 +166,7 @@ class ZenohBus(BusCore):
                 self._hand_over(replies.append, (True, reply.ok.payload.to_bytes()))
             elif _is_timeout_marker(reply):
                 self._hand_over(timed_out.append, True)
-            else:
+            elif reply.err is not None:
                 self._hand_over(replies.append, (False, reply.err.payload.to_bytes()))
 
         finish = end_of(future)

@@ -76,12 +76,14 @@ class Serving:
 class BusCore:
     """The transport-independent half of a bus (see the module docstring)."""
 
+    _closed: bool
+
     def __init__(self, *, mission: str, loop: asyncio.AbstractEventLoop, name: str = "") -> None:
         self.prefix = keys.prefix(mission)
         self.mission = mission
         self.loop = loop
         self.name = name
-        self._closed = False
+        self._closed: bool = False
         self.bad_payloads = 0
         self.messages_in = 0
         """Samples and queries handed to this bus's handlers."""
