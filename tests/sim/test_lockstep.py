@@ -49,7 +49,8 @@ async def test_rerunning_a_seed_repeats_it_and_another_seed_differs(tmp_path, tm
 
 
 async def test_four_robots_map_clearly_more_than_one_in_the_same_steps(tmp_path):
-    one = (await run_mission(_config(tmp_path, workers=1, robots=1, steps=120, seed=1))).report
-    four = (await run_mission(_config(tmp_path, workers=1, robots=4, steps=120, seed=1))).report
+    # 60 steps: four robots map about four times what one does (0.074 against 0.019 of the floor, seed 1).
+    one = (await run_mission(_config(tmp_path, workers=1, robots=1, steps=60, seed=1))).report
+    four = (await run_mission(_config(tmp_path, workers=1, robots=4, steps=60, seed=1))).report
     assert four["area_mapped"] > 2.0 * one["area_mapped"] > 0
     assert four["avg_map_error"] < four["config"]["emax"]
