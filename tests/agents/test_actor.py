@@ -1,4 +1,7 @@
-"""The Actor base on a real Bus: mailbox order, tell/ask, deadlines, stop, timers, hooks, clean-up.
+"""The Actor base: mailbox order, tell/ask, deadlines, stop, timers, hooks, clean-up.
+
+The mailbox tests run on the in-process bus; the clean-up tests (the Zenoh session closed on
+every exit path) on a real Zenoh bus to a router.
 
 Tests wait on events and futures the actor resolves. Where a test needs a task
 it just created to have taken its first step (and queued its work), it waits
@@ -90,8 +93,8 @@ async def _next_turn() -> None:
 # ---------------------------------------------------------------- tell / ask
 
 
-async def test_tell_runs_work_one_item_at_a_time_in_order(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+async def test_tell_runs_work_one_item_at_a_time_in_order(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     await start(actor)
     log: list[str] = []
     done = asyncio.Event()
@@ -110,8 +113,8 @@ async def test_tell_runs_work_one_item_at_a_time_in_order(open_bus: OpenBus, sta
     assert log == [f"{edge} {i}" for i in range(4) for edge in ("begin", "end")]
 
 
-async def test_ask_returns_the_result_of_sync_and_async_work(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+async def test_ask_returns_the_result_of_sync_and_async_work(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     await start(actor)
 
     async def later() -> str:
@@ -123,8 +126,8 @@ async def test_ask_returns_the_result_of_sync_and_async_work(open_bus: OpenBus, 
 
 
 async def test_ask_reraises_the_works_exception_at_the_caller_and_the_actor_carries_on(
-        open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+        open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     await start(actor)
 
     def broken() -> None:
@@ -138,8 +141,8 @@ async def test_ask_reraises_the_works_exception_at_the_caller_and_the_actor_carr
     assert await actor.ask(lambda: "still here", timeout_s=WAIT_S) == "still here"
 
 
-async def test_ask_with_a_deadline_on_slow_work_raises_timeout_error(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+async def test_ask_with_a_deadline_on_slow_work_raises_timeout_error(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     await start(actor)
     release = asyncio.Event()
 
@@ -157,8 +160,8 @@ async def test_ask_with_a_deadline_on_slow_work_raises_timeout_error(open_bus: O
     assert actor.failure is None
 
 
-async def test_pending_asks_fail_with_actor_stopped_when_the_actor_stops(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+async def test_pending_asks_fail_with_actor_stopped_when_the_actor_stops(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     run = await start(actor)
     gate, busy = asyncio.Event(), asyncio.Event()
 
@@ -185,8 +188,8 @@ async def test_pending_asks_fail_with_actor_stopped_when_the_actor_stops(open_bu
     assert actor.tell(lambda: None) is False
 
 
-async def test_a_full_mailbox_makes_tell_return_false_and_counts_dropped(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus(), mailbox_size=2)
+async def test_a_full_mailbox_makes_tell_return_false_and_counts_dropped(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus(), mailbox_size=2)
     await start(actor)
     gate, busy, done = asyncio.Event(), asyncio.Event(), asyncio.Event()
     ran: list[str] = []
@@ -209,7 +212,7 @@ async def test_a_full_mailbox_makes_tell_return_false_and_counts_dropped(open_bu
 
 
 async def test_a_query_to_an_actor_with_a_full_mailbox_is_refused_as_busy(
-        open_bus: OpenBus, start: Start, wait_routed: Callable[..., Awaitable[None]]) -> None:
+        open_local_bus: OpenBus, start: Start) -> None:
     class Server(Probe):
         async def on_start(self) -> None:
             await super().on_start()
@@ -219,10 +222,9 @@ async def test_a_query_to_an_actor_with_a_full_mailbox_is_refused_as_busy(
 
             self.bus.queryable("svc", serve, expected=Ack)
 
-    server = Server(open_bus("server"), mailbox_size=1)
-    asker = open_bus("asker")
+    server = Server(open_local_bus("server"), mailbox_size=1)
+    asker = open_local_bus("asker")
     await start(server)
-    await wait_routed(asker, "svc", "queryable")
     assert await asker.ask("svc", Ack(), expected=Ack, timeout_s=WAIT_S) == Ack(detail="served")
 
     gate, busy = asyncio.Event(), asyncio.Event()
@@ -246,8 +248,8 @@ async def test_a_query_to_an_actor_with_a_full_mailbox_is_refused_as_busy(
 # ---------------------------------------------------------------- timers and stop
 
 
-async def test_sleep_returns_false_early_when_the_actor_stops(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+async def test_sleep_returns_false_early_when_the_actor_stops(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     await start(actor)
     assert await actor.sleep(0.01) is True  # a sleep that runs its course says so
 
@@ -261,8 +263,8 @@ async def test_sleep_returns_false_early_when_the_actor_stops(open_bus: OpenBus,
     assert await actor.sleep(30.0) is False  # and a stopping actor does not sleep at all
 
 
-async def test_every_queues_work_periodically_and_stops_with_the_actor(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+async def test_every_queues_work_periodically_and_stops_with_the_actor(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     run = await start(actor)
     ticks: list[int] = []
     three = asyncio.Event()
@@ -282,8 +284,8 @@ async def test_every_queues_work_periodically_and_stops_with_the_actor(open_bus:
     assert actor.tell(tick) is False  # nothing can queue more work after the stop
 
 
-async def test_on_start_and_on_stop_run_once_each(open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+async def test_on_start_and_on_stop_run_once_each(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     run = await start(actor)
     assert actor.hooks == ["start"]
 
@@ -296,8 +298,8 @@ async def test_on_start_and_on_stop_run_once_each(open_bus: OpenBus, start: Star
 
 
 async def test_a_failing_told_item_is_logged_counted_and_skipped_and_the_actor_goes_on(
-        open_bus: OpenBus, start: Start) -> None:
-    actor = Probe(open_bus())
+        open_local_bus: OpenBus, start: Start) -> None:
+    actor = Probe(open_local_bus())
     await start(actor)
     boom = RuntimeError("motor stalled")
 
@@ -313,8 +315,8 @@ async def test_a_failing_told_item_is_logged_counted_and_skipped_and_the_actor_g
     assert not actor.stopping and not actor.bus.closed
 
 
-async def test_an_overridden_on_failure_can_keep_the_actor_running(open_bus: OpenBus, start: Start) -> None:
-    actor = Resilient(open_bus())
+async def test_an_overridden_on_failure_can_keep_the_actor_running(open_local_bus: OpenBus, start: Start) -> None:
+    actor = Resilient(open_local_bus())
     await start(actor)
 
     def fail() -> None:
