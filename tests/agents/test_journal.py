@@ -7,15 +7,12 @@ import asyncio
 
 import numpy as np
 import pytest
-import zenoh
 
-from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalEntry, encode_record
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus
-from agora.agents.runtime.zenoh_config import client_config, router_config
+from agora.agents.runtime.local_bus import LocalNetwork
 from agora.robot_core import rle
 from agora.robot_core.cells import UNMAPPED, encode_cells
 from agora.robot_core.local_map import MapGeometry
@@ -46,28 +43,28 @@ SUBMISSIONS = [_submission("r1", 0, (0, 0), error=8.0, rows=slice(0, 30)),
                _submission("r1", 2, (1, 0), error=2.0, rows=slice(40, 84))]
 
 
-async def _aggregator(endpoint: str, journal_path) -> tuple[MapAggregator, asyncio.Task[None]]:
-    actor = MapAggregator(Bus.open(client_config(endpoint), mission="j"), MapStore(GEOMETRY, Economy(emax=40.0)),
+async def _aggregator(network: LocalNetwork, journal_path) -> tuple[MapAggregator, asyncio.Task[None]]:
+    actor = MapAggregator(network.bus(mission="j"), MapStore(GEOMETRY, Economy(emax=40.0)),
                           lockstep=False, journal=Journal(journal_path))
     task = asyncio.get_running_loop().create_task(actor.run())
     await asyncio.wait_for(actor.started.wait(), 10)
     return actor, task
 
 
-async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
-    endpoint = free_loopback_endpoint()
-    router = zenoh.open(router_config(endpoint))
-    robot = Bus.open(client_config(endpoint), mission="j")
+async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path, local_network):
+    # On the in-process bus: over a router, the restarted aggregator's queryables must first be
+    # routed to the robot (under load the robot's first ask came before them: NoResponder).
+    robot = local_network.bus(mission="j")
     journal_path = tmp_path / "aggregator.journal"
     try:
-        actor, task = await _aggregator(endpoint, journal_path)
+        actor, task = await _aggregator(local_network, journal_path)
         receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5) for s in SUBMISSIONS]
         assert [r.status for r in receipts] == ["accepted", "accepted", "refused", "accepted"]
         before = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         actor.stop()
         await asyncio.wait_for(task, 10)
 
-        actor, task = await _aggregator(endpoint, journal_path)
+        actor, task = await _aggregator(local_network, journal_path)
         after = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         assert after.map_sha256 == before.map_sha256 != ""
         assert after.revenue == before.revenue and after.accepted == before.accepted == 3
@@ -79,7 +76,6 @@ async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
         await asyncio.wait_for(task, 10)
     finally:
         robot.close()
-        router.close()
 
 
 @pytest.mark.parametrize("kept_bytes", [1, 7, 16, 40])  # inside the marker, the header, just it, the body
