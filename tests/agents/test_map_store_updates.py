@@ -11,15 +11,11 @@ import asyncio
 
 import numpy as np
 import pytest
-import zenoh
 
-from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalEntry
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus
-from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.deploy.loop_experiment import close_a_loop
 from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.rle import compress
@@ -229,19 +225,15 @@ def test_the_journal_replays_updates_to_the_same_map(tmp_path):
     assert replayed.receipts == live.receipts
 
 
-async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_path, wait_routed):
-    endpoint = free_loopback_endpoint()
-    router = zenoh.open(router_config(endpoint))
-    robot = Bus.open(client_config(endpoint), mission="u")
+async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_path, local_network):
+    robot = local_network.bus(mission="u")
     path = tmp_path / "aggregator.journal"
 
     async def start() -> tuple[MapAggregator, asyncio.Task[None]]:
-        actor = MapAggregator(Bus.open(client_config(endpoint), mission="u"), MapStore(GEOMETRY, ECONOMY),
+        actor = MapAggregator(local_network.bus(mission="u"), MapStore(GEOMETRY, ECONOMY),
                               lockstep=False, journal=Journal(path))
         task = asyncio.get_running_loop().create_task(actor.run())
         await asyncio.wait_for(actor.started.wait(), 10)
-        await wait_routed(robot, keys.map_submit("r1"), "queryable")  # the router has told the robot of it
-        await wait_routed(robot, keys.MAP_SUMMARY, "queryable")
         return actor, task
 
     try:
@@ -263,19 +255,15 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
         await asyncio.wait_for(task, 10)
     finally:
         robot.close()
-        router.close()
 
 
-async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_replaces_it(wait_routed):
+async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_replaces_it(local_network):
     """Arrival order within a tick does not matter: the barrier commits by (robot, seq)."""
-    endpoint = free_loopback_endpoint()
-    router = zenoh.open(router_config(endpoint))
-    robot = Bus.open(client_config(endpoint), mission="l")
-    actor = MapAggregator(Bus.open(client_config(endpoint), mission="l"), MapStore(GEOMETRY, ECONOMY), lockstep=True)
+    robot = local_network.bus(mission="l")
+    actor = MapAggregator(local_network.bus(mission="l"), MapStore(GEOMETRY, ECONOMY), lockstep=True)
     task = asyncio.get_running_loop().create_task(actor.run())
     try:
         await asyncio.wait_for(actor.started.wait(), 10)
-        await wait_routed(robot, keys.map_submit("r1"), "queryable")
         for s in (SEQUENCE[3], SEQUENCE[2], SEQUENCE[1], SEQUENCE[0]):  # reversed
             staged = await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5)
             assert staged.status == "staged"
@@ -294,7 +282,6 @@ async def test_in_lockstep_an_update_staged_before_its_preliminary_data_still_re
         await asyncio.wait_for(task, 10)
     finally:
         robot.close()
-        router.close()
 
 
 # ---------------------------------------------------------------- a whole loop close

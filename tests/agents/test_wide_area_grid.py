@@ -6,14 +6,10 @@ import asyncio
 
 import numpy as np
 import pytest
-import zenoh
 
-from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus
-from agora.agents.runtime.zenoh_config import client_config, router_config
 from agora.robot_core.cells import UNMAPPED
 from agora.robot_core.planning.terrain import TERRAIN_CELLS
 from agora.robot_core.rle import compress
@@ -26,17 +22,13 @@ pytestmark = pytest.mark.timeout(30)
 T = TERRAIN_CELLS
 
 
-async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground_opens(wait_routed):
-    endpoint = free_loopback_endpoint()
-    router = zenoh.open(router_config(endpoint))
-    robot = Bus.open(client_config(endpoint), mission="w")
-    actor = MapAggregator(Bus.open(client_config(endpoint), mission="w"), MapStore(GEOMETRY, ECONOMY),
+async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground_opens(local_network):
+    robot = local_network.bus(mission="w")
+    actor = MapAggregator(local_network.bus(mission="w"), MapStore(GEOMETRY, ECONOMY),
                           lockstep=False)
     task = asyncio.get_running_loop().create_task(actor.run())
     try:
         await asyncio.wait_for(actor.started.wait(), 10)
-        await wait_routed(robot, keys.map_submit("r1"), "queryable")
-        await wait_routed(robot, keys.MAP_WIDE_AREA, "queryable")
         plain = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1"), expected=WideAreaGrid, timeout_s=5)
         assert plain.terrain is None, "only for a robot that routes over terrain"
         empty = await robot.ask(keys.MAP_WIDE_AREA, WideAreaRequest(rid="r1", terrain=True), expected=WideAreaGrid,
@@ -65,4 +57,3 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
         await asyncio.wait_for(task, 10)
     finally:
         robot.close()
-        router.close()
