@@ -34,6 +34,11 @@ idle 2-core machine needs with room to spare, and a machine busy with other work
 Set AGORA_TEST_TIMEOUT_SCALE=1 to hold a change to the written budgets."""
 
 
+def scaled_s(seconds: float) -> float:
+    """A test's own deadline for one wait, scaled as its pytest timeout is (a busy machine needs more)."""
+    return seconds * TIMEOUT_SCALE
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     default_s = float(config.getini("timeout") or 0)
     for item in items:

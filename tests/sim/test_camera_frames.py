@@ -20,6 +20,7 @@ from agora.schemas.robot import CameraFrame
 from agora.schemas.sim import CaptureReply
 from agora.sim.floors import generate_floor
 from agora.sim.world import WorldActor, WorldState
+from tests.conftest import scaled_s
 
 pytestmark = pytest.mark.timeout(30)
 MOTION = load_robot_file(default_robot_file())
@@ -77,9 +78,9 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
     listener = open_bus("listener")
     tasks = [asyncio.get_running_loop().create_task(a.run()) for a in (world,)]
     try:
-        await asyncio.wait_for(world.started.wait(), 10)
+        await asyncio.wait_for(world.started.wait(), scaled_s(10))
         tasks.append(asyncio.get_running_loop().create_task(recorder.run()))
-        await asyncio.wait_for(recorder.started.wait(), 10)
+        await asyncio.wait_for(recorder.started.wait(), scaled_s(10))
         listener.subscribe(keys.robot_sensor("*", "camera"), hear, expected=CameraFrame)
         for sensor in ("camera", "compass", "odometry"):  # the recorder's subscriptions reach the robot's router
             await wait_routed(robot_bus, keys.robot_sensor("r1", sensor), "subscriber")
@@ -89,10 +90,10 @@ async def test_the_driver_publishes_frames_and_the_recorder_logs_them(open_bus, 
         assert all(r.frame is not None and r.scan is None for r in readings)
         while recorder.frames_logged < 3 or recorder.readings_logged < 6:   # 3 compass and 3 odometry readings
             recorder.frame_logged.clear()
-            await asyncio.wait_for(recorder.frame_logged.wait(), 10)
+            await asyncio.wait_for(recorder.frame_logged.wait(), scaled_s(10))
         while len(heard) < 3:
             heard_event.clear()
-            await asyncio.wait_for(heard_event.wait(), 10)
+            await asyncio.wait_for(heard_event.wait(), scaled_s(10))
         assert [f.tick for f in heard] == [0, 1, 2]
         assert heard[0].rgb.tobytes() == readings[0].frame.rgb.tobytes()
     finally:
