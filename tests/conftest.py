@@ -15,6 +15,8 @@ from __future__ import annotations
 import asyncio
 import itertools
 import os
+import signal
+import threading
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from typing import Literal
 
@@ -32,6 +34,47 @@ TIMEOUT_SCALE = float(os.environ.get("AGORA_TEST_TIMEOUT_SCALE", "2"))
 """Every test's pytest-timeout is multiplied by this: the figures in the tests are what an
 idle 2-core machine needs with room to spare, and a machine busy with other work needs more.
 Set AGORA_TEST_TIMEOUT_SCALE=1 to hold a change to the written budgets."""
+
+
+TIMEOUT_REPEAT_S = 10.0
+"""After a test's timeout, it is raised again this often until the test has ended (see below)."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_timeout_set_timer(item: pytest.Item, settings: object) -> bool | None:
+    """pytest-timeout's signal method, raised again every TIMEOUT_REPEAT_S until the test ends.
+
+    The timeout is an exception raised wherever the main thread is when SIGALRM comes. In a
+    test on an asyncio loop that is usually inside some actor's task or callback, where asyncio
+    catches it (a task ends with it, a callback's is logged), and the test itself waits on
+    forever for the actor it killed: a whole mission that overran its timeout on a busy machine
+    then hung the suite (idle, for good). Raised again, it reaches the test's own frame once
+    the loop is idle, and the test fails as it should.
+    """
+    if getattr(settings, "method", None) != "signal" or threading.current_thread() is not threading.main_thread():
+        return None
+    timeout_s = float(getattr(settings, "timeout", 0) or 0)
+    if timeout_s <= 0:
+        return None
+    fired: list[bool] = []
+
+    def handler(_signum: int, _frame: object) -> None:
+        __tracebackhide__ = True
+        if not fired:
+            fired.append(True)
+            import pytest_timeout
+
+            pytest_timeout.timeout_sigalrm(item, settings)  # dumps the stacks, then fails
+        pytest.fail(f"Timeout (>{timeout_s}s) from pytest-timeout, raised again")
+
+    def cancel() -> None:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+
+    item.cancel_timeout = cancel  # type: ignore[attr-defined]  # what pytest-timeout's cancel hook calls
+    signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, timeout_s, TIMEOUT_REPEAT_S)
+    return True
 
 
 def scaled_s(seconds: float) -> float:
