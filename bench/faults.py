@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_port
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, BusError, RemoteError
 from agora.agents.runtime.zenoh_config import client_config
@@ -255,7 +256,7 @@ def _stats(values: list[float]) -> str:
 
 
 async def measure(args: argparse.Namespace) -> list[str]:
-    port = _free_port()
+    port = free_loopback_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = Daemon("router", "--config", "router", "--listen", endpoint)
     router.wait_started()
@@ -307,14 +308,6 @@ async def measure(args: argparse.Namespace) -> list[str]:
                      f"--rate {args.flood_rate:g}):", *flood.table(base, flooded),
                  f"during the flood runs: {load.busy()}"]
     return rows
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 NOTES = """\

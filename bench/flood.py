@@ -30,7 +30,6 @@ import argparse
 import asyncio
 import json
 import resource
-import socket
 import subprocess
 import sys
 import tempfile
@@ -40,6 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from agora.agents.runtime.ports import free_loopback_endpoint
 
 FLOOD_RID = "flood"
 WINDOW = 32
@@ -162,12 +163,6 @@ async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: f
 # ---------------------------------------------------------------- the missions (a process each)
 
 
-def _free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
-
-
 async def _watch_tables(endpoint: str, mission: str, peaks: dict[str, float], stop: asyncio.Event) -> None:
     """Ask the aggregator for its stats (``agora status`` does the same) once a second; keep each table's peak."""
     import zenoh
@@ -209,7 +204,7 @@ async def mission_run(args: argparse.Namespace, out: Path, *, flooded: bool) -> 
 
     cfg = MissionConfig(robots=args.robots, steps=args.steps, workers=1, seed=args.seed, record=False, out=out,
                         metrics_every=0)
-    endpoint = _free_endpoint()
+    endpoint = free_loopback_endpoint()
     flooder = None
     if flooded:
         flooder = subprocess.Popen([sys.executable, __file__, "--client", endpoint, cfg.mission,

@@ -14,7 +14,6 @@ import dataclasses
 import json
 import logging
 import math
-import socket
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.journal import Journal, JournalDamaged
 from agora.agents.arbiter.actor import CoalitionArbiter
@@ -81,13 +81,6 @@ def write_maps(out: Path, outcome: MissionOutcome, *, origin_m: tuple[float, flo
     ends = {rid: (pose.x_m, pose.y_m) for rid, pose in truth.poses.items()}
     write_picture(out / "map.png", map_picture(grid, cell_m=truth.cell_m, truth_occupied=np.asarray(truth.occupied),
                                                paths_m=true_paths(truth), ends_m=ends))
-
-
-def free_loopback_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 
 def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[RobotActor]) -> dict[str, Any]:
@@ -249,7 +242,7 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     world_state = world_state_for(cfg, floor, kind=ScoredWorld if cfg.sensor == "camera" else None)
     cfg.out.mkdir(parents=True, exist_ok=True)
     obstacle_model, vision_training = _obstacle_model(cfg)
-    endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = endpoint or free_loopback_endpoint()
     router = zenoh.open(router_config(endpoint))
     buses: list[Bus] = []
     actors: list[Actor] = []

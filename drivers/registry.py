@@ -15,7 +15,7 @@ from importlib import metadata
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from agora.agents.runtime.bus import Bus
+    from agora.agents.runtime.transport import Bus
     from agora.drivers.base import Driver
 
 ENTRY_POINT_GROUP = "agora.drivers"

@@ -6,6 +6,8 @@ config helper sets it), ``open_bus`` opens client Buses to it, and both close
 what they opened when the test ends. ``wait_routed`` waits, on a Zenoh
 matching listener, until the router can route to a subscriber or queryable
 just declared elsewhere, so tests never sleep for declarations to propagate.
+``local_network`` / ``open_local_bus`` give in-process buses instead (no router, the
+same codec and errors): the place for tests of an actor's logic.
 """
 
 from __future__ import annotations
@@ -13,14 +15,17 @@ from __future__ import annotations
 import asyncio
 import itertools
 import os
-import socket
+import signal
+import threading
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from typing import Literal
 
 import pytest
 import zenoh
 
+from agora.agents.runtime.ports import free_loopback_endpoint
 from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.local_bus import LocalBus, LocalNetwork
 from agora.agents.runtime.zenoh_config import client_config, router_config
 
 _missions = itertools.count(1)
@@ -29,6 +34,52 @@ TIMEOUT_SCALE = float(os.environ.get("AGORA_TEST_TIMEOUT_SCALE", "2"))
 """Every test's pytest-timeout is multiplied by this: the figures in the tests are what an
 idle 2-core machine needs with room to spare, and a machine busy with other work needs more.
 Set AGORA_TEST_TIMEOUT_SCALE=1 to hold a change to the written budgets."""
+
+
+TIMEOUT_REPEAT_S = 10.0
+"""After a test's timeout, it is raised again this often until the test has ended (see below)."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_timeout_set_timer(item: pytest.Item, settings: object) -> bool | None:
+    """pytest-timeout's signal method, raised again every TIMEOUT_REPEAT_S until the test ends.
+
+    The timeout is an exception raised wherever the main thread is when SIGALRM comes. In a
+    test on an asyncio loop that is usually inside some actor's task or callback, where asyncio
+    catches it (a task ends with it, a callback's is logged), and the test itself waits on
+    forever for the actor it killed: a whole mission that overran its timeout on a busy machine
+    then hung the suite (idle, for good). Raised again, it reaches the test's own frame once
+    the loop is idle, and the test fails as it should.
+    """
+    if getattr(settings, "method", None) != "signal" or threading.current_thread() is not threading.main_thread():
+        return None
+    timeout_s = float(getattr(settings, "timeout", 0) or 0)
+    if timeout_s <= 0:
+        return None
+    fired: list[bool] = []
+
+    def handler(_signum: int, _frame: object) -> None:
+        __tracebackhide__ = True
+        if not fired:
+            fired.append(True)
+            import pytest_timeout
+
+            pytest_timeout.timeout_sigalrm(item, settings)  # dumps the stacks, then fails
+        pytest.fail(f"Timeout (>{timeout_s}s) from pytest-timeout, raised again")
+
+    def cancel() -> None:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+
+    item.cancel_timeout = cancel  # type: ignore[attr-defined]  # what pytest-timeout's cancel hook calls
+    signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, timeout_s, TIMEOUT_REPEAT_S)
+    return True
+
+
+def scaled_s(seconds: float) -> float:
+    """A test's own deadline for one wait, scaled as its pytest timeout is (a busy machine needs more)."""
+    return seconds * TIMEOUT_SCALE
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -40,17 +91,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.timeout(written_s * TIMEOUT_SCALE), append=False)
 
 
-def free_loopback_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (bound to port 0, then released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 @pytest.fixture
 def zenoh_router() -> Iterator[str]:
     """A router session listening on loopback; yields its endpoint, closes it afterwards."""
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    endpoint = free_loopback_endpoint()
     conf = router_config(endpoint)
     # A router waits scouting/delay (500 ms) at open for peers to show up; with
     # multicast off there are none to wait for, and 0.5 s per test adds up.
@@ -83,6 +127,29 @@ async def open_bus(zenoh_router: str, mission: str) -> AsyncIterator[Callable[..
     finally:
         for bus in buses:
             bus.close()
+
+
+@pytest.fixture
+async def local_network() -> AsyncIterator[LocalNetwork]:
+    """An in-process network (no router): the place for tests of an actor's logic.
+
+    Every bus opened on it is closed at teardown (:mod:`agora.agents.runtime.local_bus`).
+    """
+    network = LocalNetwork()
+    try:
+        yield network
+    finally:
+        network.close()
+
+
+@pytest.fixture
+async def open_local_bus(local_network: LocalNetwork, mission: str) -> Callable[..., LocalBus]:
+    """``open_local_bus(name)`` opens a LocalBus on this test's network and mission."""
+
+    def factory(name: str = "") -> LocalBus:
+        return local_network.bus(mission=mission, name=name)
+
+    return factory
 
 
 @pytest.fixture

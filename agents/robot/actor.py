@@ -51,7 +51,7 @@ from agora.agents.robot.vision import RobotFinder
 from agora.agents.robot.worker_pool import WorkerPool
 from agora.agents.runtime import keys
 from agora.agents.runtime.actor import Actor
-from agora.agents.runtime.bus import Bus
+from agora.agents.runtime.transport import Bus
 from agora.drivers.base import Driver, DriverError, Readings
 from agora.robot_core.behaviours import default_registry
 from agora.robot_core.behaviours.base import BehaviourRegistry, Handlers, RobotContext

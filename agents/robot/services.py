@@ -19,7 +19,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
-from agora.agents.runtime.bus import AskTimeout, BusError, NoResponder, RemoteError
+from agora.agents.runtime.transport import AskTimeout, BusError, NoResponder, RemoteError
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")

@@ -25,7 +25,7 @@ from typing import Protocol
 
 from agora.agents.robot.services import Asker
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import BusError
+from agora.agents.runtime.transport import BusError
 from agora.schemas.compute import ProfitReply, ProfitRequest
 
 log = logging.getLogger(__name__)
