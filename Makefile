@@ -1,11 +1,11 @@
-# Quick start: `make run` (a simulated mission) and `make test`.
+# Quick start: `make run` (a simulated mission) and `make test`. `make lint` runs ruff and mypy (CI runs it first).
 # Both create .venv if it is missing and install the project into it.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test check bench clean
+.PHONY: run test check lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,17 @@ test: $(STAMP)
 
 check: $(STAMP)  # the fast subset: no whole missions, processes or builds
 	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+
+# mypy reads the code as agora.* through build/mypy/agora/, a symlink per top-level folder (see [tool.mypy]
+# in pyproject.toml for why): made here, so it exists on a fresh clone.
+MYPY_TREE := build/mypy/agora
+FOLDERS   := schemas robot_core agents drivers sim deploy
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	mkdir -p $(MYPY_TREE)
+	for folder in $(FOLDERS); do ln -sfn ../../../$$folder $(MYPY_TREE)/$$folder; done
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python bench/ticks_per_second.py
