@@ -111,7 +111,7 @@ async def _cycles(robots: int, cycles: int) -> tuple[float, int]:
         task = asyncio.get_running_loop().create_task(arbiter.run())
         await arbiter.started.wait()
         await arbiter.wait_for_robots(rids)
-        by_rid = dict(zip(rids, buses))
+        by_rid = dict(zip(rids, buses, strict=True))
         supervisors, explorers = rids[: robots // 2], rids[robots // 2:]
         tick, requests = 1, 0
         started = time.perf_counter()
@@ -123,7 +123,8 @@ async def _cycles(robots: int, cycles: int) -> tuple[float, int]:
             tick += 1
 
             async def view_and_bid(rid: str, n: int, seq: int = seq) -> None:
-                seen = await by_rid[rid].ask(keys.coalition_request(rid, "view"), ViewRequest(rid=rid), expected=OpenProposals)
+                seen = await by_rid[rid].ask(keys.coalition_request(rid, "view"), ViewRequest(rid=rid),
+                                             expected=OpenProposals)
                 for k, p in enumerate(seen.proposals):
                     await by_rid[rid].ask(keys.coalition_request(rid, "bid"),
                                           Bid(bidder=rid, seq=seq * 1000 + k, proposal_id=p.proposal_id,
@@ -131,7 +132,8 @@ async def _cycles(robots: int, cycles: int) -> tuple[float, int]:
                                           expected=CoalitionReceipt)
 
             await asyncio.gather(*(view_and_bid(rid, n) for n, rid in enumerate(explorers)),
-                                 *(by_rid[s].ask(keys.coalition_request(s, "view"), ViewRequest(rid=s), expected=OpenProposals)
+                                 *(by_rid[s].ask(keys.coalition_request(s, "view"), ViewRequest(rid=s),
+                                                 expected=OpenProposals)
                                    for s in supervisors))  # every robot views: the auctions close at this barrier
             requests += len(explorers) * (1 + len(supervisors)) + len(supervisors)
             await by_rid[rids[0]].ask(keys.clock_commit(arbiter.id), CommitRequest(tick=tick), expected=Ack)

@@ -37,7 +37,7 @@ import zenoh
 from agora.agents.runtime import keys
 from agora.agents.runtime.bus import Bus, BusError, RemoteError
 from agora.agents.runtime.zenoh_config import client_config
-from agora.schemas import SchemaError, decode, encode
+from agora.schemas import SchemaError, decode
 from agora.schemas.coalition import Bid, CoalitionEvent, CoalitionReceipt, CoalitionRegion, Proposal, ViewRequest
 from agora.schemas.common import Ack, ErrorReply, PoseData
 from agora.schemas.mapping import LocalMapSubmission, MapAreaRequest, ScanRecord, TeamState
@@ -259,7 +259,8 @@ async def measure(args: argparse.Namespace) -> list[str]:
     rows = [f"{'measure':<52} {'median':>8} {'max':>8}  goal",
             f"{'SIGKILL robot -> gone in team/events [ms]':<52} {_stats([k[0] for k in killed])}  <= 100",
             f"{'SIGKILL robot -> coalition dissolved [ms]':<52} {_stats([k[1] for k in killed])}  <= 100",
-            f"{'SIGSTOP robot -> gone in team/events [ms], ' + lease[:9]:<52} {_stats([s[0] for s in stopped])}  <= 1500",
+            f"{'SIGSTOP robot -> gone in team/events [ms], ' + lease[:9]:<52} "
+            f"{_stats([s[0] for s in stopped])}  <= 1500",
             f"{'SIGSTOP robot -> coalition dissolved [ms]':<52} {_stats([s[1] for s in stopped])}  <= 1500",
             "",
             f"hostile requests to the aggregator: {args.hostile} ({WINDOW} in flight), "

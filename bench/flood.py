@@ -28,8 +28,12 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # for the annotation; the code imports the bus where it uses it
+    from agora.agents.runtime.bus import Bus
 
 FLOOD_RID = "flood"
 WINDOW = 32
@@ -75,13 +79,32 @@ def _submissions(kind: str, seq: int):
     return LocalMapSubmission(rid=FLOOD_RID, seq=seq, index=(0, 0), cells_rle=rle.compress(grid), scans=[scan])
 
 
+async def _submit_one(bus: Bus, submit_key: str, seq: int, *, invalid: bool, counts: Counter[str]) -> None:
+    """One submission (in the second half of the mission invalid, or every other one without a payload),
+    its answer counted by receipt status or error."""
+    from agora.agents.runtime.bus import BusError, RemoteError
+    from agora.schemas.mapping import SubmissionReceipt
+
+    counts["sent"] += 1
+    try:
+        if invalid and seq % 2:
+            await bus.ask(submit_key, None, expected=SubmissionReceipt, timeout_s=5.0)  # no payload: malformed
+            return
+        receipt = await bus.ask(submit_key, _submissions("invalid" if invalid else "valid", seq),
+                                expected=SubmissionReceipt, timeout_s=5.0)
+        counts[f"receipt {receipt.status}"] += 1
+    except RemoteError as exc:
+        counts[exc.error.code] += 1
+    except BusError as exc:
+        counts[type(exc).__name__] += 1
+
+
 async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: float) -> None:
     """Flood map/submit until the mission's last tick; print the counts as one JSON line."""
     from agora.agents.runtime import keys
-    from agora.agents.runtime.bus import Bus, BusError, RemoteError
+    from agora.agents.runtime.bus import Bus
     from agora.agents.runtime.zenoh_config import client_config
     from agora.schemas.common import ClockTick
-    from agora.schemas.mapping import SubmissionReceipt
 
     bus = Bus.open(client_config(endpoint), mission=mission, name="flooder")
     counts: Counter[str] = Counter()
@@ -99,19 +122,7 @@ async def flood_client(endpoint: str, mission: str, *, steps: int, rate_per_s: f
             finished.set()
 
     async def one(seq: int) -> None:
-        invalid = tick > steps // 2
-        counts["sent"] += 1
-        try:
-            if invalid and seq % 2:
-                await bus.ask(submit_key, None, expected=SubmissionReceipt, timeout_s=5.0)  # no payload: malformed
-                return
-            receipt = await bus.ask(submit_key, _submissions("invalid" if invalid else "valid", seq),
-                                    expected=SubmissionReceipt, timeout_s=5.0)
-            counts[f"receipt {receipt.status}"] += 1
-        except RemoteError as exc:
-            counts[exc.error.code] += 1
-        except BusError as exc:
-            counts[type(exc).__name__] += 1
+        await _submit_one(bus, submit_key, seq, invalid=tick > steps // 2, counts=counts)
 
     try:
         bus.subscribe(keys.CLOCK_TICK, on_tick, expected=ClockTick)

@@ -122,8 +122,10 @@ async def missions(steps: int, *, zero_workers: bool) -> list[str]:
                 cpu = time.process_time() - started
             iterations = max(report["iterations"] * cfg.robots, 1)
             first_hash = first_hash or report["map_sha256"]
-            rows.append(f"{name:<28} {cpu / iterations * 1e3:>17.1f} {totals.get('profit', 0.0) / iterations * 1e3:>13.1f} "
-                        f"{report['wall_s']:>7.1f} {report['iterations']:>5} {report['ticks_per_s']:>8.2f} {report['robot_step_ms_mean']:>8.2f} "
+            rows.append(f"{name:<28} {cpu / iterations * 1e3:>17.1f} "
+                        f"{totals.get('profit', 0.0) / iterations * 1e3:>13.1f} "
+                        f"{report['wall_s']:>7.1f} {report['iterations']:>5} {report['ticks_per_s']:>8.2f} "
+                        f"{report['robot_step_ms_mean']:>8.2f} "
                         f"{report['profit_offloaded']:>9} {'yes' if report['map_sha256'] == first_hash else 'NO':>8}")
     rows.append("CPU ms/robot-iter: the whole process (robots, worker, aggregator, world, Zenoh) over robots x "
                 "iterations; profit CPU: inside calculate_profit of the two exploration behaviours")

@@ -38,7 +38,7 @@ def write_section(name: str, title: str, body: str) -> None:
     script = Path(sys.argv[0]).resolve()
     shown = str(script.relative_to(root)) if script.is_relative_to(root) else sys.argv[0]
     command = " ".join(shlex.quote(a) for a in [".venv/bin/python", shown, *sys.argv[1:]])
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     section = (f"<!-- {name} -->\n## {title}\n\n- commit: {_commit()}\n- date: {stamp}\n- command: `{command}`\n\n"
                f"```\n{body.rstrip()}\n```\n<!-- /{name} -->\n")
     DOC.parent.mkdir(parents=True, exist_ok=True)

@@ -103,7 +103,8 @@ def main() -> None:
           f"k = {model.params.k_nearest}, confidence {model.params.confidence:.3f}, trained on "
           f"{len(trained_on)} scenes; timed on {len(rgbs)} frames")
     print(f"{'step':42s}{'median ms':>11s}{'p95 ms':>9s}")
-    for name, fn in (("cell + image features (eqs. 4.1, 4.2)", lambda rgb: image_features(cell_features(rgb, model.grid))),
+    for name, fn in (("cell + image features (eqs. 4.1, 4.2)",
+                      lambda rgb: image_features(cell_features(rgb, model.grid))),
                      ("classification incl. features (eq. 4.5)", lambda rgb: classify(model, rgb)),
                      ("robot step: classify + scan points", pipeline)):
         med, p95 = timed(fn, rgbs, args.repeat)

@@ -127,7 +127,7 @@ def contact_sheet(path: str, models: RobotModels, test: list[LabelledView], came
         image = cv2.resize(view.rgb, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
         image = np.ascontiguousarray(image)
 
-        def draw(points_px: np.ndarray, colour: tuple[int, int, int], closed: bool) -> None:
+        def draw(points_px: np.ndarray, colour: tuple[int, int, int], closed: bool, image: np.ndarray = image) -> None:
             pts = np.rint(points_px * scale + scale / 2).astype(np.int32)
             cv2.polylines(image, [pts], closed, colour, 1, cv2.LINE_AA)
 

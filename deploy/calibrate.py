@@ -48,7 +48,7 @@ def _fill(values: list[float | None]) -> list[float]:
     known = [(i, v) for i, v in enumerate(values) if v is not None]
     if not known:
         raise ValueError("no local-area targets were recorded; run longer missions")
-    xs, ys = zip(*known)
+    xs, ys = zip(*known, strict=True)
     return [round(float(np.interp(i, xs, ys)), 2) for i in range(len(values))]
 
 

@@ -82,7 +82,7 @@ def simulate_path(params: MotionParams, *, moves: int, rng: np.random.Generator,
 
 def mean_offset_m(poses: list[Pose], true: list[Pose]) -> float:
     """Mean distance between poses and the true ones, excluding the known start [m]."""
-    return float(np.mean([math.hypot(p.x_m - t.x_m, p.y_m - t.y_m) for p, t in zip(poses[1:], true[1:])]))
+    return float(np.mean([math.hypot(p.x_m - t.x_m, p.y_m - t.y_m) for p, t in zip(poses[1:], true[1:], strict=True)]))
 
 
 def learn_step_cov(paths: list[SimulatedPath]) -> tuple[np.ndarray, np.ndarray]:

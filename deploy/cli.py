@@ -166,43 +166,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] in PASSTHROUGH:  # commands with parsers of their own
-        logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-        try:
-            return PASSTHROUGH[argv[0]]()(argv[1:])
-        except KeyboardInterrupt:
-            print(f"agora {argv[0]}: interrupted", file=sys.stderr)
-            return EXIT_INTERRUPTED
-        except ValueError as exc:
-            print(f"agora {argv[0]}: {exc}", file=sys.stderr)
-            return 2
+        return _passthrough(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
     level = logging.WARNING - 10 * args.verbose
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
-        if args.command == "run":
-            from agora.deploy.run_command import run_command
-
-            return run_command(args)
-        if args.command == "agent":
-            from agora.deploy.daemon import run_agent
-
-            return asyncio.run(run_agent(args))
-        if args.command == "up":
-            from agora.deploy import launch
-
-            return launch.main(args)
-        if args.command in ("status", "top"):
-            from agora.deploy import status
-
-            return asyncio.run(status.status(args) if args.command == "status" else status.top(args))
-        if args.command == "router":
-            from agora.deploy.daemon import run_router
-
-            return run_router(args)
-        if args.command == "journal":
-            from agora.deploy.journal_command import run_journal
-
-            return run_journal(args)
+        return _dispatch(args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -216,6 +185,47 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"agora: {exc}", file=sys.stderr)  # the aggregator refuses to start from a damaged journal
         return 1
+
+
+def _passthrough(command: str, argv: list[str]) -> int:
+    """Run a command that parses its own arguments; its ValueError is a usage error (exit 2)."""
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return PASSTHROUGH[command]()(argv)
+    except KeyboardInterrupt:
+        print(f"agora {command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except ValueError as exc:
+        print(f"agora {command}: {exc}", file=sys.stderr)
+        return 2
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the parsed command; each command's module is imported only when that command runs."""
+    if args.command == "run":
+        from agora.deploy.run_command import run_command
+
+        return run_command(args)
+    if args.command == "agent":
+        from agora.deploy.daemon import run_agent
+
+        return asyncio.run(run_agent(args))
+    if args.command == "up":
+        from agora.deploy import launch
+
+        return launch.main(args)
+    if args.command in ("status", "top"):
+        from agora.deploy import status
+
+        return asyncio.run(status.status(args) if args.command == "status" else status.top(args))
+    if args.command == "router":
+        from agora.deploy.daemon import run_router
+
+        return run_router(args)
+    if args.command == "journal":
+        from agora.deploy.journal_command import run_journal
+
+        return run_journal(args)
     return 1
 
 

@@ -83,7 +83,8 @@ def recover_command(path: Path) -> int:
     if aside is None:
         print(f"{path}: no damage, nothing to recover ({describe_records(result)})")
         return 0
-    dropped = sum(d.length for d in result.damage) + (result.size - result.torn_tail if result.torn_tail is not None else 0)
+    torn_bytes = result.size - result.torn_tail if result.torn_tail is not None else 0
+    dropped = sum(d.length for d in result.damage) + torn_bytes
     print(f"{path}: kept {describe_records(result)}")
     print(f"dropped {dropped} bytes: " + "; ".join(_damage_lines(result)))
     print(f"the original is {aside}")

@@ -80,7 +80,7 @@ def close_a_loop(seed: int, *, moves: int = 350, emax: float = 40.0, supervisor_
     sold: list[LocalMap] = []
     local: LocalMap | None = None
     seq = 0
-    for scan_id, (estimate, true, cov) in enumerate(zip(path.estimated, path.true, path.covs_m2)):
+    for scan_id, (estimate, true, cov) in enumerate(zip(path.estimated, path.true, path.covs_m2, strict=True)):
         index = geometry.index_for(estimate.x_m, estimate.y_m)
         if local is None or tuple(local.index) != index:
             if local is not None and (offer := submission_of(local, rid="r1", seq=seq, emax=emax)):

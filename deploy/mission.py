@@ -116,7 +116,7 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
         "avg_position_error_cells": m["avg_position_error_cells"],
         "scans_adjusted": int(m.get("scans_adjusted", 0)),
         "loop_closes": len(loops),
-        "avg_error_reduction": float(np.mean([l.error_before_cells2 - l.error_after_cells2 for l in loops]))
+        "avg_error_reduction": float(np.mean([loop.error_before_cells2 - loop.error_after_cells2 for loop in loops]))
         if loops else 0.0,
         "scan_error_before_adjustment_m": m.get("scan_error_before_adjustment_m", 0.0),
         "scan_error_adjusted_m": m.get("scan_error_adjusted_m", 0.0),
@@ -298,22 +298,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                                      map_every=cfg.map_every, log_scans=cfg.log_scans))
         actors += services
         await _run_actors(services, tasks)
-        robots = []
-        for number, rid in enumerate(robot_ids):
-            robot_bus = bus(rid)
-            # In-process lockstep robots are never restarted alone: a run id from the seed keeps the mission
-            # reproducible (a daemon draws its own, agents/robot.py).
-            incarnation = int(np.random.default_rng([cfg.seed, number]).integers(1, 2**63 - 1))
-            robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
-                                     RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
-                                                 lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
-                                                 estimate_planner=cfg.estimate_planner or cfg.planner,
-                                                 idle_limit=cfg.idle_limit, behaviours=behaviours,
-                                                 view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
-                                                 routes=cfg.routes, explorers=cfg.explorers,
-                                                 obstacle_model=obstacle_model, incarnation=incarnation,
-                                                 robot_model=str(cfg.robot_model_file) if cfg.detects_robots
-                                                 else "")))
+        robots = _robot_actors(cfg, bus, robot_ids, robot_toml=robot_toml, behaviours=behaviours,
+                               obstacle_model=obstacle_model)
         actors += robots
         await _run_actors(robots, tasks)
         conductor = Conductor(bus("conductor"), robots=robot_ids, steps=cfg.steps,
@@ -322,21 +308,13 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         actors.append(conductor)
         await _run_actors([conductor], tasks)
         outcome = await _await_outcome(conductor, tasks)
-        for actor in services:
-            if isinstance(actor, Recorder):
-                final_tick = int(outcome.metrics["tick"])
-                await actor.ask(lambda r=actor: r.finish(final_tick, outcome.metrics), timeout_s=30.0)
+        await _finish_recorders(services, outcome)
         report = build_report(cfg, outcome, robots)
         if arbiter is not None:
             summary = await arbiter.ask(arbiter.summary, timeout_s=10.0)
             report["coalitions"] = dataclasses.asdict(summary)
-        if isinstance(world_state, ScoredWorld):
-            report["classification"] = classification_report(world_state, robots)
-            report["classification"]["obstacle_model"] = obstacle_model
-            if vision_training:
-                report["classification"]["environment_training"] = vision_training
-        if collaborating:
-            report["robot_detection"] = detection_report(cfg, world_state, robots)
+        report |= _sensing_reports(cfg, world_state, robots, obstacle_model=obstacle_model,
+                                   vision_training=vision_training)
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         write_map_png(cfg.out / "map.png", outcome)
@@ -344,18 +322,67 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
                              live_url=recording.live_url if recording else None,
                              robot_logs={r.id: list(r.memory.get(TARGET_LOG_KEY, [])) for r in robots})
     finally:
-        for actor in reversed(actors):
-            actor.stop()
-        if tasks:
-            results = await asyncio.gather(*tasks, return_exceptions=True)
-            for task, result in zip(tasks, results):
-                if isinstance(result, BaseException) and not isinstance(result, asyncio.CancelledError):
-                    log.error("actor %s ended with %r", task.get_name(), result)
+        await _stop_actors(actors, tasks)
         for b in buses:
             b.close()  # idempotent; covers actors that never ran
         if own_recording and recording is not None:
             recording.close()
         router.close()
+
+
+def _robot_actors(cfg: MissionConfig, bus: Callable[[str], Bus], robot_ids: list[str], *, robot_toml: str,
+                  behaviours: tuple[str, ...], obstacle_model: str) -> list[RobotActor]:
+    """The mission's robots, each on its own bus (``bus(rid)``) with a simulated driver."""
+    robots = []
+    for number, rid in enumerate(robot_ids):
+        robot_bus = bus(rid)
+        # In-process lockstep robots are never restarted alone: a run id from the seed keeps the mission
+        # reproducible (a daemon draws its own, agents/robot.py).
+        incarnation = int(np.random.default_rng([cfg.seed, number]).integers(1, 2**63 - 1))
+        robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
+                                 RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
+                                             lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
+                                             estimate_planner=cfg.estimate_planner or cfg.planner,
+                                             idle_limit=cfg.idle_limit, behaviours=behaviours,
+                                             view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
+                                             routes=cfg.routes, explorers=cfg.explorers,
+                                             obstacle_model=obstacle_model, incarnation=incarnation,
+                                             robot_model=str(cfg.robot_model_file) if cfg.detects_robots
+                                             else "")))
+    return robots
+
+
+async def _finish_recorders(services: list[Actor], outcome: MissionOutcome) -> None:
+    """Let each recorder log the final metrics and close its streams."""
+    for actor in services:
+        if isinstance(actor, Recorder):
+            final_tick = int(outcome.metrics["tick"])
+            await actor.ask(lambda r=actor, tick=final_tick: r.finish(tick, outcome.metrics), timeout_s=30.0)
+
+
+def _sensing_reports(cfg: MissionConfig, world_state: WorldState, robots: list[RobotActor], *,
+                     obstacle_model: str, vision_training: dict[str, Any]) -> dict[str, Any]:
+    """The report's ``classification`` (camera missions) and ``robot_detection`` (collaboration) parts."""
+    report: dict[str, Any] = {}
+    if isinstance(world_state, ScoredWorld):
+        report["classification"] = classification_report(world_state, robots)
+        report["classification"]["obstacle_model"] = obstacle_model
+        if vision_training:
+            report["classification"]["environment_training"] = vision_training
+    if cfg.mode == "collaboration":
+        report["robot_detection"] = detection_report(cfg, world_state, robots)
+    return report
+
+
+async def _stop_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> None:
+    """Stop every actor, newest first, and wait for their tasks; an actor's failure is logged."""
+    for actor in reversed(actors):
+        actor.stop()
+    if tasks:
+        results = await asyncio.gather(*tasks, return_exceptions=True)
+        for task, result in zip(tasks, results, strict=True):
+            if isinstance(result, BaseException) and not isinstance(result, asyncio.CancelledError):
+                log.error("actor %s ended with %r", task.get_name(), result)
 
 
 async def _await_outcome(conductor: Conductor, tasks: list[asyncio.Task[None]]) -> MissionOutcome:

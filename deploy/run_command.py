@@ -64,7 +64,8 @@ SUMMARY_ROWS = [
     ("map sha256", lambda res, r: r["map_sha256"][:16]),
     ("cells classified: confident correct / incorrect",
      lambda res, r: f"{r['classification']['confident_correct_of_classified']:.3f} / "
-                    f"{r['classification']['confident_incorrect_of_classified']:.3f}" if "classification" in r else "-"),
+                    f"{r['classification']['confident_incorrect_of_classified']:.3f}"
+                    if "classification" in r else "-"),
     ("coalitions formed / loop closes",
      lambda res, r: f"{r['coalitions']['formed']} / {r['loop_closes']}" if "coalitions" in r else "-"),
     ("scan error before / after adjustment [cm]",
@@ -84,7 +85,8 @@ def summary_table(results: list[MissionResult]) -> str:
         main, base = results[0].report["area_mapped"], results[1].report["area_mapped"]
         rows.append(["area mapped, main / baseline", f"{main / base:.2f}x" if base > 0 else "-", ""])
     widths = [max(len(row[i]) for row in [headers, *rows]) for i in range(len(headers))]
-    lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths)))
+    lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w)
+                       for i, (cell, w) in enumerate(zip(row, widths, strict=True)))
              for row in [headers, *rows]]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)

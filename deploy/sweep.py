@@ -7,9 +7,10 @@ values; every combination runs, once per seed). It writes ``results.csv`` (one
 row per run) and ``results.md`` (per sweep, the thesis's columns as mean ± spread
 over seeds) and prints the markdown; ``--results-page PATH`` writes the same page to PATH as well (the
 project keeps its campaign results under ``docs/results/``). The page opens with the command, the commit of
-the code that ran and the date, so that a table can always be traced to what made it. A sweep with ``compare = "FIELD"`` (a grid field of two values, such as
-``mode``) also gets a table of the second value against the first, seed by seed: how much more area it mapped,
-its map error as a ratio, and on how many seeds it was ahead.
+the code that ran and the date, so that a table can always be traced to what made it. A sweep with
+``compare = "FIELD"`` (a grid field of two values, such as ``mode``) also gets a table of the second value
+against the first, seed by seed: how much more area it mapped, its map error as a ratio, and on how many
+seeds it was ahead.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import subprocess
 import sys
 import tomllib
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 from typing import Any
 
@@ -68,7 +69,7 @@ class Sweep:
 
     def combinations(self) -> list[dict[str, Any]]:
         keys = list(self.grid)
-        return [dict(zip(keys, values)) for values in itertools.product(*(self.grid[k] for k in keys))]
+        return [dict(zip(keys, values, strict=True)) for values in itertools.product(*(self.grid[k] for k in keys))]
 
 
 def run_missions(configs: list[MissionConfig], **kwargs: Any) -> Any:
@@ -102,34 +103,37 @@ def load_campaign(path: Path) -> tuple[dict[str, Any], dict[str, Any], list[Swee
     raw_sweeps = table.get("sweep", [])
     if not isinstance(raw_sweeps, list):
         raise ValueError(f"{path}: sweep must be [[sweep]] tables, got {raw_sweeps!r}")
-    sweeps = []
-    for i, raw in enumerate(raw_sweeps):
-        raw = _table(path, f"[[sweep]] {i + 1}", raw)
-        name = raw.get("name", f"sweep {i + 1}")
-        where = f"{path}: sweep {name!r}"
-        seeds, grid = raw.get("seeds", [0]), _table(path, f"sweep {name!r}: grid", raw.get("grid", {}))
-        if not isinstance(seeds, list) or not seeds or not all(
-                isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in seeds):
-            raise ValueError(f"{where}: seeds must be a list of integers of 0 or more, got {seeds!r}")
-        for key, values in grid.items():
-            if not isinstance(values, list) or not values:
-                raise ValueError(f"{where}: grid {key} must be a list of values, got {values!r}")
-        compare = raw.get("compare")
-        if compare is not None and not isinstance(compare, str):
-            raise ValueError(f"{where}: compare must name a grid field, got {compare!r}")
-        sweep = Sweep(name=str(name), seeds=list(seeds), base=dict(_table(path, f"sweep {name!r}: base",
-                                                                            raw.get("base", {}))),
-                      grid={k: list(v) for k, v in grid.items()}, compare=compare)
-        for key in [*defaults, *sweep.base, *sweep.grid]:
-            if key not in known:
-                raise ValueError(f"{path}: sweep {sweep.name!r}: unknown mission field {key!r}")
-        if sweep.compare is not None and len(sweep.grid.get(sweep.compare, [])) != 2:
-            raise ValueError(f"{path}: sweep {sweep.name!r}: compare = {sweep.compare!r} must name a grid field "
-                             f"with two values (the grid has {', '.join(map(repr, sweep.grid)) or 'none'})")
-        sweeps.append(sweep)
+    sweeps = [_sweep(path, i, raw, defaults=defaults, known=known) for i, raw in enumerate(raw_sweeps)]
     if not sweeps:
         raise ValueError(f"{path}: no [[sweep]] tables")
     return campaign, defaults, sweeps
+
+
+def _sweep(path: Path, i: int, raw: Any, *, defaults: dict[str, Any], known: set[str]) -> Sweep:
+    """The ``i``-th ``[[sweep]]`` table, checked against the mission fields ``known``."""
+    raw = _table(path, f"[[sweep]] {i + 1}", raw)
+    name = raw.get("name", f"sweep {i + 1}")
+    where = f"{path}: sweep {name!r}"
+    seeds, grid = raw.get("seeds", [0]), _table(path, f"sweep {name!r}: grid", raw.get("grid", {}))
+    if not isinstance(seeds, list) or not seeds or not all(
+            isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in seeds):
+        raise ValueError(f"{where}: seeds must be a list of integers of 0 or more, got {seeds!r}")
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"{where}: grid {key} must be a list of values, got {values!r}")
+    compare = raw.get("compare")
+    if compare is not None and not isinstance(compare, str):
+        raise ValueError(f"{where}: compare must name a grid field, got {compare!r}")
+    sweep = Sweep(name=str(name), seeds=list(seeds), base=dict(_table(path, f"sweep {name!r}: base",
+                                                                        raw.get("base", {}))),
+                  grid={k: list(v) for k, v in grid.items()}, compare=compare)
+    for key in [*defaults, *sweep.base, *sweep.grid]:
+        if key not in known:
+            raise ValueError(f"{path}: sweep {sweep.name!r}: unknown mission field {key!r}")
+    if sweep.compare is not None and len(sweep.grid.get(sweep.compare, [])) != 2:
+        raise ValueError(f"{path}: sweep {sweep.name!r}: compare = {sweep.compare!r} must name a grid field "
+                         f"with two values (the grid has {', '.join(map(repr, sweep.grid)) or 'none'})")
+    return sweep
 
 
 def _spread(values: list[float]) -> tuple[float, float]:
@@ -170,7 +174,7 @@ def comparison(sweep: Sweep, rows: list[dict[str, Any]]) -> list[str]:
              "| " + " | ".join(keys + ["area mapped", "more area on", "avg map error", "lower error on"]) + " |",
              "|" + "---|" * (len(keys) + 4)]
     for group in dict.fromkeys(tuple(c[k] for k in keys) for c in sweep.combinations()):
-        mine = [r for r in rows if all(r[k] == g for k, g in zip(keys, group))]
+        mine = [r for r in rows if all(r[k] == g for k, g in zip(keys, group, strict=True))]
         first = {r["seed"]: r for r in mine if r[name] == base}
         second = {r["seed"]: r for r in mine if r[name] == other}
         seeds = sorted(set(first) & set(second))
@@ -265,7 +269,7 @@ def code_commit() -> str:
 def page_header(title: str, *, command: str, missions: int, reused: int, out: Path,
                 commit: str | None = None, now: datetime | None = None) -> str:
     """The top of a results page: what wrote it, from which code, when."""
-    now = now or datetime.now(timezone.utc)
+    now = now or datetime.now(UTC)
     lines = [f"# {title}", "",
              "Written by `agora sweep`; do not edit by hand: run the command again to update it.", "",
              f"- command: `{command}`",
@@ -275,6 +279,23 @@ def page_header(title: str, *, command: str, missions: int, reused: int, out: Pa
              + (f" ({reused} reused from {out} by --resume: they ran at the commit checked out then, which this "
                 f"page cannot name)" if reused else ""), ""]
     return "\n".join(lines) + "\n"
+
+
+def _mission_configs(campaign: Path, sweeps: list[Sweep], *, defaults: dict[str, Any], out: Path
+                     ) -> tuple[list[MissionConfig], list[tuple[int, dict[str, Any], int]]]:
+    """Every mission of the sweeps, and for each the (sweep index, grid combination, seed) it runs."""
+    configs, owners = [], []
+    for s_index, sweep in enumerate(sweeps):
+        for combo in sweep.combinations():
+            for seed in sweep.seeds:
+                settings = {"record": False, **defaults, **sweep.base, **combo, "seed": seed,
+                            "out": out / "missions" / f"{s_index}-{len(configs)}"}
+                try:
+                    configs.append(MissionConfig(**settings))
+                except ValueError as exc:
+                    raise ValueError(f"{campaign}: sweep {sweep.name!r}: {exc}") from None
+                owners.append((s_index, combo, seed))
+    return configs, owners
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -299,17 +320,7 @@ def main(argv: list[str] | None = None) -> int:
         for sweep in sweeps:
             sweep.seeds = sweep.seeds[:args.seeds]
     out = args.out or Path("runs") / campaign.get("name", args.campaign.stem)
-    configs, owners = [], []
-    for s_index, sweep in enumerate(sweeps):
-        for combo in sweep.combinations():
-            for seed in sweep.seeds:
-                settings = {"record": False, **defaults, **sweep.base, **combo, "seed": seed,
-                            "out": out / "missions" / f"{s_index}-{len(configs)}"}
-                try:
-                    configs.append(MissionConfig(**settings))
-                except ValueError as exc:
-                    raise ValueError(f"{args.campaign}: sweep {sweep.name!r}: {exc}") from None
-                owners.append((s_index, combo, seed))
+    configs, owners = _mission_configs(args.campaign, sweeps, defaults=defaults, out=out)
     out.mkdir(parents=True, exist_ok=True)
     processes = args.processes or campaign.get("processes", DEFAULT_PROCESSES)
     done = {i: report for i, cfg in enumerate(configs) if args.resume and (report := finished(cfg)) is not None}

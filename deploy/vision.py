@@ -231,7 +231,7 @@ def overlay(frame: LabelledFrame, classes: np.ndarray, grid: CellGrid, *, scale:
     big = cv2.resize(np.clip(img, 0, 255).astype(np.uint8), None, fx=scale, fy=scale,
                      interpolation=cv2.INTER_NEAREST)
     wrong = (frame.classes != UNCLASSIFIED) & (classes != UNCLASSIFIED) & (classes != frame.classes)
-    for r, c in zip(*np.nonzero(wrong)):
+    for r, c in zip(*np.nonzero(wrong), strict=True):
         v, u = grid.v0_px + r * grid.cell_h_px, grid.u0_px + c * grid.cell_w_px
         cv2.rectangle(big, (u * scale, v * scale), ((u + grid.cell_w_px) * scale - 1, (v + grid.cell_h_px) * scale - 1),
                       (255, 230, 0), 1)

@@ -60,8 +60,8 @@ NEAR_OBSTACLE_SHARE = 0.6
 
 def labels_text(classes: np.ndarray, confident: np.ndarray) -> str:
     lines = []
-    for row_c, row_k in zip(classes, confident):
-        lines.append("".join(_CHARS.get((int(c), bool(k)), "?") for c, k in zip(row_c, row_k)))
+    for row_c, row_k in zip(classes, confident, strict=True):
+        lines.append("".join(_CHARS.get((int(c), bool(k)), "?") for c, k in zip(row_c, row_k, strict=True)))
     return "\n".join(lines) + "\n"
 
 
@@ -213,4 +213,5 @@ def split_held_out(frames: list[LabelledFrame], keys: list[str], *, every: int =
         pick = [k in held for k in keys]
     else:
         pick = [(i % every) == every - 1 for i in range(len(frames))]
-    return ([f for f, p in zip(frames, pick) if not p], [f for f, p in zip(frames, pick) if p])
+    return ([f for f, p in zip(frames, pick, strict=True) if not p],
+            [f for f, p in zip(frames, pick, strict=True) if p])

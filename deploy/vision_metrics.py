@@ -50,7 +50,8 @@ class ScoredWorld(WorldState):
         return reply
 
 
-def score_frames(world: ScoredWorld, classified: Iterable[CellClasses], *, max_frames: int = 300) -> tuple[Outcomes, int]:
+def score_frames(world: ScoredWorld, classified: Iterable[CellClasses], *,
+                 max_frames: int = 300) -> tuple[Outcomes, int]:
     """Fig. 4.7's counts over (at most ``max_frames`` of) the robots' classified frames; and the frames scored."""
     if world.scene is None or world.camera is None:
         raise ValueError("only a camera world's frames can be scored")

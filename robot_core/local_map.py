@@ -51,7 +51,8 @@ class MapGeometry:
         if self.local_cells % self.step_cells:
             raise ValueError(f"local_cells ({self.local_cells}) must be a multiple of step_cells ({self.step_cells})")
         if self.local_cells % self.target_cells:
-            raise ValueError(f"local_cells ({self.local_cells}) must be a multiple of target_cells ({self.target_cells})")
+            raise ValueError(f"local_cells ({self.local_cells}) must be a multiple of "
+                             f"target_cells ({self.target_cells})")
         if self.env_cells < self.local_cells:
             raise ValueError(f"env_cells ({self.env_cells}) must be >= local_cells ({self.local_cells})")
 

@@ -236,7 +236,7 @@ class AdjustedPath:
         what ``redraw_local_maps`` takes."""
         if len(scan_ids) != len(self.poses):
             raise ValueError(f"{len(scan_ids)} scan ids for {len(self.poses)} poses")
-        return {int(s): (p, e) for s, p, e in zip(scan_ids, self.poses, self.error_cells2(cell_m=cell_m))}
+        return {int(s): (p, e) for s, p, e in zip(scan_ids, self.poses, self.error_cells2(cell_m=cell_m), strict=True)}
 
 
 def adjust_path(poses: list[Pose], covs_m2: list[np.ndarray], corrected: Pose, corrected_cov_m2: np.ndarray,

@@ -95,7 +95,8 @@ def _swept(local_map: LocalMap, points_m: list[tuple[float, float]], radius_m: f
     mask = np.zeros((side, side), dtype=bool)
     offsets = disc_offsets(int(np.ceil(radius_m / g.cell_m)))
     cells = []
-    for (x0, y0), (x1, y1) in zip(points_m, points_m[1:] or points_m):
+    # Consecutive points; a single point pairs with itself (a disc): the shorter list ends the pairs.
+    for (x0, y0), (x1, y1) in zip(points_m, points_m[1:] or points_m, strict=False):
         steps = max(1, int(np.ceil(np.hypot(x1 - x0, y1 - y0) / g.cell_m)))
         t = np.linspace(0.0, 1.0, steps + 1)
         cells.append(np.floor(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)]) / g.cell_m).astype(np.int64))

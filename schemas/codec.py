@@ -17,6 +17,7 @@ import dataclasses
 import math
 import types
 import typing
+from collections.abc import Callable
 from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 
 import msgpack
@@ -143,7 +144,7 @@ def _check_array(path: str, value: Any, meta: dict[str, Any]) -> np.ndarray:
     if dtype is not None and value.dtype != np.dtype(dtype):
         raise SchemaError(path, f"expected dtype {dtype}, got {value.dtype}")
     if shape is not None:
-        if value.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, value.shape)):
+        if value.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, value.shape, strict=True)):
             raise SchemaError(path, f"expected shape {shape}, got {value.shape}")
     if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
         raise SchemaError(path, "contains NaN or infinity")
@@ -151,77 +152,107 @@ def _check_array(path: str, value: Any, meta: dict[str, Any]) -> np.ndarray:
 
 
 def _convert(path: str, value: Any, hint: Any, meta: dict[str, Any]) -> Any:
-    origin = get_origin(hint)
+    """``value`` checked against the type ``hint`` (and the field's ``meta``), as the message's field takes it."""
     if hint is Any:
         return value
+    origin = get_origin(hint)
     if origin in (Union, types.UnionType):
-        options = get_args(hint)
-        if value is None:
-            if type(None) in options:
-                return None
-            raise SchemaError(path, "must not be null")
-        errors = []
-        for option in options:
-            if option is type(None):
-                continue
-            try:
-                return _convert(path, value, option, meta)
-            except SchemaError as exc:
-                errors.append(exc.message)
-        raise SchemaError(path, "; ".join(errors))
+        return _convert_union(path, value, get_args(hint), meta)
     if origin is typing.Literal:
         if value not in get_args(hint):
             raise SchemaError(path, f"{value!r} is not one of {get_args(hint)}")
         return value
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return _build(path, value, hint)
     if hint is np.ndarray:
         return _check_array(path, value, meta)
     if origin in (list, tuple):
-        if not isinstance(value, (list, tuple)):
-            raise SchemaError(path, f"expected a list, got {type(value).__name__}")
-        args = get_args(hint)
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(value) != len(args):
-                raise SchemaError(path, f"expected {len(args)} items, got {len(value)}")
-            return tuple(_convert(f"{path}[{i}]", v, a, meta) for i, (v, a) in enumerate(zip(value, args)))
-        item = args[0] if args else Any
-        items = [_convert(f"{path}[{i}]", v, item, meta) for i, v in enumerate(value)]
-        return tuple(items) if origin is tuple else items
+        return _convert_sequence(path, value, origin, get_args(hint), meta)
     if origin is dict:
-        if not isinstance(value, dict):
-            raise SchemaError(path, f"expected a map, got {type(value).__name__}")
-        key_hint, value_hint = get_args(hint) or (Any, Any)
-        return {_convert(f"{path}.key", k, key_hint, {}): _convert(f"{path}[{k!r}]", v, value_hint, meta)
-                for k, v in value.items()}
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise SchemaError(path, f"expected a bool, got {type(value).__name__}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise SchemaError(path, f"expected an int, got {type(value).__name__}")
-        if (problem := checks.int64(value)) is not None:
-            raise SchemaError(path, problem)
-        _check_range(path, value, meta)
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise SchemaError(path, f"expected a number, got {type(value).__name__}")
-        value = float(value)
-        if math.isinf(value):
-            raise SchemaError(path, "is infinite")
-        _check_range(path, value, meta)
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise SchemaError(path, f"expected a string, got {type(value).__name__}")
-        return value
-    if hint is bytes:
-        if not isinstance(value, bytes):
-            raise SchemaError(path, f"expected bytes, got {type(value).__name__}")
-        return value
-    raise SchemaError(path, f"unsupported field type {hint!r}")
+        return _convert_map(path, value, get_args(hint), meta)
+    scalar = _SCALARS.get(hint) if isinstance(hint, type) else None
+    if scalar is None:
+        raise SchemaError(path, f"unsupported field type {hint!r}")
+    return scalar(path, value, meta)
+
+
+def _convert_union(path: str, value: Any, options: tuple[Any, ...], meta: dict[str, Any]) -> Any:
+    """The first option ``value`` converts to; ``None`` only where the union allows it."""
+    if value is None:
+        if type(None) in options:
+            return None
+        raise SchemaError(path, "must not be null")
+    errors = []
+    for option in options:
+        if option is type(None):
+            continue
+        try:
+            return _convert(path, value, option, meta)
+        except SchemaError as exc:
+            errors.append(exc.message)
+    raise SchemaError(path, "; ".join(errors))
+
+
+def _convert_sequence(path: str, value: Any, origin: type, args: tuple[Any, ...], meta: dict[str, Any]) -> Any:
+    """A list, a homogeneous ``tuple[X, ...]`` or a fixed ``tuple[X, Y]`` (msgpack sends each as an array)."""
+    if not isinstance(value, (list, tuple)):
+        raise SchemaError(path, f"expected a list, got {type(value).__name__}")
+    if origin is tuple and args and args[-1] is not Ellipsis:
+        if len(value) != len(args):
+            raise SchemaError(path, f"expected {len(args)} items, got {len(value)}")
+        return tuple(_convert(f"{path}[{i}]", v, a, meta) for i, (v, a) in enumerate(zip(value, args, strict=True)))
+    item = args[0] if args else Any
+    items = [_convert(f"{path}[{i}]", v, item, meta) for i, v in enumerate(value)]
+    return tuple(items) if origin is tuple else items
+
+
+def _convert_map(path: str, value: Any, args: tuple[Any, ...], meta: dict[str, Any]) -> dict[Any, Any]:
+    if not isinstance(value, dict):
+        raise SchemaError(path, f"expected a map, got {type(value).__name__}")
+    key_hint, value_hint = args or (Any, Any)
+    return {_convert(f"{path}.key", k, key_hint, {}): _convert(f"{path}[{k!r}]", v, value_hint, meta)
+            for k, v in value.items()}
+
+
+def _convert_bool(path: str, value: Any, meta: dict[str, Any]) -> bool:
+    if not isinstance(value, bool):
+        raise SchemaError(path, f"expected a bool, got {type(value).__name__}")
+    return value
+
+
+def _convert_int(path: str, value: Any, meta: dict[str, Any]) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise SchemaError(path, f"expected an int, got {type(value).__name__}")
+    if (problem := checks.int64(value)) is not None:
+        raise SchemaError(path, problem)
+    _check_range(path, value, meta)
+    return value
+
+
+def _convert_float(path: str, value: Any, meta: dict[str, Any]) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SchemaError(path, f"expected a number, got {type(value).__name__}")
+    number = float(value)
+    if math.isinf(number):
+        raise SchemaError(path, "is infinite")
+    _check_range(path, number, meta)
+    return number
+
+
+def _convert_str(path: str, value: Any, meta: dict[str, Any]) -> str:
+    if not isinstance(value, str):
+        raise SchemaError(path, f"expected a string, got {type(value).__name__}")
+    return value
+
+
+def _convert_bytes(path: str, value: Any, meta: dict[str, Any]) -> bytes:
+    if not isinstance(value, bytes):
+        raise SchemaError(path, f"expected bytes, got {type(value).__name__}")
+    return value
+
+
+_SCALARS: dict[type, Callable[[str, Any, dict[str, Any]], Any]] = {
+    bool: _convert_bool, int: _convert_int, float: _convert_float, str: _convert_str, bytes: _convert_bytes}
 
 
 def _build(path: str, data: Any, cls: type[T]) -> T:

@@ -11,8 +11,8 @@ the moment its token goes (a killed process at once, a frozen one after the
 Zenoh lease), and taken back if it comes back. The committers' and the reads'
 asks are retried with growing deadlines while their owner is alive; a mission
 that cannot go on (a committer gone, or silent past ``patience_s``) ends with
-:class:`MissionStalled`, whose message is one line saying why. So reads during tick k see the state of the end of tick k−1,
-and the same seed and configuration give the same map however messages
+:class:`MissionStalled`, whose message is one line saying why. So reads during tick k
+see the state of the end of tick k−1, and the same seed and configuration give the same map however messages
 interleave. After the last tick it sends a final tick on which robots hand in
 their unsold local maps, commits once more and gathers the metrics.
 """

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from itertools import pairwise
 from pathlib import Path
 
 import cv2
@@ -129,6 +130,31 @@ def _door_interval(rng: np.random.Generator, lo: int, hi: int, door: int, margin
     return start, start + door
 
 
+def _place_furniture(rng: np.random.Generator, occupied: np.ndarray, room: tuple[int, int, int, int], *,
+                     keep: int) -> None:
+    """Up to three blocks in the room (y0, y1, x0, x1), each ``keep`` cells clear of the walls and of each other."""
+    y0, y1, x0, x1 = room
+    placed: list[tuple[int, int, int, int]] = []
+    for _ in range(int(rng.integers(0, 4))):
+        for _attempt in range(20):
+            h = int(rng.integers(10, 36))
+            w = int(rng.integers(10, 36))
+            fy0_hi, fx0_hi = y1 - keep - h, x1 - keep - w
+            if fy0_hi < y0 + keep or fx0_hi < x0 + keep:
+                break
+            fy0 = int(rng.integers(y0 + keep, fy0_hi + 1))
+            fx0 = int(rng.integers(x0 + keep, fx0_hi + 1))
+            box = (fy0, fy0 + h, fx0, fx0 + w)
+            if all(
+                box[0] >= p[1] + keep or p[0] >= box[1] + keep
+                or box[2] >= p[3] + keep or p[2] >= box[3] + keep
+                for p in placed
+            ):
+                placed.append(box)
+                occupied[box[0] : box[1], box[2] : box[3]] = True
+                break
+
+
 def generate_floor(rng: np.random.Generator, *, size_cells: int = 504, cell_m: float = CELL_M) -> Floor:
     """A seeded office-like floor: outer walls, a corridor, rooms with doors, furniture.
 
@@ -181,7 +207,7 @@ def generate_floor(rng: np.random.Generator, *, size_cells: int = 504, cell_m: f
                     dx0, dx1 = _door_interval(rng, max(x0, a), min(x1, b), door, 4)
                     gap = (ry1, prev_row[0]) if toward_corridor == 1 else (prev_row[1], ry0)
                 free[gap[0] : gap[1], dx0:dx1] = True
-            for (x0, x1), (nx0, _) in zip(col_spans, col_spans[1:]):
+            for (_, x1), (nx0, _) in pairwise(col_spans):
                 if rng.random() < 0.4:
                     door = int(rng.integers(door_min + 5, door_min + 16))
                     dy0, dy1 = _door_interval(rng, ry0, ry1, door, margin)
@@ -193,26 +219,8 @@ def generate_floor(rng: np.random.Generator, *, size_cells: int = 504, cell_m: f
     carve_side(c1 + wall, hi, -1)
 
     occupied = ~free
-    for y0, y1, x0, x1 in rooms:
-        placed: list[tuple[int, int, int, int]] = []
-        for _ in range(int(rng.integers(0, 4))):
-            for _attempt in range(20):
-                h = int(rng.integers(10, 36))
-                w = int(rng.integers(10, 36))
-                fy0_hi, fx0_hi = y1 - keep - h, x1 - keep - w
-                if fy0_hi < y0 + keep or fx0_hi < x0 + keep:
-                    break
-                fy0 = int(rng.integers(y0 + keep, fy0_hi + 1))
-                fx0 = int(rng.integers(x0 + keep, fx0_hi + 1))
-                box = (fy0, fy0 + h, fx0, fx0 + w)
-                if all(
-                    box[0] >= p[1] + keep or p[0] >= box[1] + keep
-                    or box[2] >= p[3] + keep or p[2] >= box[3] + keep
-                    for p in placed
-                ):
-                    placed.append(box)
-                    occupied[box[0] : box[1], box[2] : box[3]] = True
-                    break
+    for room in rooms:
+        _place_furniture(rng, occupied, room, keep=keep)
     if rng.random() < 0.5:  # corridor running north-south instead of east-west
         occupied = occupied.T
     return Floor(name="office", occupied=occupied, cell_m=cell_m)

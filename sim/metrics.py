@@ -115,7 +115,7 @@ def loop_close_path_errors(trails: list[_Trail], scan_poses_true: Mapping[int, _
             continue
         t = scan_poses_true[end]
         spread = spread_exact([Pose(x, y, 0.0) for x, y in trail.dead_reckoned_m], Pose(t.x_m, t.y_m, 0.0))
-        for sid, p, a, q in zip(trail.scan_ids, trail.dead_reckoned_m, trail.adjusted_m, spread):
+        for sid, p, a, q in zip(trail.scan_ids, trail.dead_reckoned_m, trail.adjusted_m, spread, strict=True):
             if sid in scan_poses_true:
                 dr.append(off(p, sid))
                 adjusted.append(off(a, sid))

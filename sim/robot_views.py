@@ -63,7 +63,8 @@ def robot_views(scene: Scene, n: int, rng: np.random.Generator, *, camera: Camer
         if len(views) == n:
             break
         k = int(rng.integers(0, iy.size))
-        observer = Pose((ix[k] + 0.5) * floor.cell_m, (iy[k] + 0.5) * floor.cell_m, float(rng.uniform(-math.pi, math.pi)))
+        observer = Pose((ix[k] + 0.5) * floor.cell_m, (iy[k] + 0.5) * floor.cell_m,
+                        float(rng.uniform(-math.pi, math.pi)))
         distance = rng.uniform(*range_m)
         bearing = rng.uniform(-0.35, 0.35) * camera.hfov_rad
         relative = Pose(distance * math.cos(bearing), distance * math.sin(bearing),

@@ -113,7 +113,7 @@ class WorldState:
         robots = {rid: TrueRobot(pose=pose, rng=np.random.default_rng(robot_seed(seed, rid)), slot=slot,
                                  sight_rng=np.random.default_rng([*robot_seed(seed, rid), 0x5167]),
                                  camera_rng=np.random.default_rng(robot_seed(seed, rid) + [0xCA3]) if camera else None)
-                  for slot, (rid, pose) in enumerate(zip(sorted(robot_ids), poses))}
+                  for slot, (rid, pose) in enumerate(zip(sorted(robot_ids), poses, strict=True))}
         if not camera:
             return cls(floor=floor, motion=motion, robots=robots, relative_cov_m2=relative_cov_m2)
         return cls(floor=floor, motion=motion, robots=robots, relative_cov_m2=relative_cov_m2, sensor=sensor,

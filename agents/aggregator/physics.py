@@ -94,8 +94,8 @@ def unsupported_cells(cells: np.ndarray, improved: np.ndarray, scans: list[ScanR
     py = np.array([s.pose.y_m for s in scans])
     err = np.array([s.error_cells2 for s in scans])
     bins: dict[tuple[int, int], float] = {}
-    for key, e in zip(zip((px // SCAN_BIN_M).astype(np.int64).tolist(), (py // SCAN_BIN_M).astype(np.int64).tolist()),
-                      err.tolist()):
+    for key, e in zip(zip((px // SCAN_BIN_M).astype(np.int64).tolist(), (py // SCAN_BIN_M).astype(np.int64).tolist(),
+                          strict=True), err.tolist(), strict=True):
         bins[key] = min(e, bins.get(key, math.inf))
     bx = np.array([(k[0] + 0.5) * SCAN_BIN_M for k in bins], dtype=np.float32)
     by = np.array([(k[1] + 0.5) * SCAN_BIN_M for k in bins], dtype=np.float32)

@@ -162,7 +162,8 @@ class MapStore:
             old.revoked_by = sub.seq
             taken_back += old.revenue
         self.contributions.append(Contribution(
-            rid=sub.rid, incarnation=sub.incarnation, seq=sub.seq, index=index, scan_ids=frozenset(s.scan_id for s in sub.scans),
+            rid=sub.rid, incarnation=sub.incarnation, seq=sub.seq, index=index,
+            scan_ids=frozenset(s.scan_id for s in sub.scans),
             scans=list(sub.scans), offered_rle=rle.compress(np.where(offered, incoming, UNMAPPED).astype(np.uint8)),
             set_bits=np.packbits(changed).tobytes(), revenue=revenue))
         if before is not None:

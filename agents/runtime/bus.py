@@ -216,32 +216,9 @@ class Bus:
         """
         gate = self.gates[suffix] = Gate(budget)
 
-        async def answer(key: str, payload: bytes | None) -> Any:
-            try:
-                request = decode(payload or b"", expected)
-            except SchemaError as exc:
-                self.bad_payloads += 1
-                return ErrorReply(code="malformed", message=str(exc), field=exc.field)
-            if sender is not None and (refusal := identity.forged(self.suffix(key), request, sender)) is not None:
-                self.forged += 1
-                return refusal
-            try:
-                reply = await handler(self.suffix(key), request)
-            except SchemaError as exc:
-                return ErrorReply(code="malformed", message=str(exc), field=exc.field)
-            except ValueError as exc:
-                return ErrorReply(code="invalid", message=str(exc))
-            except Exception as exc:  # noqa: BLE001 - a bug in a handler: the asker still gets an answer
-                log.exception("%s: handler for %s failed", self.name, key)
-                self.errors[type(exc).__name__] += 1
-                return ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
-            if reply is None:
-                return ErrorReply(code="internal", message=f"the handler of {key} returned nothing")
-            return reply
-
         async def serve(query: zenoh.Query, key: str, payload: bytes | None, client: str | None) -> None:
             try:
-                reply = await answer(key, payload)
+                reply = await self._answer(key, payload, handler, expected=expected, sender=sender)
                 if self._closed:
                     return
                 if isinstance(reply, ErrorReply):
@@ -253,14 +230,6 @@ class Bus:
                 log.debug("%s: reply on %s failed: %s", self.name, key, exc)
             finally:
                 gate.release(client)
-                query.drop()
-
-        def refuse_busy(query: zenoh.Query, key: str, reason: str) -> None:
-            try:
-                query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: {reason}")))
-            except zenoh.ZError as exc:
-                log.debug("%s: busy reply on %s failed: %s", self.name, key, exc)
-            finally:
                 query.drop()
 
         def on_loop(query: zenoh.Query, key: str, payload: bytes | None, client: str | None) -> None:
@@ -277,14 +246,14 @@ class Bus:
             elif not self._spawn(lambda: serve(query, key, payload, client)):
                 gate.release(client)
                 self.mailbox_busy += 1
-                refuse_busy(query, key, "mailbox full")
+                self._refuse_busy(query, key, "mailbox full")
 
         def on_query(query: zenoh.Query) -> None:
             # On Zenoh's thread: a query over budget is answered here, and never reaches the loop.
             key = str(query.key_expr)
             client = client_of(self.suffix(key), client_chunk)
             if (reason := gate.admit(client)) is not None:
-                refuse_busy(query, key, reason)
+                self._refuse_busy(query, key, reason)
                 return
             payload = query.payload.to_bytes() if query.payload is not None else None
             if not self._hand_over(on_loop, query, key, payload, client):
@@ -292,6 +261,40 @@ class Bus:
                 query.drop()
 
         self._declared.append(self.session.declare_queryable(self.key(suffix), _direct(on_query)))
+
+    async def _answer(self, key: str, payload: bytes | None, handler: QueryHandler, *, expected: type | None,
+                      sender: SenderField | None) -> Any:
+        """The reply to one query of a :meth:`queryable`: the handler's, or the ErrorReply saying why not."""
+        try:
+            request = decode(payload or b"", expected)
+        except SchemaError as exc:
+            self.bad_payloads += 1
+            return ErrorReply(code="malformed", message=str(exc), field=exc.field)
+        if sender is not None and (refusal := identity.forged(self.suffix(key), request, sender)) is not None:
+            self.forged += 1
+            return refusal
+        try:
+            reply = await handler(self.suffix(key), request)
+        except SchemaError as exc:
+            return ErrorReply(code="malformed", message=str(exc), field=exc.field)
+        except ValueError as exc:
+            return ErrorReply(code="invalid", message=str(exc))
+        except Exception as exc:  # noqa: BLE001 - a bug in a handler: the asker still gets an answer
+            log.exception("%s: handler for %s failed", self.name, key)
+            self.errors[type(exc).__name__] += 1
+            return ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
+        if reply is None:
+            return ErrorReply(code="internal", message=f"the handler of {key} returned nothing")
+        return reply
+
+    def _refuse_busy(self, query: zenoh.Query, key: str, reason: str) -> None:
+        """Answer ``busy`` at once (on whichever thread has the query) and let the query go."""
+        try:
+            query.reply_err(encode(ErrorReply(code="busy", message=f"{self.name}: {reason}")))
+        except zenoh.ZError as exc:
+            log.debug("%s: busy reply on %s failed: %s", self.name, key, exc)
+        finally:
+            query.drop()
 
     async def ask_all(self, suffix: str, msg: Any | None = None, *, timeout_s: float = 2.0,
                       expected: type | None = None) -> list[Any]:

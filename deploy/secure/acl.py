@@ -67,8 +67,8 @@ def service_queryables(kind: str, actor_id: str) -> list[str]:
                 keys.clock_commit(actor_id)]
     if kind == "map-aggregator":
         return [keys.map_submit(every_robot), keys.map_sync(every_robot), keys.map_blocked(every_robot),
-                keys.team_report(every_robot), keys.MAP_AREA, keys.MAP_TARGETS, keys.MAP_WIDE_AREA, keys.MAP_SUMMARY, keys.TEAM,
-                keys.clock_commit(actor_id)]
+                keys.team_report(every_robot), keys.MAP_AREA, keys.MAP_TARGETS, keys.MAP_WIDE_AREA, keys.MAP_SUMMARY,
+                keys.TEAM, keys.clock_commit(actor_id)]
     if kind == "coalition-arbiter":
         return [*(keys.coalition_requests(k) for k in keys.COALITION_REQUESTS), keys.COALITION_SUMMARY,
                 keys.clock_commit(actor_id)]

@@ -177,7 +177,8 @@ class Classification:
     """The lighting groups compared (for free floor, then obstacles), nearest first."""
 
 
-def classify_cells(model: ObstacleModel, cells: np.ndarray, *, params: ClassifierParams | None = None) -> Classification:
+def classify_cells(model: ObstacleModel, cells: np.ndarray, *,
+                   params: ClassifierParams | None = None) -> Classification:
     """Eq. 4.5 for cell features (rows, cols, 6) of one image."""
     p = params or model.params
     shape = cells.shape[:2]
@@ -219,7 +220,8 @@ def classify_cells(model: ObstacleModel, cells: np.ndarray, *, params: Classifie
     classes = np.full(flat.shape[0], UNCLASSIFIED, dtype=np.uint8)
     classes[margin > p.confidence] = OBSTACLE
     classes[margin < -p.confidence] = FREE
-    return Classification(classes=classes.reshape(shape), margin=np.nan_to_num(margin).reshape(shape).astype(np.float32),
+    return Classification(classes=classes.reshape(shape),
+                          margin=np.nan_to_num(margin).reshape(shape).astype(np.float32),
                           groups=np.array(nearest))
 
 

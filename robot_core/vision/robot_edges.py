@@ -150,7 +150,8 @@ def _bottom_points(mask: np.ndarray) -> np.ndarray:
 
 def _side_points(mask: np.ndarray, side: int, bottom_centre: np.ndarray, bottom_direction: np.ndarray
                  ) -> np.ndarray:
-    """(u, v) of the left (+1) or right (−1) boundary of the mask, clear of the image border and ≥ 3 px above the bottom edge."""
+    """(u, v) of the left (+1) or right (−1) boundary of the mask, clear of the image border and ≥ 3 px above
+    the bottom edge."""
     w = mask.shape[1]
     rows = np.nonzero(mask.any(axis=1))[0]
     if side > 0:
@@ -220,7 +221,8 @@ def floor_bearing(camera: CameraModel, point_m: np.ndarray) -> float:
 
 
 def face_geometry(box: RobotBox, face: int) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """(outward normal, tangent = normal turned +90°, distance of the face from the centre, half its width) in the robot frame."""
+    """(outward normal, tangent = normal turned +90°, distance of the face from the centre, half its width)
+    in the robot frame."""
     angle = FACE_NORMAL_RAD[face]
     normal = np.array([math.cos(angle), math.sin(angle)])
     tangent = np.array([-normal[1], normal[0]])

@@ -263,7 +263,8 @@ def train(images: Sequence[TrainingImage], params: TrainingParams | None = None)
                                  cell_weight=feature_weights(cells[classes == FREE], cells[classes == OBSTACLE]),
                                  free=free, free_counts=free_counts, obstacle=obstacle,
                                  obstacle_counts=obstacle_counts))
-    return TrainedModel(image_sigma=image_sigma, groups=groups, quality=grouping_quality(descriptors, found, image_sigma),
+    return TrainedModel(image_sigma=image_sigma, groups=groups,
+                        quality=grouping_quality(descriptors, found, image_sigma),
                         image_labels=found.labels, params=params)
 
 

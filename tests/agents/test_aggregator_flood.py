@@ -46,7 +46,8 @@ async def test_a_flooding_robot_id_is_busy_past_its_budget_and_its_refusals_leav
 
         async def submit(bus, sub):
             try:
-                return (await bus.ask(keys.map_submit(sub.rid), sub, expected=SubmissionReceipt, timeout_s=WAIT_S)).status
+                receipt = await bus.ask(keys.map_submit(sub.rid), sub, expected=SubmissionReceipt, timeout_s=WAIT_S)
+                return receipt.status
             except RemoteError as exc:
                 return exc.error.code
 

@@ -143,7 +143,8 @@ async def test_a_robot_whose_token_goes_dissolves_its_coalition_and_the_partner_
     event = await r1.next_event()
     assert (event.kind, event.coalition_id, event.reason, event.cause) == ("dissolved", "r1:1", "robot_gone", "r2")
     assert (await r3.view()).coalitions == []
-    assert (await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 2, expiry=tick + 1000))).status == "accepted"
+    receipt = await r1.ask(keys.coalition_request("r1", "propose"), proposal("r1", 2, expiry=tick + 1000))
+    assert receipt.status == "accepted"
     assert "r2" not in arbiter.book.alive  # r1 is free to propose again
 
 
@@ -328,8 +329,10 @@ async def test_lockstep_applies_a_departure_and_conflicting_leaves_at_the_barrie
     await commit(r1, 2)
     assert {(await r.next_event()).kind for r in (r1, r2, r3, r4)} == {"formed"}
     # Tick 3: both members of r1:1 leave it, and r4 goes away.
-    assert (await r2.ask(keys.coalition_request("r2", "leave"), LeaveRequest(rid="r2", seq=2, coalition_id="r1:1"))).status == "staged"
-    assert (await r1.ask(keys.coalition_request("r1", "leave"), LeaveRequest(rid="r1", seq=2, coalition_id="r1:1"))).status == "staged"
+    r2_leaves = LeaveRequest(rid="r2", seq=2, coalition_id="r1:1")
+    assert (await r2.ask(keys.coalition_request("r2", "leave"), r2_leaves)).status == "staged"
+    r1_leaves = LeaveRequest(rid="r1", seq=2, coalition_id="r1:1")
+    assert (await r1.ask(keys.coalition_request("r1", "leave"), r1_leaves)).status == "staged"
     r4.bus.close()
     await arbiter.wait_for_robots(["r4"], alive=False, timeout_s=WAIT_S)
     assert [c.coalition_id for c in (await r3.view()).coalitions] == ["r1:1", "r3:1"]  # until the barrier

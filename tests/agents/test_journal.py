@@ -61,7 +61,8 @@ async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
     journal_path = tmp_path / "aggregator.journal"
     try:
         actor, task = await _aggregator(endpoint, journal_path)
-        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5) for s in SUBMISSIONS]
+        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5)
+                    for s in SUBMISSIONS]
         assert [r.status for r in receipts] == ["accepted", "accepted", "refused", "accepted"]
         before = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         actor.stop()
@@ -71,7 +72,8 @@ async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path):
         after = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         assert after.map_sha256 == before.map_sha256 != ""
         assert after.revenue == before.revenue and after.accepted == before.accepted == 3
-        resent = await robot.ask(keys.map_submit(SUBMISSIONS[0].rid), SUBMISSIONS[0], expected=SubmissionReceipt, timeout_s=5)
+        resent = await robot.ask(keys.map_submit(SUBMISSIONS[0].rid), SUBMISSIONS[0], expected=SubmissionReceipt,
+                                 timeout_s=5)
         assert resent == receipts[0]
         again = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         assert again.revenue == before.revenue and again.duplicates == 1

@@ -246,7 +246,8 @@ async def test_an_aggregator_restarted_from_its_journal_keeps_the_update(tmp_pat
 
     try:
         actor, task = await start()
-        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5) for s in SEQUENCE]
+        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5)
+                    for s in SEQUENCE]
         assert [r.status for r in receipts] == ["accepted"] * 4 + ["refused"]
         assert receipts[3].revoked == [0, 1] and receipts[3].revenue_revoked > 0
         before = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)

@@ -17,7 +17,7 @@ from agora.agents.aggregator import physics
 from agora.agents.aggregator.actor import MapAggregator
 from agora.agents.aggregator.store import MapStore
 from agora.agents.runtime import identity, keys
-from agora.agents.runtime.bus import Bus, RemoteError
+from agora.agents.runtime.bus import RemoteError
 from agora.robot_core import rle
 from agora.robot_core.cells import UNMAPPED, encode_cells
 from agora.robot_core.local_map import MapGeometry

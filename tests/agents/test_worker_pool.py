@@ -9,7 +9,6 @@ import dataclasses
 import pytest
 
 from agora.agents.runtime import keys
-from agora.agents.runtime.bus import Bus
 from agora.agents.worker import Worker
 from agora.agents.worker_pool import WorkerPool
 from agora.robot_core.behaviours.local_area_exploration import LocalAreaExploration

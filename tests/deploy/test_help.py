@@ -61,7 +61,8 @@ def test_run_help_shows_the_defaults_mission_config_defines():
 
 def _parsers() -> list[argparse.ArgumentParser]:
     """Every parser of the command line, subcommands' included."""
-    found, todo = [], [build_parser(), sweep_parser(), calibrate_parser(), calibrate_loop_parser(), vision.build_parser()]
+    found, todo = [], [build_parser(), sweep_parser(), calibrate_parser(), calibrate_loop_parser(),
+                       vision.build_parser()]
     while todo:
         parser = todo.pop()
         found.append(parser)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import subprocess
-from datetime import datetime, timedelta, timezone
+from datetime import datetime, timedelta, UTC
 from pathlib import Path
 
 from agora.deploy import sweep
@@ -41,8 +41,8 @@ def test_the_results_page_names_the_command_commit_and_date_and_holds_the_tables
     head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True,
                           check=True).stdout.strip()
     assert header["commit"].strip("`").split()[0] == head
-    written = datetime.strptime(header["date"], "%Y-%m-%d %H:%M UTC").replace(tzinfo=timezone.utc)
-    assert abs(datetime.now(timezone.utc) - written) < timedelta(days=1)
+    written = datetime.strptime(header["date"], "%Y-%m-%d %H:%M UTC").replace(tzinfo=UTC)
+    assert abs(datetime.now(UTC) - written) < timedelta(days=1)
     assert header["missions"] == "20"
     assert len(table_rows(text)) == 6 + 2  # every combination's row is there
 

@@ -22,7 +22,8 @@ REPORT_KEYS = {"area_mapped", "avg_map_error", "avg_position_error_cells", "occu
 
 
 def _agora(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "agora.deploy.cli", *args], capture_output=True, text=True, timeout=110)
+    return subprocess.run([sys.executable, "-m", "agora.deploy.cli", *args], capture_output=True, text=True,
+                          timeout=110)
 
 
 def test_run_writes_summary_metrics_and_a_readable_recording(tmp_path):

@@ -113,7 +113,7 @@ def fake_report(i: int, **overrides: float) -> dict[str, float]:
 def table_rows(text: str) -> list[list[str]]:
     """The body rows of the markdown tables in text, split into cells (headers left out)."""
     lines = text.splitlines()
-    body = [line for line, after in zip(lines, lines[1:] + [""]) if line.startswith("| ") and
+    body = [line for line, after in zip(lines, lines[1:] + [""], strict=True) if line.startswith("| ") and
             not after.startswith("|---")]
     return [[cell.strip() for cell in line.strip("|").split("|")] for line in body]
 
@@ -130,7 +130,7 @@ def test_markdown_has_one_line_per_combination_with_mean_and_standard_deviation(
     body = table_rows(text)
     assert [row[:2] for row in body] == [["10.0", "1"], ["10.0", "2"], ["40.0", "1"], ["40.0", "2"]]
     titles = [title for _, title, _ in COLUMNS]
-    two_robots = dict(zip(titles, body[1][2:]))
+    two_robots = dict(zip(titles, body[1][2:], strict=True))
     assert two_robots["moves"] == "220 ± 20"  # 200, 220, 240
     mean, sd = statistics.mean(errors.values()), statistics.stdev(errors.values())
     assert two_robots["avg map error"] == f"{mean:.2f} ± {sd:.2f}" == "2.33 ± 1.53"

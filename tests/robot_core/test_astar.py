@@ -287,7 +287,7 @@ def test_local_path_never_crosses_unmapped_or_occupied_cells():
     path = local_path(local, start, goal, radius_m=RADIUS_M)
     assert path is not None and math.dist(path[-1], goal) < 0.05
     near_wall = inflate(is_occupied(local.grid), 3)  # the body radius, 0.06 m, in cells
-    for a, b in zip([start, *path], path):
+    for a, b in itertools.pairwise([start, *path]):
         cells = segment_cells(local, a, b)
         assert is_free(local.grid[cells[:, 1], cells[:, 0]]).all()
         assert not near_wall[cells[:, 1], cells[:, 0]].any()

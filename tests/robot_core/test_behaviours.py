@@ -147,7 +147,8 @@ def test_a_behaviour_that_low_level_behaviours_keep_interrupting_fails_as_blocke
     control.process(ctx)
     assert [e.name for e in control.stack] == ["AVAILABLE"]
     failure = next(e for e in control.events if e.kind == "failure")
-    assert failure.behaviour == "QUITTER" and failure.message == f"interrupted by PROBE {MAX_INTERRUPTIONS} times: blocked"
+    assert failure.behaviour == "QUITTER"
+    assert failure.message == f"interrupted by PROBE {MAX_INTERRUPTIONS} times: blocked"
 
 
 def test_a_failure_can_clear_the_whole_stack_back_to_available():

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -64,7 +65,8 @@ def explorer_request(n: int, **kw) -> ProfitRequest:
 # ------------------------------------------------------------ CLOSE_LOOP (5.2.3)
 
 def test_closing_a_loop_is_worth_more_the_more_error_the_path_carries():
-    short, long = CloseLoop().calculate_profit(explorer_request(60)), CloseLoop().calculate_profit(explorer_request(160))
+    short = CloseLoop().calculate_profit(explorer_request(60))
+    long = CloseLoop().calculate_profit(explorer_request(160))
     assert 0.0 < short.extra["adjustment_gain"] < long.extra["adjustment_gain"]
     assert long.utility > 0.0
     assert long.navigation.target_point == (4.8, 5.4)  # the view is put on the supervisor
@@ -237,7 +239,7 @@ def test_reconnaissance_searches_circles_a_camera_range_apart_starting_nearest_t
     radii = sorted({round(math.hypot(x - centre[0], y - centre[1]), 6) for x, y in points})
     assert radii == [round(MOTION.camera_far_m, 6), round(2 * MOTION.camera_far_m, 6)]
     assert points[0] == min(points[:3], key=lambda p: math.hypot(p[0] - start[0], p[1] - start[1]))
-    gaps = [math.dist(a, b) for a, b in zip(points, points[1:]) if
+    gaps = [math.dist(a, b) for a, b in pairwise(points) if
             round(math.dist(a, centre), 6) == round(math.dist(b, centre), 6)]
     assert max(gaps) <= 2 * MOTION.camera_far_m + 1e-9
     assert rotations_per_turn(MOTION) * abs(MOTION.rotation_left.delta_orient_rad) >= 2 * math.pi
@@ -410,7 +412,7 @@ def test_an_explorer_that_loses_its_supervisor_twice_asks_to_leave_the_coalition
                        coalition=coalition)
     behaviour = CloseLoop()
     entry = behaviour.adopt(ctx, None)
-    for failed in range(1, CLOSE_LOOP_MAX_FAILURES):
+    for _ in range(1, CLOSE_LOOP_MAX_FAILURES):
         behaviour.handle_failure(ctx, entry)
         assert LEAVE_KEY not in ctx.memory
     behaviour.handle_failure(ctx, entry)
@@ -491,8 +493,8 @@ def test_a_loop_is_closed_only_on_a_supervisor_much_more_accurate_than_the_explo
     behaviour = CloseLoop()
     entry = behaviour.adopt(_explorer_seeing(0, []), None)
     seen = [RobotSighting(rid="r2", x_m=0.3, y_m=0.0, theta_rad=0.0)]
-    poor = RobotState(rid="r2", tick=0, pose=PoseData(5.3, 5.0, 0.0), cov_xy_m2=np.eye(2) * 0.05 ** 2, error_cells2=6.25,
-                      behaviour="SUPERVISION", is_at_destination=True)
+    poor = RobotState(rid="r2", tick=0, pose=PoseData(5.3, 5.0, 0.0), cov_xy_m2=np.eye(2) * 0.05 ** 2,
+                      error_cells2=6.25, behaviour="SUPERVISION", is_at_destination=True)
     for tick in range(1, VIEWS_PER_CLOSE):
         assert behaviour.check_state(dataclasses.replace(_explorer_seeing(tick, seen), supervisor_state=poor),
                                      entry).outcome is Outcome.CONTINUE

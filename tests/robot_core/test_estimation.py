@@ -1,5 +1,7 @@
 """Dead reckoning with a compass (2.2.3)."""
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -18,7 +20,7 @@ def test_forward_moves_integrate_the_mean_and_grow_the_error():
         errors.append(error_magnitude_cells2(cov))
     expected_x = 1.0 + 10 * MOTION.forward_calibration(MOTION.max_burst_us).delta_fwd_m
     assert pose.x_m == pytest.approx(expected_x)
-    assert all(b > a for a, b in zip(errors, errors[1:]))
+    assert all(b > a for a, b in pairwise(errors))
     assert np.allclose(cov, cov.T)
 
 

@@ -1,6 +1,7 @@
 """Poses, covariance propagation (eq. 2.5) and error magnitude (2.2.3, 3.2.2)."""
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -63,12 +64,13 @@ def test_error_grows_over_a_sequence_of_moves():
     magnitudes = []
     for _ in range(20):
         cov = propagate_covariance(
-            cov, distance_m=float(rng.uniform(0.06, 0.2)), heading_rad=float(rng.uniform(-math.pi, math.pi)), move_cov=move
+            cov, distance_m=float(rng.uniform(0.06, 0.2)), heading_rad=float(rng.uniform(-math.pi, math.pi)),
+            move_cov=move,
         )
         np.testing.assert_array_equal(cov, cov.T)
         assert np.all(np.linalg.eigvalsh(cov) >= 0)
         magnitudes.append(error_magnitude_cells2(cov))
-    assert all(b > a for a, b in zip(magnitudes, magnitudes[1:]))
+    assert all(b > a for a, b in pairwise(magnitudes))
     assert magnitudes[-1] > 10 * magnitudes[0]
 
 

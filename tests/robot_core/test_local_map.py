@@ -67,7 +67,8 @@ def test_slices_cell_and_target_coordinates_agree():
 
 def test_project_reading_through_pose():
     pose = Pose(1.01, 1.01, math.pi / 2)  # centre of cell (50, 50), facing +y
-    ix, iy, occ = project_reading(reading(pose, [[0.1, 0.0], [0.0, 0.1], [0.2, -0.04]], [True, False, False]), cell_m=0.02)
+    ix, iy, occ = project_reading(reading(pose, [[0.1, 0.0], [0.0, 0.1], [0.2, -0.04]], [True, False, False]),
+                                  cell_m=0.02)
     np.testing.assert_array_equal(ix, [50, 45, 52])  # ahead, left (-x), right (+x)
     np.testing.assert_array_equal(iy, [55, 50, 60])
     np.testing.assert_array_equal(occ, [True, False, False])

@@ -160,7 +160,7 @@ def test_the_end_takes_the_correction_and_every_covariance_shrinks():
     assert np.array_equal(result.covs_m2[-1], cov)
     errors = result.error_cells2()
     dead = [np.sqrt(np.linalg.det(c)) / 0.02 ** 2 for c in path.covs_m2]
-    assert all(e < d for e, d in zip(errors[1:], dead[1:]))
+    assert all(e < d for e, d in zip(errors[1:], dead[1:], strict=True))
     assert errors[-1] < 0.3 * dead[-1]
     # Headings stay the compass's.
     assert [p.theta_rad for p in result.poses] == [p.theta_rad for p in path.estimated]
@@ -170,7 +170,7 @@ def test_a_zero_correction_changes_nothing():
     path = simulate_path(PARAMS, moves=80, rng=np.random.default_rng(5))
     end = path.estimated[-1]
     result = adjust_path(path.estimated, path.covs_m2, end, path.covs_m2[-1] * 0.1, step_cov_m2=LOOP.step_cov_m2)
-    for adjusted, estimate in zip(result.poses, path.estimated):
+    for adjusted, estimate in zip(result.poses, path.estimated, strict=True):
         assert (adjusted.x_m, adjusted.y_m) == pytest.approx((estimate.x_m, estimate.y_m), abs=1e-12)
     assert np.allclose(result.shift_m, 0.0, atol=1e-12)
 
@@ -226,7 +226,7 @@ def test_a_map_redrawn_with_exact_poses_equals_the_map_drawn_from_the_truth():
     index = GEO.index_for(2.0, 2.0)
     drawn_wrong = LocalMap.empty(GEO, index)
     drawn_true = LocalMap.empty(GEO, index)
-    for k, (estimate, true) in enumerate(zip(path.estimated, path.true)):
+    for k, (estimate, true) in enumerate(zip(path.estimated, path.true, strict=True)):
         points, occupied = footprint_reading(floor, true, near_m=PARAMS.camera_near_m, far_m=PARAMS.camera_far_m,
                                              fov_rad=PARAMS.camera_fov_rad)
         for local, pose in ((drawn_wrong, estimate), (drawn_true, true)):

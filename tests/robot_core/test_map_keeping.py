@@ -7,7 +7,14 @@ from agora.robot_core import rle
 from agora.robot_core.cells import UNMAPPED, encode_cells, is_free, is_occupied
 from agora.robot_core.geometry import Pose
 from agora.robot_core.local_map import LocalMap, MapGeometry, SensorReading
-from agora.robot_core.map_keeping import mark_disc_free, mark_path_free, neighbourhood, overlay, submission_of, with_bumps
+from agora.robot_core.map_keeping import (
+    mark_disc_free,
+    mark_path_free,
+    neighbourhood,
+    overlay,
+    submission_of,
+    with_bumps,
+)
 
 GEOMETRY = MapGeometry(env_cells=504)
 FREE = int(encode_cells(False, 1.0, error_scale=40.0))

@@ -64,7 +64,7 @@ def test_the_local_area_accurate_planner_reaches_every_grid_target_at_the_explor
 
 
 def test_accurate_plans_view_every_target_within_the_leeway_in_dead_reckoning(grid_plans):
-    for target, plan in zip(GRID, grid_plans["accurate"]):
+    for target, plan in zip(GRID, grid_plans["accurate"], strict=True):
         assert plan is not None, f"no plan for {target}"
         # The plan is exactly what the robot's dead reckoning predicts, move by move.
         assert list(plan.poses) == replay(POSE, plan.moves)
@@ -77,7 +77,7 @@ def test_accurate_plans_use_no_more_moves_than_the_other_planners(grid_plans):
     accurate = grid_plans["accurate"]
     for name in ("simple", "hill_climbing"):
         other = grid_plans[name]
-        both = [(a, o) for a, o in zip(accurate, other) if a is not None and o is not None]
+        both = [(a, o) for a, o in zip(accurate, other, strict=True) if a is not None and o is not None]
         assert both, f"{name} found no plan at all"
         assert sum(len(a.moves) for a, _ in both) <= sum(len(o.moves) for _, o in both)
     # Where the others fail (targets behind, or nearer than the view distance), it still plans.
@@ -123,7 +123,7 @@ def test_accurate_plans_never_cross_a_wall():
             continue
         planned += 1
         previous = POSE
-        for move, after in zip(plan.moves, replay(POSE, plan.moves)):
+        for move, after in zip(plan.moves, replay(POSE, plan.moves), strict=True):
             if move.kind == "forward":
                 assert this_side((previous.x_m, previous.y_m), (after.x_m, after.y_m))
             previous = after

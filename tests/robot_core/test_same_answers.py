@@ -15,7 +15,6 @@ import msgpack
 import numpy as np
 import pytest
 
-from agora.robot_core._reference import accurate as old_accurate
 from agora.robot_core._reference import astar as old_astar
 from agora.robot_core._reference import clearance as old_clearance
 from agora.robot_core._reference import route as old_route

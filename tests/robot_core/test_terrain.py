@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -89,7 +91,7 @@ def test_through_a_wall_there_is_no_way_and_with_a_door_the_way_goes_round_throu
     path = path_to(opened, goal)
     assert path[0] == start and path[-1] == goal
     assert any(x == 10 and 16 <= y < 19 for x, y in path), "through the door"
-    assert all(max(abs(a[0] - b[0]), abs(a[1] - b[1])) == 1 for a, b in zip(path, path[1:]))
+    assert all(max(abs(a[0] - b[0]), abs(a[1] - b[1])) == 1 for a, b in pairwise(path))
 
 
 def test_no_diagonal_slips_through_a_wall_drawn_with_a_corner_gap():

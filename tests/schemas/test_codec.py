@@ -22,8 +22,8 @@ from agora.schemas.mapping import LocalMapSubmission, MapPatch, ScanRecord, Sync
 from agora.schemas.robot import FootprintScan, RobotState
 from agora.schemas.sim import WorldTruth
 
-MODULES = ["agora.schemas.common", "agora.schemas.robot", "agora.schemas.mapping", "agora.schemas.compute", "agora.schemas.sim", "agora.schemas.coalition",
-           "agora.schemas.ops"]
+MODULES = ["agora.schemas.common", "agora.schemas.robot", "agora.schemas.mapping", "agora.schemas.compute",
+           "agora.schemas.sim", "agora.schemas.coalition", "agora.schemas.ops"]
 
 
 # ---------------------------------------------------------------- helpers
@@ -39,40 +39,48 @@ def sample_value(hint: Any, meta: dict[str, Any]) -> Any:
     if dataclasses.is_dataclass(hint):
         return sample_message(hint)
     if hint is np.ndarray:
-        dtype = np.dtype(meta.get("dtype") or "<f8")
-        shape = tuple(3 if s is None else s for s in (meta.get("shape") or (2,)))
-        if meta.get("check") is checks.covariance:  # a covariance must be symmetric PSD
-            return np.broadcast_to(np.array([[0.25, 0.125], [0.125, 0.5]]), shape).astype(dtype)
-        values = np.arange(math.prod(shape)).reshape(shape)
-        if dtype.kind == "b":
-            return values % 2 == 1
-        return (values % 200 + 0.25 * (dtype.kind == "f")).astype(dtype)
+        return sample_array(meta)
+    if origin in (tuple, list, dict):
+        return sample_container(origin, get_args(hint), meta)
+    if hint in (int, float):
+        return sample_number(hint, meta)
+    scalars = {bool: True, str: "s", bytes: b"\x00\x01\xff"}
+    if hint in scalars:
+        return scalars[hint]
+    raise AssertionError(f"no sample for {hint!r}")
+
+
+def sample_array(meta: dict[str, Any]) -> np.ndarray:
+    dtype = np.dtype(meta.get("dtype") or "<f8")
+    shape = tuple(3 if s is None else s for s in (meta.get("shape") or (2,)))
+    if meta.get("check") is checks.covariance:  # a covariance must be symmetric PSD
+        return np.broadcast_to(np.array([[0.25, 0.125], [0.125, 0.5]]), shape).astype(dtype)
+    values = np.arange(math.prod(shape)).reshape(shape)
+    if dtype.kind == "b":
+        return values % 2 == 1
+    return (values % 200 + 0.25 * (dtype.kind == "f")).astype(dtype)
+
+
+def sample_container(origin: type, args: tuple[Any, ...], meta: dict[str, Any]) -> Any:
     if origin is tuple:
-        args = get_args(hint)
         if args and args[-1] is Ellipsis:
             return (sample_value(args[0], meta),) * 2
         return tuple(sample_value(a, meta) for a in args)
     if origin is list:
-        return [sample_value(get_args(hint)[0], meta)] * 2
-    if origin is dict:
-        key_hint, value_hint = get_args(hint)
-        key = 7 if key_hint is int else "k"
-        return {key: sample_value(value_hint, meta)}
-    if hint is bool:
-        return True
-    if hint in (int, float):
-        value = hint(3) if hint is int else 0.625
-        lo, hi = meta.get("lo"), meta.get("hi")
-        if lo is not None:
-            value = max(value, hint(lo))
-        if hi is not None:
-            value = min(value, hint(hi))
-        return value
-    if hint is str:
-        return "s"
-    if hint is bytes:
-        return b"\x00\x01\xff"
-    raise AssertionError(f"no sample for {hint!r}")
+        return [sample_value(args[0], meta)] * 2
+    key_hint, value_hint = args
+    key = 7 if key_hint is int else "k"
+    return {key: sample_value(value_hint, meta)}
+
+
+def sample_number(hint: type, meta: dict[str, Any]) -> int | float:
+    value = hint(3) if hint is int else 0.625
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None:
+        value = max(value, hint(lo))
+    if hi is not None:
+        value = min(value, hint(hi))
+    return value
 
 
 def sample_message(cls: type) -> Any:
@@ -92,7 +100,7 @@ def assert_same(a: Any, b: Any, path: str = "msg") -> None:
             assert_same(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
     elif isinstance(a, (list, tuple)):
         assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             assert_same(x, y, f"{path}[{i}]")
     elif isinstance(a, dict):
         assert [(type(k), k) for k in a] == [(type(k), k) for k in b], f"{path}: keys differ"

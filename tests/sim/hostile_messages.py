@@ -157,15 +157,7 @@ def unphysical_query(draw: Pick) -> Query:
         scan = ScanRecord(scan_id=9, pose=PoseData(x_m=draw.off_floor(), y_m=1.0, theta_rad=0.0), error_cells2=1.0)
         return keys.map_submit(rid), _submission(rid, scans=[scan])
     if kind == 7:  # local-map indices outside the grid
-        index = draw.pick([(-1, 2), (2, 16), (10**6, 0), (3, -(2**40))])
-        target = draw.pick(["submit", "blocked", "sync", "targets"])
-        if target == "submit":
-            return keys.map_submit(rid), _submission(rid, index=index)
-        if target == "blocked":
-            return keys.map_blocked(rid), BlockedReport(rid=rid, index=index)
-        if target == "sync":
-            return keys.map_sync(rid), SyncRequest(rid=rid, index=index)
-        return keys.MAP_TARGETS, TargetStatsRequest(index=index)
+        return _index_off_the_grid(draw, rid)
     if kind == 8:  # areas outside the map, and robots the world does not have
         x0 = draw.int(0, 10**6)
         return draw.pick([
@@ -178,6 +170,19 @@ def unphysical_query(draw: Pick) -> Query:
     # counters going backwards: a commit of a tick that is long past
     return draw.pick([keys.clock_commit("map-aggregator"), keys.clock_commit("world")]), \
         CommitRequest(tick=0)
+
+
+def _index_off_the_grid(draw: Pick, rid: str) -> Query:
+    """A submission, blocked report, sync or target-stats request for a local map outside the grid."""
+    index = draw.pick([(-1, 2), (2, 16), (10**6, 0), (3, -(2**40))])
+    target = draw.pick(["submit", "blocked", "sync", "targets"])
+    if target == "submit":
+        return keys.map_submit(rid), _submission(rid, index=index)
+    if target == "blocked":
+        return keys.map_blocked(rid), BlockedReport(rid=rid, index=index)
+    if target == "sync":
+        return keys.map_sync(rid), SyncRequest(rid=rid, index=index)
+    return keys.MAP_TARGETS, TargetStatsRequest(index=index)
 
 
 def _wire(name: str, data: dict[str, Any], *, version: int = SCHEMA_VERSION) -> bytes:

@@ -80,7 +80,7 @@ def test_training_is_deterministic_and_refuses_too_little_data():
     _, images = training_images(3, 4)
     a = train(images, TrainingParams(n_image_groups=2, n_cell_groups=6, max_cells=100, seed=5))
     b = train(images, TrainingParams(n_image_groups=2, n_cell_groups=6, max_cells=100, seed=5))
-    for ga, gb in zip(a.groups, b.groups):
+    for ga, gb in zip(a.groups, b.groups, strict=True):
         np.testing.assert_array_equal(ga.free, gb.free)
         np.testing.assert_array_equal(ga.obstacle, gb.obstacle)
     with pytest.raises(ValueError, match="at least 2"):
