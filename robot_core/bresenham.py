@@ -27,7 +27,8 @@ def line_cells(ix0: int, iy0: int, ix1: int, iy1: int) -> np.ndarray:
 
     def along(delta: int) -> np.ndarray:
         # round(t * |delta| / n) in integers: (2 t |delta| + n) // 2n
-        return np.sign(delta) * ((2 * t * abs(delta) + n) // (2 * n))
+        steps: np.ndarray = np.sign(delta) * ((2 * t * abs(delta) + n) // (2 * n))
+        return steps
 
     return np.column_stack((int(ix0) + along(dx), int(iy0) + along(dy)))
 

@@ -61,13 +61,15 @@ def is_occupied(values: np.ndarray | int) -> np.ndarray:
 def is_free(values: np.ndarray | int) -> np.ndarray:
     """True where a cell is mapped as free (128..254)."""
     cells = _as_cells(values)
-    return (cells >= FREE_BASE) & (cells != UNDETERMINED)
+    free: np.ndarray = (cells >= FREE_BASE) & (cells != UNDETERMINED)
+    return free
 
 
 def is_mapped(values: np.ndarray | int) -> np.ndarray:
     """True where a cell is mapped, occupied or free (not unmapped, not undetermined)."""
     cells = _as_cells(values)
-    return (cells != UNMAPPED) & (cells != UNDETERMINED)
+    mapped: np.ndarray = (cells != UNMAPPED) & (cells != UNDETERMINED)
+    return mapped
 
 
 def error_level(values: np.ndarray | int) -> np.ndarray:

@@ -81,7 +81,7 @@ def join_estimate(request: ProfitRequest, proposal: Proposal, *, seq: int) -> Jo
     # The landmark is the supervisor once at the area's centre (fig. 5.6: errorAtDest), not where it proposed.
     _, _, supervisor_cov = trip(motion, np.asarray(proposal.cov_xy_m2, dtype=np.float64),
                                 (proposal.pose.x_m, proposal.pose.y_m), centre_xy)
-    partner = partner_estimate(request, tuple(centre), start_cov=cov1, supervisor_cov=supervisor_cov)
+    partner = partner_estimate(request, centre, start_cov=cov1, supervisor_cov=supervisor_cov)
     if partner.gain <= 0.0:
         return None
     total_moves = moves + partner.moves
@@ -109,7 +109,7 @@ def bids_for(request: ProfitRequest, view: OpenProposals, *, seq: int, already: 
     avoid: centres of supervision areas this robot left lately with nothing to do
     there; the aggregator's mapped fractions still promise work, the robot knows better.
     """
-    estimates = []
+    estimates: list[JoinEstimate] = []
     here = (request.pose.x_m, request.pose.y_m)
     cell_m = request.geometry[4]
     for proposal in view.proposals:

@@ -92,7 +92,8 @@ def propagate_covariance(
         )
     jac = move_jacobian(distance_m=distance_m, heading_rad=heading_rad)
     out = cov + jac @ move @ jac.T
-    return 0.5 * (out + out.T)
+    symmetric: np.ndarray = 0.5 * (out + out.T)
+    return symmetric
 
 
 def error_magnitude_cells2(cov_xy_m2: np.ndarray, *, cell_m: float = CELL_M) -> float:

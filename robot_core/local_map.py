@@ -190,7 +190,7 @@ class LocalMap:
         """A local map at index starting from a synced base (copied)."""
         geometry.origin_cells(index)  # validates the index
         base = cls._checked_base(geometry, base)
-        return cls(geometry=geometry, index=tuple(index), base=base, grid=base.copy())
+        return cls(geometry=geometry, index=(index[0], index[1]), base=base, grid=base.copy())
 
     @staticmethod
     def _checked_base(geometry: MapGeometry, base: np.ndarray) -> np.ndarray:
@@ -274,4 +274,5 @@ class LocalMap:
         """
         n, t = self.geometry.targets_per_axis, self.geometry.target_cells
         mapped = is_mapped(self.grid).reshape(n, t, n, t)
-        return mapped.mean(axis=(1, 3))
+        fractions: np.ndarray = mapped.mean(axis=(1, 3))
+        return fractions

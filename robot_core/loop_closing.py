@@ -129,7 +129,8 @@ def correction_cov(supervisor_cov_m2: np.ndarray, relative_cov_m2: np.ndarray, h
     ``heading_rad``: C_s + R C_rel Rᵀ / VIEWS_PER_CLOSE (what ``corrected_pose_from_views`` returns)."""
     rot = rotation(heading_rad)
     rel = np.asarray(relative_cov_m2, dtype=np.float64) / VIEWS_PER_CLOSE
-    return np.asarray(supervisor_cov_m2, dtype=np.float64) + rot @ rel @ rot.T
+    combined: np.ndarray = np.asarray(supervisor_cov_m2, dtype=np.float64) + rot @ rel @ rot.T
+    return combined
 
 
 WORTH_CLOSING = 0.5
@@ -187,12 +188,15 @@ def corrected_pose_from_views(supervisor_pose: Pose, supervisor_cov_m2: np.ndarr
         raise ValueError("at least one view of the supervisor is needed")
     cov_s = _cov(supervisor_cov_m2, "supervisor_cov_m2")
     zero = np.zeros((2, 2))
-    mean, cov = None, None
+    placed_views: list[tuple[np.ndarray, np.ndarray]] = []
     for view in views:
         placed, placed_cov = corrected_pose(supervisor_pose, zero, view.relative, view.relative_cov_m2,
                                             heading_rad=view.pose.theta_rad)
         here = np.array([placed.x_m + now.x_m - view.pose.x_m, placed.y_m + now.y_m - view.pose.y_m])
-        mean, cov = (here, placed_cov) if mean is None else fuse(mean, cov, here, placed_cov)
+        placed_views.append((here, placed_cov))
+    mean, cov = placed_views[0]
+    for here, placed_cov in placed_views[1:]:
+        mean, cov = fuse(mean, cov, here, placed_cov)
     total = cov_s + cov
     return Pose(float(mean[0]), float(mean[1]), wrap_angle(now.theta_rad)), 0.5 * (total + total.T)
 
@@ -361,13 +365,13 @@ def redraw_local_maps(local_maps: list[LocalMap], adjusted: dict[int, tuple[Pose
                 reading = replace(reading, pose=pose, error_cells2=float(error))
                 touched = True
             readings.append(reading)
-        copy = LocalMap(geometry=local.geometry, index=tuple(local.index), base=local.base.copy(),
+        copy = LocalMap(geometry=local.geometry, index=local.index, base=local.base.copy(),
                         grid=local.grid.copy(), readings=list(local.readings))
         copy._error_scale = local._error_scale  # so a later rebase redraws as the original would
         if touched:
             copy.redraw(error_scale=error_scale, readings=readings)
-            changed.append(tuple(local.index))
-            own = LocalMap.empty(local.geometry, tuple(local.index))
+            changed.append(local.index)
+            own = LocalMap.empty(local.geometry, local.index)
             own.redraw(error_scale=error_scale, readings=readings)
             for_sale.append(own)
         maps.append(copy)

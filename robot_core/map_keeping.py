@@ -38,7 +38,8 @@ def _disc(local_map: LocalMap, centre_m: tuple[float, float], radius_m: float) -
     cx, cy = g.cell_of(*centre_m)
     ox, oy = g.origin_cells(local_map.index)
     yy, xx = np.mgrid[0:g.local_cells, 0:g.local_cells]
-    return (xx + ox - cx) ** 2 + (yy + oy - cy) ** 2 <= radius * radius
+    inside: np.ndarray = (xx + ox - cx) ** 2 + (yy + oy - cy) ** 2 <= radius * radius
+    return inside
 
 
 def mark_disc_free(local_map: LocalMap, centre_m: tuple[float, float], *, radius_m: float,
@@ -62,7 +63,7 @@ def with_bumps(local_map: LocalMap, bumps_m: list[tuple[float, float]], *, radiu
     Behaviours plan on this copy so that they do not drive into it again; the
     map the robot sells keeps only what the camera saw.
     """
-    view = LocalMap.from_base(local_map.geometry, tuple(local_map.index), local_map.grid)
+    view = LocalMap.from_base(local_map.geometry, local_map.index, local_map.grid)
     for bump in bumps_m:
         mark_disc_occupied(view, bump, radius_m=radius_m)
     return view
@@ -127,5 +128,5 @@ def submission_of(local_map: LocalMap, *, rid: str, seq: int, emax: float) -> Lo
     if len(readings) != len(local_map.readings):
         local_map.redraw(error_scale=emax, readings=readings)
     return LocalMapSubmission(
-        rid=rid, seq=seq, index=tuple(local_map.index), cells_rle=rle.compress(local_map.grid),
+        rid=rid, seq=seq, index=local_map.index, cells_rle=rle.compress(local_map.grid),
         scans=[ScanRecord(scan_id=r.scan_id, pose=pose_data(r.pose), error_cells2=r.error_cells2) for r in readings])

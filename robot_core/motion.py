@@ -277,7 +277,7 @@ def _calibration(table: dict[str, Any], section: str) -> MoveCalibration:
 def _box(table: dict[str, Any]) -> dict[str, float]:
     """The optional [body] box_*_m keys (robot files older than the camera have none)."""
     body = _section(table, "body")
-    sizes = {}
+    sizes: dict[str, float] = {}
     for key in ("box_length_m", "box_width_m", "box_height_m"):
         if key in body:
             sizes[key] = _number(table, "body", key, positive=True)

@@ -256,6 +256,8 @@ _SCALARS: dict[type, Callable[[str, Any, dict[str, Any]], Any]] = {
 
 
 def _build(path: str, data: Any, cls: type[T]) -> T:
+    if not dataclasses.is_dataclass(cls):  # registered messages and field types are dataclasses (``message``)
+        raise TypeError(f"{cls.__name__} is not a dataclass")
     if not isinstance(data, dict):
         raise SchemaError(path, f"expected a map for {cls.__name__}, got {type(data).__name__}")
     hints = _hints(cls)

@@ -137,7 +137,8 @@ class CameraModel:
         a = (np.asarray(u_px, dtype=np.float64) - c_u) / f
         b = (np.asarray(v_px, dtype=np.float64) - c_v) / f
         right, down, forward = self.axes_robot()
-        return forward + a[..., None] * right + b[..., None] * down
+        rays: np.ndarray = forward + a[..., None] * right + b[..., None] * down
+        return rays
 
     def ground_of_pixels(self, u_px: np.ndarray, v_px: np.ndarray) -> np.ndarray:
         """(..., 2) floor point (x forward, y left) [m] in the robot frame seen at pixels; NaN if the ray misses."""
@@ -145,7 +146,8 @@ class CameraModel:
         down_z = rays[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             scale = np.where(down_z < 0.0, -self.height_m / down_z, np.nan)
-        return self.centre_robot_m[:2] + scale[..., None] * rays[..., :2]
+        ground_m: np.ndarray = self.centre_robot_m[:2] + scale[..., None] * rays[..., :2]
+        return ground_m
 
     def pixels_of_points(self, points_robot_m: np.ndarray) -> np.ndarray:
         """(..., 3) points (x, y, z) in the robot frame [m] → (..., 2) pixel (u, v); NaN behind the camera."""

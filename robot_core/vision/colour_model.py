@@ -53,7 +53,8 @@ def cell_means(values: np.ndarray) -> np.ndarray:
     rows, cols = cell_grid(values.shape[0], values.shape[1])
     cropped = values[: rows * CELL_H_PX, : cols * CELL_W_PX]
     shaped = cropped.reshape((rows, CELL_H_PX, cols, CELL_W_PX) + values.shape[2:])
-    return shaped.mean(axis=(1, 3))
+    means: np.ndarray = shaped.mean(axis=(1, 3))
+    return means
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,8 @@ class Gaussian:
     def distance2(self, features: np.ndarray) -> np.ndarray:
         """Squared Mahalanobis distance of (..., 3) features."""
         y = (features - self.mean.astype(np.float32)) @ self.whiten
-        return np.einsum("...i,...i->...", y, y)
+        squared: np.ndarray = np.einsum("...i,...i->...", y, y)
+        return squared
 
 
 @dataclass(frozen=True)
@@ -122,10 +124,10 @@ def train_colour_models(frames: Iterable[tuple[np.ndarray, np.ndarray]]) -> Colo
             mine = index == colour
             pixel_samples.setdefault(int(colour), []).append(features[mine])
             share = cell_means(mine.astype(np.float64))
-            cells = cell_means(features)
-            cell_samples.setdefault(int(colour), []).append(cells[share >= CELL_MIN_FILL])
+            feature_means = cell_means(features)
+            cell_samples.setdefault(int(colour), []).append(feature_means[share >= CELL_MIN_FILL])
     pixels = {c: Gaussian.fit(np.concatenate(v)) for c, v in pixel_samples.items()}
-    cells = {}
+    cells: dict[int, Gaussian] = {}
     for c, v in cell_samples.items():
         stacked = np.concatenate(v)
         cells[c] = Gaussian.fit(stacked) if stacked.shape[0] >= 4 else pixels[c]

@@ -77,7 +77,7 @@ def open_document(data: bytes, *, source: str, kind: str, format_name: str, vers
             ValueError, TypeError) as exc:
         raise ModelFileError(f"{source}: not {_article(kind)} {kind} file ({exc})") from exc
     found = doc.get("format") if isinstance(doc, dict) else None
-    if found != format_name:
+    if not isinstance(doc, dict) or found != format_name:
         raise ModelFileError(f"{source}: not {_article(kind)} {kind} file (format {found!r}, "
                              f"expected {format_name!r})")
     version = doc.get("version")

@@ -109,9 +109,9 @@ def colour_blob(scores: CellScores, models: ColourModels, colour: int) -> Colour
     for rival in rivals:
         nearest &= mine[candidate] < models.pixels[rival].distance2(features)
     candidate[candidate] = nearest
-    keep = candidate.astype(np.uint8)
+    seeded = candidate.astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)
-    keep = cv2.morphologyEx(cv2.morphologyEx(keep, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
+    keep = cv2.morphologyEx(cv2.morphologyEx(seeded, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
     # The connected piece that overlaps the seeding cells most.
     n, labels = cv2.connectedComponents(keep, connectivity=8)
     if n <= 1:

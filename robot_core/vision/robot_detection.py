@@ -115,7 +115,8 @@ def observe_faces(rgb: np.ndarray, *, camera: CameraModel, models: RobotModels, 
         if not others:
             return np.zeros(uv.shape[0], bool)
         f = features[uv[:, 1], uv[:, 0]]
-        return np.min([g.distance2(f) for g in others], axis=0) < PIXEL_CHI2
+        closer: np.ndarray = np.min([g.distance2(f) for g in others], axis=0) < PIXEL_CHI2
+        return closer
 
     for colour in sorted(own):
         blob = colour_blob(scores, models.colours, colour)

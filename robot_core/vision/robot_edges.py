@@ -168,7 +168,8 @@ def _side_points(mask: np.ndarray, side: int, bottom_centre: np.ndarray, bottom_
     if up[1] > 0:
         up = -up
     keep &= (points - bottom_centre) @ up > 3.0
-    return points[keep]
+    kept: np.ndarray = points[keep]
+    return kept
 
 
 def _occluded(occluder: Callable[[np.ndarray], np.ndarray], probes: np.ndarray, shape: tuple[int, int],

@@ -125,7 +125,7 @@ def fuse_faces(faces: list[FaceEdges], *, camera: CameraModel, box: RobotBox, he
         centre = q[:2] + depth * (rotation(q[2]) @ normal)
         bearings = {s: floor_bearing(camera, centre + s * half * (rotation(q[2]) @ tangent)) for s in (+1, -1)}
         # The image-left corner is the one with the larger bearing.
-        left = max(bearings, key=bearings.get)
+        left = max(bearings, key=lambda s: bearings[s])
         corner_of[(fe.face, +1)], corner_of[(fe.face, -1)] = left, -left
     use = {(fe.face, k): True for fe in faces for k in (0, 1)}
     use.update({(fe.face, 2 + side): True for fe in faces for side, _, _ in fe.corner_bearings_rad})

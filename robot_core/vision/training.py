@@ -189,7 +189,8 @@ class Quality:
 
     @property
     def ratio(self) -> np.ndarray:
-        return self.own / np.where(self.other > 0, self.other, np.inf)
+        ratio: np.ndarray = self.own / np.where(self.other > 0, self.other, np.inf)
+        return ratio
 
     def table(self) -> str:
         rows = [("Distance to classified group", self.own), ("Distance to closest other group", self.other),
@@ -226,7 +227,8 @@ def feature_weights(free: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
     if not ratio.sum() > 0:
         return np.ones(N_CELL_FEATURES)
     w = np.maximum(ratio / ratio.mean(), MIN_FEATURE_WEIGHT)
-    return w / w.mean()
+    weights: np.ndarray = w / w.mean()
+    return weights
 
 
 def _class_groups(cells: np.ndarray, params: TrainingParams, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -253,8 +255,9 @@ def train(images: Sequence[TrainingImage], params: TrainingParams | None = None)
     groups: list[ImageGroup] = []
     for g in range(found.means.shape[0]):
         member = np.flatnonzero(found.labels == g)
-        cells = np.concatenate([images[i].cells.reshape(-1, N_CELL_FEATURES) for i in member]).astype(np.float64)
-        classes = np.concatenate([images[i].classes.reshape(-1) for i in member])
+        in_group = [images[i] for i in member.tolist()]
+        cells = np.concatenate([image.cells.reshape(-1, N_CELL_FEATURES) for image in in_group]).astype(np.float64)
+        classes = np.concatenate([image.classes.reshape(-1) for image in in_group])
         labelled = (classes == FREE) | (classes == OBSTACLE)
         free, free_counts = _class_groups(cells[classes == FREE], params, rng)
         obstacle, obstacle_counts = _class_groups(cells[classes == OBSTACLE], params, rng)
