@@ -52,7 +52,8 @@ class MapGeometry:
         if self.local_cells % self.step_cells:
             raise ValueError(f"local_cells ({self.local_cells}) must be a multiple of step_cells ({self.step_cells})")
         if self.local_cells % self.target_cells:
-            raise ValueError(f"local_cells ({self.local_cells}) must be a multiple of target_cells ({self.target_cells})")
+            raise ValueError(f"local_cells ({self.local_cells}) must be a multiple of "
+                             f"target_cells ({self.target_cells})")
         if self.env_cells < self.local_cells:
             raise ValueError(f"env_cells ({self.env_cells}) must be >= local_cells ({self.local_cells})")
 
@@ -190,7 +191,7 @@ class LocalMap:
         """A local map at index starting from a synced base (copied)."""
         geometry.origin_cells(index)  # validates the index
         base = cls._checked_base(geometry, base)
-        return cls(geometry=geometry, index=tuple(index), base=base, grid=base.copy())
+        return cls(geometry=geometry, index=(index[0], index[1]), base=base, grid=base.copy())
 
     @staticmethod
     def _checked_base(geometry: MapGeometry, base: np.ndarray) -> np.ndarray:
@@ -274,4 +275,5 @@ class LocalMap:
         """
         n, t = self.geometry.targets_per_axis, self.geometry.target_cells
         mapped = is_mapped(self.grid).reshape(n, t, n, t)
-        return mapped.mean(axis=(1, 3))
+        fractions: np.ndarray = mapped.mean(axis=(1, 3))
+        return fractions
