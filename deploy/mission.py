@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -100,7 +101,7 @@ def build_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[Robot
         "avg_position_error_cells": m["avg_position_error_cells"],
         "scans_adjusted": int(m.get("scans_adjusted", 0)),
         "loop_closes": len(loops),
-        "avg_error_reduction": float(np.mean([loop.error_before_cells2 - loop.error_after_cells2 for loop in loops]))
+        "avg_error_reduction": float(np.mean([lc.error_before_cells2 - lc.error_after_cells2 for lc in loops]))
         if loops else 0.0,
         "scan_error_before_adjustment_m": m.get("scan_error_before_adjustment_m", 0.0),
         "scan_error_adjusted_m": m.get("scan_error_adjusted_m", 0.0),
@@ -238,7 +239,6 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
     started = time.perf_counter()
     floor = mission_floor(cfg)
     robot_ids = mission_robot_ids(cfg)
-    collaborating = cfg.mode == "collaboration"
     world_state = world_state_for(cfg, floor, kind=ScoredWorld if cfg.sensor == "camera" else None)
     cfg.out.mkdir(parents=True, exist_ok=True)
     obstacle_model, vision_training = _obstacle_model(cfg)
@@ -293,12 +293,8 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         await _run_actors([conductor], tasks)
         outcome = await _await_outcome(conductor, tasks)
         await _finish_recorders(services, outcome)
-        report = build_report(cfg, outcome, robots)
-        if arbiter is not None:
-            summary = await arbiter.ask(arbiter.summary, timeout_s=10.0)
-            report["coalitions"] = dataclasses.asdict(summary)
-        report |= _sensing_reports(cfg, world_state, robots, obstacle_model=obstacle_model,
-                                   vision_training=vision_training)
+        report = await _mission_report(cfg, outcome, robots, arbiter=arbiter, world_state=world_state,
+                                       obstacle_model=obstacle_model, vision_training=vision_training)
         report["wall_s"] = time.perf_counter() - started
         (cfg.out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         write_maps(cfg.out, outcome, origin_m=floor.origin_m)
@@ -314,40 +310,21 @@ async def run_mission(cfg: MissionConfig, *, progress: Callable[[int, dict[str, 
         router.close()
 
 
-def _robot_actors(cfg: MissionConfig, bus: Callable[[str], Bus], robot_ids: list[str], *, robot_toml: str,
-                  behaviours: tuple[str, ...], obstacle_model: str) -> list[RobotActor]:
-    """The mission's robots, each on its own bus (``bus(rid)``) with a simulated driver."""
-    robots = []
-    for number, rid in enumerate(robot_ids):
-        robot_bus = bus(rid)
-        # In-process lockstep robots are never restarted alone: a run id from the seed keeps the mission
-        # reproducible (a daemon draws its own, agents/robot.py).
-        incarnation = int(np.random.default_rng([cfg.seed, number]).integers(1, 2**63 - 1))
-        robots.append(RobotActor(robot_bus, SimDriver(robot_bus, rid),
-                                 RobotConfig(rid=rid, robot_toml=robot_toml, economy=cfg.economy,
-                                             lockstep=True, use_workers=cfg.workers > 0, planner=cfg.planner,
-                                             estimate_planner=cfg.estimate_planner or cfg.planner,
-                                             idle_limit=cfg.idle_limit, behaviours=behaviours,
-                                             view_leeway_m=cfg.view_leeway_m, mode=cfg.mode,
-                                             routes=cfg.routes, explorers=cfg.explorers,
-                                             obstacle_model=obstacle_model, incarnation=incarnation,
-                                             robot_model=str(cfg.robot_model_file) if cfg.detects_robots
-                                             else "")))
-    return robots
-
-
 async def _finish_recorders(services: list[Actor], outcome: MissionOutcome) -> None:
-    """Let each recorder log the final metrics and close its streams."""
-    for actor in services:
-        if isinstance(actor, Recorder):
-            final_tick = int(outcome.metrics["tick"])
-            await actor.ask(lambda r=actor, tick=final_tick: r.finish(tick, outcome.metrics), timeout_s=30.0)
+    """Each recorder logs the final figures and map, after everything queued before."""
+    final_tick = int(outcome.metrics["tick"])
+    for recorder in [actor for actor in services if isinstance(actor, Recorder)]:
+        await recorder.ask(functools.partial(recorder.finish, final_tick, outcome.metrics), timeout_s=30.0)
 
 
-def _sensing_reports(cfg: MissionConfig, world_state: WorldState, robots: list[RobotActor], *,
-                     obstacle_model: str, vision_training: dict[str, Any]) -> dict[str, Any]:
-    """The report's ``classification`` (camera missions) and ``robot_detection`` (collaboration) parts."""
-    report: dict[str, Any] = {}
+async def _mission_report(cfg: MissionConfig, outcome: MissionOutcome, robots: list[RobotActor], *,
+                          arbiter: CoalitionArbiter | None, world_state: WorldState, obstacle_model: str,
+                          vision_training: dict[str, Any]) -> dict[str, Any]:
+    """metrics.json's contents: the report, and what the arbiter, the camera and the detector add."""
+    report = build_report(cfg, outcome, robots)
+    if arbiter is not None:
+        summary = await arbiter.ask(arbiter.summary, timeout_s=10.0)
+        report["coalitions"] = dataclasses.asdict(summary)
     if isinstance(world_state, ScoredWorld):
         report["classification"] = classification_report(world_state, robots)
         report["classification"]["obstacle_model"] = obstacle_model
@@ -359,7 +336,7 @@ def _sensing_reports(cfg: MissionConfig, world_state: WorldState, robots: list[R
 
 
 async def _stop_actors(actors: list[Actor], tasks: list[asyncio.Task[None]]) -> None:
-    """Stop every actor, newest first, and wait for their tasks; an actor's failure is logged."""
+    """Stop every actor, newest first, and wait for their tasks; an actor that failed is logged."""
     for actor in reversed(actors):
         actor.stop()
     if tasks:

@@ -5,8 +5,9 @@ A campaign file has a ``[campaign]`` table (name, processes), ``[defaults]``
 with ``seeds``, a ``base`` (fields for this sweep) and a ``grid`` (field → list of
 values; every combination runs, once per seed). It writes ``results.csv`` (one
 row per run), ``results.md`` (per sweep, the thesis's columns that apply, as mean ±
-spread over seeds) and the figures of ``agora.deploy.sweep_plots`` beside it, and prints the markdown; ``--results-page PATH`` writes the same page to PATH as well (the
-project keeps its campaign results under ``docs/results/``). The page opens with the command, the commit of
+spread over seeds) and the figures of ``agora.deploy.sweep_plots`` beside it, and prints the markdown;
+``--results-page PATH`` writes the same page (and its figures) there as well (the project keeps its campaign
+results under ``docs/results/``). The page opens with the command, the commit of
 the code that ran and the date, so that a table can always be traced to what made it. A sweep with
 ``compare = "FIELD"`` (a grid field of two values, such as ``mode``) also gets a table of the second value
 against the first, seed by seed: how much more area it mapped, its map error as a ratio, and on how many
@@ -314,6 +315,23 @@ def write_figures(campaign: str, sweeps: list[Sweep], rows: list[dict[str, Any]]
         made[sweep.name] = sweep_figures(sweep, [r for r, _ in mine], [s for _, s in mine],
                                          out, prefix=f"{slug(campaign)}-")
     return made
+
+
+def _mission_configs(campaign: Path, sweeps: list[Sweep], *, defaults: dict[str, Any], out: Path
+                     ) -> tuple[list[MissionConfig], list[tuple[int, dict[str, Any], int]]]:
+    """Every mission of the sweeps, and for each the (sweep index, grid combination, seed) it runs."""
+    configs, owners = [], []
+    for s_index, sweep in enumerate(sweeps):
+        for combo in sweep.combinations():
+            for seed in sweep.seeds:
+                settings = {"record": False, **defaults, **sweep.base, **combo, "seed": seed,
+                            "out": out / "missions" / f"{s_index}-{len(configs)}"}
+                try:
+                    configs.append(MissionConfig(**settings))
+                except ValueError as exc:
+                    raise ValueError(f"{campaign}: sweep {sweep.name!r}: {exc}") from None
+                owners.append((s_index, combo, seed))
+    return configs, owners
 
 
 def main(argv: list[str] | None = None) -> int:

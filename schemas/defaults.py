@@ -9,6 +9,8 @@ checks that every one of them still agrees with this module. A leaf: it imports 
 
 from __future__ import annotations
 
+from typing import Final
+
 MISSION = "sim"
 """The mission's name: the key prefix ``agora/{mission}`` every actor of it uses."""
 
@@ -39,7 +41,7 @@ CELL_M = 0.02
 """Side of one occupancy cell [m]."""
 
 # How a robot explores (4.2.4, 4.2.5, 5.2.2).
-PLANNER = "accurate"
+PLANNER: Final = "accurate"
 """Planner that drives to exploration targets, and whose plans value them: the thesis's kinematics module
 (4.2.4). Others: ``hill_climbing``, ``simple``."""
 EXPLORED_THRESHOLD = 0.9
@@ -53,10 +55,12 @@ BEHAVIOURS = ("LOCAL_AREA_EXPLORATION", "WIDE_AREA_EXPLORATION", "FOLLOW_PATH", 
 ROUTES = ("local-maps", "terrain")
 """How WIDE_AREA_EXPLORATION routes to another local map: over the wide-area grid's local maps (4.2.5), or
 over the shared map's known free terrain."""
-ROUTE = ROUTES[0]
+ROUTE: Final = "local-maps"
+assert ROUTE == ROUTES[0]
 MODES = ("independent", "collaboration")
 """INDEPENDENT: no explicit cooperation; COLLABORATION: coalitions cleared by a Coalition Arbiter (5.2.2)."""
-MODE = MODES[0]
+MODE: Final = "independent"
+assert MODE == MODES[0]
 EXPLORERS = 1
 """In collaboration: explorers a supervisor takes (fig. 3.2 pairs one)."""
 PERIOD_S = 0.05

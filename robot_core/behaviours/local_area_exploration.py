@@ -160,7 +160,8 @@ class _Evaluation:
         self.geometry = geometry = MapGeometry(*request.geometry)
         self.motion = motion = params_from_text(request.robot_toml)
         self.pose = pose_of(request.pose)
-        self.local = LocalMap.from_base(geometry, tuple(request.local_index), request.local_cells)
+        self.local = LocalMap.from_base(geometry, (request.local_index[0], request.local_index[1]),
+                                        request.local_cells)
         self.e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=geometry.cell_m)
         rays = footprint_rays(motion.camera_near_m, motion.camera_far_m, motion.camera_fov_rad, geometry.cell_m)
         self.view_cells_max = float(rays[1].sum())

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -209,7 +210,7 @@ class Routes:
         gap = np.hypot(cols[None, :] + 0.5 - areas[:, :1] / self.side_m,
                        rows[None, :] + 0.5 - areas[:, 1:2] / self.side_m)
         best = np.argmin(np.where(inside, gap, np.inf), axis=1).tolist()
-        found = inside.any(axis=1).tolist()
+        found = cast(list[bool], inside.any(axis=1).tolist())
         routes: list[tuple[tuple[float, float], float] | None] = []
         for k, (x_m, y_m) in enumerate(areas[:, :2].tolist()):
             if not found[k]:
@@ -349,7 +350,7 @@ class _WideEvaluation:
         self.stats = parse_exploration_stats(request.robot_toml)
         self.pose = pose_of(request.pose)
         self.e0 = error_magnitude_cells2(request.cov_xy_m2, cell_m=self.geometry.cell_m)
-        self.here = tuple(request.local_index)
+        self.here = (request.local_index[0], request.local_index[1])
         self.routes = Routes(request, _traversable(request))
         self.max_forward = motion.forward_calibration(motion.max_burst_us).delta_fwd_m
         self.others_m = list(request.others_m)

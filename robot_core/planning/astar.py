@@ -18,6 +18,7 @@ import heapq
 import math
 from collections.abc import Iterable, Sequence
 from functools import lru_cache
+from typing import cast
 
 import numpy as np
 
@@ -30,8 +31,10 @@ _GOAL_CHUNK = 256
 
 def _goal_cells(goals: Cell | Iterable[Cell]) -> list[Cell]:
     if isinstance(goals, tuple) and len(goals) == 2 and all(isinstance(v, (int, np.integer)) for v in goals):
-        return [(int(goals[0]), int(goals[1]))]
-    return sorted({(int(g[0]), int(g[1])) for g in goals})
+        one = cast(Cell, goals)
+        return [(int(one[0]), int(one[1]))]
+    many = cast("Iterable[Cell]", goals)
+    return sorted({(int(g[0]), int(g[1])) for g in many})
 
 
 @lru_cache(maxsize=8)
@@ -51,8 +54,8 @@ def _heuristic(shape: tuple[int, int], goals: list[Cell], *, diagonal: bool) -> 
         dx = np.abs(xx - goals[0][0])
         dy = np.abs(yy - goals[0][1])
         if diagonal:
-            return np.maximum(dx, dy) + (SQRT2 - 1.0) * np.minimum(dx, dy)
-        return (dx + dy).astype(np.float64)
+            return np.asarray(np.maximum(dx, dy) + (SQRT2 - 1.0) * np.minimum(dx, dy))
+        return np.asarray((dx + dy).astype(np.float64))
     best = np.full(shape, np.inf)
     targets = np.asarray(goals, dtype=np.int64)
     for start in range(0, len(targets), _GOAL_CHUNK):

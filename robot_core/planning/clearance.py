@@ -51,7 +51,7 @@ def _swept_band(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[
     radius = int(np.ceil(radius_m / geometry.cell_m))
     band = (line[:, None, :] + disc_offsets(radius)[None, :, :]).reshape(-1, 2)
     start = np.array([sx - ix0, sy - iy0])
-    return band[((band - start) ** 2).sum(axis=1) > radius * radius]
+    return np.asarray(band[((band - start) ** 2).sum(axis=1) > radius * radius])
 
 
 def move_is_clear(local_map: LocalMap, start_m: tuple[float, float], end_m: tuple[float, float], *,
@@ -155,7 +155,8 @@ class ClearanceMap:
             self._free_counts = _disc_sums(self._free_flat.reshape(side, side), r).ravel().tolist()
         return self._free_counts[ey * side + ex] / len(self._disc_flat)
 
-    def _cells(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> tuple[tuple[int, int], list]:
+    def _cells(self, start_m: tuple[float, float], end_m: tuple[float, float]
+               ) -> tuple[tuple[int, int], list[tuple[int, int]]]:
         cell = self.cell_m
         sx, sy = math.floor(start_m[0] / cell) - self.ix0, math.floor(start_m[1] / cell) - self.iy0
         ex, ey = math.floor(end_m[0] / cell) - self.ix0, math.floor(end_m[1] / cell) - self.iy0
@@ -173,7 +174,7 @@ class ClearanceMap:
 
     def _band(self, start: tuple[int, int], flagged: list[tuple[int, int]]) -> np.ndarray:
         band = (np.array(flagged)[:, None, :] + self.offsets[None, :, :]).reshape(-1, 2)
-        return band[((band - np.array(start)) ** 2).sum(axis=1) > self.r * self.r]
+        return np.asarray(band[((band - np.array(start)) ** 2).sum(axis=1) > self.r * self.r])
 
     def is_clear(self, start_m: tuple[float, float], end_m: tuple[float, float]) -> bool:
         """move_is_clear(local_map, start_m, end_m, radius_m=radius_m)."""

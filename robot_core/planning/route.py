@@ -126,7 +126,7 @@ def passable_cells(local_map: LocalMap, *, radius_m: float) -> np.ndarray:
         near = inflate(np.pad(blocked, r, constant_values=True), r)[r:-r, r:-r]
     else:
         near = blocked
-    return is_free(grid) & ~near
+    return np.asarray(is_free(grid) & ~near)
 
 
 def reachable_from(passable: np.ndarray, start: Cell) -> np.ndarray:
@@ -138,7 +138,7 @@ def reachable_from(passable: np.ndarray, start: Cell) -> np.ndarray:
     cells = np.array(passable, dtype=bool)
     cells[start[1], start[0]] = True
     labels, _ = label(cells)
-    return labels == labels[start[1], start[0]]
+    return np.asarray(labels == labels[start[1], start[0]])
 
 
 def _coarsen(passable: np.ndarray, step_cells: int) -> np.ndarray:

@@ -29,7 +29,9 @@ class Planner(Protocol):
 # all (the thesis's robots estimated 1.46 moves per target), at a third of the time
 # that searching three pairs takes.
 LOCAL_ACCURATE_LIMITS = MappingProxyType({"max_pairs": 2, "max_rotation_steps": 3, "max_moves": 6})
-LOCAL_ACCURATE = functools.partial(plan_view_accurate, **LOCAL_ACCURATE_LIMITS)
+LOCAL_ACCURATE = functools.partial(plan_view_accurate, max_pairs=LOCAL_ACCURATE_LIMITS["max_pairs"],
+                                   max_rotation_steps=LOCAL_ACCURATE_LIMITS["max_rotation_steps"],
+                                   max_moves=LOCAL_ACCURATE_LIMITS["max_moves"])
 
 PLANNERS: Mapping[str, Planner] = MappingProxyType({
     "simple": plan_view,

@@ -46,20 +46,20 @@ def _blocks(grid: np.ndarray, cells: int) -> np.ndarray:
 
 def _closed(blocks: np.ndarray) -> np.ndarray:
     """Terrain cells with a map cell occupied or undetermined in them."""
-    return (is_occupied(blocks) | (blocks == UNDETERMINED)).any(axis=(1, 3))
+    return np.asarray((is_occupied(blocks) | (blocks == UNDETERMINED)).any(axis=(1, 3)))
 
 
 def known_free_terrain(grid: np.ndarray, *, cells: int = TERRAIN_CELLS) -> np.ndarray:
     """Bool grid ``[ty, tx]`` of passable terrain cells of a map of agora cells (the edge rows that do not fill a
     whole terrain cell are left out)."""
     blocks = _blocks(grid, cells)
-    return (is_free(blocks).mean(axis=(1, 3)) >= MIN_FREE_SHARE) & ~_closed(blocks)
+    return np.asarray((is_free(blocks).mean(axis=(1, 3)) >= MIN_FREE_SHARE) & ~_closed(blocks))
 
 
 def unseen_terrain(grid: np.ndarray, *, cells: int = TERRAIN_CELLS) -> np.ndarray:
     """Bool grid ``[ty, tx]`` of terrain cells nobody has seen yet: mostly unmapped, nothing occupied in them."""
     blocks = _blocks(grid, cells)
-    return ((blocks == UNMAPPED).mean(axis=(1, 3)) >= MIN_UNSEEN_SHARE) & ~_closed(blocks)
+    return np.asarray(((blocks == UNMAPPED).mean(axis=(1, 3)) >= MIN_UNSEEN_SHARE) & ~_closed(blocks))
 
 
 def terrain_cell(x_m: float, y_m: float, *, cell_m: float, shape: tuple[int, int],
@@ -136,7 +136,7 @@ def frontier(distance: np.ndarray, unseen: np.ndarray) -> np.ndarray:
     beside = np.zeros_like(unseen, dtype=bool)
     for dx, dy in (*ORTHOGONAL, *DIAGONAL):
         beside |= _shift(np.asarray(unseen, dtype=bool), dx, dy)
-    return beside & (distance >= 0)
+    return np.asarray(beside & (distance >= 0))
 
 
 def nearest_to(distance: np.ndarray, mask: np.ndarray, point: tuple[float, float]) -> Cell | None:

@@ -58,7 +58,8 @@ async def test_restart_rebuilds_the_same_map_and_keeps_receipts(tmp_path, local_
     journal_path = tmp_path / "aggregator.journal"
     try:
         actor, task = await _aggregator(local_network, journal_path)
-        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5) for s in SUBMISSIONS]
+        receipts = [await robot.ask(keys.map_submit(s.rid), s, expected=SubmissionReceipt, timeout_s=5)
+                    for s in SUBMISSIONS]
         assert [r.status for r in receipts] == ["accepted", "accepted", "refused", "accepted"]
         before = await robot.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=5)
         actor.stop()

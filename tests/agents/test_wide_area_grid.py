@@ -41,7 +41,7 @@ async def test_the_grid_carries_terrain_cells_that_a_wall_closes_and_free_ground
         cells[:, 3 * T + 2:3 * T + 4] = OCC  # a wall down terrain column 3 of the map
         # The robot drove up and down the strip: scans from eight places see all of it (a camera sees 0.46 m).
         scans = [ScanRecord(scan_id=k, pose=PoseData(x_m=x_m, y_m=y_m, theta_rad=0.0), error_cells2=0.0)
-                 for k, (x_m, y_m) in enumerate(((x, y) for x in (0.2, 0.6) for y in (0.2, 0.6, 1.0, 1.4)))]
+                 for k, (x_m, y_m) in enumerate((x, y) for x in (0.2, 0.6) for y in (0.2, 0.6, 1.0, 1.4))]
         receipt = await robot.ask(keys.map_submit("r1"), LocalMapSubmission(
             rid="r1", seq=0, index=(0, 0), cells_rle=compress(cells), scans=scans),
             expected=SubmissionReceipt, timeout_s=5)

@@ -251,7 +251,8 @@ def test_a_bump_while_searching_skips_to_the_next_search_point_rather_than_endin
     control.push(ctx, "RECONNAISSANCE", "the supervisor is not in view",
                  navigation=NavigationData(target_point=(5.3, 5.0), navigation_type="follow_path"))
     search = control.top
-    search.state = ReconnaissanceState(points=search_points((5.3, 5.0), (5.0, 5.0), MOTION), point=0, turned=2)  # turning
+    # turning
+    search.state = ReconnaissanceState(points=search_points((5.3, 5.0), (5.0, 5.0), MOTION), point=0, turned=2)
     bumped = dataclasses.replace(_explorer_seeing(2, []), contact=True)
     control.process(bumped)
     assert control.has("RECONNAISSANCE") and search.state_as(ReconnaissanceState).point == 1
