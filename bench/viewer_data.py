@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -26,18 +25,13 @@ from pathlib import Path
 from urllib.parse import unquote
 
 from agora.agents.recording import _rerun_cli, read_entity_paths
+from agora.agents.runtime.ports import free_loopback_port
 
 WANTED = {"floor": "world/truth_floor", "pose": "robots/r1/pose/estimated", "scan": "robots/r1/sensors/footprint",
           "map": "world/map"}
 DEADLINE_S = 120.0
 warnings.filterwarnings("ignore", message="RRD file has no footer")  # the file is still being written
 TICKS_S = os.sysconf("SC_CLK_TCK")
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 class Proc:
@@ -92,7 +86,7 @@ def trial(endpoint: str, folder: Path, n: int) -> dict[str, float]:
         url = recorder.wait_line("live viewer: ").split("live viewer: ", 1)[1]
         seen["url"] = time.perf_counter() - started
         saved = folder / f"trial{n}.rrd"
-        reader = subprocess.Popen([_rerun_cli(), "--port", str(_free_port()), "--save", str(saved),
+        reader = subprocess.Popen([_rerun_cli(), "--port", str(free_loopback_port()), "--save", str(saved),
                                    unquote(url.split("?url=", 1)[1])], stdin=subprocess.DEVNULL,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         while len(seen) <= len(WANTED) and time.perf_counter() - started < DEADLINE_S:
@@ -118,7 +112,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=3)
     args = parser.parse_args()
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     mesh = [Proc("router", "--listen", endpoint)]
     try:
         mesh[0].wait_line(": running")

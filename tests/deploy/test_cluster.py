@@ -23,7 +23,7 @@ from agora.deploy.map_export import write_map_server
 from agora.robot_core.cells import encode_cells
 from agora.robot_core.motion import default_robot_file
 from agora.sim.floors import generate_floor
-from tests.deploy.procs import free_port
+from agora.agents.runtime.ports import free_loopback_port
 
 distributed = pytest.importorskip("distributed")
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
@@ -89,7 +89,7 @@ class Cluster:
     """`dask scheduler` and `dask worker` processes on loopback."""
 
     def __init__(self, folder: Path) -> None:
-        self.address = f"tcp://127.0.0.1:{free_port()}"
+        self.address = f"tcp://127.0.0.1:{free_loopback_port()}"
         self.folder = folder
         self.scheduler = self._start("scheduler", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                      "--port", self.address.rsplit(":", 1)[1], "--no-dashboard")

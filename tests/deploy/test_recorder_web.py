@@ -23,7 +23,8 @@ import pytest
 
 from agora.agents.recording import _rerun_cli, read_entity_paths
 from tests.deploy.chromium import Chromium, chromium_binary
-from tests.deploy.procs import Mesh, free_port
+from agora.agents.runtime.ports import free_loopback_port
+from tests.deploy.procs import Mesh
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900),
               pytest.mark.skipif(chromium_binary() is None,
@@ -67,7 +68,7 @@ def test_the_recorder_daemon_serves_a_web_viewer_that_draws_the_running_mission(
         assert url.startswith("http://127.0.0.1:") and "?url=rerun%2Bhttp://127.0.0.1:" in url, url
         stream = unquote(url.split("?url=", 1)[1])
         saved = tmp_path / "streamed.rrd"
-        reader = subprocess.Popen([_rerun_cli(), "--port", str(free_port()), "--save", str(saved), stream],
+        reader = subprocess.Popen([_rerun_cli(), "--port", str(free_loopback_port()), "--save", str(saved), stream],
                                   stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             with Chromium() as browser:
