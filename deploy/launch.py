@@ -186,39 +186,6 @@ def load_plan(path: Path) -> Plan:
     return plan
 
 
-def _entry_actors(plan: Plan, entry: dict[str, Any], *, where: str, connect: Any,
-                  default_policy: Any) -> list[ActorPlan]:
-    """The actors one ``[[actors]]`` entry places (one per id), checked."""
-    kind = entry.get("kind")
-    if kind not in KINDS:
-        raise PlanError(f"{where}: kind must be one of {list(KINDS)}, got {kind!r}")
-    unknown = set(entry) - {"kind", "id", "ids", "host", "args", "restart", "listen"}
-    if unknown:
-        raise PlanError(f"{where}: unknown keys {sorted(unknown)}")
-    host = entry.get("host")
-    if not isinstance(host, str) or not host:
-        raise PlanError(f"{where}: host must name the host this actor runs on")
-    policy = entry.get("restart", default_policy)
-    if policy not in POLICIES:
-        raise PlanError(f"{where}: restart must be one of {list(POLICIES)}, got {policy!r}")
-    flags = _flags(entry.get("args", {}), where)
-    ids = entry.get("ids", [entry["id"]] if "id" in entry else [kind])
-    actors = []
-    for actor_id in ids:
-        if kind == "router":
-            listen = entry.get("listen")
-            if not listen:
-                raise PlanError(f"{where}: a router needs listen = ENDPOINT")
-            argv = ["router", "--listen", str(listen), *flags]
-        else:
-            if not connect:
-                raise PlanError(f"{plan.path}: [plan] connect = ENDPOINT is needed for the actors to reach the mesh")
-            argv = ["agent", kind, "--id", str(actor_id), "--mission", plan.mission, "--mode", "client",
-                    "--connect", str(connect), *flags]
-        actors.append(ActorPlan(kind=kind, actor_id=str(actor_id), host=host, argv=argv, restart=policy))
-    return actors
-
-
 def choose_host(plan: Plan, host: str | None) -> str:
     if host is not None:
         if host not in plan.hosts:

@@ -35,12 +35,12 @@ WAIT_S = 10.0
 
 def patch(*, rid: str = "r1", seq: int = 0, error: float = 2.0, at: int = 10,
           scans: list[ScanRecord] | None = None) -> LocalMapSubmission:
-    """A 20-cell square of free ground in local map (1, 1), seen from near its corner."""
+    """A 20-cell square of free ground in local map (1, 1), seen from its middle (within the camera's reach)."""
     cells = np.full((84, 84), UNMAPPED, dtype=np.uint8)
     cells[at:at + 20, at:at + 20] = encode_cells(False, error, error_scale=ECONOMY.emax)
-    corner_m = (28 + at) * 0.02 - 0.01
+    middle_m = (28 + at + 10) * 0.02
     if scans is None:
-        scans = [ScanRecord(scan_id=seq, pose=PoseData(x_m=corner_m, y_m=corner_m, theta_rad=0.0),
+        scans = [ScanRecord(scan_id=seq, pose=PoseData(x_m=middle_m, y_m=middle_m, theta_rad=0.0),
                             error_cells2=error)]
     return LocalMapSubmission(rid=rid, seq=seq, index=(1, 1), cells_rle=rle.compress(cells), scans=scans,
                               incarnation=3)

@@ -416,7 +416,7 @@ async def test_an_explorer_that_joins_a_coalition_while_idle_starts_counting_afr
 
 
 async def test_commits_and_request_counters_that_go_backwards_are_refused_and_a_new_run_counts_afresh(
-        arbiters, open_bus, wait_routed):
+        arbiters, open_local_bus):
     # Issue 26, point 3: ticks and sequence numbers never go backwards within one run of a robot.
     arbiter, robots = await arbiters(lockstep=True, rids=("r1", "r2"))
     r1 = robots["r1"]
@@ -442,9 +442,8 @@ async def test_commits_and_request_counters_that_go_backwards_are_refused_and_a_
     r1.bus.close()  # r1's run ends (its token goes) and a new run starts counting from 1
     await arbiter.wait_for_robots(["r1"], alive=False, timeout_s=WAIT_S)
     await commit(robots["r2"], 4)
-    again = Robot(open_bus("r1-again"), "r1")
+    again = Robot(open_local_bus("r1-again"), "r1")
     await arbiter.wait_for_robots(["r1"], timeout_s=WAIT_S)
-    await wait_routed(again.bus, keys.coalition_request("r1", "propose"), "queryable")
     receipt = await again.ask(keys.coalition_request("r1", "propose"), proposal("r1", 1, expiry=20))
     assert (receipt.status, receipt.ref) == ("staged", "r1:1")
     summary = await again.ask(keys.COALITION_SUMMARY, Ack(), ArbiterSummary)

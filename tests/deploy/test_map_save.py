@@ -63,7 +63,7 @@ async def test_map_save_writes_the_aggregators_cells_as_a_map_server_map(open_bu
 
 
 def test_map_save_without_a_mesh_says_so_in_one_line(tmp_path: Path, capsys) -> None:
-    from agora.deploy.mission import free_loopback_port
+    from agora.agents.runtime.ports import free_loopback_port
 
     code = main(["map", "save", str(tmp_path / "m.yaml"), "--connect", f"tcp/127.0.0.1:{free_loopback_port()}",
                  "--timeout", "1"])
