@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from agora.deploy import sweep
-from agora.deploy.cluster import run_shipped, ship
+from agora.deploy.cluster import land, run_shipped, ship
 from agora.deploy.mission_config import MissionConfig
 from agora.deploy.map_export import write_map_server
 from agora.robot_core.cells import encode_cells
@@ -83,6 +83,11 @@ def test_a_shipped_mission_needs_only_the_bytes_it_carries(tmp_path: Path) -> No
     result = run_shipped(shipped)
     assert {"metrics.json", "map.png", "map.yaml", "map.pgm"} <= set(result["files"])
     assert result["report"]["iterations"] == 4
+    robot.write_bytes(default_robot_file().read_bytes())  # the submitter's files, as they still are there
+    report = land(cfg, result)
+    assert (cfg.out / "map.png").exists() and report["config"]["robot_file"] == str(robot)
+    done = sweep.finished(cfg)  # --resume takes the landed mission as done, as it takes a local one
+    assert done is not None and done["map_sha256"] == report["map_sha256"]
 
 
 class Cluster:
