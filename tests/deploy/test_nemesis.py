@@ -31,6 +31,7 @@ from agora.schemas.common import Ack
 from agora.schemas.compute import Economy
 from agora.schemas.mapping import MapSummary
 from agora.schemas.robot import RobotState
+from tests.conftest import scaled_s
 from tests.deploy.procs import Daemon, Mesh
 
 pytestmark = pytest.mark.slow
@@ -122,7 +123,8 @@ async def _nemesis(fault: str, mesh: Mesh, robots: Robots, rng: np.random.Genera
 
 
 @pytest.mark.timeout(240)
-async def test_faults_at_seeded_moments_lose_nothing_pay_nothing_twice_and_stop_no_robot(tmp_path: Path) -> None:
+async def test_faults_at_seeded_moments_lose_nothing_pay_nothing_twice_and_stop_no_robot(tmp_path: Path,
+                                                                                    wait_routed) -> None:
     rng = np.random.default_rng(SEED)
     order = [FAULTS[i] for i in rng.permutation(len(FAULTS))]
     journal = tmp_path / "map.journal"
@@ -134,6 +136,9 @@ async def test_faults_at_seeded_moments_lose_nothing_pay_nothing_twice_and_stop_
                         mesh.start_agent("map-aggregator", "--journal", str(journal), "--emax", str(EMAX)),
                         mesh.start_agent("worker", actor_id="w1")]
             await asyncio.gather(*(_line(d, ": running") for d in starting))
+            # "running" is printed once the aggregator has declared its queryables; the router may tell this
+            # session a moment later (it did not, once, on CI's clone): wait for the route, then ask.
+            await wait_routed(bus, keys.MAP_SUMMARY, "queryable", timeout_s=scaled_s(STEP_S))
             await bus.ask(keys.MAP_SUMMARY, Ack(), expected=MapSummary, timeout_s=STEP_S)  # it serves: robots find it
             for rid in ROBOTS:
                 await _line(mesh.start_agent("robot", "--period", "0.02", "--emax", str(EMAX), actor_id=rid),
