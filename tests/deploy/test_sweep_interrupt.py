@@ -10,6 +10,7 @@ then the sweep must pass the stop on to its workers itself.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -49,6 +50,39 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
+def _group_members(pgid: int) -> list[int]:
+    """The processes of a process group now (Linux /proc)."""
+    members = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # it ended while we looked
+        if int(fields[2]) == pgid:
+            members.append(int(stat.parent.name))
+    return members
+
+
+def _wait_gone(pids: list[int], timeout_s: float) -> list[int]:
+    """Wait (on pidfds, no polling) until every one of ``pids`` has ended; those still alive at the deadline."""
+    fds = {}
+    for pid in pids:
+        try:
+            fds[os.pidfd_open(pid)] = pid
+        except ProcessLookupError:
+            pass  # gone already
+    try:
+        deadline = time.monotonic() + timeout_s
+        pending = set(fds)
+        while pending and (left := deadline - time.monotonic()) > 0:
+            ready, _, _ = select.select(list(pending), [], [], left)  # a pidfd reads ready when its process ends
+            pending -= set(ready)
+        return [fds[fd] for fd in pending]
+    finally:
+        for fd in fds:
+            os.close(fd)
+
+
 def _sigint_as_in_a_terminal() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
@@ -79,6 +113,7 @@ def test_a_stopped_sweep_ends_at_once_without_running_its_queued_missions(tmp_pa
             assert time.monotonic() < deadline, "no two missions started"
             time.sleep(0.2)
 
+        workers = [pid for pid in _group_members(proc.pid) if pid != proc.pid]
         stop(proc.pid)
 
         try:
@@ -90,10 +125,7 @@ def test_a_stopped_sweep_ends_at_once_without_running_its_queued_missions(tmp_pa
         assert "interrupted with 0 of 6 missions done" in stderr and "--resume" in stderr
         assert "Traceback" not in stderr
         assert len(list((out / "missions").iterdir())) == 2  # the four queued missions never started
-        deadline = time.monotonic() + EXIT_S
-        while _group_alive(proc.pid):  # the workers went with it
-            assert time.monotonic() < deadline, "a worker outlived the sweep"
-            time.sleep(0.1)
+        assert workers and not _wait_gone(workers, EXIT_S), "a worker outlived the sweep"  # they went with it
     finally:
         if _group_alive(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
