@@ -93,7 +93,8 @@ def _image_beside(yaml: Path) -> None:
     lines = yaml.read_text(encoding="utf-8").splitlines()
     for i, line in enumerate(lines):
         if line.split("#", 1)[0].strip().startswith("image:"):
-            lines[i] = f"image: {Path(line.split(':', 1)[1].strip().strip(chr(39) + chr(34))).name}"
+            named = line.split(":", 1)[1].strip().strip("'\"")
+            lines[i] = f"image: {Path(named).name}"
     yaml.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
